@@ -1,0 +1,377 @@
+"""Scenario configuration: dataclasses loaded with ``yaml_load_typed``.
+
+Every field carries its unit and meaning in the comment beside it. A
+scenario file is YAML whose keys mirror these dataclasses; anything not given
+keeps the default written here. Unknown keys, values of the wrong type and
+values out of range fail in :func:`LoadScenario` with a message that names the
+key (for example ``servo.gain``).
+
+Frames: T target, C camera optical frame (z out of the lens, x right,
+y down). Poses are written ``X_TC`` = pose of C in T.
+"""
+
+import dataclasses
+import typing
+from dataclasses import dataclass, field
+from importlib.resources import files
+from pathlib import Path
+
+import numpy as np
+import yaml
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.math import RigidTransform, RollPitchYaw
+
+DEFAULT_SCENARIO = "default.yaml"
+
+
+@dataclass
+class Pose:
+    """A rigid pose: translation [m] and roll-pitch-yaw [deg] (Drake's
+    RollPitchYaw, extrinsic X-Y-Z: R = Rz(yaw) Ry(pitch) Rx(roll))."""
+
+    # Position of the child frame's origin in the parent frame [m].
+    translation: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # Orientation as roll, pitch, yaw [deg].
+    rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    def ToRigidTransform(self) -> RigidTransform:
+        return RigidTransform(RollPitchYaw(np.deg2rad(self.rpy_deg)),
+                              np.asarray(self.translation, dtype=float))
+
+
+@dataclass
+class CameraIntrinsics:
+    """The true camera. Only the simulated camera reads this; the
+    uncalibrated controller never does (it knows only the principal point)."""
+
+    # Image width [px].
+    width: int = 640
+    # Image height [px].
+    height: int = 480
+    # True focal length α [px] (a 10 mm lens on 12.5 µm pixels, as in
+    # the paper's Sec. V-A).
+    focal_length: float = 800.0
+    # Principal point (u0, v0) [px], known to the controller.
+    principal_point: list[float] = field(
+        default_factory=lambda: [319.5, 239.5])
+
+
+@dataclass
+class TargetConfig:
+    """The 3-D target points (non-planar; uncalibrated PnP needs ≥ 6)."""
+
+    # "random": `num_points` points uniform in a box of half extents
+    # `half_extent` about T's origin, drawn from the scenario seed (the
+    # paper's "random set of target features"); "points": use `points`.
+    kind: str = "random"
+    # Number of random points (≥ 6).
+    num_points: int = 20
+    # Half extents of the random-point box along T's x, y, z [m].
+    half_extent: list[float] = field(default_factory=lambda: [0.1, 0.1, 0.1])
+    # Explicit points in T [m] for kind "points"; one [x, y, z] per point.
+    points: list[list[float]] = field(default_factory=list)
+
+    def Points(self, seed: int) -> np.ndarray:
+        """Returns the (N, 3) target points in T [m]."""
+        if self.kind == "points":
+            return np.asarray(self.points, dtype=float).reshape(-1, 3)
+        rng = np.random.default_rng([seed, 0x7A67])
+        return rng.uniform(-1.0, 1.0, (self.num_points, 3)) * np.asarray(
+            self.half_extent, dtype=float)
+
+
+@dataclass
+class NoiseConfig:
+    """Disturbances applied by the simulated feature source."""
+
+    # White noise on every pixel coordinate, standard deviation [px].
+    pixel_std: float = 0.5
+    # White noise on the true focal length, standard deviation as a fraction
+    # of it (the paper's Fig. 2: 1 mm on a 10 mm lens = 0.1).
+    focal_std_fraction: float = 0.0
+    # Time of a step in the true focal length, as from a zoom [s]; negative
+    # for none.
+    focal_step_time: float = -1.0
+    # Factor on the true focal length from `focal_step_time` on.
+    focal_step_factor: float = 1.0
+
+
+@dataclass
+class FocalFilterConfig:
+    """The scalar Kalman filter on α with innovation gating (beyond the
+    paper); see uam_drake.vision.upnp.FocalLengthFilter."""
+
+    # Initial standard deviation of α̂, as a fraction of the initial value.
+    initial_std_fraction: float = 0.5
+    # Random-walk standard deviation of α per √s, as a fraction of α.
+    process_std_fraction: float = 0.02
+    # Measurement standard deviation as a fraction of α, used when the
+    # refinement gives no covariance.
+    measurement_std_fraction: float = 0.03
+    # Innovations beyond this many standard deviations are rejected.
+    gate_sigma: float = 4.0
+    # After this many consecutive rejections the filter re-initializes on the
+    # newest measurement (follows a genuine step such as a zoom).
+    reset_after: int = 3
+
+
+@dataclass
+class ServoConfig:
+    """The image-based servo law v_c = −Λ J⁺ e (Eq. 9)."""
+
+    # "uibvs": uncalibrated (UPnP + Eq. 8); "classical": classical IBVS
+    # with the fixed focal length `assumed_focal_length`.
+    method: str = "uibvs"
+    # Λ_S = gain · I [1/s] (the paper's Sec. V-A uses 0.125).
+    gain: float = 0.125
+    # Control (and camera) period [s] (the paper's Sec. V-A uses 0.1).
+    period: float = 0.1
+    # α0 [px]: classical IBVS's fixed focal length, and UIBVS's initial
+    # value of α̂ (s* starts from it; the filter starts from it).
+    assumed_focal_length: float = 800.0
+    # Desired camera pose X_TCd: pose of the camera in the target frame at
+    # the goal.
+    desired_camera_pose: Pose = field(default_factory=lambda: Pose(
+        translation=[0.0, 0.0, 0.5], rpy_deg=[180.0, 0.0, 0.0]))
+    # "reproject": s* is the desired pose projected with the current α̂
+    # (α0 for classical IBVS), as in the paper; "teach": s* is the image
+    # the real camera sees at the desired pose (teach-by-showing).
+    desired_features: str = "reproject"
+    # Classical IBVS depth in its interaction matrix: "pnp" (calibrated PnP
+    # with α0), "true" (ground-truth depths), or "desired" (depths at the
+    # desired pose, constant).
+    classical_depth: str = "pnp"
+    # Gauss–Newton refinement of (pose, α) after UPnP (beyond the paper).
+    refine: bool = True
+    # Kalman filter on α̂ (beyond the paper).
+    focal_filter: bool = True
+    # Parameters of the focal-length filter.
+    filter: FocalFilterConfig = field(default_factory=FocalFilterConfig)
+    # Linear speed limit on the commanded camera twist [m/s]; the whole
+    # twist is scaled (direction kept) to respect both limits.
+    max_linear_speed: float = 1.0
+    # Angular speed limit on the commanded camera twist [rad/s].
+    max_angular_speed: float = 1.0
+
+
+@dataclass
+class SuccessCriteria:
+    """When a servo counts as converged (the paper: 5 cm and 0.026 rad)."""
+
+    # Camera position error to the desired pose [m].
+    position_tolerance: float = 0.05
+    # Camera orientation error (angle of R_CdC) [rad].
+    orientation_tolerance: float = 0.026
+
+
+@dataclass
+class FreeCameraConfig:
+    """The free-flying camera experiment (paper Sec. V-A): a 6-DoF
+    kinematic camera that integrates the commanded twist."""
+
+    # Initial camera pose X_TC0.
+    initial_pose: Pose = field(default_factory=lambda: Pose(
+        translation=[0.25, -0.2, 0.95], rpy_deg=[165.0, 12.0, 40.0]))
+    # Simulated duration [s] (the paper's Sec. V-A uses 50).
+    duration: float = 50.0
+
+
+@dataclass
+class Scenario:
+    """The whole configuration of one run."""
+
+    # Seed of every random draw in the run (target points, pixel noise,
+    # focal noise).
+    seed: int = 0
+    # The true camera intrinsics.
+    camera: CameraIntrinsics = field(default_factory=CameraIntrinsics)
+    # The target points.
+    target: TargetConfig = field(default_factory=TargetConfig)
+    # Disturbances on the features.
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    # The servo law.
+    servo: ServoConfig = field(default_factory=ServoConfig)
+    # Convergence thresholds.
+    success: SuccessCriteria = field(default_factory=SuccessCriteria)
+    # The free-camera experiment.
+    free_camera: FreeCameraConfig = field(default_factory=FreeCameraConfig)
+
+
+# ----------------------------------------------------------------------------
+# Loading and validation.
+
+class ScenarioError(ValueError):
+    """A scenario file has an unknown key or a bad value."""
+
+
+def _check_types(schema, data, path: str):
+    """Walks raw YAML data against the dataclass ``schema``, raising
+    ScenarioError naming the first unknown key or mistyped value."""
+    hints = typing.get_type_hints(schema)
+    if not isinstance(data, dict):
+        raise ScenarioError(
+            f"{path or 'scenario'}: expected a mapping of "
+            f"{schema.__name__} fields, got {type(data).__name__}")
+    names = {f.name for f in dataclasses.fields(schema)}
+    for key, value in data.items():
+        where = f"{path}.{key}" if path else str(key)
+        if key not in names:
+            raise ScenarioError(
+                f"unknown key '{where}' (known keys of {schema.__name__}: "
+                f"{', '.join(sorted(names))})")
+        _check_value(hints[key], value, where)
+
+
+def _check_value(kind, value, where):
+    origin = typing.get_origin(kind)
+    if dataclasses.is_dataclass(kind):
+        _check_types(kind, value, where)
+    elif origin is list:
+        if not isinstance(value, list):
+            raise ScenarioError(f"'{where}': expected a list, got {value!r}")
+        (item,) = typing.get_args(kind)
+        for i, v in enumerate(value):
+            _check_value(item, v, f"{where}[{i}]")
+    elif kind is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"'{where}': expected true or false, "
+                                f"got {value!r}")
+    elif kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"'{where}': expected an integer, "
+                                f"got {value!r}")
+    elif kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"'{where}': expected a number, got {value!r}")
+        if not np.isfinite(value):
+            raise ScenarioError(f"'{where}': must be finite, got {value!r}")
+    elif kind is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"'{where}': expected a string, "
+                                f"got {value!r}")
+
+
+def _require(condition, key, message):
+    if not condition:
+        raise ScenarioError(f"'{key}': {message}")
+
+
+def _check_pose(pose: Pose, key: str):
+    _require(len(pose.translation) == 3, f"{key}.translation",
+             f"needs 3 entries, got {len(pose.translation)}")
+    _require(len(pose.rpy_deg) == 3, f"{key}.rpy_deg",
+             f"needs 3 entries, got {len(pose.rpy_deg)}")
+
+
+def ValidateScenario(s: Scenario) -> Scenario:
+    """Checks ranges and choices; raises ScenarioError naming the key."""
+    c = s.camera
+    _require(c.width > 0, "camera.width", f"must be positive, got {c.width}")
+    _require(c.height > 0, "camera.height",
+             f"must be positive, got {c.height}")
+    _require(c.focal_length > 0, "camera.focal_length",
+             f"must be positive, got {c.focal_length}")
+    _require(len(c.principal_point) == 2, "camera.principal_point",
+             "needs 2 entries (u0, v0)")
+    t = s.target
+    _require(t.kind in ("random", "points"), "target.kind",
+             f"must be 'random' or 'points', got '{t.kind}'")
+    if t.kind == "random":
+        _require(t.num_points >= 6, "target.num_points",
+                 f"uncalibrated PnP needs at least 6 points, "
+                 f"got {t.num_points}")
+        _require(len(t.half_extent) == 3 and min(t.half_extent) > 0,
+                 "target.half_extent", "needs 3 positive entries [m]")
+    else:
+        _require(len(t.points) >= 6, "target.points",
+                 f"needs at least 6 points, got {len(t.points)}")
+        for i, p in enumerate(t.points):
+            _require(len(p) == 3, f"target.points[{i}]",
+                     f"needs 3 entries, got {len(p)}")
+    n = s.noise
+    _require(n.pixel_std >= 0, "noise.pixel_std", "must be ≥ 0")
+    _require(0 <= n.focal_std_fraction < 0.5, "noise.focal_std_fraction",
+             "must be in [0, 0.5)")
+    _require(n.focal_step_factor > 0, "noise.focal_step_factor",
+             "must be positive")
+    v = s.servo
+    _require(v.method in ("uibvs", "classical"), "servo.method",
+             f"must be 'uibvs' or 'classical', got '{v.method}'")
+    _require(v.gain > 0, "servo.gain", f"must be positive, got {v.gain}")
+    _require(v.period > 0, "servo.period",
+             f"must be positive, got {v.period}")
+    _require(v.assumed_focal_length > 0, "servo.assumed_focal_length",
+             "must be positive")
+    _check_pose(v.desired_camera_pose, "servo.desired_camera_pose")
+    _require(v.desired_features in ("reproject", "teach"),
+             "servo.desired_features",
+             f"must be 'reproject' or 'teach', got '{v.desired_features}'")
+    _require(v.classical_depth in ("pnp", "true", "desired"),
+             "servo.classical_depth",
+             f"must be 'pnp', 'true' or 'desired', got "
+             f"'{v.classical_depth}'")
+    _require(v.max_linear_speed > 0, "servo.max_linear_speed",
+             "must be positive")
+    _require(v.max_angular_speed > 0, "servo.max_angular_speed",
+             "must be positive")
+    f = v.filter
+    _require(f.initial_std_fraction > 0, "servo.filter.initial_std_fraction",
+             "must be positive")
+    _require(f.process_std_fraction >= 0,
+             "servo.filter.process_std_fraction", "must be ≥ 0")
+    _require(f.measurement_std_fraction > 0,
+             "servo.filter.measurement_std_fraction", "must be positive")
+    _require(f.gate_sigma > 0, "servo.filter.gate_sigma", "must be positive")
+    _require(f.reset_after >= 1, "servo.filter.reset_after", "must be ≥ 1")
+    _require(s.success.position_tolerance > 0, "success.position_tolerance",
+             "must be positive")
+    _require(s.success.orientation_tolerance > 0,
+             "success.orientation_tolerance", "must be positive")
+    _check_pose(s.free_camera.initial_pose, "free_camera.initial_pose")
+    _require(s.free_camera.duration > 0, "free_camera.duration",
+             "must be positive")
+    return s
+
+
+def ScenarioDirectory() -> Path:
+    """The folder of the scenario files shipped with the package."""
+    return Path(str(files("uam_drake.scenarios")))
+
+
+def LoadScenario(filename=None, *, text: str = None) -> Scenario:
+    """Loads a scenario from ``filename`` or from YAML ``text``; with
+    neither, the shipped default. Keys not given keep their defaults.
+
+    Raises:
+        ScenarioError: an unknown key or a bad value, naming the key.
+        FileNotFoundError: ``filename`` does not exist.
+    """
+    if filename is not None and text is not None:
+        raise ValueError("give filename or text, not both")
+    if filename is None and text is None:
+        filename = ScenarioDirectory() / DEFAULT_SCENARIO
+    if filename is not None:
+        path = Path(filename)
+        if not path.is_file():
+            # A bare name is looked up among the shipped scenarios too.
+            shipped = ScenarioDirectory() / path.name
+            if path.parent == Path(".") and shipped.is_file():
+                path = shipped
+            else:
+                raise FileNotFoundError(f"no scenario file '{filename}'")
+        text = path.read_text()
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"scenario is not valid YAML: {e}") from None
+    if data is None:
+        data = {}
+    _check_types(Scenario, data, "")
+    scenario = yaml_load_typed(schema=Scenario, data=text or "{}",
+                               defaults=Scenario())
+    return ValidateScenario(scenario)
+
+
+def ShippedScenarios() -> list[Path]:
+    """Every scenario file shipped in ``uam_drake/scenarios``."""
+    return sorted(ScenarioDirectory().glob("*.yaml"))

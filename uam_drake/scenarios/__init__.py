@@ -1,0 +1,1 @@
+"""Scenario files shipped with uam_drake (``*.yaml``); see uam_drake.scenario."""

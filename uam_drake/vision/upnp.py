@@ -1,0 +1,395 @@
+"""Uncalibrated perspective-n-point (MATH.md §1, Eqs. 1–4), with an optional
+Gauss–Newton refinement and an in-loop focal-length filter (beyond the paper).
+
+Frames: T target (the 3-D points are given there), C camera optical frame.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Relative spread below which a point set counts as planar / collinear: the
+# ratio of the smallest (middle) to the largest principal standard deviation.
+_FLAT_TOLERANCE = 1e-6
+MIN_POINTS = 6
+# The six control-point pairs (j, k), j < k, of Eq. 4.
+_PAIRS = np.array([(j, k) for j in range(4) for k in range(j + 1, 4)])
+
+
+@dataclass(frozen=True)
+class UpnpSolution:
+    """The result of :func:`solve_upnp` (or :func:`refine_upnp`).
+
+    Attributes:
+        focal_length: α [px], Eq. 4.
+        beta: β, the scale of the null vector (sign chosen so that z > 0).
+        control_points_T: (4, 3) control points c^w_j in T [m].
+        control_points_C: (4, 3) control points c_j in C [m], Eq. 3.
+        points_C: (N, 3) target points in C [m].
+        barycentric: (N, 4) coordinates a_ij, rows sum to 1.
+        null_vector: (12,) unit right singular vector v of M.
+        singular_values: (12,) singular values of M, descending.
+        reprojection_rms: RMS pixel residual of ``points_C`` projected with
+            ``focal_length`` against the measured pixels.
+        focal_variance: variance of α [px²] from the refinement's
+            Gauss–Newton covariance (NaN for the raw linear solution).
+        refined: whether :func:`refine_upnp` produced it.
+    """
+
+    focal_length: float
+    beta: float
+    control_points_T: np.ndarray
+    control_points_C: np.ndarray
+    points_C: np.ndarray
+    barycentric: np.ndarray
+    null_vector: np.ndarray
+    singular_values: np.ndarray
+    reprojection_rms: float
+    focal_variance: float = float("nan")
+    refined: bool = False
+
+
+@dataclass(frozen=True)
+class UpnpTarget:
+    """The target-only part of UPnP, computed once per point set: the points,
+    their EPnP control points and barycentric coordinates (§1.1).
+
+    Build it with :func:`prepare_target`; pass it to :func:`solve_upnp` in
+    place of ``p_T`` to skip that work in a loop."""
+
+    p_T: np.ndarray
+    control_points_T: np.ndarray
+    barycentric: np.ndarray
+    pair_distances_squared: np.ndarray
+
+
+def prepare_target(p_T) -> UpnpTarget:
+    """Validates the target points (N ≥ 6, finite, non-planar) and computes
+    the control points and barycentric coordinates. Raises ValueError."""
+    if isinstance(p_T, UpnpTarget):
+        return p_T
+    p_T = np.array(p_T, dtype=float)
+    if p_T.ndim != 2 or p_T.shape[1] != 3:
+        raise ValueError(f"p_T must have shape (N, 3); got {p_T.shape}")
+    if p_T.shape[0] < MIN_POINTS:
+        raise ValueError(
+            f"too few points: uncalibrated PnP needs at least {MIN_POINTS} "
+            f"non-coplanar points, got {p_T.shape[0]}")
+    if not np.all(np.isfinite(p_T)):
+        raise ValueError("p_T contains NaN or inf")
+    c_T = control_points(p_T)
+    a = barycentric_coordinates(p_T, c_T)
+    j, k = _PAIRS[:, 0], _PAIRS[:, 1]
+    d = np.sum((c_T[j] - c_T[k]) ** 2, axis=1)
+    for array in (p_T, c_T, a, d):
+        array.setflags(write=False)
+    return UpnpTarget(p_T=p_T, control_points_T=c_T, barycentric=a,
+                      pair_distances_squared=d)
+
+
+def _validate(p_T, uv, principal_point):
+    target = prepare_target(p_T)
+    n = target.p_T.shape[0]
+    uv = np.asarray(uv, dtype=float)
+    pp = np.asarray(principal_point, dtype=float)
+    if uv.ndim == 1 and uv.size == 2 * n:
+        uv = uv.reshape(-1, 2)
+    if uv.ndim != 2 or uv.shape[1] != 2:
+        raise ValueError(f"uv must have shape (N, 2); got {uv.shape}")
+    if uv.shape[0] != n:
+        raise ValueError(
+            f"mismatched shapes: {n} target points but "
+            f"{uv.shape[0]} pixel measurements")
+    if pp.size != 2:
+        raise ValueError(
+            f"principal_point must have 2 entries; got shape {pp.shape}")
+    if not np.all(np.isfinite(uv)):
+        raise ValueError("uv contains NaN or inf")
+    if not np.all(np.isfinite(pp)):
+        raise ValueError("principal_point contains NaN or inf")
+    return target, uv, pp.reshape(2)
+
+
+def control_points(p_T: np.ndarray) -> np.ndarray:
+    """EPnP control points: the centroid plus the principal axes scaled by
+    their standard deviations (MATH.md §1.1). Raises ValueError for planar or
+    collinear sets."""
+    centroid = p_T.mean(axis=0)
+    centered = p_T - centroid
+    eigenvalues, eigenvectors = np.linalg.eigh(centered.T @ centered)
+    eigenvalues = eigenvalues[::-1]
+    eigenvectors = eigenvectors[:, ::-1]
+    spread = np.sqrt(np.maximum(eigenvalues, 0.0) / p_T.shape[0])
+    if spread[0] <= 0.0:
+        raise ValueError("degenerate points: all target points coincide")
+    if spread[1] <= _FLAT_TOLERANCE * spread[0]:
+        raise ValueError("collinear points: the target points lie on a line;"
+                         " uncalibrated PnP needs a non-planar set")
+    if spread[2] <= _FLAT_TOLERANCE * spread[0]:
+        raise ValueError("planar points: the target points are coplanar;"
+                         " uncalibrated PnP needs a non-planar set")
+    c_T = np.empty((4, 3))
+    c_T[0] = centroid
+    c_T[1:] = centroid + (eigenvectors * spread).T
+    return c_T
+
+
+def barycentric_coordinates(p_T: np.ndarray, c_T: np.ndarray) -> np.ndarray:
+    """Solves [c1 c2 c3 c4; 1 1 1 1] a_i = [p_i; 1] for every point (§1.1)."""
+    C = np.vstack((c_T.T, np.ones((1, 4))))
+    P = np.vstack((p_T.T, np.ones((1, p_T.shape[0]))))
+    return np.linalg.solve(C, P).T
+
+
+def build_m(barycentric: np.ndarray, uv: np.ndarray,
+            principal_point: np.ndarray) -> np.ndarray:
+    """The 2N×12 matrix M of Eq. 2, unknowns [x_j, y_j, z_j/α] per control
+    point j."""
+    n = barycentric.shape[0]
+    M = np.zeros((2 * n, 12))
+    du = principal_point[0] - uv[:, 0]
+    dv = principal_point[1] - uv[:, 1]
+    M[0::2, 0::3] = barycentric
+    M[0::2, 2::3] = barycentric * du[:, None]
+    M[1::2, 1::3] = barycentric
+    M[1::2, 2::3] = barycentric * dv[:, None]
+    return M
+
+
+
+
+def solve_upnp(p_T, uv, principal_point) -> UpnpSolution:
+    """Uncalibrated PnP, Eqs. 1–4: pose up to the control points and focal
+    length from N ≥ 6 non-coplanar 2-D/3-D correspondences.
+
+    Args:
+        p_T: (N, 3) target points in T [m], or a :class:`UpnpTarget`.
+        uv: (N, 2) (or (2N,)) measured pixels, same order.
+        principal_point: (u0, v0) [px].
+    Returns:
+        UpnpSolution.
+    Raises:
+        ValueError: too few points, planar / collinear / coincident points,
+            NaN or inf, mismatched shapes, an unobservable focal length (no
+            depth relief in the estimate), or a solution that puts target
+            points on or behind the camera plane. The message says which.
+    """
+    target, uv, pp = _validate(p_T, uv, principal_point)
+    c_T, a = target.control_points_T, target.barycentric
+    M = build_m(a, uv, pp)
+    _, singular_values, Vt = np.linalg.svd(M, full_matrices=False)
+    v = Vt[-1]
+    vx, vy, vz = v[0::3], v[1::3], v[2::3]
+    j, k = _PAIRS[:, 0], _PAIRS[:, 1]
+    L = np.column_stack(((vx[j] - vx[k]) ** 2 + (vy[j] - vy[k]) ** 2,
+                         (vz[j] - vz[k]) ** 2))
+    d = target.pair_distances_squared
+    # Least squares L b = d through the 2×2 normal equations.
+    LtL = L.T @ L
+    det = LtL[0, 0] * LtL[1, 1] - LtL[0, 1] ** 2
+    Ltd = L.T @ d
+    if not det > 1e-12 * (LtL[0, 0] * LtL[1, 1]):
+        raise ValueError(
+            "focal length unobservable: the estimate has no depth relief "
+            "(L in L b = d is rank deficient); the target is too far or "
+            "too flat")
+    b = np.array([LtL[1, 1] * Ltd[0] - LtL[0, 1] * Ltd[1],
+                  LtL[0, 0] * Ltd[1] - LtL[0, 1] * Ltd[0]]) / det
+    if not (np.all(np.isfinite(b)) and abs(b[0]) > 0.0 and abs(b[1]) > 0.0):
+        raise ValueError(
+            "focal length unobservable: the estimate has no depth relief "
+            f"(L b = d gave b = {b}); the target is too far or too flat")
+    alpha = float(np.sqrt(abs(b[1]) / abs(b[0])))
+    # Sign rule of MATH.md §1.4: points in front of the camera.
+    beta = float(np.sqrt(abs(b[0])) * np.sign(np.sum(a @ vz)))
+    if beta == 0.0:
+        raise ValueError("points behind the camera: the solution's depths "
+                         "sum to zero")
+    c_C = beta * np.column_stack((vx, vy, alpha * vz))
+    p_C = a @ c_C
+    if np.any(p_C[:, 2] <= 0.0):
+        raise ValueError(
+            "points behind the camera: the UPnP solution places "
+            f"{int(np.sum(p_C[:, 2] <= 0.0))} of {len(p_C)} target points "
+            "on or behind the camera plane (inconsistent or very noisy "
+            "correspondences)")
+    if not (np.isfinite(alpha) and alpha > 0.0):
+        raise ValueError(f"non-finite focal length estimate {alpha}")
+    return UpnpSolution(
+        focal_length=alpha, beta=beta, control_points_T=c_T,
+        control_points_C=c_C, points_C=p_C, barycentric=a, null_vector=v,
+        singular_values=singular_values,
+        reprojection_rms=_reprojection_rms(p_C, alpha, pp, uv))
+
+
+def _reprojection_rms(p_C, alpha, pp, uv) -> float:
+    predicted = alpha * p_C[:, :2] / p_C[:, 2:3] + pp
+    return float(np.sqrt(np.mean(np.sum((predicted - uv) ** 2, axis=1))))
+
+
+def fit_rigid_transform(p_A: np.ndarray, p_B: np.ndarray):
+    """Least-squares rotation and translation with p_B ≈ R p_A + t (Kabsch).
+
+    Returns (R_BA (3, 3), p_BA (3,))."""
+    mean_A = p_A.mean(axis=0)
+    mean_B = p_B.mean(axis=0)
+    H = (p_A - mean_A).T @ (p_B - mean_B)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return R, mean_B - R @ mean_A
+
+
+def _skew(w):
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]],
+                     [-w[1], w[0], 0.0]])
+
+
+def _exp_so3(w):
+    theta = np.linalg.norm(w)
+    K = _skew(w)
+    if theta < 1e-9:
+        return np.eye(3) + K + 0.5 * K @ K
+    return (np.eye(3) + np.sin(theta) / theta * K
+            + (1.0 - np.cos(theta)) / theta**2 * K @ K)
+
+
+def refine_upnp(p_T, uv, principal_point, solution: UpnpSolution = None, *,
+                iterations: int = 10, tolerance: float = 1e-10
+                ) -> UpnpSolution:
+    """Gauss–Newton refinement of (pose of T in C, α) on the reprojection
+    error of all N points, started from the linear UPnP solution.
+
+    The pose is initialized by fitting a rigid transform to the UPnP points in
+    C. The returned solution carries the refined points and control points in
+    C (a rigid image of the target), the refined α and its variance from the
+    Gauss–Newton covariance σ² (JᵀJ)⁻¹, with σ² the residual variance.
+    Raises ValueError as :func:`solve_upnp`, and if the refinement leaves
+    points behind the camera or does not give a finite α.
+    """
+    target, uv, pp = _validate(p_T, uv, principal_point)
+    if solution is None:
+        solution = solve_upnp(target, uv, pp)
+    p_T = target.p_T
+    R, t = fit_rigid_transform(p_T, solution.points_C)
+    alpha = solution.focal_length
+    n = p_T.shape[0]
+    target = uv.reshape(-1)
+    lam = 1e-9
+    JtJ = np.eye(7)
+    cost = None
+    for _ in range(iterations):
+        q = p_T @ R.T
+        p_C = q + t
+        z = p_C[:, 2]
+        if np.any(z <= 0.0):
+            break
+        xn, yn = p_C[:, 0] / z, p_C[:, 1] / z
+        residual = (np.column_stack((alpha * xn, alpha * yn)) + pp).reshape(-1) - target
+        cost = residual @ residual
+        # d(pixel)/d(p_C): α [1/z, 0, -x/z²; 0, 1/z, -y/z²].
+        J = np.zeros((2 * n, 7))
+        du_dp = np.column_stack((alpha / z, np.zeros(n), -alpha * xn / z))
+        dv_dp = np.column_stack((np.zeros(n), alpha / z, -alpha * yn / z))
+        # p_C = Exp(δθ) R p_T + t + δt: ∂p_C/∂δθ = −[R p_T]×, ∂p_C/∂δt = I.
+        # row · (−[q]×) = q × row.
+        J[0::2, 0:3] = np.cross(q, du_dp)
+        J[1::2, 0:3] = np.cross(q, dv_dp)
+        J[0::2, 3:6] = du_dp
+        J[1::2, 3:6] = dv_dp
+        J[0::2, 6] = xn
+        J[1::2, 6] = yn
+        JtJ = J.T @ J
+        g = J.T @ residual
+        scale = np.diag(JtJ).copy()
+        scale[scale <= 0.0] = 1.0
+        step = -np.linalg.solve(JtJ + lam * np.diag(scale), g)
+        R = _exp_so3(step[0:3]) @ R
+        t = t + step[3:6]
+        alpha = alpha + step[6]
+        if np.linalg.norm(step[3:]) <= tolerance * (1.0 + abs(alpha)) \
+                and np.linalg.norm(step[:3]) <= tolerance:
+            break
+    p_C = p_T @ R.T + t
+    if not (np.isfinite(alpha) and alpha > 0.0 and np.all(np.isfinite(p_C))):
+        raise ValueError("refinement diverged: non-finite or non-positive "
+                         f"focal length {alpha}")
+    if np.any(p_C[:, 2] <= 0.0):
+        raise ValueError("points behind the camera after refinement")
+    rms = _reprojection_rms(p_C, alpha, pp, uv)
+    dof = max(2 * n - 7, 1)
+    sigma2 = rms**2 * 2 * n / dof
+    try:
+        covariance = np.linalg.inv(JtJ) * sigma2
+        focal_variance = float(covariance[6, 6])
+    except np.linalg.LinAlgError:
+        focal_variance = float("inf")
+    c_C = solution.control_points_T @ R.T + t
+    return UpnpSolution(
+        focal_length=float(alpha), beta=solution.beta,
+        control_points_T=solution.control_points_T, control_points_C=c_C,
+        points_C=p_C, barycentric=solution.barycentric,
+        null_vector=solution.null_vector,
+        singular_values=solution.singular_values, reprojection_rms=rms,
+        focal_variance=focal_variance, refined=True)
+
+
+class FocalLengthFilter:
+    """A scalar Kalman filter on the focal length α with innovation gating,
+    for use in the servo loop (beyond the paper).
+
+    Model: α is a random walk, α_k = α_{k-1} + w, Var(w) = q Δt; each frame
+    gives a measurement α_m with variance R (the refinement's covariance, or
+    ``(measurement_std * α_m)²`` when none is given). An innovation beyond
+    ``gate_sigma`` standard deviations is rejected as an outlier; after
+    ``reset_after`` consecutive rejections the filter re-initializes on the
+    newest measurement, which follows a genuine step (a zoom) within a few
+    frames instead of never.
+    """
+
+    def __init__(self, initial_focal_length: float, *,
+                 initial_std_fraction: float = 0.5,
+                 process_std_fraction: float = 0.01,
+                 measurement_std_fraction: float = 0.02,
+                 gate_sigma: float = 4.0, reset_after: int = 3):
+        if not (np.isfinite(initial_focal_length)
+                and initial_focal_length > 0.0):
+            raise ValueError("initial_focal_length must be positive")
+        self._initial = float(initial_focal_length)
+        self._initial_std_fraction = initial_std_fraction
+        self._process_std_fraction = process_std_fraction
+        self._measurement_std_fraction = measurement_std_fraction
+        self._gate_sigma = gate_sigma
+        self._reset_after = reset_after
+        self.reset()
+
+    def reset(self):
+        self.estimate = self._initial
+        self.variance = (self._initial_std_fraction * self._initial) ** 2
+        self.rejections = 0
+
+    def update(self, measurement: float, variance: float = None,
+               dt: float = 1.0) -> float:
+        """Predicts over ``dt`` [s], fuses ``measurement`` and returns α̂.
+
+        A non-finite measurement is ignored (prediction only)."""
+        q = (self._process_std_fraction * self.estimate) ** 2 * dt
+        self.variance += q
+        if not np.isfinite(measurement) or measurement <= 0.0:
+            return self.estimate
+        if variance is None or not np.isfinite(variance) or variance <= 0.0:
+            variance = (self._measurement_std_fraction * measurement) ** 2
+        innovation = measurement - self.estimate
+        s = self.variance + variance
+        if innovation**2 > self._gate_sigma**2 * s:
+            self.rejections += 1
+            if self.rejections >= self._reset_after:
+                self.estimate = float(measurement)
+                self.variance = float(variance)
+                self.rejections = 0
+            return self.estimate
+        self.rejections = 0
+        gain = self.variance / s
+        self.estimate = float(self.estimate + gain * innovation)
+        self.variance = float((1.0 - gain) * self.variance)
+        return self.estimate
