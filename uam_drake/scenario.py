@@ -171,7 +171,7 @@ class FreeCameraConfig:
 
     # Initial camera pose X_TC0.
     initial_pose: Pose = field(default_factory=lambda: Pose(
-        translation=[0.25, -0.2, 0.95], rpy_deg=[165.0, 12.0, 40.0]))
+        translation=[0.15, -0.1, 0.85], rpy_deg=[-170.0, 8.0, 35.0]))
     # Simulated duration [s] (the paper's Sec. V-A uses 50).
     duration: float = 50.0
 

@@ -27,5 +27,5 @@ success:
   position_tolerance: 0.05
   orientation_tolerance: 0.026
 free_camera:
-  initial_pose: {translation: [0.25, -0.2, 0.95], rpy_deg: [165.0, 12.0, 40.0]}
+  initial_pose: {translation: [0.15, -0.1, 0.85], rpy_deg: [-170.0, 8.0, 35.0]}
   duration: 50.0

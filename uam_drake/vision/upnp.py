@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uam_drake.geometry import exp_so3
+
 # Relative spread below which a point set counts as planar / collinear: the
 # ratio of the smallest (middle) to the largest principal standard deviation.
 _FLAT_TOLERANCE = 1e-6
@@ -85,6 +87,29 @@ def prepare_target(p_T) -> UpnpTarget:
         array.setflags(write=False)
     return UpnpTarget(p_T=p_T, control_points_T=c_T, barycentric=a,
                       pair_distances_squared=d)
+
+
+def subset_target(target: UpnpTarget, mask) -> UpnpTarget:
+    """The visible subset of a prepared target, keeping the full set's
+    control points (so features stay continuous when points drop out).
+
+    Raises ValueError if fewer than 6 points remain or they are planar."""
+    mask = np.asarray(mask, dtype=bool).reshape(-1)
+    if mask.size != target.p_T.shape[0]:
+        raise ValueError(f"mismatched shapes: mask of {mask.size} for "
+                         f"{target.p_T.shape[0]} target points")
+    if mask.all():
+        return target
+    count = int(mask.sum())
+    if count < MIN_POINTS:
+        raise ValueError(
+            f"too few points: uncalibrated PnP needs at least {MIN_POINTS} "
+            f"non-coplanar points, got {count} visible")
+    p_T = target.p_T[mask]
+    control_points(p_T)  # raises for planar or collinear subsets
+    return UpnpTarget(p_T=p_T, control_points_T=target.control_points_T,
+                      barycentric=target.barycentric[mask],
+                      pair_distances_squared=target.pair_distances_squared)
 
 
 def _validate(p_T, uv, principal_point):
@@ -240,20 +265,6 @@ def fit_rigid_transform(p_A: np.ndarray, p_B: np.ndarray):
     return R, mean_B - R @ mean_A
 
 
-def _skew(w):
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]],
-                     [-w[1], w[0], 0.0]])
-
-
-def _exp_so3(w):
-    theta = np.linalg.norm(w)
-    K = _skew(w)
-    if theta < 1e-9:
-        return np.eye(3) + K + 0.5 * K @ K
-    return (np.eye(3) + np.sin(theta) / theta * K
-            + (1.0 - np.cos(theta)) / theta**2 * K @ K)
-
-
 def refine_upnp(p_T, uv, principal_point, solution: UpnpSolution = None, *,
                 iterations: int = 10, tolerance: float = 1e-10
                 ) -> UpnpSolution:
@@ -304,7 +315,7 @@ def refine_upnp(p_T, uv, principal_point, solution: UpnpSolution = None, *,
         scale = np.diag(JtJ).copy()
         scale[scale <= 0.0] = 1.0
         step = -np.linalg.solve(JtJ + lam * np.diag(scale), g)
-        R = _exp_so3(step[0:3]) @ R
+        R = exp_so3(step[0:3]) @ R
         t = t + step[3:6]
         alpha = alpha + step[6]
         if np.linalg.norm(step[3:]) <= tolerance * (1.0 + abs(alpha)) \
@@ -334,62 +345,58 @@ def refine_upnp(p_T, uv, principal_point, solution: UpnpSolution = None, *,
         focal_variance=focal_variance, refined=True)
 
 
-class FocalLengthFilter:
-    """A scalar Kalman filter on the focal length α with innovation gating,
-    for use in the servo loop (beyond the paper).
+@dataclass(frozen=True)
+class FocalFilterState:
+    """State of the focal-length filter: estimate α̂ [px], its variance
+    [px²] and the count of consecutive gated-out measurements."""
 
-    Model: α is a random walk, α_k = α_{k-1} + w, Var(w) = q Δt; each frame
-    gives a measurement α_m with variance R (the refinement's covariance, or
-    ``(measurement_std * α_m)²`` when none is given). An innovation beyond
-    ``gate_sigma`` standard deviations is rejected as an outlier; after
-    ``reset_after`` consecutive rejections the filter re-initializes on the
-    newest measurement, which follows a genuine step (a zoom) within a few
-    frames instead of never.
+    estimate: float
+    variance: float
+    rejections: int = 0
+
+
+def focal_filter_init(initial_focal_length: float,
+                      initial_std_fraction: float = 0.5) -> FocalFilterState:
+    """The filter's prior: α̂ = α0 with standard deviation a fraction of α0."""
+    if not (np.isfinite(initial_focal_length) and initial_focal_length > 0.0):
+        raise ValueError(
+            f"initial focal length must be positive; got {initial_focal_length}")
+    return FocalFilterState(
+        estimate=float(initial_focal_length),
+        variance=float((initial_std_fraction * initial_focal_length) ** 2))
+
+
+def focal_filter_update(state: FocalFilterState, measurement: float,
+                        measurement_variance: float = None, *, dt: float,
+                        process_std_fraction: float = 0.02,
+                        measurement_std_fraction: float = 0.03,
+                        gate_sigma: float = 4.0,
+                        reset_after: int = 3) -> FocalFilterState:
+    """One step of a scalar Kalman filter on α with innovation gating (beyond
+    the paper).
+
+    Model: α is a random walk, Var(α_k − α_{k−1}) = (process_std_fraction·α̂)²
+    Δt; each frame measures α with variance ``measurement_variance`` (the
+    refinement's covariance) or, when that is missing,
+    (measurement_std_fraction·α_m)². An innovation beyond ``gate_sigma``
+    standard deviations is rejected as an outlier; after ``reset_after``
+    consecutive rejections the filter re-initializes on the newest
+    measurement, so it follows a genuine step (a zoom) within a few frames.
+    A non-finite or non-positive measurement only predicts.
     """
-
-    def __init__(self, initial_focal_length: float, *,
-                 initial_std_fraction: float = 0.5,
-                 process_std_fraction: float = 0.01,
-                 measurement_std_fraction: float = 0.02,
-                 gate_sigma: float = 4.0, reset_after: int = 3):
-        if not (np.isfinite(initial_focal_length)
-                and initial_focal_length > 0.0):
-            raise ValueError("initial_focal_length must be positive")
-        self._initial = float(initial_focal_length)
-        self._initial_std_fraction = initial_std_fraction
-        self._process_std_fraction = process_std_fraction
-        self._measurement_std_fraction = measurement_std_fraction
-        self._gate_sigma = gate_sigma
-        self._reset_after = reset_after
-        self.reset()
-
-    def reset(self):
-        self.estimate = self._initial
-        self.variance = (self._initial_std_fraction * self._initial) ** 2
-        self.rejections = 0
-
-    def update(self, measurement: float, variance: float = None,
-               dt: float = 1.0) -> float:
-        """Predicts over ``dt`` [s], fuses ``measurement`` and returns α̂.
-
-        A non-finite measurement is ignored (prediction only)."""
-        q = (self._process_std_fraction * self.estimate) ** 2 * dt
-        self.variance += q
-        if not np.isfinite(measurement) or measurement <= 0.0:
-            return self.estimate
-        if variance is None or not np.isfinite(variance) or variance <= 0.0:
-            variance = (self._measurement_std_fraction * measurement) ** 2
-        innovation = measurement - self.estimate
-        s = self.variance + variance
-        if innovation**2 > self._gate_sigma**2 * s:
-            self.rejections += 1
-            if self.rejections >= self._reset_after:
-                self.estimate = float(measurement)
-                self.variance = float(variance)
-                self.rejections = 0
-            return self.estimate
-        self.rejections = 0
-        gain = self.variance / s
-        self.estimate = float(self.estimate + gain * innovation)
-        self.variance = float((1.0 - gain) * self.variance)
-        return self.estimate
+    variance = state.variance + (process_std_fraction * state.estimate) ** 2 * dt
+    if not (np.isfinite(measurement) and measurement > 0.0):
+        return FocalFilterState(state.estimate, variance, state.rejections)
+    if measurement_variance is None or not (
+            np.isfinite(measurement_variance) and measurement_variance > 0.0):
+        measurement_variance = (measurement_std_fraction * measurement) ** 2
+    innovation = measurement - state.estimate
+    s = variance + measurement_variance
+    if innovation**2 > gate_sigma**2 * s:
+        if state.rejections + 1 >= reset_after:
+            return FocalFilterState(float(measurement),
+                                    float(measurement_variance), 0)
+        return FocalFilterState(state.estimate, variance, state.rejections + 1)
+    gain = variance / s
+    return FocalFilterState(float(state.estimate + gain * innovation),
+                            float((1.0 - gain) * variance), 0)

@@ -1,0 +1,1 @@
+"""The controller half: servo laws and estimators (and, later, the task-priority controller and mission)."""

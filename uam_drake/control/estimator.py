@@ -1,0 +1,368 @@
+"""The servo estimators as Drake LeafSystems: :class:`UibvsEstimator`
+(uncalibrated PnP + Eq. 8, the paper's Sec. II) and :class:`ClassicalIbvs`
+(the baseline with a fixed focal length), with the same ports.
+
+Both are discrete systems, periodic at the camera rate, whose outputs are
+their state (a zero-order hold). The math is in ``uam_drake.vision.upnp`` and
+``uam_drake.control.uibvs``; these classes only move data.
+"""
+
+import cv2
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from uam_drake.control.uibvs import (
+    ServoSingularError, classical_ibvs_step, rescale_to_focal, uibvs_step)
+from uam_drake.scenario import ServoConfig
+from uam_drake.vision.upnp import (
+    FocalFilterState, UpnpTarget, focal_filter_init, focal_filter_update,
+    prepare_target, refine_upnp, solve_upnp, subset_target)
+
+# Values of the `status` output.
+STATUS_OK = 1.0
+STATUS_INVALID_FEATURES = 0.0
+STATUS_ESTIMATION_FAILED = -1.0
+STATUS_SINGULAR = -2.0
+
+
+class _ServoEstimatorBase(LeafSystem):
+    """Shared ports and state layout of the two estimators.
+
+    .. pydrake_system::
+
+        name: (Uibvs|ClassicalIbvs)
+        input_ports:
+        - features
+        - features_valid
+        - visibility
+        output_ports:
+        - camera_twist
+        - servo_error
+        - image_error
+        - control_points_C
+        - focal_length
+        - status
+
+    Inputs: ``features`` (2N pixels, point i at entries 2i, 2i+1),
+    ``features_valid`` (1; > 0.5 when usable), ``visibility`` (N; > 0.5 for a
+    seen point; all seen when left unconnected).
+    Outputs: ``camera_twist`` (6) v_c = −Λ σ_S [t; Ω] in C (Eq. 9);
+    ``servo_error`` (6) σ_S = J⁺ e (Eq. 13); ``image_error`` (2k) e = s − s*
+    [px]; ``control_points_C`` (12) the estimated control points c_j in C
+    [m] (Eq. 3); ``focal_length`` (1) α̂ [px]; ``status`` (1) one of the
+    STATUS_* values. When the features are invalid or the estimate fails,
+    the twist and errors are zero, the last control points and α̂ are held,
+    and ``status`` says why: nothing non-finite ever leaves the system.
+    """
+
+    def __init__(self, p_T, principal_point, config: ServoConfig,
+                 error_size: int, initial_focal_length: float):
+        super().__init__()
+        self._target = prepare_target(p_T)
+        self._n = self._target.p_T.shape[0]
+        self._pp = np.asarray(principal_point, dtype=float).reshape(2)
+        self._config = config
+        self._period = config.period
+        X_TCd = config.desired_camera_pose.ToRigidTransform()
+        self._X_CdT = X_TCd.inverse()
+        self._subsets = {}
+
+        self._features = self.DeclareVectorInputPort(
+            "features", BasicVector(2 * self._n))
+        self._valid = self.DeclareVectorInputPort(
+            "features_valid", BasicVector(1))
+        self._visibility = self.DeclareVectorInputPort(
+            "visibility", BasicVector(self._n))
+
+        self._sizes = dict(camera_twist=6, servo_error=6,
+                           image_error=error_size, control_points_C=12,
+                           focal_length=1, status=1)
+        self._state_index = {}
+        initial = dict(
+            camera_twist=np.zeros(6), servo_error=np.zeros(6),
+            image_error=np.zeros(error_size),
+            control_points_C=np.zeros(12),
+            focal_length=np.array([initial_focal_length]),
+            status=np.array([STATUS_INVALID_FEATURES]))
+        for name, size in self._sizes.items():
+            index = self.DeclareDiscreteState(initial[name])
+            self._state_index[name] = index
+            self.DeclareStateOutputPort(name, index)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=self._period, offset_sec=0.0, update=self._update)
+
+    def target(self) -> UpnpTarget:
+        return self._target
+
+    def get_features_input_port(self):
+        return self._features
+
+    def get_features_valid_input_port(self):
+        return self._valid
+
+    def get_visibility_input_port(self):
+        return self._visibility
+
+    # -- helpers ------------------------------------------------------------
+
+    def _read_inputs(self, context):
+        """Returns (uv (N,2), mask (N,)) or None when the features are
+        unusable (invalid flag, non-finite values, < 6 points)."""
+        valid = self._valid.Eval(context)[0]
+        if not (np.isfinite(valid) and valid > 0.5):
+            return None
+        uv = self._features.Eval(context).reshape(-1, 2)
+        if self._visibility.HasValue(context):
+            mask = self._visibility.Eval(context) > 0.5
+        else:
+            mask = np.ones(self._n, dtype=bool)
+        mask = mask & np.all(np.isfinite(uv), axis=1)
+        if mask.sum() < 6:
+            return None
+        return uv, mask
+
+    def _visible_target(self, mask) -> UpnpTarget:
+        key = mask.tobytes()
+        if key not in self._subsets:
+            try:
+                self._subsets[key] = subset_target(self._target, mask)
+            except ValueError:
+                self._subsets[key] = None
+        return self._subsets[key]
+
+    def _hold(self, context, state, status):
+        """Zero twist and errors, held estimates, the given status."""
+        discrete = state
+        for name in ("camera_twist", "servo_error", "image_error"):
+            discrete.get_mutable_vector(self._state_index[name]).SetZero()
+        discrete.get_mutable_vector(
+            self._state_index["status"]).SetAtIndex(0, status)
+
+    def _write(self, state, values: dict):
+        """Writes all values, or none if any is non-finite
+        (FloatingPointError)."""
+        values = {name: np.asarray(value, dtype=float).reshape(-1)
+                  for name, value in values.items()}
+        for name, value in values.items():
+            if not np.all(np.isfinite(value)):
+                raise FloatingPointError(name)
+        for name, value in values.items():
+            state.get_mutable_vector(
+                self._state_index[name]).SetFromVector(value)
+
+
+class UibvsEstimator(_ServoEstimatorBase):
+    """Uncalibrated IBVS (Sec. II): UPnP (Eqs. 1–4) on the visible points,
+    optionally refined by Gauss–Newton and filtered (beyond the paper), the
+    calibration-free Jacobian (Eq. 8) of the four control points, and the
+    law v_c = −Λ J⁺ e (Eq. 9) with s* re-projected every cycle from the
+    desired camera pose with α̂ (MATH.md, note on s*) or taught.
+
+    Ports as :class:`_ServoEstimatorBase`; ``image_error`` has 8 entries.
+
+    Args:
+        p_T: (N, 3) target points in T [m].
+        principal_point: (u0, v0) [px].
+        config: the scenario's servo section (gain, period, desired pose,
+            refinement and filter switches; ``assumed_focal_length`` is α̂'s
+            initial value).
+        desired_features: (8,) taught s* (when ``config.desired_features`` is
+            "teach"); otherwise None.
+    """
+
+    def __init__(self, p_T, principal_point, config: ServoConfig,
+                 desired_features=None):
+        super().__init__(p_T, principal_point, config, error_size=8,
+                         initial_focal_length=config.assumed_focal_length)
+        self.set_name("UibvsEstimator")
+        if config.desired_features == "teach":
+            if desired_features is None:
+                raise ValueError("teach-by-showing needs desired_features "
+                                 "(the control-point image at the goal)")
+            self._taught = np.asarray(desired_features, dtype=float)
+            if self._taught.shape != (8,):
+                raise ValueError("desired_features must have 8 entries")
+        else:
+            self._taught = None
+        self._desired_control_points_C = (
+            self._X_CdT.multiply(self._target.control_points_T.T).T)
+        f = config.filter
+        initial = focal_filter_init(config.assumed_focal_length,
+                                    f.initial_std_fraction)
+        # Filter state: α̂, variance, rejections.
+        self._filter_index = self.DeclareDiscreteState(
+            np.array([initial.estimate, initial.variance, 0.0]))
+
+    def _update(self, context, state):
+        inputs = self._read_inputs(context)
+        if inputs is None:
+            self._hold(context, state, STATUS_INVALID_FEATURES)
+            return
+        uv, mask = inputs
+        target = self._visible_target(mask)
+        if target is None:
+            self._hold(context, state, STATUS_INVALID_FEATURES)
+            return
+        config = self._config
+        try:
+            solution = solve_upnp(target, uv[mask], self._pp)
+            if config.refine:
+                solution = refine_upnp(target, uv[mask], self._pp, solution)
+        except ValueError:
+            self._hold(context, state, STATUS_ESTIMATION_FAILED)
+            return
+        measured = solution.focal_length
+        focal = measured
+        filter_state = None
+        if config.focal_filter:
+            x = context.get_discrete_state(self._filter_index).value()
+            f = config.filter
+            filter_state = focal_filter_update(
+                FocalFilterState(x[0], x[1], int(x[2])), measured,
+                solution.focal_variance, dt=self._period,
+                process_std_fraction=f.process_std_fraction,
+                measurement_std_fraction=f.measurement_std_fraction,
+                gate_sigma=f.gate_sigma, reset_after=f.reset_after)
+            focal = filter_state.estimate
+        c_C = rescale_to_focal(solution.control_points_C, measured, focal)
+        try:
+            step = uibvs_step(
+                c_C, focal, self._pp,
+                desired_control_points_C=(
+                    None if self._taught is not None
+                    else self._desired_control_points_C),
+                desired_features=self._taught, gain=config.gain,
+                max_linear_speed=config.max_linear_speed,
+                max_angular_speed=config.max_angular_speed)
+        except ServoSingularError:
+            self._hold(context, state, STATUS_SINGULAR)
+            return
+        except ValueError:
+            self._hold(context, state, STATUS_ESTIMATION_FAILED)
+            return
+        try:
+            self._write(state, dict(
+                camera_twist=step.twist, servo_error=step.sigma,
+                image_error=step.error, control_points_C=c_C,
+                focal_length=[focal], status=[STATUS_OK]))
+        except FloatingPointError:
+            self._hold(context, state, STATUS_ESTIMATION_FAILED)
+            return
+        if filter_state is not None:
+            state.get_mutable_vector(self._filter_index).SetFromVector(
+                [filter_state.estimate, filter_state.variance,
+                 filter_state.rejections])
+
+
+class ClassicalIbvs(_ServoEstimatorBase):
+    """Classical point IBVS (the paper's baseline): the N measured points as
+    features, the interaction matrix with a fixed focal length α0
+    (``config.assumed_focal_length``) and depths from calibrated PnP with α0
+    ("pnp"), from the ``depths`` input ("true") or from the desired pose
+    ("desired"); s* is the desired pose projected with α0, or taught.
+
+    Ports as :class:`_ServoEstimatorBase` plus the input ``depths`` (N, [m],
+    used only with classical_depth "true"); ``image_error`` has 2N entries
+    (zero for unseen points); ``control_points_C`` comes from the PnP pose
+    with α0 and ``focal_length`` is α0.
+    """
+
+    def __init__(self, p_T, principal_point, config: ServoConfig,
+                 desired_features=None):
+        n = np.asarray(p_T).shape[0] if not isinstance(p_T, UpnpTarget) \
+            else p_T.p_T.shape[0]
+        super().__init__(p_T, principal_point, config, error_size=2 * n,
+                         initial_focal_length=config.assumed_focal_length)
+        self.set_name("ClassicalIbvs")
+        self._alpha0 = config.assumed_focal_length
+        self._depths = self.DeclareVectorInputPort("depths", BasicVector(n))
+        p_Cd = self._X_CdT.multiply(self._target.p_T.T).T
+        self._desired_depths = p_Cd[:, 2]
+        if config.desired_features == "teach":
+            if desired_features is None:
+                raise ValueError("teach-by-showing needs desired_features "
+                                 "(the image at the goal)")
+            self._s_star = np.asarray(desired_features, dtype=float)
+        else:
+            self._s_star = (self._alpha0 * p_Cd[:, :2] / p_Cd[:, 2:3]
+                            + self._pp).reshape(-1)
+        if self._s_star.shape != (2 * n,):
+            raise ValueError(f"desired_features must have {2 * n} entries")
+        self._K = np.array([[self._alpha0, 0.0, self._pp[0]],
+                            [0.0, self._alpha0, self._pp[1]],
+                            [0.0, 0.0, 1.0]])
+
+    def get_depths_input_port(self):
+        return self._depths
+
+    def _pnp(self, p_T, uv):
+        """Calibrated PnP with the assumed α0: (R_CT, p_CT) or None."""
+        ok, rvec, tvec = cv2.solvePnP(
+            p_T.astype(np.float64), uv.astype(np.float64), self._K, None,
+            flags=cv2.SOLVEPNP_EPNP)
+        if not ok:
+            return None
+        ok, rvec, tvec = cv2.solvePnP(
+            p_T.astype(np.float64), uv.astype(np.float64), self._K, None,
+            rvec, tvec, useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+        if not ok:
+            return None
+        return cv2.Rodrigues(rvec)[0], tvec.reshape(3)
+
+    def _update(self, context, state):
+        inputs = self._read_inputs(context)
+        if inputs is None:
+            self._hold(context, state, STATUS_INVALID_FEATURES)
+            return
+        uv, mask = inputs
+        config = self._config
+        p_T = self._target.p_T
+        pose = self._pnp(p_T[mask], uv[mask])
+        if config.classical_depth == "true":
+            if not self._depths.HasValue(context):
+                raise RuntimeError("ClassicalIbvs with classical_depth "
+                                   "'true' needs its depths input connected")
+            depths = self._depths.Eval(context)[mask]
+        elif config.classical_depth == "desired":
+            depths = self._desired_depths[mask]
+        else:
+            if pose is None:
+                self._hold(context, state, STATUS_ESTIMATION_FAILED)
+                return
+            R, t = pose
+            depths = (p_T[mask] @ R.T + t)[:, 2]
+        if not np.all(np.isfinite(depths)) or np.any(depths <= 0.0):
+            self._hold(context, state, STATUS_ESTIMATION_FAILED)
+            return
+        s_star = self._s_star.reshape(-1, 2)[mask].reshape(-1)
+        try:
+            step = classical_ibvs_step(
+                uv[mask], depths, self._alpha0, self._pp, s_star,
+                gain=config.gain, max_linear_speed=config.max_linear_speed,
+                max_angular_speed=config.max_angular_speed)
+        except ServoSingularError:
+            self._hold(context, state, STATUS_SINGULAR)
+            return
+        error = np.zeros((self._n, 2))
+        error[mask] = step.error.reshape(-1, 2)
+        values = dict(camera_twist=step.twist, servo_error=step.sigma,
+                      image_error=error, focal_length=[self._alpha0],
+                      status=[STATUS_OK])
+        if pose is not None:
+            R, t = pose
+            values["control_points_C"] = (
+                self._target.control_points_T @ R.T + t)
+        try:
+            self._write(state, values)
+        except FloatingPointError:
+            self._hold(context, state, STATUS_ESTIMATION_FAILED)
+
+
+def MakeServoEstimator(p_T, principal_point, config: ServoConfig,
+                       desired_features=None):
+    """The estimator the scenario asks for (``config.method``)."""
+    if config.method == "uibvs":
+        return UibvsEstimator(p_T, principal_point, config, desired_features)
+    if config.method == "classical":
+        return ClassicalIbvs(p_T, principal_point, config, desired_features)
+    raise ValueError(f"unknown servo.method '{config.method}'")

@@ -1,0 +1,246 @@
+"""The free-camera experiment of the paper's Sec. V-A: a fully actuated
+6-DoF kinematic camera servoed by UIBVS or classical IBVS.
+
+Diagram (all discrete, at ``servo.period``)::
+
+    FreeCamera ──camera_pose──▶ GroundTruthFeatures ──features──▶ estimator
+        ▲                                                            │
+        └─────────────────────── camera_twist ◀──────────────────────┘
+
+The world frame W is the target frame T here.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import LogVectorOutput
+
+from uam_drake.control.estimator import STATUS_OK, MakeServoEstimator
+from uam_drake.geometry import exp_se3, pose_error
+from uam_drake.scenario import Scenario
+from uam_drake.vision.ground_truth import GroundTruthFeatures
+from uam_drake.vision.image_jacobian import project
+from uam_drake.vision.upnp import prepare_target
+
+
+def pose_to_vector(X: RigidTransform) -> np.ndarray:
+    """[p (3), quaternion w x y z (4)]."""
+    return np.concatenate((X.translation(),
+                           X.rotation().ToQuaternion().wxyz()))
+
+
+def vector_to_pose(x) -> RigidTransform:
+    q = np.asarray(x[3:7], dtype=float)
+    q = q / np.linalg.norm(q)
+    return RigidTransform(RotationMatrix(Quaternion(q)),
+                          np.asarray(x[:3], dtype=float))
+
+
+class FreeCamera(LeafSystem):
+    """A kinematic camera that integrates its commanded twist:
+    X_WC ← X_WC Exp(v_c Δt) every period (MATH.md §0).
+
+    .. pydrake_system::
+
+        name: FreeCamera
+        input_ports:
+        - camera_twist
+        output_ports:
+        - camera_pose
+        - pose_vector
+
+    Input ``camera_twist`` (6): [t; Ω] in C [m/s, rad/s]; a non-finite
+    twist is treated as zero. Outputs ``camera_pose`` (RigidTransform X_WC)
+    and ``pose_vector`` (7: p_WC, quaternion wxyz).
+    """
+
+    def __init__(self, X_WC_initial: RigidTransform, period: float):
+        super().__init__()
+        self.set_name("FreeCamera")
+        self._period = period
+        self._twist = self.DeclareVectorInputPort("camera_twist",
+                                                  BasicVector(6))
+        self._state = self.DeclareDiscreteState(pose_to_vector(X_WC_initial))
+        self.DeclareStateOutputPort("pose_vector", self._state)
+        self.DeclareAbstractOutputPort(
+            "camera_pose", lambda: AbstractValue.Make(RigidTransform()),
+            self._calc_pose,
+            prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=period, offset_sec=0.0, update=self._update)
+
+    def get_camera_twist_input_port(self):
+        return self._twist
+
+    def _calc_pose(self, context, output):
+        output.set_value(vector_to_pose(
+            context.get_discrete_state(self._state).value()))
+
+    def _update(self, context, state):
+        twist = self._twist.Eval(context)
+        if not np.all(np.isfinite(twist)):
+            twist = np.zeros(6)
+        X_WC = vector_to_pose(context.get_discrete_state(self._state).value())
+        X_WC = X_WC.multiply(exp_se3(twist * self._period))
+        state.get_mutable_vector(self._state).SetFromVector(
+            pose_to_vector(X_WC))
+
+
+def taught_features(scenario: Scenario, p_T: np.ndarray) -> np.ndarray:
+    """s* for teach-by-showing: the image the real (noise-free, undisturbed)
+    camera sees at the desired pose — of the four control points for UIBVS,
+    of the N points for classical IBVS."""
+    X_CdT = scenario.servo.desired_camera_pose.ToRigidTransform().inverse()
+    points = (prepare_target(p_T).control_points_T
+              if scenario.servo.method == "uibvs" else p_T)
+    return project(X_CdT.multiply(points.T).T, scenario.camera.focal_length,
+                   scenario.camera.principal_point).reshape(-1)
+
+
+@dataclass
+class FreeCameraDiagram:
+    """The built diagram and the handles a caller needs."""
+
+    diagram: object
+    camera: FreeCamera
+    features: object
+    estimator: object
+    loggers: dict
+    p_T: np.ndarray
+
+
+def MakeFreeCameraDiagram(scenario: Scenario) -> FreeCameraDiagram:
+    """Builds the free-camera diagram of ``scenario`` with loggers on the
+    camera pose, the twist, α̂, the true α, the image error and the status."""
+    p_T = scenario.target.Points(scenario.seed)
+    servo = scenario.servo
+    builder = DiagramBuilder()
+    X_WC0 = scenario.free_camera.initial_pose.ToRigidTransform()
+    camera = builder.AddSystem(FreeCamera(X_WC0, servo.period))
+    features = builder.AddSystem(GroundTruthFeatures(
+        p_T, scenario.camera, scenario.noise, period=servo.period,
+        seed=scenario.seed))
+    desired = (taught_features(scenario, p_T)
+               if servo.desired_features == "teach" else None)
+    estimator = builder.AddSystem(MakeServoEstimator(
+        p_T, scenario.camera.principal_point, servo, desired))
+    builder.Connect(camera.GetOutputPort("camera_pose"),
+                    features.get_camera_pose_input_port())
+    builder.Connect(features.GetOutputPort("features"),
+                    estimator.get_features_input_port())
+    builder.Connect(features.GetOutputPort("features_valid"),
+                    estimator.get_features_valid_input_port())
+    builder.Connect(features.GetOutputPort("visibility"),
+                    estimator.get_visibility_input_port())
+    if servo.method == "classical":
+        builder.Connect(features.GetOutputPort("depths"),
+                        estimator.get_depths_input_port())
+    builder.Connect(estimator.GetOutputPort("camera_twist"),
+                    camera.get_camera_twist_input_port())
+    loggers = {}
+    for name, port in (
+            ("pose", camera.GetOutputPort("pose_vector")),
+            ("twist", estimator.GetOutputPort("camera_twist")),
+            ("focal_length", estimator.GetOutputPort("focal_length")),
+            ("status", estimator.GetOutputPort("status")),
+            ("image_error", estimator.GetOutputPort("image_error")),
+            ("focal_length_true",
+             features.GetOutputPort("focal_length_true"))):
+        loggers[name] = LogVectorOutput(port, builder, servo.period)
+    diagram = builder.Build()
+    diagram.set_name("free_camera")
+    return FreeCameraDiagram(diagram, camera, features, estimator, loggers,
+                             p_T)
+
+
+@dataclass
+class FreeCameraResult:
+    """Time series and outcome of one free-camera run.
+
+    Attributes:
+        time: (T,) sample times [s].
+        position_error: (T,) ‖p_TC − p_TCd‖ [m].
+        orientation_error: (T,) angle of R_CdC [rad].
+        twist: (T, 6) commanded camera twist.
+        focal_length: (T,) α̂ [px] (α0 for classical IBVS).
+        focal_length_true: (T,) true α [px].
+        status: (T,) estimator status.
+        control_point_pixels: (T, 4, 2) true image of the four control
+            points (NaN where behind the camera).
+        success: final errors under the scenario's thresholds.
+        time_to_target: first time after which both errors stay under the
+            thresholds [s] (NaN if never).
+    """
+
+    time: np.ndarray
+    position_error: np.ndarray
+    orientation_error: np.ndarray
+    twist: np.ndarray
+    focal_length: np.ndarray
+    focal_length_true: np.ndarray
+    status: np.ndarray
+    control_point_pixels: np.ndarray
+    success: bool
+    time_to_target: float
+
+    @property
+    def final_position_error(self) -> float:
+        return float(self.position_error[-1])
+
+    @property
+    def final_orientation_error(self) -> float:
+        return float(self.orientation_error[-1])
+
+    def summary(self) -> dict:
+        return dict(
+            success=bool(self.success),
+            time_to_target=float(self.time_to_target),
+            final_position_error=self.final_position_error,
+            final_orientation_error=self.final_orientation_error,
+            focal_length_estimate=float(self.focal_length[-1]),
+            focal_length_true=float(self.focal_length_true[-1]),
+            valid_fraction=float(np.mean(self.status == STATUS_OK)))
+
+
+def RunFreeCamera(scenario: Scenario) -> FreeCameraResult:
+    """Simulates the free-camera diagram for ``free_camera.duration``."""
+    built = MakeFreeCameraDiagram(scenario)
+    simulator = Simulator(built.diagram)
+    context = simulator.get_mutable_context()
+    simulator.Initialize()
+    simulator.AdvanceTo(scenario.free_camera.duration)
+    logs = {name: logger.FindLog(context)
+            for name, logger in built.loggers.items()}
+    time = logs["pose"].sample_times()
+    poses = [vector_to_pose(x) for x in logs["pose"].data().T]
+    X_TCd = scenario.servo.desired_camera_pose.ToRigidTransform()
+    errors = np.array([pose_error(X, X_TCd) for X in poses])
+    c_T = prepare_target(built.p_T).control_points_T
+    alpha_true = logs["focal_length_true"].data()[0]
+    pixels = np.full((len(poses), 4, 2), np.nan)
+    for i, X in enumerate(poses):
+        c_C = X.inverse().multiply(c_T.T).T
+        if np.all(c_C[:, 2] > 0):
+            pixels[i] = project(c_C, alpha_true[i],
+                                scenario.camera.principal_point)
+    tolerances = scenario.success
+    inside = ((errors[:, 0] < tolerances.position_tolerance)
+              & (errors[:, 1] < tolerances.orientation_tolerance))
+    success = bool(inside[-1])
+    time_to_target = float("nan")
+    if success:
+        outside = np.flatnonzero(~inside)
+        first = outside[-1] + 1 if outside.size else 0
+        time_to_target = float(time[first])
+    return FreeCameraResult(
+        time=time, position_error=errors[:, 0],
+        orientation_error=errors[:, 1], twist=logs["twist"].data().T,
+        focal_length=logs["focal_length"].data()[0],
+        focal_length_true=alpha_true, status=logs["status"].data()[0],
+        control_point_pixels=pixels, success=success,
+        time_to_target=time_to_target)

@@ -1,0 +1,47 @@
+"""Small rigid-body helpers in plain numpy: skew matrices, the SO(3) and
+SE(3) exponentials, and pose errors. Drake's RigidTransform and
+RotationMatrix carry poses everywhere else."""
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+
+
+def skew(w) -> np.ndarray:
+    """[w]× with [w]× v = w × v."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]],
+                     [-w[1], w[0], 0.0]])
+
+
+def exp_so3(w) -> np.ndarray:
+    """Rotation matrix exp([w]×) (Rodrigues)."""
+    w = np.asarray(w, dtype=float)
+    theta = np.linalg.norm(w)
+    K = skew(w)
+    if theta < 1e-9:
+        return np.eye(3) + K + 0.5 * K @ K
+    return (np.eye(3) + np.sin(theta) / theta * K
+            + (1.0 - np.cos(theta)) / theta**2 * K @ K)
+
+
+def exp_se3(twist_dt) -> RigidTransform:
+    """Exp of a body twist times a duration, [t; Ω]·Δt, as a RigidTransform
+    (the pose increment of a frame moving with constant body twist)."""
+    v = np.asarray(twist_dt[:3], dtype=float)
+    w = np.asarray(twist_dt[3:], dtype=float)
+    theta = np.linalg.norm(w)
+    K = skew(w)
+    if theta < 1e-9:
+        V = np.eye(3) + 0.5 * K + K @ K / 6.0
+    else:
+        V = (np.eye(3) + (1.0 - np.cos(theta)) / theta**2 * K
+             + (theta - np.sin(theta)) / theta**3 * K @ K)
+    return RigidTransform(RotationMatrix(exp_so3(w)), V @ v)
+
+
+def pose_error(X_A: RigidTransform, X_B: RigidTransform) -> tuple:
+    """(position error ‖p_A − p_B‖ [m], orientation error angle of R_AB
+    [rad]) between two poses of a frame in the same parent."""
+    position = float(np.linalg.norm(X_A.translation() - X_B.translation()))
+    R_AB = X_A.rotation().inverse().multiply(X_B.rotation())
+    angle = float(R_AB.ToAngleAxis().angle())
+    return position, angle

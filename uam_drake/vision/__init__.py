@@ -1,0 +1,1 @@
+"""Vision: uncalibrated PnP, the calibration-free image Jacobian, feature sources."""
