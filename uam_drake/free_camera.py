@@ -73,6 +73,9 @@ class FreeCamera(LeafSystem):
             prerequisites_of_calc={self.discrete_state_ticket(self._state)})
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=period, offset_sec=0.0, update=self._update)
+        # The same update on demand (CalcForcedDiscreteVariableUpdate), for
+        # tests and for stepping the system by hand.
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
 
     def get_camera_twist_input_port(self):
         return self._twist

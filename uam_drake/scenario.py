@@ -138,7 +138,7 @@ class ServoConfig:
     # the real camera sees at the desired pose (teach-by-showing).
     desired_features: str = "reproject"
     # Classical IBVS depth in its interaction matrix: "pnp" (calibrated PnP
-    # with α0), "true" (ground-truth depths), or "desired" (depths at the
+    # with α0), "ground_truth" (ground-truth depths), or "desired" (depths at the
     # desired pose, constant).
     classical_depth: str = "pnp"
     # Gauss–Newton refinement of (pose, α) after UPnP (beyond the paper).
@@ -306,9 +306,9 @@ def ValidateScenario(s: Scenario) -> Scenario:
     _require(v.desired_features in ("reproject", "teach"),
              "servo.desired_features",
              f"must be 'reproject' or 'teach', got '{v.desired_features}'")
-    _require(v.classical_depth in ("pnp", "true", "desired"),
+    _require(v.classical_depth in ("pnp", "ground_truth", "desired"),
              "servo.classical_depth",
-             f"must be 'pnp', 'true' or 'desired', got "
+             f"must be 'pnp', 'ground_truth' or 'desired', got "
              f"'{v.classical_depth}'")
     _require(v.max_linear_speed > 0, "servo.max_linear_speed",
              "must be positive")

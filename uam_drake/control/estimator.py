@@ -90,6 +90,9 @@ class _ServoEstimatorBase(LeafSystem):
             self.DeclareStateOutputPort(name, index)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=self._period, offset_sec=0.0, update=self._update)
+        # The same update on demand (CalcForcedDiscreteVariableUpdate), for
+        # tests and for stepping the system by hand.
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
 
     def target(self) -> UpnpTarget:
         return self._target
@@ -258,11 +261,11 @@ class ClassicalIbvs(_ServoEstimatorBase):
     """Classical point IBVS (the paper's baseline): the N measured points as
     features, the interaction matrix with a fixed focal length α0
     (``config.assumed_focal_length``) and depths from calibrated PnP with α0
-    ("pnp"), from the ``depths`` input ("true") or from the desired pose
+    ("pnp"), from the ``depths`` input ("ground_truth") or from the desired pose
     ("desired"); s* is the desired pose projected with α0, or taught.
 
     Ports as :class:`_ServoEstimatorBase` plus the input ``depths`` (N, [m],
-    used only with classical_depth "true"); ``image_error`` has 2N entries
+    used only with classical_depth "ground_truth"); ``image_error`` has 2N entries
     (zero for unseen points); ``control_points_C`` comes from the PnP pose
     with α0 and ``focal_length`` is α0.
     """
@@ -318,10 +321,10 @@ class ClassicalIbvs(_ServoEstimatorBase):
         config = self._config
         p_T = self._target.p_T
         pose = self._pnp(p_T[mask], uv[mask])
-        if config.classical_depth == "true":
+        if config.classical_depth == "ground_truth":
             if not self._depths.HasValue(context):
                 raise RuntimeError("ClassicalIbvs with classical_depth "
-                                   "'true' needs its depths input connected")
+                                   "'ground_truth' needs its depths input connected")
             depths = self._depths.Eval(context)[mask]
         elif config.classical_depth == "desired":
             depths = self._desired_depths[mask]

@@ -111,6 +111,9 @@ class GroundTruthFeatures(LeafSystem):
             self.DeclareStateOutputPort(name, index)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=period, offset_sec=0.0, update=self._update)
+        # The same update on demand (CalcForcedDiscreteVariableUpdate), for
+        # tests and for stepping the system by hand.
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
 
     def get_camera_pose_input_port(self):
         return self._pose

@@ -1,0 +1,19 @@
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
+
+
+def random_scene(rng, n=20, distance=0.8, half_extent=0.1):
+    """Random non-planar target points and a camera pose that sees them:
+    returns (p_T, X_CT, p_C)."""
+    p_T = rng.uniform(-half_extent, half_extent, (n, 3))
+    rpy = RollPitchYaw(rng.uniform(-0.4, 0.4, 3))
+    p_CT = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05),
+                     distance])
+    X_CT = RigidTransform(rpy, p_CT)
+    return p_T, X_CT, X_CT.multiply(p_T.T).T

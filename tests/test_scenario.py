@@ -1,0 +1,63 @@
+"""Scenario loading: defaults, shipped files, and errors that name the key."""
+
+import pytest
+
+from uam_drake.free_camera import RunFreeCamera
+from uam_drake.package_map import ModelsDirectory, ResolveModelUrl
+from uam_drake.scenario import (
+    LoadScenario, Scenario, ScenarioError, ShippedScenarios)
+
+
+def test_default_loads():
+    scenario = LoadScenario()
+    assert isinstance(scenario, Scenario)
+    assert scenario.servo.gain == 0.125
+    assert scenario.servo.period == 0.1
+
+
+def test_text_overrides_only_given_keys():
+    scenario = LoadScenario(text="servo: {gain: 0.5}")
+    assert scenario.servo.gain == 0.5
+    assert scenario.servo.period == Scenario().servo.period
+
+
+@pytest.mark.parametrize("text, key", [
+    ("servo: {gainz: 1}", "servo.gainz"),
+    ("bogus: 3", "bogus"),
+    ("servo: {filter: {gate: 2}}", "servo.filter.gate"),
+    ("servo: {gain: -1}", "servo.gain"),
+    ("servo: {gain: fast}", "servo.gain"),
+    ("servo: {method: magic}", "servo.method"),
+    ("servo: {refine: 3}", "servo.refine"),
+    ("camera: {focal_length: 0}", "camera.focal_length"),
+    ("camera: {principal_point: [1, 2, 3]}", "camera.principal_point"),
+    ("target: {num_points: 5}", "target.num_points"),
+    ("target: {kind: points, points: [[0, 0, 0]]}", "target.points"),
+    ("free_camera: {initial_pose: {translation: [1, 2]}}",
+     "free_camera.initial_pose.translation"),
+    ("noise: {pixel_std: .nan}", "noise.pixel_std"),
+])
+def test_bad_keys_and_values_name_the_key(text, key):
+    with pytest.raises(ScenarioError, match=key.replace(".", r"\.")
+                       .replace("[", r"\[")):
+        LoadScenario(text=text)
+
+
+def test_missing_file():
+    with pytest.raises(FileNotFoundError):
+        LoadScenario("/nonexistent/scenario.yaml")
+
+
+@pytest.mark.parametrize("path", ShippedScenarios(), ids=lambda p: p.name)
+def test_shipped_scenarios_load_and_smoke(path):
+    scenario = LoadScenario(path)
+    scenario.free_camera.duration = 2.0
+    result = RunFreeCamera(scenario)
+    assert result.time[-1] == pytest.approx(2.0)
+    assert (result.twist == result.twist).all()  # no NaN
+
+
+def test_package_map_resolves_models():
+    assert (ModelsDirectory() / "package.xml").is_file()
+    assert ResolveModelUrl("package://uam_drake/package.xml").endswith(
+        "package.xml")
