@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from conftest import random_scene
+from uam_drake.scenario import FocalFilterConfig
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.upnp import (
     FocalFilterState, fit_rigid_transform, focal_filter_init, focal_filter_update, prepare_target,
@@ -158,28 +159,51 @@ def test_subset_keeps_control_points_and_rejects_planar(rng):
 
 
 def test_filter_converges_rejects_outlier_and_follows_step():
-    state = focal_filter_init(960.0, 0.5)
+    config = FocalFilterConfig(process_std_fraction=0.002, adapt_rate=0.2,
+                               measurement_std_fraction=0.02, gate_sigma=4.0,
+                               reset_after=3)
+    state = focal_filter_init(960.0, config)
     rng = np.random.default_rng(3)
-    kwargs = dict(dt=0.1, process_std_fraction=0.01,
-                  measurement_std_fraction=0.02, gate_sigma=4.0, reset_after=3)
-    for _ in range(50):
+    for _ in range(100):
         state = focal_filter_update(state, 800.0 * (1 + 0.02 * rng.normal()),
-                                    **kwargs)
+                                    dt=0.1, config=config)
+    # 100 measurements of 2 % std: the mean of ~100 gives ≈ 0.2 %.
     assert abs(state.estimate / 800.0 - 1) < 0.01
     before = state.estimate
-    state = focal_filter_update(state, 2000.0, **kwargs)  # one outlier
+    state = focal_filter_update(state, 2000.0, dt=0.1, config=config)
     assert state.estimate == before and state.rejections == 1
     for _ in range(3):  # a genuine step (zoom ×1.5)
-        state = focal_filter_update(state, 1200.0, **kwargs)
-    assert state.estimate == pytest.approx(1200.0, rel=1e-6)
+        state = focal_filter_update(state, 1200.0, dt=0.1, config=config)
+    assert state.estimate == pytest.approx(1200.0, rel=1e-3)
     # A non-finite measurement only predicts.
-    after = focal_filter_update(state, np.nan, **kwargs)
+    after = focal_filter_update(state, np.nan, dt=0.1, config=config)
     assert after.estimate == state.estimate and after.variance > state.variance
 
 
+def test_filter_adapts_to_a_truly_varying_focal_length():
+    """10 % white focal noise: the adapted filter tracks the measurements
+    instead of smoothing them (its gain goes to ≈ 1)."""
+    config = FocalFilterConfig()
+    state = focal_filter_init(800.0, config)
+    rng = np.random.default_rng(4)
+    errors = []
+    for k in range(200):
+        alpha = 800.0 * (1 + 0.1 * rng.normal())
+        state = focal_filter_update(state, alpha, (0.005 * alpha) ** 2,
+                                    dt=0.1, config=config)
+        if k > 50:
+            errors.append(abs(state.estimate / alpha - 1))
+    assert np.median(errors) < 0.02
+
+
 def test_filter_hand_computed_update():
+    config = FocalFilterConfig(process_std_fraction=0.0, adapt_rate=0.5)
     state = FocalFilterState(estimate=1000.0, variance=100.0)
-    new = focal_filter_update(state, 1010.0, 100.0, dt=1.0,
-                              process_std_fraction=0.0)
+    new = focal_filter_update(state, 1010.0, 100.0, dt=1.0, config=config)
     assert new.estimate == pytest.approx(1005.0)
     assert new.variance == pytest.approx(50.0)
+    # ν² − P − R = 100 − 100 − 100 < 0: nothing to adapt.
+    assert new.process_variance == 0.0
+    new = focal_filter_update(state, 1030.0, 100.0, dt=1.0, config=config)
+    # ν² = 900 is inside the 4σ gate (16·200): adapted = 0.5·(900 − 200).
+    assert new.process_variance == pytest.approx(350.0)

@@ -175,6 +175,11 @@ class FreeCameraResult:
         status: (T,) estimator status.
         control_point_pixels: (T, 4, 2) true image of the four control
             points (NaN where behind the camera).
+        pose: (T, 7) camera pose X_TC as [p, quaternion wxyz].
+        desired_pose: X_TCd.
+        desired_control_point_pixels: (4, 2) the true image of the control
+            points at the desired pose (nominal α).
+        p_T: (N, 3) the target points.
         success: final errors under the scenario's thresholds.
         time_to_target: first time after which both errors stay under the
             thresholds [s] (NaN if never).
@@ -188,6 +193,10 @@ class FreeCameraResult:
     focal_length_true: np.ndarray
     status: np.ndarray
     control_point_pixels: np.ndarray
+    pose: np.ndarray
+    desired_pose: RigidTransform
+    desired_control_point_pixels: np.ndarray
+    p_T: np.ndarray
     success: bool
     time_to_target: float
 
@@ -245,5 +254,10 @@ def RunFreeCamera(scenario: Scenario) -> FreeCameraResult:
         orientation_error=errors[:, 1], twist=logs["twist"].data().T,
         focal_length=logs["focal_length"].data()[0],
         focal_length_true=alpha_true, status=logs["status"].data()[0],
-        control_point_pixels=pixels, success=success,
+        control_point_pixels=pixels, pose=logs["pose"].data().T,
+        desired_pose=X_TCd,
+        desired_control_point_pixels=project(
+            X_TCd.inverse().multiply(c_T.T).T, scenario.camera.focal_length,
+            scenario.camera.principal_point),
+        p_T=built.p_T, success=success,
         time_to_target=time_to_target)

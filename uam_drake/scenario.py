@@ -103,8 +103,12 @@ class FocalFilterConfig:
 
     # Initial standard deviation of α̂, as a fraction of the initial value.
     initial_std_fraction: float = 0.5
-    # Random-walk standard deviation of α per √s, as a fraction of α.
-    process_std_fraction: float = 0.02
+    # Floor of the random-walk standard deviation of α per √s, as a
+    # fraction of α (the adapted value takes over when α truly varies).
+    process_std_fraction: float = 0.002
+    # Rate of the covariance-matching adaptation of the process noise, in
+    # (0, 1]; 0 switches the adaptation off.
+    adapt_rate: float = 0.2
     # Measurement standard deviation as a fraction of α, used when the
     # refinement gives no covariance.
     measurement_std_fraction: float = 0.03
@@ -321,6 +325,8 @@ def ValidateScenario(s: Scenario) -> Scenario:
              "servo.filter.process_std_fraction", "must be ≥ 0")
     _require(f.measurement_std_fraction > 0,
              "servo.filter.measurement_std_fraction", "must be positive")
+    _require(0 <= f.adapt_rate <= 1, "servo.filter.adapt_rate",
+             "must be in [0, 1]")
     _require(f.gate_sigma > 0, "servo.filter.gate_sigma", "must be positive")
     _require(f.reset_after >= 1, "servo.filter.reset_after", "must be ≥ 1")
     _require(s.success.position_tolerance > 0, "success.position_tolerance",

@@ -74,20 +74,24 @@ class _ServoEstimatorBase(LeafSystem):
         self._visibility = self.DeclareVectorInputPort(
             "visibility", BasicVector(self._n))
 
-        self._sizes = dict(camera_twist=6, servo_error=6,
-                           image_error=error_size, control_points_C=12,
-                           focal_length=1, status=1)
-        self._state_index = {}
-        initial = dict(
-            camera_twist=np.zeros(6), servo_error=np.zeros(6),
-            image_error=np.zeros(error_size),
-            control_points_C=np.zeros(12),
-            focal_length=np.array([initial_focal_length]),
-            status=np.array([STATUS_INVALID_FEATURES]))
-        for name, size in self._sizes.items():
-            index = self.DeclareDiscreteState(initial[name])
-            self._state_index[name] = index
-            self.DeclareStateOutputPort(name, index)
+        # All outputs live in one discrete state vector (one copy per
+        # update); each output port is a slice of it (a zero-order hold).
+        sizes = dict(camera_twist=6, servo_error=6, image_error=error_size,
+                     control_points_C=12, focal_length=1, status=1)
+        self._slices = {}
+        start = 0
+        for name, size in sizes.items():
+            self._slices[name] = slice(start, start + size)
+            start += size
+        initial = np.zeros(start)
+        initial[self._slices["focal_length"]] = initial_focal_length
+        initial[self._slices["status"]] = STATUS_INVALID_FEATURES
+        self._outputs_index = self.DeclareDiscreteState(initial)
+        for name, size in sizes.items():
+            self.DeclareVectorOutputPort(
+                name, size, self._make_output_calc(self._slices[name]),
+                prerequisites_of_calc={
+                    self.discrete_state_ticket(self._outputs_index)})
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=self._period, offset_sec=0.0, update=self._update)
         # The same update on demand (CalcForcedDiscreteVariableUpdate), for
@@ -119,7 +123,8 @@ class _ServoEstimatorBase(LeafSystem):
             mask = self._visibility.Eval(context) > 0.5
         else:
             mask = np.ones(self._n, dtype=bool)
-        mask = mask & np.all(np.isfinite(uv), axis=1)
+        if not np.isfinite(uv.sum()):
+            mask = mask & np.isfinite(uv).all(axis=1)
         if mask.sum() < 6:
             return None
         return uv, mask
@@ -133,25 +138,29 @@ class _ServoEstimatorBase(LeafSystem):
                 self._subsets[key] = None
         return self._subsets[key]
 
+    def _make_output_calc(self, part: slice):
+        def calc(context, output):
+            output.SetFromVector(context.get_discrete_state(
+                self._outputs_index).value()[part])
+        return calc
+
     def _hold(self, context, state, status):
         """Zero twist and errors, held estimates, the given status."""
-        discrete = state
+        x = state.get_mutable_vector(self._outputs_index).get_mutable_value()
         for name in ("camera_twist", "servo_error", "image_error"):
-            discrete.get_mutable_vector(self._state_index[name]).SetZero()
-        discrete.get_mutable_vector(
-            self._state_index["status"]).SetAtIndex(0, status)
+            x[self._slices[name]] = 0.0
+        x[self._slices["status"]] = status
 
     def _write(self, state, values: dict):
         """Writes all values, or none if any is non-finite
         (FloatingPointError)."""
-        values = {name: np.asarray(value, dtype=float).reshape(-1)
-                  for name, value in values.items()}
+        vector = state.get_mutable_vector(self._outputs_index)
+        x = vector.value().copy()
         for name, value in values.items():
-            if not np.all(np.isfinite(value)):
-                raise FloatingPointError(name)
-        for name, value in values.items():
-            state.get_mutable_vector(
-                self._state_index[name]).SetFromVector(value)
+            x[self._slices[name]] = np.ravel(value)
+        if not np.isfinite(x.sum()):
+            raise FloatingPointError("non-finite output")
+        vector.SetFromVector(x)
 
 
 class UibvsEstimator(_ServoEstimatorBase):
@@ -189,12 +198,10 @@ class UibvsEstimator(_ServoEstimatorBase):
             self._taught = None
         self._desired_control_points_C = (
             self._X_CdT.multiply(self._target.control_points_T.T).T)
-        f = config.filter
         initial = focal_filter_init(config.assumed_focal_length,
-                                    f.initial_std_fraction)
-        # Filter state: α̂, variance, rejections.
-        self._filter_index = self.DeclareDiscreteState(
-            np.array([initial.estimate, initial.variance, 0.0]))
+                                    config.filter)
+        # Filter state: α̂, variance, rejections, adapted process variance.
+        self._filter_index = self.DeclareDiscreteState(initial.to_vector())
 
     def _update(self, context, state):
         inputs = self._read_inputs(context)
@@ -218,14 +225,11 @@ class UibvsEstimator(_ServoEstimatorBase):
         focal = measured
         filter_state = None
         if config.focal_filter:
-            x = context.get_discrete_state(self._filter_index).value()
-            f = config.filter
             filter_state = focal_filter_update(
-                FocalFilterState(x[0], x[1], int(x[2])), measured,
-                solution.focal_variance, dt=self._period,
-                process_std_fraction=f.process_std_fraction,
-                measurement_std_fraction=f.measurement_std_fraction,
-                gate_sigma=f.gate_sigma, reset_after=f.reset_after)
+                FocalFilterState.from_vector(
+                    context.get_discrete_state(self._filter_index).value()),
+                measured, solution.focal_variance, dt=self._period,
+                config=config.filter)
             focal = filter_state.estimate
         c_C = rescale_to_focal(solution.control_points_C, measured, focal)
         try:
@@ -253,8 +257,7 @@ class UibvsEstimator(_ServoEstimatorBase):
             return
         if filter_state is not None:
             state.get_mutable_vector(self._filter_index).SetFromVector(
-                [filter_state.estimate, filter_state.variance,
-                 filter_state.rejections])
+                filter_state.to_vector())
 
 
 class ClassicalIbvs(_ServoEstimatorBase):

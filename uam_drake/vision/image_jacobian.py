@@ -9,15 +9,17 @@ import numpy as np
 
 
 def _as_points(points_C) -> np.ndarray:
-    points_C = np.asarray(points_C, dtype=float)
+    if not (isinstance(points_C, np.ndarray) and points_C.dtype == float):
+        points_C = np.asarray(points_C, dtype=float)
     if points_C.ndim == 1 and points_C.size == 3:
         points_C = points_C.reshape(1, 3)
     if points_C.ndim != 2 or points_C.shape[1] != 3:
         raise ValueError(
             f"points_C must have shape (k, 3); got {points_C.shape}")
-    if not np.all(np.isfinite(points_C)):
+    # One reduction catches NaN and inf anywhere (inf − inf is NaN too).
+    if not np.isfinite(points_C.sum()):
         raise ValueError("points_C contains NaN or inf")
-    if np.any(points_C[:, 2] <= 0.0):
+    if not points_C[:, 2].min() > 0.0:
         raise ValueError(
             "points_C has a point on or behind the camera plane (z <= 0)")
     return points_C
@@ -36,10 +38,8 @@ def project(points_C, focal_length: float, principal_point) -> np.ndarray:
         ValueError: for NaN/inf, wrong shapes or points with z <= 0.
     """
     points_C = _as_points(points_C)
-    u0, v0 = np.asarray(principal_point, dtype=float).reshape(2)
-    z = points_C[:, 2]
-    return np.column_stack((focal_length * points_C[:, 0] / z + u0,
-                            focal_length * points_C[:, 1] / z + v0))
+    return (focal_length * points_C[:, :2] / points_C[:, 2:3]
+            + np.asarray(principal_point, dtype=float).reshape(2))
 
 
 def image_jacobian(points_C, focal_length: float) -> np.ndarray:
@@ -62,20 +62,11 @@ def image_jacobian(points_C, focal_length: float) -> np.ndarray:
     if not (np.isfinite(focal_length) and focal_length > 0.0):
         raise ValueError(f"focal_length must be positive; got {focal_length}")
     x, y, z = points_C.T
-    xn, yn = x / z, y / z
-    k = points_C.shape[0]
-    J = np.empty((2 * k, 6))
-    a = focal_length
-    J[0::2, 0] = -a / z
-    J[0::2, 1] = 0.0
-    J[0::2, 2] = a * xn / z
-    J[0::2, 3] = a * xn * yn
-    J[0::2, 4] = -a * (1.0 + xn * xn)
-    J[0::2, 5] = a * yn
-    J[1::2, 0] = 0.0
-    J[1::2, 1] = -a / z
-    J[1::2, 2] = a * yn / z
-    J[1::2, 3] = a * (1.0 + yn * yn)
-    J[1::2, 4] = -a * xn * yn
-    J[1::2, 5] = -a * xn
-    return J
+    inv_z = 1.0 / z
+    xn, yn = x * inv_z, y * inv_z
+    zero = np.zeros_like(z)
+    # (2, 6, k) → (k, 2, 6) → (2k, 6): rows u_1, v_1, u_2, v_2, ...
+    J = focal_length * np.array([
+        [-inv_z, zero, xn * inv_z, xn * yn, -(1.0 + xn * xn), yn],
+        [zero, -inv_z, yn * inv_z, 1.0 + yn * yn, -xn * yn, -xn]])
+    return J.transpose(2, 0, 1).reshape(-1, 6)

@@ -6,9 +6,12 @@ Frames: T target (the 3-D points are given there), C camera optical frame.
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from uam_drake.geometry import exp_so3
+from uam_drake.scenario import FocalFilterConfig
 
 # Relative spread below which a point set counts as planar / collinear: the
 # ratio of the smallest (middle) to the largest principal standard deviation.
@@ -29,7 +32,8 @@ class UpnpSolution:
         control_points_C: (4, 3) control points c_j in C [m], Eq. 3.
         points_C: (N, 3) target points in C [m].
         barycentric: (N, 4) coordinates a_ij, rows sum to 1.
-        null_vector: (12,) unit right singular vector v of M.
+        null_vector: (12,) unit right singular vector v of M for its
+            smallest singular value (Eq. 3).
         singular_values: (12,) singular values of M, descending.
         reprojection_rms: RMS pixel residual of ``points_C`` projected with
             ``focal_length`` against the measured pixels.
@@ -128,9 +132,9 @@ def _validate(p_T, uv, principal_point):
     if pp.size != 2:
         raise ValueError(
             f"principal_point must have 2 entries; got shape {pp.shape}")
-    if not np.all(np.isfinite(uv)):
+    if not math.isfinite(uv.sum()):
         raise ValueError("uv contains NaN or inf")
-    if not np.all(np.isfinite(pp)):
+    if not math.isfinite(pp.sum()):
         raise ValueError("principal_point contains NaN or inf")
     return target, uv, pp.reshape(2)
 
@@ -183,6 +187,22 @@ def build_m(barycentric: np.ndarray, uv: np.ndarray,
 
 
 
+def _null_vector(M: np.ndarray):
+    """The unit right singular vector of M for its smallest singular value,
+    and the singular values (descending).
+
+    Uses the eigenvectors of MᵀM (12×12, several times cheaper than an SVD
+    of M at this size) when the two smallest eigenvalues are well separated
+    relative to the largest, so its error (≈ ε λ_max / (λ_2 − λ_1)) stays
+    below 1e-10; otherwise falls back to the SVD of M."""
+    eigenvalues, eigenvectors = np.linalg.eigh(M.T @ M)
+    if eigenvalues[1] - eigenvalues[0] > 1e-6 * eigenvalues[-1]:
+        return (eigenvectors[:, 0],
+                np.sqrt(np.maximum(eigenvalues[::-1], 0.0)))
+    _, singular_values, Vt = np.linalg.svd(M, full_matrices=False)
+    return Vt[-1], singular_values
+
+
 def solve_upnp(p_T, uv, principal_point) -> UpnpSolution:
     """Uncalibrated PnP, Eqs. 1–4: pose up to the control points and focal
     length from N ≥ 6 non-coplanar 2-D/3-D correspondences.
@@ -202,43 +222,47 @@ def solve_upnp(p_T, uv, principal_point) -> UpnpSolution:
     target, uv, pp = _validate(p_T, uv, principal_point)
     c_T, a = target.control_points_T, target.barycentric
     M = build_m(a, uv, pp)
-    _, singular_values, Vt = np.linalg.svd(M, full_matrices=False)
-    v = Vt[-1]
-    vx, vy, vz = v[0::3], v[1::3], v[2::3]
-    j, k = _PAIRS[:, 0], _PAIRS[:, 1]
-    L = np.column_stack(((vx[j] - vx[k]) ** 2 + (vy[j] - vy[k]) ** 2,
-                         (vz[j] - vz[k]) ** 2))
+    v, singular_values = _null_vector(M)
+    V = v.reshape(4, 3)  # row j: (v_xj, v_yj, v_zj)
+    diff = V[_PAIRS[:, 0]] - V[_PAIRS[:, 1]]
+    diff *= diff
+    # Rows of L (Eq. 4): [(Δv_x)² + (Δv_y)², (Δv_z)²].
+    l1 = diff[:, 0] + diff[:, 1]
+    l2 = diff[:, 2]
     d = target.pair_distances_squared
     # Least squares L b = d through the 2×2 normal equations.
-    LtL = L.T @ L
-    det = LtL[0, 0] * LtL[1, 1] - LtL[0, 1] ** 2
-    Ltd = L.T @ d
-    if not det > 1e-12 * (LtL[0, 0] * LtL[1, 1]):
+    s11, s12, s22 = l1 @ l1, l1 @ l2, l2 @ l2
+    r1, r2 = l1 @ d, l2 @ d
+    det = s11 * s22 - s12 * s12
+    if not det > 1e-12 * (s11 * s22):
         raise ValueError(
             "focal length unobservable: the estimate has no depth relief "
             "(L in L b = d is rank deficient); the target is too far or "
             "too flat")
-    b = np.array([LtL[1, 1] * Ltd[0] - LtL[0, 1] * Ltd[1],
-                  LtL[0, 0] * Ltd[1] - LtL[0, 1] * Ltd[0]]) / det
-    if not (np.all(np.isfinite(b)) and abs(b[0]) > 0.0 and abs(b[1]) > 0.0):
+    b1 = (s22 * r1 - s12 * r2) / det
+    b2 = (s11 * r2 - s12 * r1) / det
+    if not (math.isfinite(b1) and math.isfinite(b2) and b1 != 0.0
+            and b2 != 0.0):
         raise ValueError(
             "focal length unobservable: the estimate has no depth relief "
-            f"(L b = d gave b = {b}); the target is too far or too flat")
-    alpha = float(np.sqrt(abs(b[1]) / abs(b[0])))
+            f"(L b = d gave b = [{b1}, {b2}]); the target is too far or "
+            "too flat")
+    alpha = math.sqrt(abs(b2) / abs(b1))
     # Sign rule of MATH.md §1.4: points in front of the camera.
-    beta = float(np.sqrt(abs(b[0])) * np.sign(np.sum(a @ vz)))
-    if beta == 0.0:
+    depth_sum = float(np.sum(a @ V[:, 2]))
+    if depth_sum == 0.0:
         raise ValueError("points behind the camera: the solution's depths "
                          "sum to zero")
-    c_C = beta * np.column_stack((vx, vy, alpha * vz))
+    beta = math.copysign(math.sqrt(abs(b1)), depth_sum)
+    c_C = V * np.array([beta, beta, alpha * beta])
     p_C = a @ c_C
-    if np.any(p_C[:, 2] <= 0.0):
+    if not p_C[:, 2].min() > 0.0:
         raise ValueError(
             "points behind the camera: the UPnP solution places "
-            f"{int(np.sum(p_C[:, 2] <= 0.0))} of {len(p_C)} target points "
+            f"{int(np.sum(~(p_C[:, 2] > 0.0)))} of {len(p_C)} target points "
             "on or behind the camera plane (inconsistent or very noisy "
             "correspondences)")
-    if not (np.isfinite(alpha) and alpha > 0.0):
+    if not (math.isfinite(alpha) and alpha > 0.0):
         raise ValueError(f"non-finite focal length estimate {alpha}")
     return UpnpSolution(
         focal_length=alpha, beta=beta, control_points_T=c_T,
@@ -248,8 +272,9 @@ def solve_upnp(p_T, uv, principal_point) -> UpnpSolution:
 
 
 def _reprojection_rms(p_C, alpha, pp, uv) -> float:
-    predicted = alpha * p_C[:, :2] / p_C[:, 2:3] + pp
-    return float(np.sqrt(np.mean(np.sum((predicted - uv) ** 2, axis=1))))
+    residual = alpha * p_C[:, :2] / p_C[:, 2:3] + pp - uv
+    return math.sqrt(float(np.einsum("ij,ij->", residual, residual))
+                     / len(residual))
 
 
 def fit_rigid_transform(p_A: np.ndarray, p_B: np.ndarray):
@@ -266,7 +291,7 @@ def fit_rigid_transform(p_A: np.ndarray, p_B: np.ndarray):
 
 
 def refine_upnp(p_T, uv, principal_point, solution: UpnpSolution = None, *,
-                iterations: int = 10, tolerance: float = 1e-10
+                iterations: int = 10, tolerance: float = 1e-7
                 ) -> UpnpSolution:
     """Gauss–Newton refinement of (pose of T in C, α) on the reprojection
     error of all N points, started from the linear UPnP solution.
@@ -275,8 +300,9 @@ def refine_upnp(p_T, uv, principal_point, solution: UpnpSolution = None, *,
     C. The returned solution carries the refined points and control points in
     C (a rigid image of the target), the refined α and its variance from the
     Gauss–Newton covariance σ² (JᵀJ)⁻¹, with σ² the residual variance.
-    Raises ValueError as :func:`solve_upnp`, and if the refinement leaves
-    points behind the camera or does not give a finite α.
+    Iterates until the relative step is below ``tolerance`` or for
+    ``iterations`` steps. Raises ValueError as :func:`solve_upnp`, and if the
+    refinement leaves points behind the camera or does not give a finite α.
     """
     target, uv, pp = _validate(p_T, uv, principal_point)
     if solution is None:
@@ -285,41 +311,49 @@ def refine_upnp(p_T, uv, principal_point, solution: UpnpSolution = None, *,
     R, t = fit_rigid_transform(p_T, solution.points_C)
     alpha = solution.focal_length
     n = p_T.shape[0]
-    target = uv.reshape(-1)
-    lam = 1e-9
+    measured = uv.reshape(-1)
+    J = np.zeros((2 * n, 7))
     JtJ = np.eye(7)
-    cost = None
     for _ in range(iterations):
         q = p_T @ R.T
         p_C = q + t
         z = p_C[:, 2]
         if np.any(z <= 0.0):
             break
-        xn, yn = p_C[:, 0] / z, p_C[:, 1] / z
-        residual = (np.column_stack((alpha * xn, alpha * yn)) + pp).reshape(-1) - target
-        cost = residual @ residual
-        # d(pixel)/d(p_C): α [1/z, 0, -x/z²; 0, 1/z, -y/z²].
-        J = np.zeros((2 * n, 7))
-        du_dp = np.column_stack((alpha / z, np.zeros(n), -alpha * xn / z))
-        dv_dp = np.column_stack((np.zeros(n), alpha / z, -alpha * yn / z))
-        # p_C = Exp(δθ) R p_T + t + δt: ∂p_C/∂δθ = −[R p_T]×, ∂p_C/∂δt = I.
-        # row · (−[q]×) = q × row.
-        J[0::2, 0:3] = np.cross(q, du_dp)
-        J[1::2, 0:3] = np.cross(q, dv_dp)
-        J[0::2, 3:6] = du_dp
-        J[1::2, 3:6] = dv_dp
+        inv_z = 1.0 / z
+        xn, yn = p_C[:, 0] * inv_z, p_C[:, 1] * inv_z
+        residual = np.empty(2 * n)
+        residual[0::2] = alpha * xn + pp[0]
+        residual[1::2] = alpha * yn + pp[1]
+        residual -= measured
+        # d(pixel)/d(p_C): u: (a/z, 0, −a x/z²), v: (0, a/z, −a y/z²).
+        # p_C = Exp(δθ) R p_T + t + δt: ∂p_C/∂δθ = −[q]×, so the rotation
+        # columns are q × (d pixel/d p_C), written out for the zero entries.
+        a_z = alpha * inv_z
+        ux, uz = a_z, -a_z * xn
+        vy, vz = a_z, -a_z * yn
+        qx, qy, qz = q[:, 0], q[:, 1], q[:, 2]
+        J[0::2, 0] = qy * uz
+        J[0::2, 1] = qz * ux - qx * uz
+        J[0::2, 2] = -qy * ux
+        J[1::2, 0] = qy * vz - qz * vy
+        J[1::2, 1] = -qx * vz
+        J[1::2, 2] = qx * vy
+        J[0::2, 3] = ux
+        J[0::2, 5] = uz
+        J[1::2, 4] = vy
+        J[1::2, 5] = vz
         J[0::2, 6] = xn
         J[1::2, 6] = yn
         JtJ = J.T @ J
-        g = J.T @ residual
-        scale = np.diag(JtJ).copy()
-        scale[scale <= 0.0] = 1.0
-        step = -np.linalg.solve(JtJ + lam * np.diag(scale), g)
+        step = -np.linalg.solve(JtJ + 1e-12 * np.diag(np.diag(JtJ))
+                                + 1e-300 * np.eye(7), J.T @ residual)
         R = exp_so3(step[0:3]) @ R
         t = t + step[3:6]
         alpha = alpha + step[6]
-        if np.linalg.norm(step[3:]) <= tolerance * (1.0 + abs(alpha)) \
-                and np.linalg.norm(step[:3]) <= tolerance:
+        if (np.abs(step[0:3]).max() <= tolerance
+                and np.abs(step[3:6]).max() <= tolerance * np.abs(t).max()
+                and abs(step[6]) <= tolerance * abs(alpha)):
             break
     p_C = p_T @ R.T + t
     if not (np.isfinite(alpha) and alpha > 0.0 and np.all(np.isfinite(p_C))):
@@ -348,55 +382,82 @@ def refine_upnp(p_T, uv, principal_point, solution: UpnpSolution = None, *,
 @dataclass(frozen=True)
 class FocalFilterState:
     """State of the focal-length filter: estimate α̂ [px], its variance
-    [px²] and the count of consecutive gated-out measurements."""
+    [px²], the count of consecutive gated-out measurements, and the adapted
+    process variance [px²/s] (0 until adapted)."""
 
     estimate: float
     variance: float
     rejections: int = 0
+    process_variance: float = 0.0
+
+    def to_vector(self) -> np.ndarray:
+        return np.array([self.estimate, self.variance, self.rejections,
+                         self.process_variance])
+
+    @staticmethod
+    def from_vector(x) -> "FocalFilterState":
+        return FocalFilterState(float(x[0]), float(x[1]), int(round(x[2])),
+                                float(x[3]))
 
 
 def focal_filter_init(initial_focal_length: float,
-                      initial_std_fraction: float = 0.5) -> FocalFilterState:
-    """The filter's prior: α̂ = α0 with standard deviation a fraction of α0."""
+                      config: FocalFilterConfig) -> FocalFilterState:
+    """The filter's prior: α̂ = α0 with standard deviation
+    ``config.initial_std_fraction``·α0."""
     if not (np.isfinite(initial_focal_length) and initial_focal_length > 0.0):
         raise ValueError(
             f"initial focal length must be positive; got {initial_focal_length}")
     return FocalFilterState(
         estimate=float(initial_focal_length),
-        variance=float((initial_std_fraction * initial_focal_length) ** 2))
+        variance=float((config.initial_std_fraction
+                        * initial_focal_length) ** 2))
 
 
 def focal_filter_update(state: FocalFilterState, measurement: float,
                         measurement_variance: float = None, *, dt: float,
-                        process_std_fraction: float = 0.02,
-                        measurement_std_fraction: float = 0.03,
-                        gate_sigma: float = 4.0,
-                        reset_after: int = 3) -> FocalFilterState:
-    """One step of a scalar Kalman filter on α with innovation gating (beyond
-    the paper).
+                        config: FocalFilterConfig) -> FocalFilterState:
+    """One step of a scalar Kalman filter on α with adaptive process noise
+    and innovation gating (beyond the paper).
 
-    Model: α is a random walk, Var(α_k − α_{k−1}) = (process_std_fraction·α̂)²
-    Δt; each frame measures α with variance ``measurement_variance`` (the
-    refinement's covariance) or, when that is missing,
-    (measurement_std_fraction·α_m)². An innovation beyond ``gate_sigma``
-    standard deviations is rejected as an outlier; after ``reset_after``
+    Model: α is a random walk. Its process variance per second is the larger
+    of the floor (``process_std_fraction``·α̂)² and an adapted value matched
+    to the innovations (covariance matching: an exponential average, rate
+    ``adapt_rate``, of ν² − P − R, with ν clipped at the gate), so the filter
+    smooths pixel noise when α is steady and passes α through when it truly
+    varies frame to frame (optics vibration, zoom). Each frame measures α
+    with variance ``measurement_variance`` (the refinement's covariance) or,
+    when missing, (``measurement_std_fraction``·α_m)². An innovation beyond
+    ``gate_sigma`` standard deviations is rejected; after ``reset_after``
     consecutive rejections the filter re-initializes on the newest
-    measurement, so it follows a genuine step (a zoom) within a few frames.
-    A non-finite or non-positive measurement only predicts.
+    measurement. A non-finite or non-positive measurement only predicts.
     """
-    variance = state.variance + (process_std_fraction * state.estimate) ** 2 * dt
+    floor = (config.process_std_fraction * state.estimate) ** 2
+    q = max(floor, state.process_variance)
+    prior = state.variance
+    variance = prior + q * dt
     if not (np.isfinite(measurement) and measurement > 0.0):
-        return FocalFilterState(state.estimate, variance, state.rejections)
+        return FocalFilterState(state.estimate, variance, state.rejections,
+                                state.process_variance)
     if measurement_variance is None or not (
             np.isfinite(measurement_variance) and measurement_variance > 0.0):
-        measurement_variance = (measurement_std_fraction * measurement) ** 2
+        measurement_variance = (config.measurement_std_fraction
+                                * measurement) ** 2
     innovation = measurement - state.estimate
     s = variance + measurement_variance
-    if innovation**2 > gate_sigma**2 * s:
-        if state.rejections + 1 >= reset_after:
+    gate = config.gate_sigma**2 * s
+    clipped = min(innovation**2, gate)
+    rho = config.adapt_rate
+    # The signed excess is averaged (clipping each sample at 0 would bias
+    # the estimate upward by about half the innovation variance); only the
+    # average is kept non-negative.
+    adapted = max((1.0 - rho) * state.process_variance + rho * (
+        clipped - prior - measurement_variance) / dt, 0.0)
+    if innovation**2 > gate:
+        if state.rejections + 1 >= config.reset_after:
             return FocalFilterState(float(measurement),
-                                    float(measurement_variance), 0)
-        return FocalFilterState(state.estimate, variance, state.rejections + 1)
+                                    float(measurement_variance), 0, adapted)
+        return FocalFilterState(state.estimate, variance,
+                                state.rejections + 1, adapted)
     gain = variance / s
     return FocalFilterState(float(state.estimate + gain * innovation),
-                            float((1.0 - gain) * variance), 0)
+                            float((1.0 - gain) * variance), 0, adapted)

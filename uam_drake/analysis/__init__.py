@@ -1,0 +1,1 @@
+"""Experiments, reports and benchmarks that reproduce and extend the paper."""
