@@ -1,107 +1,15 @@
-"""Timing of the vision core and one estimator step.
-
-Times ``solve_upnp``, ``refine_upnp``, ``image_jacobian`` and one
-``UibvsEstimator`` discrete update (raw UPnP, and with refinement and
-filter), for N = 10, 20, 50 points; writes median and p95 in µs to JSON.
+"""Benchmark of the vision core: ``solve_upnp``, ``refine_upnp``,
+``image_jacobian`` and one ``UibvsEstimator`` step for N = 10, 20, 50 points
+(median and p95 in µs), written as JSON.
 
     python analysis/benchmark_vision.py [--out out/benchmark_vision.json]
+
+Same as ``uam-drake benchmark``.
 """
 
-import argparse
-import json
-import platform
-import time
-from pathlib import Path
+import sys
 
-import numpy as np
-from pydrake.math import RigidTransform, RollPitchYaw
-
-from uam_drake.control.estimator import UibvsEstimator
-from uam_drake.control.uibvs import uibvs_step
-from uam_drake.scenario import ServoConfig
-from uam_drake.vision.image_jacobian import image_jacobian, project
-from uam_drake.vision.upnp import prepare_target, refine_upnp, solve_upnp
-
-PP = np.array([319.5, 239.5])
-
-
-def _time(function, repeats):
-    samples = np.empty(repeats)
-    for _ in range(min(50, repeats)):
-        function()
-    for i in range(repeats):
-        start = time.perf_counter_ns()
-        function()
-        samples[i] = (time.perf_counter_ns() - start) / 1e3
-    return dict(median_us=float(np.median(samples)),
-                p95_us=float(np.percentile(samples, 95)), repeats=repeats)
-
-
-def _estimator_step(p_T, uv, refine, focal_filter):
-    config = ServoConfig(refine=refine, focal_filter=focal_filter,
-                         assumed_focal_length=960.0)
-    system = UibvsEstimator(p_T, PP, config)
-    context = system.CreateDefaultContext()
-    system.get_features_input_port().FixValue(context, uv.reshape(-1))
-    system.get_features_valid_input_port().FixValue(context, [1.0])
-    values = system.AllocateDiscreteVariables()
-
-    def step():
-        system.CalcForcedDiscreteVariableUpdate(context, values)
-        context.SetDiscreteState(values)
-    return step
-
-
-def Benchmark(repeats=2000) -> dict:
-    rng = np.random.default_rng(0)
-    results = {}
-    for n in (10, 20, 50):
-        p_T = rng.uniform(-0.1, 0.1, (n, 3))
-        X_CT = RigidTransform(RollPitchYaw(np.pi - 0.1, 0.1, 0.4),
-                              [0.02, 0.01, 0.6])
-        uv = project(X_CT.multiply(p_T.T).T, 800.0, PP) + rng.normal(
-            0.0, 1.0, (n, 2))
-        target = prepare_target(p_T)
-        solution = solve_upnp(target, uv, PP)
-        X_CdT = RigidTransform(RollPitchYaw(np.pi, 0, 0), [0, 0, 0.5])
-        c_Cd = X_CdT.multiply(target.control_points_T.T).T
-        results[str(n)] = dict(
-            solve_upnp=_time(lambda: solve_upnp(target, uv, PP), repeats),
-            refine_upnp=_time(lambda: refine_upnp(target, uv, PP, solution),
-                              repeats),
-            image_jacobian_4=_time(
-                lambda: image_jacobian(solution.control_points_C, 800.0),
-                repeats),
-            image_jacobian_n=_time(
-                lambda: image_jacobian(solution.points_C, 800.0), repeats),
-            uibvs_math_step=_time(lambda: uibvs_step(
-                solve_upnp(target, uv, PP).control_points_C,
-                solution.focal_length, PP, c_Cd), repeats),
-            estimator_step_raw=_time(
-                _estimator_step(p_T, uv, False, False), repeats),
-            estimator_step_refined_filtered=_time(
-                _estimator_step(p_T, uv, True, True), repeats))
-    return dict(machine=dict(python=platform.python_version(),
-                             processor=platform.processor(),
-                             machine=platform.machine()),
-                units="microseconds", results=results)
-
-
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="out/benchmark_vision.json")
-    parser.add_argument("--repeats", type=int, default=2000)
-    args = parser.parse_args()
-    results = Benchmark(args.repeats)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
-    for n, rows in results["results"].items():
-        for name, r in rows.items():
-            print(f"N={n:>3} {name:34s} median {r['median_us']:8.1f} µs  "
-                  f"p95 {r['p95_us']:8.1f} µs")
-    print(f"wrote {out}")
-
+from uam_drake.cli import main
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main(["benchmark", *sys.argv[1:]]))

@@ -1,0 +1,57 @@
+"""The command line: --help on every subcommand, and the main job."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from uam_drake.cli import MakeParser, main
+
+SUBCOMMANDS = ["free-camera", "fig2", "benchmark"]
+
+
+def test_subcommands_are_the_documented_ones():
+    parser = MakeParser()
+    choices = parser._subparsers._group_actions[0].choices
+    assert sorted(choices) == sorted(SUBCOMMANDS)
+
+
+@pytest.mark.parametrize("command", [[], *[[c] for c in SUBCOMMANDS]])
+def test_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main([*command, "--help"])
+    assert exit_info.value.code == 0
+    assert "usage: uam-drake" in capsys.readouterr().out
+
+
+def test_free_camera_writes_outputs(tmp_path):
+    out = tmp_path / "run"
+    code = main(["free-camera", "--out", str(out), "--duration", "30"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert code == 0 and summary["success"] is True
+    assert summary["final_position_error"] < 0.05
+    for name in ("log.npz", "pose_error.png", "camera_twist.png",
+                 "focal_length.png", "image_trajectories.png"):
+        assert (out / name).stat().st_size > 0
+    html = (out / "replay.html").read_text()
+    assert "<html" in html.lower() and len(html) > 10_000
+
+
+def test_free_camera_exit_code_reports_failure(tmp_path):
+    code = main(["free-camera", "free_camera_classical.yaml", "--out",
+                 str(tmp_path), "--no-replay"])
+    assert code == 1
+    assert json.loads((tmp_path / "summary.json").read_text())[
+        "success"] is False
+
+
+def test_bad_scenario_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("servo: {gian: 1}\n")
+    result = subprocess.run(
+        [sys.executable, "-m", "uam_drake.cli", "free-camera", str(bad),
+         "--out", str(tmp_path / "o")], capture_output=True, text=True,
+        timeout=120)
+    assert result.returncode != 0
+    assert "servo.gian" in result.stderr

@@ -1,0 +1,118 @@
+"""The ``uam-drake`` command line.
+
+    uam-drake free-camera [SCENARIO.yaml] [--out DIR] [--no-replay]
+    uam-drake fig2 [--out DIR] [--seeds N] [--jobs J]
+    uam-drake benchmark [--out FILE]
+
+``uam-drake SUBCOMMAND --help`` documents each.
+"""
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+
+def _free_camera(args) -> int:
+    from uam_drake.analysis.outputs import WriteRunOutputs
+    from uam_drake.free_camera import RunFreeCamera
+    from uam_drake.scenario import LoadScenario
+
+    scenario = LoadScenario(args.scenario)
+    if args.duration is not None:
+        scenario.free_camera.duration = args.duration
+    result = RunFreeCamera(scenario)
+    summary = WriteRunOutputs(result, scenario, result.p_T, args.out,
+                              replay=not args.no_replay)
+    print(json.dumps(summary, indent=2))
+    print(f"wrote {args.out}/: summary.json, log.npz, pose_error.png, "
+          "camera_twist.png, focal_length.png, image_trajectories.png"
+          + ("" if args.no_replay else ", replay.html"))
+    return 0 if summary["success"] else 1
+
+
+def _fig2(args) -> int:
+    from uam_drake.analysis.free_camera_study import RunStudy
+
+    results = RunStudy(args.out, seeds=args.seeds, jobs=args.jobs,
+                       accuracy_scenes=args.accuracy_scenes)
+    print(Path(args.out, "report.md").read_text())
+    print(f"wrote {args.out}/ in {results['seconds']:.0f} s")
+    return 0
+
+
+def _benchmark(args) -> int:
+    from uam_drake.analysis.benchmark import Benchmark, WriteBenchmark
+
+    WriteBenchmark(Benchmark(args.repeats), args.out)
+    return 0
+
+
+def MakeParser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="uam-drake",
+        description="Uncalibrated image-based visual servoing of an "
+                    "unmanned aerial manipulator, as a Drake diagram.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser(
+        "free-camera",
+        help="run the free-camera uncalibrated servo (paper Sec. V-A)",
+        description="Simulates the free-flying camera servoed by the "
+                    "scenario's method and writes summary.json, log.npz, "
+                    "PNG plots and a Meshcat HTML replay to --out. Exits 1 "
+                    "if the servo misses the success thresholds.")
+    p.add_argument("scenario", nargs="?", default=None,
+                   help="scenario YAML (a path, or the name of a shipped "
+                        "scenario); default: the shipped default.yaml")
+    p.add_argument("--out", default="out/free_camera",
+                   help="output folder (default: %(default)s)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="override free_camera.duration [s]")
+    p.add_argument("--no-replay", action="store_true",
+                   help="skip the Meshcat HTML replay")
+    p.set_defaults(run=_free_camera)
+
+    p = sub.add_parser(
+        "fig2",
+        help="the free-camera study: Fig. 2 and a Monte Carlo past it",
+        description="Reproduces the paper's Fig. 2 (focal-noise velocities, "
+                    "image trajectories) and runs a seeded Monte Carlo over "
+                    "focal errors −50…+100 %% and pixel noise 0–3 px for "
+                    "classical IBVS, UIBVS and UIBVS with refinement and "
+                    "filter, plus teach-by-showing. Writes plots, "
+                    "results.json, monte_carlo.csv and report.md.")
+    p.add_argument("--out", default="out/fig2",
+                   help="output folder (default: %(default)s)")
+    p.add_argument("--seeds", type=int, default=20,
+                   help="random scenarios in the Monte Carlo "
+                        "(default: %(default)s)")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                   help="worker processes (default: the core count)")
+    p.add_argument("--accuracy-scenes", type=int, default=200,
+                   help="scenes in the focal-accuracy part "
+                        "(default: %(default)s)")
+    p.set_defaults(run=_fig2)
+
+    p = sub.add_parser(
+        "benchmark",
+        help="time UPnP, the image Jacobian and one estimator step",
+        description="Times solve_upnp, refine_upnp, image_jacobian and one "
+                    "UibvsEstimator update for N = 10, 20, 50 points "
+                    "(median and p95 in µs) and writes JSON.")
+    p.add_argument("--out", default="out/benchmark_vision.json",
+                   help="output JSON (default: %(default)s)")
+    p.add_argument("--repeats", type=int, default=2000,
+                   help="timed calls per entry (default: %(default)s)")
+    p.set_defaults(run=_benchmark)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = MakeParser().parse_args(argv)
+    return args.run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
