@@ -55,7 +55,7 @@
     R_B0 = identity. With identity, q = 0 puts the camera at
     (0.065, 0.150, -0.010) m in B looking along +y_B (sideways), and at the
     mid-range pose q* the optical axis is (0.78, 0.54, +0.32) in B: forward,
-    left and UP, with the camera at rotor height 8 cm to the side - not the
+    left and UP, the camera 2 cm below B and 8 cm to the side - not the
     required "mid-range pose points the camera forward and down", and the
     arm would sweep the rotor discs. (Reading the paper's body frame as
     z-down with an identity mount is R_B0 = Rot_x(pi); that gives a
@@ -71,10 +71,12 @@
               (arm stretched straight forward, camera looking ahead);
       q*    : camera at (0.081, 0.012, -0.152) m, optical axis
               (0.537, -0.323, -0.779): forward and down (51 deg below the
-              horizon), the arm's CoG close to the vertical through B.
-    Over uniformly sampled joint configurations the camera is below B 76 %
-    of the time (33 % with identity). The residual sideways component of the
-    axis at q* comes from the asymmetric range of q2 (mid 67.5, not 90 deg).
+              horizon); the arm's CoG is 3 cm ahead of the vertical
+              through B (5.5 cm at q = 0).
+    Over uniformly sampled joint configurations the camera is more than
+    3 cm below B 75 % of the time (57 % with identity). The residual
+    sideways component of the axis at q* comes from the asymmetric range of
+    q2 (mid 67.5, not 90 deg).
     R_B0 is the only free choice here: the DH chain, the 10 mm and 20 mm
     offsets and T^t_c are the paper's. Controllers take the kinematics from
     this model's MultibodyPlant, so they follow automatically.

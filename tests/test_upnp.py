@@ -207,3 +207,19 @@ def test_filter_hand_computed_update():
     new = focal_filter_update(state, 1030.0, 100.0, dt=1.0, config=config)
     # ν² = 900 is inside the 4σ gate (16·200): adapted = 0.5·(900 − 200).
     assert new.process_variance == pytest.approx(350.0)
+
+
+@pytest.mark.parametrize("n, noise", [(6, 0.0), (6, 1.0), (20, 0.0),
+                                      (20, 2.0), (50, 1.0)])
+def test_null_vector_matches_svd(rng, n, noise):
+    """The fast eigen path (or its SVD fallback) gives the SVD's null
+    vector up to sign."""
+    from uam_drake.vision.upnp import _null_vector, build_m
+    p_T, _, p_C = random_scene(rng, n=n)
+    uv = project(p_C, 800.0, PP) + rng.normal(0.0, noise, (n, 2))
+    target = prepare_target(p_T)
+    M = build_m(target.barycentric, uv, PP)
+    v, singular_values = _null_vector(M)
+    _, s, Vt = np.linalg.svd(M)
+    assert min(np.linalg.norm(v - Vt[-1]), np.linalg.norm(v + Vt[-1])) < 1e-8
+    np.testing.assert_allclose(singular_values, s, atol=1e-7 * s[0])

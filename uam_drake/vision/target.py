@@ -39,7 +39,7 @@ of 8 modules (one module of white quiet zone around it) that lies on the
 nominal cube face; the white cube itself is 1 mm smaller per face so the
 quads are never z-fighting with it. The point set spans three orthogonal
 planes, so it is well non-planar (ratio of smallest to largest principal
-standard deviation about 0.7), as UPnP needs (MATH.md §1.1).
+standard deviation 0.52), as UPnP needs (MATH.md §1.1).
 
 This module is plain numpy; ``cv2`` is imported only to draw the textures
 (:func:`WriteRigModel`) and by :func:`ArucoDictionary`.
@@ -146,7 +146,8 @@ def _FaceFrames() -> dict[str, tuple[np.ndarray, np.ndarray]]:
     for name, n in (("front_left", np.array([c, s, 0.0])),
                     ("front_right", np.array([c, -s, 0.0]))):
         x = np.cross(z, n)  # right, for a viewer facing the face, z_T up
-        faces[name] = (np.column_stack([x, z, n]), center + 0.5 * CUBE_SIDE * n)
+        faces[name] = (np.column_stack([x, z, n]),
+                       center + 0.5 * CUBE_SIDE * n)
     # Top face: y_F runs away from the front viewer along a cube edge, x_F to
     # the viewer's right; the cube's top edges are along (±c, ±s, 0).
     y = np.array([-c, -s, 0.0])
