@@ -113,22 +113,25 @@ def RandomScenario(base: Scenario, seed: int) -> Scenario:
     """A seeded random free-camera scenario: target points from the seed, a
     desired pose 0.4–0.6 m above the target looking at it with a random roll
     and tilt, and an initial pose 0.7–1.1 m away within 25° of the target's
-    z axis, rolled by up to ±60°. Both poses see every point."""
+    z axis, rolled by up to ±60° about the optical axis relative to the goal.
+    Both poses see every point."""
     scenario = copy.deepcopy(base)
     scenario.seed = int(seed)
     rng = np.random.default_rng([int(seed), 0x5EED])
     p_T = scenario.target.Points(scenario.seed)
     for _ in range(1000):
         d = rng.uniform(0.4, 0.6)
+        desired_roll = rng.uniform(-np.pi, np.pi)
         desired = _look_at(np.array([*rng.uniform(-0.05, 0.05, 2), d]),
-                           np.zeros(3), rng.uniform(-np.pi, np.pi),
+                           np.zeros(3), desired_roll,
                            rng.uniform(-0.05, 0.05, 2))
         theta = np.deg2rad(rng.uniform(0.0, 25.0))
         phi = rng.uniform(-np.pi, np.pi)
         r = rng.uniform(0.7, 1.1)
         p0 = r * np.array([np.sin(theta) * np.cos(phi),
                            np.sin(theta) * np.sin(phi), np.cos(theta)])
-        desired_roll = np.deg2rad(desired.rpy_deg[2])
+        # The roll about the optical axis differs from the goal's by at most
+        # ±60° (near 180° every IBVS law first retreats along the axis).
         initial = _look_at(p0, rng.uniform(-0.03, 0.03, 3),
                            desired_roll + rng.uniform(-np.pi / 3, np.pi / 3),
                            rng.uniform(-0.08, 0.08, 2))
