@@ -181,6 +181,109 @@ class FreeCameraConfig:
 
 
 @dataclass
+class ObstacleConfig:
+    """A static obstacle (collision and visual geometry welded to W)."""
+
+    # "box", "sphere" or "cylinder" (axis along the pose's z).
+    shape: str = "cylinder"
+    # box: [x, y, z] sizes; sphere: [radius]; cylinder: [radius, length] [m].
+    size: list[float] = field(default_factory=lambda: [0.05, 2.0])
+    # Pose of the shape's centre in W.
+    pose: Pose = field(default_factory=lambda: Pose(
+        translation=[1.0, 0.2, 1.0]))
+
+
+@dataclass
+class AttitudeLoopConfig:
+    """The quadrotor's cascaded loop: body velocity ν_B and yaw rate → thrust
+    and attitude set-points → rotor thrusts (uam_drake.plant.attitude_loop)."""
+
+    # Update period [s] (1 kHz).
+    period: float = 0.001
+    # Velocity-loop proportional gain per world axis x, y, z [1/s].
+    velocity_kp: list[float] = field(default_factory=lambda: [2.5, 2.5, 4.0])
+    # Velocity-loop integral gain per world axis [1/s²].
+    velocity_ki: list[float] = field(default_factory=lambda: [1.0, 1.0, 2.0])
+    # Bound on each component of the velocity-error integral [m].
+    integral_limit: float = 1.0
+    # Roll/pitch attitude stiffness [N m/rad].
+    attitude_kp: float = 1.5
+    # Roll/pitch rate damping [N m s/rad].
+    attitude_kd: float = 0.2
+    # Roll/pitch attitude integral gain [N m/(rad s)] (rejects the arm's
+    # CoG torque).
+    attitude_ki: float = 1.0
+    # Yaw-rate gain [N m s/rad].
+    yaw_rate_kp: float = 0.15
+    # Largest tilt of the thrust from the vertical [deg].
+    max_tilt_deg: float = 25.0
+    # Largest thrust of one rotor [N] (RotorS Pelican motor: 7 N).
+    max_rotor_thrust: float = 7.0
+    # Smallest total thrust the velocity loop asks for [N].
+    min_thrust: float = 1.0
+
+
+@dataclass
+class ArmServoConfig:
+    """The arm joint servos: the velocity command integrated under bounds,
+    tracked by the plant's PD-controlled actuators at the plant step."""
+
+    # Bound on each joint's velocity [rad/s] (the model's limit is 2).
+    max_velocity: float = 1.0
+    # Bound on each joint's acceleration [rad/s²].
+    max_acceleration: float = 4.0
+    # PD stiffness of every joint actuator [N m/rad].
+    kp: float = 20.0
+    # PD damping of every joint actuator [N m s/rad].
+    kd: float = 0.25
+
+
+@dataclass
+class StationConfig:
+    """The simulated UAM station (uam_drake.station.MakeUamStation)."""
+
+    # The UAM model (package://uam_drake/... or a file path).
+    uam_model: str = "package://uam_drake/uam.urdf"
+    # The target rig model.
+    target_model: str = "package://uam_drake/target_rig.sdf"
+    # MultibodyPlant discrete step [s].
+    time_step: float = 0.001
+    # "landed": on its feet on the ground; "hovering": at
+    # `initial_base_position` with hover thrust.
+    start: str = "landed"
+    # Initial base position p_WB [m] (z is ignored when landed).
+    initial_base_position: list[float] = field(
+        default_factory=lambda: [0.0, 0.0, 1.0])
+    # Initial heading (yaw of B in W) [deg].
+    initial_yaw_deg: float = 0.0
+    # Initial arm joints q_a [deg]; empty for the mid-range pose.
+    initial_arm_position_deg: list[float] = field(default_factory=list)
+    # Extra point mass at the camera (a payload or gripper) [kg].
+    payload_mass: float = 0.0
+    # Pose of the target rig frame T in W.
+    target_pose: Pose = field(default_factory=lambda: Pose(
+        translation=[1.6, 0.0, 0.0], rpy_deg=[0.0, 0.0, 180.0]))
+    # Camera frame rate [Hz] (the intrinsics are `camera`).
+    camera_rate: float = 20.0
+    # Render the camera (off: `camera.rgb_image` is a blank image; for
+    # ground-truth features and fast runs).
+    render_camera: bool = True
+    # Static obstacles.
+    obstacles: list[ObstacleConfig] = field(default_factory=list)
+    # Number k of nearest-obstacle vectors on `obstacle_vectors`.
+    num_obstacle_vectors: int = 1
+    # Obstacle distances beyond this are reported as "none" [m].
+    obstacle_range: float = 5.0
+    # The attitude loop.
+    attitude_loop: AttitudeLoopConfig = field(
+        default_factory=AttitudeLoopConfig)
+    # The arm servos.
+    arm_servo: ArmServoConfig = field(default_factory=ArmServoConfig)
+    # Show the simulation in Meshcat.
+    meshcat: bool = False
+
+
+@dataclass
 class Scenario:
     """The whole configuration of one run."""
 
@@ -199,6 +302,8 @@ class Scenario:
     success: SuccessCriteria = field(default_factory=SuccessCriteria)
     # The free-camera experiment.
     free_camera: FreeCameraConfig = field(default_factory=FreeCameraConfig)
+    # The simulated UAM station.
+    station: StationConfig = field(default_factory=StationConfig)
 
 
 # ----------------------------------------------------------------------------
@@ -334,9 +439,71 @@ def ValidateScenario(s: Scenario) -> Scenario:
     _require(s.success.orientation_tolerance > 0,
              "success.orientation_tolerance", "must be positive")
     _check_pose(s.free_camera.initial_pose, "free_camera.initial_pose")
+    _validate_station(s.station)
     _require(s.free_camera.duration > 0, "free_camera.duration",
              "must be positive")
     return s
+
+
+def _check_model(url: str, key: str):
+    try:
+        from uam_drake.package_map import ResolveModelUrl
+        path = Path(ResolveModelUrl(url)) if url.startswith("package://") \
+            else Path(url)
+    except Exception as e:  # Drake raises for an unknown package
+        raise ScenarioError(f"'{key}': cannot resolve '{url}': {e}") from None
+    _require(path.is_file(), key, f"model file '{url}' does not exist")
+
+
+def _validate_station(st: StationConfig):
+    _check_model(st.uam_model, "station.uam_model")
+    _check_model(st.target_model, "station.target_model")
+    _require(0 < st.time_step <= 0.01, "station.time_step",
+             f"must be in (0, 0.01] s, got {st.time_step}")
+    _require(st.start in ("landed", "hovering"), "station.start",
+             f"must be 'landed' or 'hovering', got '{st.start}'")
+    _require(len(st.initial_base_position) == 3,
+             "station.initial_base_position", "needs 3 entries [m]")
+    _require(len(st.initial_arm_position_deg) in (0, 6),
+             "station.initial_arm_position_deg",
+             "needs 6 entries [deg] or none (mid-range)")
+    _require(st.payload_mass >= 0, "station.payload_mass",
+             f"must be ≥ 0 kg, got {st.payload_mass}")
+    _check_pose(st.target_pose, "station.target_pose")
+    _require(st.camera_rate > 0, "station.camera_rate", "must be positive")
+    _require(st.num_obstacle_vectors >= 1, "station.num_obstacle_vectors",
+             "must be ≥ 1")
+    _require(st.obstacle_range > 0, "station.obstacle_range",
+             "must be positive")
+    sizes = dict(box=3, sphere=1, cylinder=2)
+    for i, obstacle in enumerate(st.obstacles):
+        key = f"station.obstacles[{i}]"
+        _require(obstacle.shape in sizes, f"{key}.shape",
+                 f"must be box, sphere or cylinder, got '{obstacle.shape}'")
+        _require(len(obstacle.size) == sizes[obstacle.shape]
+                 and min(obstacle.size) > 0, f"{key}.size",
+                 f"a {obstacle.shape} needs {sizes[obstacle.shape]} "
+                 "positive sizes [m]")
+        _check_pose(obstacle.pose, f"{key}.pose")
+    a = st.attitude_loop
+    _require(0 < a.period <= 0.01, "station.attitude_loop.period",
+             "must be in (0, 0.01] s")
+    for name in ("velocity_kp", "velocity_ki"):
+        values = getattr(a, name)
+        _require(len(values) == 3 and min(values) >= 0,
+                 f"station.attitude_loop.{name}", "needs 3 entries ≥ 0")
+    for name in ("attitude_kp", "attitude_kd", "yaw_rate_kp",
+                 "max_rotor_thrust", "min_thrust", "integral_limit"):
+        _require(getattr(a, name) > 0, f"station.attitude_loop.{name}",
+                 "must be positive")
+    _require(a.attitude_ki >= 0, "station.attitude_loop.attitude_ki",
+             "must be ≥ 0")
+    _require(0 < a.max_tilt_deg < 80, "station.attitude_loop.max_tilt_deg",
+             "must be in (0, 80) deg")
+    s = st.arm_servo
+    for name in ("max_velocity", "max_acceleration", "kp", "kd"):
+        _require(getattr(s, name) > 0, f"station.arm_servo.{name}",
+                 "must be positive")
 
 
 def ScenarioDirectory() -> Path:

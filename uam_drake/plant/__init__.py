@@ -1,0 +1,1 @@
+"""The plant half: the UAM MultibodyPlant, attitude loop, arm servos, camera and sensors."""

@@ -1,0 +1,105 @@
+"""The arm joint servos: velocity commands integrated under velocity,
+acceleration and position bounds into a desired joint state, which the
+MultibodyPlant's PD-controlled actuators track at the plant step."""
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from uam_drake.scenario import ArmServoConfig
+
+
+def bounded_velocity_step(q, v, v_command, lower, upper, max_velocity,
+                          max_acceleration, dt):
+    """One step of the bounded integrator, per joint.
+
+    The target velocity is the command clipped to ±max_velocity and, near a
+    limit, to the largest velocity that can still stop at it under the
+    acceleration bound; the velocity moves toward it by at most a·dt; the
+    position
+    integrates and is held at a limit it reaches (then braked to zero).
+    A non-finite command counts as zero. Plain floats in lists (it runs at
+    1 kHz, where numpy's per-call cost on 6-vectors dominates).
+    Returns (q, v) as lists.
+    """
+    a_dt = max_acceleration * dt
+    # Braking in discrete time: from v = n a dt, the steps n a dt, …, a dt
+    # cover a dt² n (n + 1) / 2, so the largest velocity that still stops
+    # within d is n a dt with n = ⌊(√(1 + 8 d / (a dt²)) − 1) / 2⌋
+    # (≈ √(2 a d) for d ≫ a dt²).
+    k = 8.0 / (a_dt * dt)
+
+    def stop(d):
+        return a_dt * math.floor(
+            0.5 * (math.sqrt(1.0 + k * max(d, 0.0)) - 1.0) + 1e-6)
+
+    q_out, v_out = [], []
+    for qi, vi, ci, lo, hi in zip(q, v, v_command, lower, upper):
+        target = ci if math.isfinite(ci) else 0.0
+        target = min(max(target, -max_velocity), max_velocity)
+        target = min(target, stop(hi - qi))
+        target = max(target, -stop(qi - lo))
+        incoming = vi
+        vi = vi + min(max(target - vi, -a_dt), a_dt)
+        qi = qi + vi * dt
+        if qi < lo or qi > hi:
+            # At the limit (reached, or passed by rounding): hold there; the
+            # velocity stops now if that respects the acceleration bound,
+            # else on the next step (the braking ladder leaves ≤ a·dt).
+            qi = lo if qi < lo else hi
+            if abs(incoming) <= a_dt:
+                vi = 0.0
+        q_out.append(qi)
+        v_out.append(vi)
+    return q_out, v_out
+
+
+class ArmServo(LeafSystem):
+    """Bounded integration of the arm velocity command.
+
+    .. pydrake_system::
+
+        name: ArmServo
+        input_ports:
+        - arm_velocity_command
+        output_ports:
+        - desired_state
+
+    ``arm_velocity_command`` (m) [rad/s]; ``desired_state`` (2m): the
+    reference [q_d; v_d] for the plant's PD-controlled joint actuators, a
+    zero-order hold of the discrete state updated every ``period``.
+    """
+
+    def __init__(self, config: ArmServoConfig, *, lower, upper, initial,
+                 period: float):
+        super().__init__()
+        self.set_name("ArmServo")
+        lower = np.asarray(lower, dtype=float)
+        upper = np.asarray(upper, dtype=float)
+        m = lower.size
+        initial = np.clip(np.asarray(initial, dtype=float), lower, upper)
+        self._lower, self._upper = lower.tolist(), upper.tolist()
+        self._config = config
+        self._period = period
+        self._m = m
+        self._command = self.DeclareVectorInputPort("arm_velocity_command",
+                                                    BasicVector(m))
+        self._state = self.DeclareDiscreteState(
+            np.concatenate((initial, np.zeros(m))))
+        self.DeclareStateOutputPort("desired_state", self._state)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=period, offset_sec=0.0, update=self._update)
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+
+    def get_arm_velocity_command_input_port(self):
+        return self._command
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._state).value().tolist()
+        m = self._m
+        c = self._config
+        q, v = bounded_velocity_step(
+            x[:m], x[m:], self._command.Eval(context).tolist(), self._lower,
+            self._upper, c.max_velocity, c.max_acceleration, self._period)
+        discrete_state.get_mutable_vector(self._state).SetFromVector(q + v)

@@ -1,0 +1,99 @@
+"""The quadrotor attitude loop as a discrete LeafSystem (1 kHz).
+
+The math is in :mod:`uam_drake.plant.attitude_loop_math`; this system only
+reads the plant state, keeps the integrators and writes rotor thrusts.
+"""
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from uam_drake.plant.attitude_loop_math import AttitudeLoopGains, attitude_step
+from uam_drake.scenario import AttitudeLoopConfig
+
+
+class AttitudeLoop(LeafSystem):
+    """Cascaded velocity → attitude → rotor-thrust controller.
+
+    .. pydrake_system::
+
+        name: AttitudeLoop
+        input_ports:
+        - base_velocity_command
+        - uam_state
+        output_ports:
+        - rotor_thrusts
+
+    ``base_velocity_command`` (4): ν_x, ν_y, ν_z [m/s] of B expressed in B,
+    and ω_z [rad/s]; a non-finite command counts as zero (hover).
+    ``uam_state`` (7 + m + 6 + m): the UAM model instance's state from the
+    MultibodyPlant (quaternion floating base first). ``rotor_thrusts`` (4):
+    thrust commands [N] for the Propeller system (thrust_ratio 1), a
+    zero-order hold of the discrete state.
+
+    The velocity loop (PI per world axis) gives a thrust vector, tilt- and
+    thrust-saturated; its direction sets the desired z_B with the heading
+    kept; a geometric attitude PID on roll/pitch and a P loop on the yaw rate
+    give body torques; the mixer gives rotor thrusts, clipped to
+    [0, max_rotor_thrust]. The integrators stop (anti-windup) while the
+    thrust saturates. The attitude integral starts trimmed for the
+    initial CoM offset ``p_BCm_initial`` (a vehicle trimmed for its payload
+    before take-off); later CoM shifts (arm motion) are disturbances.
+    """
+
+    def __init__(self, config: AttitudeLoopConfig, *, mass: float,
+                 inertia: np.ndarray, mixer: np.ndarray, num_arm_joints: int,
+                 p_BCm_initial=np.zeros(3)):
+        super().__init__()
+        self.set_name("AttitudeLoop")
+        self._period = config.period
+        self._gains = AttitudeLoopGains(
+            velocity_kp=tuple(config.velocity_kp),
+            velocity_ki=tuple(config.velocity_ki),
+            attitude_kp=config.attitude_kp, attitude_kd=config.attitude_kd,
+            attitude_ki=config.attitude_ki, yaw_rate_kp=config.yaw_rate_kp,
+            max_tilt=np.deg2rad(config.max_tilt_deg),
+            min_thrust=config.min_thrust,
+            max_rotor_thrust=config.max_rotor_thrust,
+            integral_limit=config.integral_limit)
+        self._mass = float(mass)
+        self._inertia = np.asarray(inertia, dtype=float).tolist()
+        self._mixer_inverse = np.linalg.inv(mixer).tolist()
+        self._nq = 7 + num_arm_joints
+        self._command = self.DeclareVectorInputPort("base_velocity_command",
+                                                    BasicVector(4))
+        self._state = self.DeclareVectorInputPort(
+            "uam_state", BasicVector(2 * num_arm_joints + 13))
+        hover = self._mass * 9.81 / 4.0
+        # State: rotor thrusts (4), velocity integral (3), attitude
+        # integral (2).
+        self._thrusts = self.DeclareDiscreteState(np.full(4, hover))
+        # Trim: the roll/pitch integral starts at the value that balances
+        # the gravity torque of a CoM at p_BCm_initial (in B, level hover),
+        # τ = −p_BCm × (−m g e_z) = m g (p_y, −p_x) = −K_I ∫e_R.
+        weight = self._mass * 9.81
+        trim = np.zeros(5)
+        if config.attitude_ki > 0.0:
+            trim[3] = -weight * p_BCm_initial[1] / config.attitude_ki
+            trim[4] = weight * p_BCm_initial[0] / config.attitude_ki
+        self._integrals = self.DeclareDiscreteState(trim)
+        self.DeclareStateOutputPort("rotor_thrusts", self._thrusts)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=self._period, offset_sec=0.0, update=self._update)
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+
+    def get_base_velocity_command_input_port(self):
+        return self._command
+
+    def get_uam_state_input_port(self):
+        return self._state
+
+    def _update(self, context, discrete_state):
+        f, integrals = attitude_step(
+            self._state.Eval(context).tolist(), self._nq,
+            self._command.Eval(context).tolist(),
+            context.get_discrete_state(self._integrals).value().tolist(),
+            self._mass, self._inertia, self._mixer_inverse, self._gains,
+            self._period)
+        discrete_state.get_mutable_vector(self._thrusts).SetFromVector(f)
+        discrete_state.get_mutable_vector(self._integrals).SetFromVector(
+            integrals)

@@ -1,0 +1,178 @@
+"""The quadrotor's cascaded velocity/attitude loop.
+
+Frames: W world (z up), B body (x forward, y left, z up). The command is the
+body-frame velocity ν_B and yaw rate ω_z of the paper (DESIGN.md, station
+ports); the loop turns it into a thrust vector (velocity PI with tilt and
+thrust saturation), a desired attitude (z_B along the thrust, heading kept),
+body torques (geometric attitude PID on roll/pitch, yaw-rate P), and rotor
+thrusts through the mixer.
+
+This loop runs at 1 kHz inside the simulation, where numpy's per-call
+overhead on 3-vectors costs more than the arithmetic; :func:`attitude_step`
+is therefore written on plain Python floats (about 10× faster than the same
+code on 3-element arrays). The helpers for matrices (mixer, rotations) stay
+in numpy.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class AttitudeLoopGains:
+    """Gains and limits; see uam_drake.scenario.AttitudeLoopConfig."""
+
+    velocity_kp: tuple           # (3,) [1/s] per world axis (x, y, z)
+    velocity_ki: tuple           # (3,) [1/s²]
+    attitude_kp: float           # [N m / rad], roll and pitch
+    attitude_kd: float           # [N m s / rad], roll and pitch rates
+    attitude_ki: float           # [N m / (rad s)], roll and pitch
+    yaw_rate_kp: float           # [N m s / rad]
+    max_tilt: float              # [rad] from vertical
+    min_thrust: float            # [N] total
+    max_rotor_thrust: float      # [N] per rotor
+    integral_limit: float        # bound on each velocity-integral entry [m]
+    attitude_integral_limit: float = 0.5  # [rad s]
+
+
+def quaternion_to_rotation(q) -> np.ndarray:
+    """R_WB from a quaternion [w, x, y, z] (Drake's order; normalized)."""
+    w, x, y, z = np.asarray(q, dtype=float) / math.sqrt(
+        float(np.dot(q, q)))
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def roll_pitch_yaw(R) -> np.ndarray:
+    """Drake's RollPitchYaw angles (R = Rz(yaw) Ry(pitch) Rx(roll))."""
+    pitch = math.asin(min(1.0, max(-1.0, -R[2, 0])))
+    roll = math.atan2(R[2, 1], R[2, 2])
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return np.array([roll, pitch, yaw])
+
+
+def mixer_matrix(rotor_positions_B, spin_directions, moment_ratio):
+    """A with [T, τ_x, τ_y, τ_z] = A f for rotor thrusts f along +z_B.
+
+    Rotor i at (x_i, y_i) gives τ_x = y_i f_i, τ_y = −x_i f_i and a drag
+    moment τ_z = s_i k_m f_i, s_i = ±1 its spin sign."""
+    p = np.asarray(rotor_positions_B, dtype=float)
+    s = np.asarray(spin_directions, dtype=float)
+    return np.vstack((np.ones(len(p)), p[:, 1], -p[:, 0],
+                      s * moment_ratio))
+
+
+def attitude_step(x, nq: int, command, integrals, mass: float, inertia,
+                  mixer_inverse, gains: AttitudeLoopGains, dt: float):
+    """One step of the cascaded loop.
+
+    Args:
+        x: the UAM state [quaternion wxyz, p_WB, q_arm, ω_WB (in W),
+            v_WB (in W), v_arm] (MultibodyPlant's floating-base layout).
+        nq: number of positions (7 + arm joints).
+        command: [ν_x, ν_y, ν_z] in B [m/s] and ω_z [rad/s]; non-finite
+            entries count as zero.
+        integrals: [∫e_v (3, world), ∫e_R (2, roll/pitch)].
+        mass: total mass [kg]; inertia: 3×3 nested sequence [kg m²].
+        mixer_inverse: 4×4 nested sequence, A⁻¹ of :func:`mixer_matrix`.
+    Returns:
+        (rotor thrusts [4], new integrals [5]).
+
+    Velocity loop: a = K_p e_v + K_i ∫e_v + g e_z, f_W = m a with the total
+    thrust clipped to [min_thrust, 4 max_rotor_thrust] and the horizontal
+    part scaled so its tilt is at most max_tilt. Desired attitude: z_Bd along
+    f_W, heading kept. Torques: τ_xy = −K_R e_R − K_ω ω − K_I ∫e_R with the
+    geometric error e_R = ½ vee(R_dᵀR − RᵀR_d), τ_z = −K_ψ (ω_z − ω_z*),
+    plus ω × Jω. Thrust T = f_W·z_B. Rotor thrusts A⁻¹[T; τ] clipped to
+    [0, max_rotor_thrust]; the integrators hold while a rotor saturates.
+    """
+    qw, qx, qy, qz = x[0], x[1], x[2], x[3]
+    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
+    r00 = 1 - 2 * (qy * qy + qz * qz)
+    r01 = 2 * (qx * qy - qw * qz)
+    r02 = 2 * (qx * qz + qw * qy)
+    r10 = 2 * (qx * qy + qw * qz)
+    r11 = 1 - 2 * (qx * qx + qz * qz)
+    r12 = 2 * (qy * qz - qw * qx)
+    r20 = 2 * (qx * qz - qw * qy)
+    r21 = 2 * (qy * qz + qw * qx)
+    r22 = 1 - 2 * (qx * qx + qy * qy)
+    wx, wy, wz = x[nq], x[nq + 1], x[nq + 2]
+    # Gyro: ω_B = R_WBᵀ ω_W.
+    bx = r00 * wx + r10 * wy + r20 * wz
+    by = r01 * wx + r11 * wy + r21 * wz
+    bz = r02 * wx + r12 * wy + r22 * wz
+    vx, vy, vz = x[nq + 3], x[nq + 4], x[nq + 5]
+    cx, cy, cz, cw = (c if math.isfinite(c) else 0.0 for c in command)
+    # Desired velocity in W: R_WB ν_B.
+    dx = r00 * cx + r01 * cy + r02 * cz
+    dy = r10 * cx + r11 * cy + r12 * cz
+    dz = r20 * cx + r21 * cy + r22 * cz
+    ex, ey, ez = dx - vx, dy - vy, dz - vz
+    ix, iy, iz, iR0, iR1 = integrals
+    g = gains
+    kp, ki = g.velocity_kp, g.velocity_ki
+    fx = mass * (kp[0] * ex + ki[0] * ix)
+    fy = mass * (kp[1] * ey + ki[1] * iy)
+    fz = mass * (kp[2] * ez + ki[2] * iz + GRAVITY)
+    max_thrust = 4.0 * g.max_rotor_thrust
+    fz = min(max(fz, g.min_thrust), max_thrust)
+    horizontal = math.hypot(fx, fy)
+    limit = fz * math.tan(g.max_tilt)
+    if horizontal > limit:
+        scale = limit / horizontal
+        fx, fy = fx * scale, fy * scale
+    # Desired attitude: z_d along f, heading kept.
+    fn = math.sqrt(fx * fx + fy * fy + fz * fz)
+    zx, zy, zz = fx / fn, fy / fn, fz / fn
+    yaw = math.atan2(r10, r00)
+    hx, hy = math.cos(yaw), math.sin(yaw)
+    # y_d = z_d × (hx, hy, 0), x_d = y_d × z_d.
+    yx, yy, yz = -zz * hy, zz * hx, zx * hy - zy * hx
+    yn = math.sqrt(yx * yx + yy * yy + yz * yz)
+    yx, yy, yz = yx / yn, yy / yn, yz / yn
+    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx
+    # e_R = ½ vee(R_dᵀR − RᵀR_d); with M = R_dᵀR, vee(M − Mᵀ) =
+    # (M21 − M12, M02 − M20).
+    m21 = zx * r01 + zy * r11 + zz * r21
+    m12 = yx * r02 + yy * r12 + yz * r22
+    m02 = xx * r02 + xy * r12 + xz * r22
+    m20 = zx * r00 + zy * r10 + zz * r20
+    eR0 = 0.5 * (m21 - m12)
+    eR1 = 0.5 * (m02 - m20)
+    J = inertia
+    jx = J[0][0] * bx + J[0][1] * by + J[0][2] * bz
+    jy = J[1][0] * bx + J[1][1] * by + J[1][2] * bz
+    jz = J[2][0] * bx + J[2][1] * by + J[2][2] * bz
+    tx = (-g.attitude_kp * eR0 - g.attitude_kd * bx - g.attitude_ki * iR0
+          + (by * jz - bz * jy))
+    ty = (-g.attitude_kp * eR1 - g.attitude_kd * by - g.attitude_ki * iR1
+          + (bz * jx - bx * jz))
+    tz = -g.yaw_rate_kp * (bz - cw) + (bx * jy - by * jx)
+    thrust = fx * r02 + fy * r12 + fz * r22
+    thrust = min(max(thrust, g.min_thrust), max_thrust)
+    u = (thrust, tx, ty, tz)
+    f = []
+    saturated = False
+    for row in mixer_inverse:
+        fi = row[0] * u[0] + row[1] * u[1] + row[2] * u[2] + row[3] * u[3]
+        if fi <= 0.0:
+            fi, saturated = 0.0, True
+        elif fi >= g.max_rotor_thrust:
+            fi, saturated = g.max_rotor_thrust, True
+        f.append(fi)
+    if not saturated:
+        lim, rlim = g.integral_limit, g.attitude_integral_limit
+        ix = min(max(ix + ex * dt, -lim), lim)
+        iy = min(max(iy + ey * dt, -lim), lim)
+        iz = min(max(iz + ez * dt, -lim), lim)
+        iR0 = min(max(iR0 + eR0 * dt, -rlim), rlim)
+        iR1 = min(max(iR1 + eR1 * dt, -rlim), rlim)
+    return f, [ix, iy, iz, iR0, iR1]

@@ -1,0 +1,136 @@
+"""The station's MultibodyPlant: the floating UAM (quadrotor + arm), the
+target rig welded at its pose, a ground with contact and the obstacles."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.geometry import Box, Cylinder, Sphere
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.plant import (
+    AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig)
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.tree import (
+    JointActuatorIndex, PdControllerGains, SpatialInertia, UnitInertia)
+
+from uam_drake.package_map import ConfigureParser
+from uam_drake.scenario import StationConfig
+
+ARM_JOINTS = [f"arm_joint_{i}" for i in range(1, 7)]
+ROTORS = [f"rotor_{i}" for i in range(4)]
+# Yaw-moment sign of each rotor's drag (+ for CW seen from above) and the
+# drag-to-thrust ratio [m] of the RotorS Pelican motor (models/uam.urdf).
+ROTOR_SPIN = np.array([1.0, -1.0, 1.0, -1.0])
+ROTOR_MOMENT_RATIO = 0.016
+# Height of B above the ground when standing on the feet [m].
+LANDED_HEIGHT = 0.21
+
+
+@dataclass
+class UamPlant:
+    """Handles into the station's plant."""
+
+    plant: object
+    scene_graph: object
+    uam: object
+    rig: object
+    arm_joints: list
+    arm_lower: np.ndarray
+    arm_upper: np.ndarray
+    initial_arm_position: np.ndarray
+    X_WB_initial: RigidTransform
+    X_WT: RigidTransform
+    rotor_poses_B: list
+    obstacle_ids: list = field(default_factory=list)
+
+
+def MidRangeArmPosition(lower, upper) -> np.ndarray:
+    """q* = ½(q̄ + q̲), the joint-limit task's target (Eq. 45)."""
+    return 0.5 * (np.asarray(lower) + np.asarray(upper))
+
+
+def _shape(obstacle):
+    if obstacle.shape == "box":
+        return Box(*obstacle.size)
+    if obstacle.shape == "sphere":
+        return Sphere(obstacle.size[0])
+    return Cylinder(obstacle.size[0], obstacle.size[1])
+
+
+def _add_model(parser, url: str):
+    if url.startswith("package://"):
+        return parser.AddModels(url=url)
+    return parser.AddModels(file_name=url)
+
+
+def AddUamPlant(builder, config: StationConfig) -> UamPlant:
+    """Adds the plant and scene graph to ``builder`` and finalizes them."""
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=config.time_step,
+                             discrete_contact_approximation="sap"), builder)
+    parser = ConfigureParser(Parser(plant))
+    (uam,) = _add_model(parser, config.uam_model)
+    (rig,) = _add_model(parser, config.target_model)
+    X_WT = config.target_pose.ToRigidTransform()
+    rig_bodies = plant.GetBodyIndices(rig)
+    plant.WeldFrames(plant.world_frame(),
+                     plant.get_body(rig_bodies[0]).body_frame(), X_WT)
+
+    world = plant.world_body()
+    friction = CoulombFriction(1.0, 0.8)
+    ground = Box(20.0, 20.0, 1.0)
+    X_WG = RigidTransform([0.0, 0.0, -0.5])
+    plant.RegisterCollisionGeometry(world, X_WG, ground, "ground", friction)
+    plant.RegisterVisualGeometry(world, X_WG, ground, "ground",
+                                 np.array([0.55, 0.6, 0.55, 1.0]))
+    obstacle_ids = []
+    for i, obstacle in enumerate(config.obstacles):
+        X = obstacle.pose.ToRigidTransform()
+        shape = _shape(obstacle)
+        obstacle_ids.append(plant.RegisterCollisionGeometry(
+            world, X, shape, f"obstacle_{i}", friction))
+        plant.RegisterVisualGeometry(world, X, shape, f"obstacle_{i}",
+                                     np.array([0.85, 0.45, 0.1, 1.0]))
+
+    if config.payload_mass > 0.0:
+        camera = plant.GetBodyByName("camera_link", uam)
+        payload = plant.AddRigidBody(
+            "payload", uam, SpatialInertia(
+                config.payload_mass, np.zeros(3),
+                UnitInertia.SolidSphere(0.01)))
+        plant.WeldFrames(camera.body_frame(), payload.body_frame())
+
+    arm_joints = [plant.GetJointByName(name, uam) for name in ARM_JOINTS]
+    lower = np.array([j.position_lower_limits()[0] for j in arm_joints])
+    upper = np.array([j.position_upper_limits()[0] for j in arm_joints])
+    gains = PdControllerGains(p=config.arm_servo.kp, d=config.arm_servo.kd)
+    # (GetJointActuatorIndices(model) is empty before Finalize.)
+    for i in range(plant.num_actuators()):
+        actuator = plant.get_mutable_joint_actuator(JointActuatorIndex(i))
+        if actuator.model_instance() == uam:
+            actuator.set_controller_gains(gains)
+    plant.Finalize()
+
+    # Initial state.
+    if config.initial_arm_position_deg:
+        q_arm = np.clip(np.deg2rad(config.initial_arm_position_deg), lower,
+                        upper)
+    else:
+        q_arm = MidRangeArmPosition(lower, upper)
+    for joint, q in zip(arm_joints, q_arm):
+        joint.set_default_angle(q)
+    p = np.array(config.initial_base_position, dtype=float)
+    if config.start == "landed":
+        p[2] = LANDED_HEIGHT
+    X_WB = RigidTransform(RollPitchYaw(0.0, 0.0,
+                                       np.deg2rad(config.initial_yaw_deg)), p)
+    base = plant.GetBodyByName("base_link", uam)
+    plant.SetDefaultFloatingBaseBodyPose(base, X_WB)
+
+    context = plant.CreateDefaultContext()
+    rotor_poses_B = [plant.CalcRelativeTransform(
+        context, base.body_frame(),
+        plant.GetBodyByName(name, uam).body_frame()) for name in ROTORS]
+    return UamPlant(plant=plant, scene_graph=scene_graph, uam=uam, rig=rig,
+                    arm_joints=arm_joints, arm_lower=lower, arm_upper=upper,
+                    initial_arm_position=q_arm, X_WB_initial=X_WB, X_WT=X_WT,
+                    rotor_poses_B=rotor_poses_B, obstacle_ids=obstacle_ids)

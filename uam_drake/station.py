@@ -1,0 +1,192 @@
+"""The UAM station: the plant half of the diagram, with the port contract of
+DESIGN.md shared by simulation and hardware.
+
+Contract ports (both implementations):
+
+| port | dir | size | meaning |
+|---|---|---|---|
+| ``base_velocity_command`` | in | 4 | ν_x, ν_y, ν_z [m/s] in B, ω_z [rad/s] |
+| ``arm_velocity_command`` | in | 6 | q̇_1…q̇_6 [rad/s] |
+| ``camera.rgb_image`` | out | ImageRgba8U | the on-arm camera |
+| ``base_attitude`` | out | 3 | roll, pitch, yaw [rad] of B in W |
+| ``base_angular_velocity`` | out | 3 | gyro ω of B in B |
+| ``base_position`` | out | 3 | odometry p_WB |
+| ``arm_position`` | out | 6 | measured q_a |
+| ``obstacle_vectors`` | out | 3k | B's origin to the k nearest obstacle points, in B |
+
+The simulated station also exports ground truth under the ``ground_truth.``
+prefix (``ground_truth.uam_state``, ``ground_truth.camera_pose`` X_WC), for
+the motion-capture feature source and for logging; the contract is the set
+of ports without that prefix.
+"""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import Propeller, PropellerInfo
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import ConstantValueSource
+from pydrake.systems.sensors import ImageRgba8U
+
+from uam_drake.plant.arm_servo import ArmServo
+from uam_drake.plant.attitude_loop import AttitudeLoop
+from uam_drake.plant.attitude_loop_math import mixer_matrix
+from uam_drake.plant.camera import AddUamCamera
+from uam_drake.plant.sensors import ObstacleSensor, StationSensors
+from uam_drake.plant.uam_plant import (
+    ROTOR_MOMENT_RATIO, ROTOR_SPIN, AddUamPlant, UamPlant)
+from uam_drake.scenario import Scenario
+
+CONTRACT_INPUTS = {"base_velocity_command": 4, "arm_velocity_command": 6}
+CONTRACT_OUTPUTS = {"camera.rgb_image": None, "base_attitude": 3,
+                    "base_angular_velocity": 3, "base_position": 3,
+                    "arm_position": 6, "obstacle_vectors": None}
+GROUND_TRUTH_PREFIX = "ground_truth."
+
+
+class BodyPose(LeafSystem):
+    """Selects one body's pose X_WB from the plant's ``body_poses``.
+
+    Input ``body_poses`` (list of RigidTransform); output ``pose``
+    (RigidTransform)."""
+
+    def __init__(self, body_index):
+        super().__init__()
+        self._index = int(body_index)
+        self._poses = self.DeclareAbstractInputPort(
+            "body_poses", AbstractValue.Make([RigidTransform()]))
+        self.DeclareAbstractOutputPort(
+            "pose", lambda: AbstractValue.Make(RigidTransform()), self._calc)
+
+    def _calc(self, context, output):
+        output.set_value(self._poses.Eval(context)[self._index])
+
+
+class UamStation(Diagram):
+    """The simulated station (``MakeUamStation(scenario)``).
+
+    Attributes: ``parts`` (UamPlant handles: plant, scene graph, model
+    instances, joint limits, initial state), ``meshcat`` and ``visualizer``
+    (None unless visualization is on)."""
+
+    def __init__(self, scenario: Scenario, meshcat: Meshcat = None):
+        super().__init__()
+        config = scenario.station
+        builder = DiagramBuilder()
+        parts: UamPlant = AddUamPlant(builder, config)
+        plant, uam = parts.plant, parts.uam
+        self.parts = parts
+        self.set_name("uam_station")
+
+        # Propellers on the base, thrust_ratio 1 (commands in N).
+        base = plant.GetBodyByName("base_link", uam)
+        propellers = builder.AddSystem(Propeller([
+            PropellerInfo(base.index(), X_BP, 1.0,
+                          spin * ROTOR_MOMENT_RATIO)
+            for X_BP, spin in zip(parts.rotor_poses_B, ROTOR_SPIN)]))
+        propellers.set_name("propellers")
+        builder.Connect(plant.get_body_poses_output_port(),
+                        propellers.get_body_poses_input_port())
+        builder.Connect(propellers.get_spatial_forces_output_port(),
+                        plant.get_applied_spatial_force_input_port())
+
+        context = plant.CreateDefaultContext()
+        mass = plant.CalcTotalMass(context, [uam])
+        inertia = base.default_rotational_inertia().CopyToFullMatrix3()
+        positions = np.array([X.translation() for X in parts.rotor_poses_B])
+        mixer = mixer_matrix(positions, ROTOR_SPIN, ROTOR_MOMENT_RATIO)
+        m = len(parts.arm_joints)
+        X_WB = plant.EvalBodyPoseInWorld(context, base)
+        p_BCm = X_WB.inverse().multiply(
+            plant.CalcCenterOfMassPositionInWorld(context, [uam]))
+        attitude = builder.AddSystem(AttitudeLoop(
+            config.attitude_loop, mass=mass, inertia=inertia, mixer=mixer,
+            num_arm_joints=m, p_BCm_initial=p_BCm))
+        builder.Connect(plant.get_state_output_port(uam),
+                        attitude.get_uam_state_input_port())
+        builder.Connect(attitude.GetOutputPort("rotor_thrusts"),
+                        propellers.get_command_input_port())
+        builder.ExportInput(attitude.get_base_velocity_command_input_port(),
+                            "base_velocity_command")
+
+        servo = builder.AddSystem(ArmServo(
+            config.arm_servo, lower=parts.arm_lower, upper=parts.arm_upper,
+            initial=parts.initial_arm_position, period=config.time_step))
+        builder.Connect(servo.GetOutputPort("desired_state"),
+                        plant.get_desired_state_input_port(uam))
+        builder.ExportInput(servo.get_arm_velocity_command_input_port(),
+                            "arm_velocity_command")
+
+        intrinsics = scenario.camera
+        if config.render_camera:
+            camera = AddUamCamera(builder, parts.scene_graph, plant, uam,
+                                  intrinsics, config.camera_rate)
+            builder.ExportOutput(camera.get_output_port(), "camera.rgb_image")
+        else:
+            blank = builder.AddSystem(ConstantValueSource(AbstractValue.Make(
+                ImageRgba8U(intrinsics.width, intrinsics.height))))
+            blank.set_name("camera_off")
+            builder.ExportOutput(blank.get_output_port(), "camera.rgb_image")
+
+        sensors = builder.AddSystem(StationSensors(m))
+        builder.Connect(plant.get_state_output_port(uam),
+                        sensors.GetInputPort("uam_state"))
+        for name in ("base_attitude", "base_angular_velocity",
+                     "base_position", "arm_position"):
+            builder.ExportOutput(sensors.GetOutputPort(name), name)
+
+        obstacles = builder.AddSystem(ObstacleSensor(
+            parts.obstacle_ids, config.num_obstacle_vectors,
+            config.obstacle_range, m))
+        builder.Connect(parts.scene_graph.get_query_output_port(),
+                        obstacles.GetInputPort("query_object"))
+        builder.Connect(plant.get_state_output_port(uam),
+                        obstacles.GetInputPort("uam_state"))
+        builder.ExportOutput(obstacles.GetOutputPort("obstacle_vectors"),
+                             "obstacle_vectors")
+
+        camera_pose = builder.AddSystem(BodyPose(
+            plant.GetBodyByName("camera_link", uam).index()))
+        builder.Connect(plant.get_body_poses_output_port(),
+                        camera_pose.GetInputPort("body_poses"))
+        builder.ExportOutput(camera_pose.GetOutputPort("pose"),
+                             GROUND_TRUTH_PREFIX + "camera_pose")
+        builder.ExportOutput(plant.get_state_output_port(uam),
+                             GROUND_TRUTH_PREFIX + "uam_state")
+
+        self.meshcat = meshcat
+        self.visualizer = None
+        if meshcat is None and config.meshcat:
+            self.meshcat = Meshcat()
+        if self.meshcat is not None:
+            self.visualizer = MeshcatVisualizer.AddToBuilder(
+                builder, parts.scene_graph, self.meshcat,
+                MeshcatVisualizerParams(publish_period=1.0 / 30.0))
+        builder.BuildInto(self)
+
+    def contract_ports(self) -> dict:
+        """{name: size or None (abstract)} of the contract ports exported."""
+        ports = {}
+        for i in range(self.num_input_ports()):
+            port = self.get_input_port(i)
+            ports[port.get_name()] = port.size()
+        for i in range(self.num_output_ports()):
+            port = self.get_output_port(i)
+            if port.get_name().startswith(GROUND_TRUTH_PREFIX):
+                continue
+            ports[port.get_name()] = (
+                port.size() if port.get_data_type().name == "kVectorValued"
+                else None)
+        return ports
+
+
+def MakeUamStation(scenario: Scenario, hardware: bool = False, *,
+                   meshcat: Meshcat = None):
+    """The station of ``scenario``: simulated, or (``hardware=True``) the
+    hardware station with the same contract ports."""
+    if hardware:
+        raise NotImplementedError(
+            "the hardware station is not available yet (issue: hardware "
+            "station, SITL vehicle and deployment)")
+    return UamStation(scenario, meshcat)
