@@ -29,7 +29,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource
 from pydrake.systems.sensors import ImageRgba8U
 
-from uam_drake.plant.arm_servo import ArmServo
+from uam_drake.plant.arm_servo import ArmServo, JointPd
 from uam_drake.plant.attitude_loop import AttitudeLoop
 from uam_drake.plant.attitude_loop_math import mixer_matrix
 from uam_drake.plant.camera import AddUamCamera
@@ -113,8 +113,19 @@ class UamStation(Diagram):
         servo = builder.AddSystem(ArmServo(
             config.arm_servo, lower=parts.arm_lower, upper=parts.arm_upper,
             initial=parts.initial_arm_position, period=config.time_step))
+        effort = [plant.get_joint_actuator(i).effort_limit()
+                  for i in plant.GetJointActuatorIndices(uam)]
+        pd = builder.AddSystem(JointPd(
+            config.arm_servo.kp, config.arm_servo.kd, num_joints=m,
+            state_size=plant.num_multibody_states(uam),
+            position_start=7, velocity_start=7 + m + 6,
+            effort_limits=effort))
         builder.Connect(servo.GetOutputPort("desired_state"),
-                        plant.get_desired_state_input_port(uam))
+                        pd.GetInputPort("desired_state"))
+        builder.Connect(plant.get_state_output_port(uam),
+                        pd.GetInputPort("model_state"))
+        builder.Connect(pd.GetOutputPort("actuation"),
+                        plant.get_actuation_input_port(uam))
         builder.ExportInput(servo.get_arm_velocity_command_input_port(),
                             "arm_velocity_command")
 

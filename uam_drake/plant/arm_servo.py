@@ -1,11 +1,19 @@
 """The arm joint servos: velocity commands integrated under velocity,
-acceleration and position bounds into a desired joint state, which the
-MultibodyPlant's PD-controlled actuators track at the plant step."""
+acceleration and position bounds into a desired joint state, tracked by a
+joint PD at the plant step built from Drake's C++ primitives.
+
+The PD is explicit (MatrixGain/Adder/Saturation on the plant state) rather
+than MultibodyPlant's implicit PD-controlled actuators: those make every
+1 ms step a SAP solve and cost about 3× the plant's step time here, while
+the explicit PD is stable at this step (ω dt ≈ 0.16 for the default gains
+and the servos' reflected inertia).
+"""
 
 import math
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import Adder, MatrixGain, Saturation
 
 from uam_drake.scenario import ArmServoConfig
 
@@ -103,3 +111,46 @@ class ArmServo(LeafSystem):
             x[:m], x[m:], self._command.Eval(context).tolist(), self._lower,
             self._upper, c.max_velocity, c.max_acceleration, self._period)
         discrete_state.get_mutable_vector(self._state).SetFromVector(q + v)
+
+
+class JointPd(Diagram):
+    """u = sat(K_p (q_d − q) + K_d (v_d − v)) from C++ primitives.
+
+    .. pydrake_system::
+
+        name: JointPd
+        input_ports:
+        - desired_state
+        - model_state
+        output_ports:
+        - actuation
+
+    ``desired_state`` (2m): [q_d; v_d]; ``model_state``: the model
+    instance's full state, of which the joint positions are entries
+    ``position_start``…+m and the velocities ``velocity_start``…+m;
+    ``actuation`` (m): joint torques [N m], saturated at ``effort_limits``.
+    """
+
+    def __init__(self, kp: float, kd: float, *, num_joints: int,
+                 state_size: int, position_start: int, velocity_start: int,
+                 effort_limits):
+        super().__init__()
+        m = num_joints
+        K = np.hstack((kp * np.eye(m), kd * np.eye(m)))
+        S = np.zeros((2 * m, state_size))
+        S[:m, position_start:position_start + m] = np.eye(m)
+        S[m:, velocity_start:velocity_start + m] = np.eye(m)
+        builder = DiagramBuilder()
+        desired = builder.AddSystem(MatrixGain(K))
+        measured = builder.AddSystem(MatrixGain(-K @ S))
+        total = builder.AddSystem(Adder(2, m))
+        limits = np.asarray(effort_limits, dtype=float)
+        saturation = builder.AddSystem(Saturation(-limits, limits))
+        builder.Connect(desired.get_output_port(), total.get_input_port(0))
+        builder.Connect(measured.get_output_port(), total.get_input_port(1))
+        builder.Connect(total.get_output_port(), saturation.get_input_port())
+        builder.ExportInput(desired.get_input_port(), "desired_state")
+        builder.ExportInput(measured.get_input_port(), "model_state")
+        builder.ExportOutput(saturation.get_output_port(), "actuation")
+        builder.BuildInto(self)
+        self.set_name("JointPd")

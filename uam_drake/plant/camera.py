@@ -1,11 +1,21 @@
 """The on-arm camera: an RgbdSensor with RenderEngineVtk on ``camera_link``,
-sampled at the camera rate, with the scenario's true intrinsics."""
+sampled at the camera rate, with the scenario's true intrinsics.
+
+The camera renders a *perception mirror*: a second SceneGraph holding copies
+of the plant's perception geometry, whose frame poses are read from the
+plant only when the camera renders. A render engine in the plant's own
+SceneGraph would be updated with every body pose at every 1 ms plant step
+(SceneGraph's full pose update), which halved the station's real-time
+factor; the mirror updates 20 times a second.
+"""
 
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera,
-    MakeRenderEngineVtk, RenderCameraCore, RenderEngineVtkParams)
+    FramePoseVector, GeometryFrame, MakeRenderEngineVtk, RenderCameraCore,
+    RenderEngineVtkParams, Role, SceneGraph)
 from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import CameraInfo, ImageRgba8U, RgbdSensor
 
@@ -27,24 +37,85 @@ def MakeCameraInfo(intrinsics: CameraIntrinsics) -> CameraInfo:
                       center_x=u0 + 0.5, center_y=v0 + 0.5)
 
 
+class PerceptionMirror(LeafSystem):
+    """Source of the mirror SceneGraph: copies every perception geometry of
+    the plant's SceneGraph at construction and forwards the plant's frame
+    poses.
+
+    Input ``plant_poses`` (FramePoseVector of the plant's frames); output
+    ``geometry_pose`` (FramePoseVector of the mirror's frames)."""
+
+    def __init__(self, scene_graph, mirror: SceneGraph):
+        super().__init__()
+        self.set_name("perception_mirror")
+        inspector = scene_graph.model_inspector()
+        self._inspector = inspector
+        self._mirror = mirror
+        self._source = mirror.RegisterSource("perception_mirror")
+        self._frames = {}  # plant frame id → mirror frame id
+        world = inspector.world_frame_id()
+        for geometry in inspector.GetAllGeometryIds(Role.kPerception):
+            frame = inspector.GetFrameId(geometry)
+            instance = inspector.CloneGeometryInstance(geometry)
+            if frame == world:
+                mirror.RegisterAnchoredGeometry(self._source, instance)
+                continue
+            if frame not in self._frames:
+                self._frames[frame] = mirror.RegisterFrame(
+                    self._source, GeometryFrame(inspector.GetName(frame)))
+            mirror.RegisterGeometry(self._source, self._frames[frame],
+                                    instance)
+        self._poses = self.DeclareAbstractInputPort(
+            "plant_poses", AbstractValue.Make(FramePoseVector()))
+        self.DeclareAbstractOutputPort(
+            "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()),
+            self._calc)
+
+    def source_id(self):
+        return self._source
+
+    def mirror_frame(self, plant_frame_id):
+        """The mirror's frame for a plant frame (registered on first use,
+        for frames without perception geometry such as the camera's)."""
+        if plant_frame_id not in self._frames:
+            self._frames[plant_frame_id] = self._mirror.RegisterFrame(
+                self._source, GeometryFrame(
+                    self._inspector.GetName(plant_frame_id)))
+        return self._frames[plant_frame_id]
+
+    def _calc(self, context, output):
+        poses = self._poses.Eval(context)
+        out = output.get_mutable_value()
+        out.clear()
+        for plant_frame, mirror_frame in self._frames.items():
+            out.set_value(mirror_frame, poses.value(plant_frame))
+
+
 def AddUamCamera(builder, scene_graph, plant, uam,
                  intrinsics: CameraIntrinsics, rate: float):
-    """Adds the renderer (once), the camera on ``camera_link`` and a
-    zero-order hold at ``rate`` [Hz] on its colour image (so only the colour
-    image is rendered, once per frame). Returns the hold, whose output is
-    the camera image (ImageRgba8U)."""
-    if not scene_graph.HasRenderer(RENDERER):
-        scene_graph.AddRenderer(RENDERER,
-                                MakeRenderEngineVtk(RenderEngineVtkParams()))
+    """Adds the perception mirror with its renderer, the camera on
+    ``camera_link`` and a zero-order hold at ``rate`` [Hz] on its colour
+    image (so only the colour image is rendered, once per frame). Returns
+    the hold, whose output is the camera image (ImageRgba8U)."""
+    mirror = builder.AddSystem(SceneGraph())
+    mirror.set_name("perception_scene_graph")
+    mirror.AddRenderer(RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams()))
+    source = builder.AddSystem(PerceptionMirror(scene_graph, mirror))
+    builder.Connect(plant.get_geometry_pose_output_port(),
+                    source.GetInputPort("plant_poses"))
+    builder.Connect(source.GetOutputPort("geometry_pose"),
+                    mirror.get_source_pose_port(source.source_id()))
     core = RenderCameraCore(RENDERER, MakeCameraInfo(intrinsics),
                             ClippingRange(0.01, 20.0), RigidTransform())
     camera_body = plant.GetBodyByName("camera_link", uam)
+    parent = source.mirror_frame(
+        plant.GetBodyFrameIdOrThrow(camera_body.index()))
     sensor = builder.AddSystem(RgbdSensor(
-        parent_id=plant.GetBodyFrameIdOrThrow(camera_body.index()),
-        X_PB=RigidTransform(), color_camera=ColorRenderCamera(core, False),
+        parent_id=parent, X_PB=RigidTransform(),
+        color_camera=ColorRenderCamera(core, False),
         depth_camera=DepthRenderCamera(core, DepthRange(0.02, 19.0))))
     sensor.set_name("camera_sensor")
-    builder.Connect(scene_graph.get_query_output_port(),
+    builder.Connect(mirror.get_query_output_port(),
                     sensor.query_object_input_port())
     hold = builder.AddSystem(ZeroOrderHold(
         1.0 / rate, AbstractValue.Make(

@@ -9,8 +9,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import (
     AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig)
 from pydrake.multibody.parsing import Parser
-from pydrake.multibody.tree import (
-    JointActuatorIndex, PdControllerGains, SpatialInertia, UnitInertia)
+from pydrake.multibody.tree import SpatialInertia, UnitInertia
 
 from uam_drake.package_map import ConfigureParser
 from uam_drake.scenario import StationConfig
@@ -65,8 +64,8 @@ def _add_model(parser, url: str):
 def AddUamPlant(builder, config: StationConfig) -> UamPlant:
     """Adds the plant and scene graph to ``builder`` and finalizes them."""
     plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=config.time_step,
-                             discrete_contact_approximation="sap"), builder)
+        MultibodyPlantConfig(time_step=config.time_step, contact_model="point",
+                             discrete_contact_approximation="lagged"), builder)
     parser = ConfigureParser(Parser(plant))
     (uam,) = _add_model(parser, config.uam_model)
     (rig,) = _add_model(parser, config.target_model)
@@ -102,12 +101,6 @@ def AddUamPlant(builder, config: StationConfig) -> UamPlant:
     arm_joints = [plant.GetJointByName(name, uam) for name in ARM_JOINTS]
     lower = np.array([j.position_lower_limits()[0] for j in arm_joints])
     upper = np.array([j.position_upper_limits()[0] for j in arm_joints])
-    gains = PdControllerGains(p=config.arm_servo.kp, d=config.arm_servo.kd)
-    # (GetJointActuatorIndices(model) is empty before Finalize.)
-    for i in range(plant.num_actuators()):
-        actuator = plant.get_mutable_joint_actuator(JointActuatorIndex(i))
-        if actuator.model_instance() == uam:
-            actuator.set_controller_gains(gains)
     plant.Finalize()
 
     # Initial state.
