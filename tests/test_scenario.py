@@ -1,9 +1,12 @@
 """Scenario loading: defaults, shipped files, and errors that name the key."""
 
+import numpy as np
 import pytest
+from pydrake.systems.analysis import Simulator
 
 from uam_drake.free_camera import RunFreeCamera
 from uam_drake.package_map import ModelsDirectory, ResolveModelUrl
+from uam_drake.station import MakeUamStation
 from uam_drake.scenario import (
     LoadScenario, Scenario, ScenarioError, ShippedScenarios)
 
@@ -50,11 +53,25 @@ def test_missing_file():
 
 @pytest.mark.parametrize("path", ShippedScenarios(), ids=lambda p: p.name)
 def test_shipped_scenarios_load_and_smoke(path):
+    """Every shipped scenario runs a short free-camera servo and a short
+    station simulation (with its own camera setting) without error."""
     scenario = LoadScenario(path)
     scenario.free_camera.duration = 2.0
     result = RunFreeCamera(scenario)
     assert result.time[-1] == pytest.approx(2.0)
-    assert (result.twist == result.twist).all()  # no NaN
+    assert np.all(np.isfinite(result.twist))
+    station = MakeUamStation(scenario)
+    simulator = Simulator(station)
+    context = simulator.get_mutable_context()
+    station.GetInputPort("base_velocity_command").FixValue(context,
+                                                           np.zeros(4))
+    station.GetInputPort("arm_velocity_command").FixValue(context,
+                                                          np.zeros(6))
+    simulator.AdvanceTo(0.2)
+    for name in ("base_attitude", "base_position", "arm_position",
+                 "obstacle_vectors"):
+        assert np.all(np.isfinite(station.GetOutputPort(name).Eval(context)))
+    station.GetOutputPort("camera.rgb_image").Eval(context)
 
 
 def test_package_map_resolves_models():

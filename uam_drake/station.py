@@ -176,6 +176,23 @@ class UamStation(Diagram):
                 MeshcatVisualizerParams(publish_period=1.0 / 30.0))
         builder.BuildInto(self)
 
+    def StartRecording(self):
+        """Records the visualization for a standalone replay (needs Meshcat:
+        ``station.meshcat: true`` or a ``meshcat`` argument)."""
+        if self.visualizer is None:
+            raise RuntimeError("the station has no Meshcat visualizer; set "
+                               "station.meshcat: true")
+        self.visualizer.StartRecording(False)
+
+    def WriteReplay(self, path) -> str:
+        """Stops the recording and writes the self-contained HTML replay."""
+        self.visualizer.StopRecording()
+        self.visualizer.PublishRecording()
+        html = self.meshcat.StaticHtml()
+        with open(path, "w") as f:
+            f.write(html)
+        return str(path)
+
     def contract_ports(self) -> dict:
         """{name: size or None (abstract)} of the contract ports exported."""
         ports = {}

@@ -226,10 +226,12 @@ def ImageTrajectoryExperiment(folder: Path) -> dict:
 # -- Part 3: focal-length accuracy (static) ------------------------------------
 
 def FocalAccuracyExperiment(scenes: int = 200, frames: int = 50,
-                            pixel_std: float = 1.0) -> dict:
+                            pixel_std: float = 1.0,
+                            pose: str = "initial") -> dict:
     """Median relative focal error at ``pixel_std`` px noise with 20 points,
     from one frame (raw, refined) and after ``frames`` frames of the filter
-    (refined + filtered), over random scenes and camera poses."""
+    (refined + filtered), over random scenes, with the camera at the
+    scenes' initial poses (0.7–1.1 m) or desired poses (0.4–0.6 m)."""
     base = PaperScenario()
     pp = base.camera.principal_point
     alpha = base.camera.focal_length
@@ -239,7 +241,9 @@ def FocalAccuracyExperiment(scenes: int = 200, frames: int = 50,
         scenario = RandomScenario(base, 10_000 + seed)
         p_T = scenario.target.Points(scenario.seed)
         target = prepare_target(p_T)
-        X_CT = scenario.free_camera.initial_pose.ToRigidTransform().inverse()
+        X_TC = (scenario.free_camera.initial_pose if pose == "initial"
+                else scenario.servo.desired_camera_pose)
+        X_CT = X_TC.ToRigidTransform().inverse()
         p_C = X_CT.multiply(p_T.T).T
         rng = np.random.default_rng([seed, 77])
         states = {key: focal_filter_init(1.2 * alpha, f)
@@ -363,7 +367,13 @@ def SummarizeMonteCarlo(rows: list[dict]) -> dict:
                                  and r.get("status") == "ok"]))
             for px in noises}
         for m in methods if m.startswith("uibvs")}
+    position_by_noise = {
+        m: {px: float(np.median([r["final_position_error"] for r in rows
+                                 if r["method"] == m and r["pixel_std"] == px
+                                 and r.get("status") == "ok"]))
+            for px in noises} for m in methods}
     return dict(overall=overall, success_by_focal_error=by_focal,
+                final_position_error_by_pixel_noise=position_by_noise,
                 success_by_pixel_noise=by_noise,
                 focal_error_by_pixel_noise=focal_accuracy_by_noise)
 
@@ -418,13 +428,15 @@ def WriteReport(folder: Path, noise_rows, trajectory_rows, accuracy, summary,
                      f"{_fmt(r['final_position_error'], '.4f')} | "
                      f"{_fmt(r['final_orientation_error'], '.4f')} |")
     lines += ["", "## 3. Focal-length accuracy (1 px noise, 20 points)", "",
-              "Relative error |α̂/α − 1| over random scenes; the filtered "
-              "rows are after 50 frames of a static camera.", "",
-              "| estimate | median | 90th percentile | scenes |",
-              "|---|---|---|---|"]
-    for key, r in accuracy.items():
-        lines.append(f"| {key} | {r['median']:.2%} | {r['p90']:.2%} | "
-                     f"{r['count']} |")
+              "Relative error |α̂/α − 1| over random scenes (target points "
+              "within ±0.1 m), static camera; raw and refined from one "
+              "frame, the filtered rows after 50 frames (5 s).", "",
+              "| camera at | estimate | median | 90th percentile | scenes |",
+              "|---|---|---|---|---|"]
+    for where, table in accuracy.items():
+        for key, r in table.items():
+            lines.append(f"| {where} | {key} | {r['median']:.2%} | "
+                         f"{r['p90']:.2%} | {r['count']} |")
     lines += ["", "## 4. Monte Carlo", "",
               f"{len(rows)} runs: seeds × methods × focal errors "
               f"{list(FOCAL_ERRORS)} × pixel noise {list(PIXEL_NOISES)} px. "
@@ -459,6 +471,12 @@ def WriteReport(folder: Path, noise_rows, trajectory_rows, accuracy, summary,
     for m, by in summary["success_by_pixel_noise"].items():
         lines.append(f"| {m} | " + " | ".join(
             f"{by[px]:.0%}" for px in noises) + " |")
+    lines += ["", "Median final position error [mm] by pixel noise:", "",
+              "| method | " + " | ".join(f"{px:g} px" for px in noises)
+              + " |", "|---|" + "---|" * len(noises)]
+    for m, by in summary["final_position_error_by_pixel_noise"].items():
+        lines.append(f"| {m} | " + " | ".join(
+            f"{1000 * by[px]:.2f}" for px in noises) + " |")
     lines += ["", "Median α̂ error over the last 10 s by pixel noise:", "",
               "| method | " + " | ".join(f"{px:g} px" for px in noises)
               + " |", "|---|" + "---|" * len(noises)]
@@ -480,7 +498,11 @@ def RunStudy(folder, *, seeds: int = 20, jobs: int = 2,
     folder.mkdir(parents=True, exist_ok=True)
     noise_rows = FocalNoiseExperiment(folder)
     trajectory_rows = ImageTrajectoryExperiment(folder)
-    accuracy = FocalAccuracyExperiment(scenes=accuracy_scenes)
+    accuracy = {
+        "initial pose (0.7–1.1 m)": FocalAccuracyExperiment(
+            scenes=accuracy_scenes, pose="initial"),
+        "desired pose (0.4–0.6 m)": FocalAccuracyExperiment(
+            scenes=accuracy_scenes, pose="desired")}
     rows = MonteCarlo(seeds=seeds, jobs=jobs, progress=progress)
     summary = SummarizeMonteCarlo(rows)
     seconds = time.perf_counter() - start

@@ -127,3 +127,21 @@ def AddUamPlant(builder, config: StationConfig) -> UamPlant:
                     arm_joints=arm_joints, arm_lower=lower, arm_upper=upper,
                     initial_arm_position=q_arm, X_WB_initial=X_WB, X_WT=X_WT,
                     rotor_poses_B=rotor_poses_B, obstacle_ids=obstacle_ids)
+
+
+def BasePoseLookingAt(parts: UamPlant, p_W_aim, distance: float
+                      ) -> RigidTransform:
+    """A level base pose X_WB from which the camera, with the arm at its
+    initial (default mid-range) configuration, looks straight at ``p_W_aim``
+    from ``distance`` [m] along its optical axis (heading chosen so the
+    axis's horizontal part points at the aim)."""
+    plant = parts.plant
+    context = plant.CreateDefaultContext()
+    X_BC = plant.CalcRelativeTransform(
+        context, plant.GetFrameByName("base_link", parts.uam),
+        plant.GetFrameByName("camera_link", parts.uam))
+    axis_B = X_BC.rotation().matrix()[:, 2]
+    R_WB = RollPitchYaw(0.0, 0.0, -np.arctan2(axis_B[1], axis_B[0]))
+    R = R_WB.ToRotationMatrix().matrix()
+    p_WC = np.asarray(p_W_aim, dtype=float) - distance * (R @ axis_B)
+    return RigidTransform(R_WB, p_WC - R @ X_BC.translation())
