@@ -8,37 +8,14 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageRgba8U
 
+from uam_drake.analysis.station_response import (
+    AttitudeExcursion, SimulateStation, StepMetrics)
 from uam_drake.plant.uam_plant import BasePoseLookingAt
 from uam_drake.scenario import LoadScenario, ScenarioError
 from uam_drake.station import (
     CONTRACT_INPUTS, CONTRACT_OUTPUTS, MakeUamStation)
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.target import ArucoDictionary, RigCornerPoints
-
-
-def _run(text, duration, base_command=(0, 0, 0, 0), arm_command=None,
-         sample=0.01):
-    """Simulates the station alone; returns (times, states, station, ctx)
-    with states sampled every ``sample`` s. ``arm_command`` is a constant
-    or a function of time."""
-    station = MakeUamStation(LoadScenario(text=text))
-    simulator = Simulator(station)
-    context = simulator.get_mutable_context()
-    station.GetInputPort("base_velocity_command").FixValue(
-        context, np.asarray(base_command, dtype=float))
-    arm_port = station.GetInputPort("arm_velocity_command")
-    arm_port.FixValue(context, np.zeros(6))
-    simulator.Initialize()
-    times, states = [], []
-    state_port = station.GetOutputPort("ground_truth.uam_state")
-    for t in np.arange(0.0, duration + 1e-9, sample):
-        if arm_command is not None:
-            value = arm_command(t) if callable(arm_command) else arm_command
-            arm_port.FixValue(context, np.asarray(value, dtype=float))
-        simulator.AdvanceTo(t)
-        times.append(t)
-        states.append(state_port.Eval(context).copy())
-    return np.array(times), np.array(states), station, context
 
 
 def test_contract_ports_have_the_documented_names_and_sizes():
@@ -56,31 +33,25 @@ def test_contract_ports_have_the_documented_names_and_sizes():
 
 
 def test_hover_with_zero_commands_holds_position():
-    t, x, *_ = _run("station: {start: hovering, render_camera: false}", 10.0,
+    t, x, *_ = SimulateStation("station: {start: hovering, render_camera: false}", 10.0,
                     sample=0.1)
     drift = np.linalg.norm(x[:, 4:7] - x[0, 4:7], axis=1)
     assert drift.max() < 0.02
 
 
 def test_landed_start_stays_on_the_ground():
-    t, x, *_ = _run("station: {start: landed, render_camera: false}", 2.0,
+    t, x, *_ = SimulateStation("station: {start: landed, render_camera: false}", 2.0,
                     sample=0.1)
     assert np.abs(x[:, 6] - 0.21).max() < 0.01
     assert np.abs(x[:, 4:6]).max() < 0.01
 
 
-def _step_metrics(t, v, target):
-    """Rise time 10 → 90 % [s] and overshoot [fraction] of a step."""
-    rise = t[np.argmax(v >= 0.9 * target)] - t[np.argmax(v >= 0.1 * target)]
-    return rise, max(v.max() / target - 1.0, 0.0)
-
-
 def test_body_velocity_step_is_tracked():
-    t, x, *_ = _run("station: {start: hovering, render_camera: false}", 5.0,
+    t, x, *_ = SimulateStation("station: {start: hovering, render_camera: false}", 5.0,
                     base_command=(0.5, 0, 0, 0), sample=0.01)
     nq = 13
     v_W = x[:, nq + 3:nq + 6]
-    rise, overshoot = _step_metrics(t, v_W[:, 0], 0.5)
+    rise, overshoot = StepMetrics(t, v_W[:, 0], 0.5)
     assert 0.2 < rise < 2.0
     assert overshoot < 0.25
     assert abs(v_W[-50:, 0].mean() - 0.5) < 0.025
@@ -88,34 +59,27 @@ def test_body_velocity_step_is_tracked():
 
 
 def test_yaw_rate_command_is_tracked():
-    t, x, *_ = _run("station: {start: hovering, render_camera: false}", 3.0,
+    t, x, *_ = SimulateStation("station: {start: hovering, render_camera: false}", 3.0,
                     base_command=(0, 0, 0, 0.5), sample=0.01)
     w_z = x[:, 13 + 2]
     assert abs(w_z[-100:].mean() - 0.5) < 0.05
-
-
-def _attitude_excursion(x):
-    w, qx, qy, qz = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
-    roll = np.arctan2(2 * (w * qx + qy * qz), 1 - 2 * (qx**2 + qy**2))
-    pitch = np.arcsin(np.clip(2 * (w * qy - qz * qx), -1, 1))
-    return np.abs(np.column_stack((roll, pitch))).max()
 
 
 def test_arm_motion_disturbs_the_base_attitude():
     """Moving the shoulder (joint 1) shifts the CoG: the base tilts — the
     effect the CoG task exists to reduce."""
     text = "station: {start: hovering, render_camera: false}"
-    _, still, *_ = _run(text, 3.0)
-    _, moving, *_ = _run(text, 3.0, arm_command=lambda t: (
+    _, still, *_ = SimulateStation(text, 3.0)
+    _, moving, *_ = SimulateStation(text, 3.0, arm_command=lambda t: (
         [0.8, 0, 0, 0, 0, 0] if t < 1.0 else [0] * 6))
-    assert _attitude_excursion(moving) > 5 * _attitude_excursion(still)
-    assert _attitude_excursion(moving) > np.deg2rad(0.3)
+    assert AttitudeExcursion(moving) > 5 * AttitudeExcursion(still)
+    assert AttitudeExcursion(moving) > np.deg2rad(0.3)
 
 
 def test_joint_limits_and_bounds_hold_under_saturating_commands():
     text = ("station: {start: hovering, render_camera: false,"
             " arm_servo: {max_velocity: 1.0, max_acceleration: 4.0}}")
-    t, x, station, _ = _run(text, 3.0, arm_command=[10, -10, 10, -10, 10,
+    t, x, station, _ = SimulateStation(text, 3.0, arm_command=[10, -10, 10, -10, 10,
                                                     -10], sample=0.01)
     parts = station.parts
     q = x[:, 7:13]
@@ -143,7 +107,7 @@ def test_camera_sees_the_rig_where_the_pinhole_model_says():
     # Let the arm settle under gravity (the first 0.1 s), then compare the
     # latest frame with the pose (hover: the 20 ms since the frame is
     # negligible).
-    _, _, station, context = _run(text, 1.02, sample=0.17)
+    _, _, station, context = SimulateStation(text, 1.02, sample=0.17)
     image = station.GetOutputPort("camera.rgb_image").Eval(context)
     X_WC = station.GetOutputPort("ground_truth.camera_pose").Eval(context)
     gray = cv2.cvtColor(np.array(image.data)[:, :, :3], cv2.COLOR_RGB2GRAY)
@@ -177,7 +141,7 @@ station:
   obstacles:
     - {shape: sphere, size: [0.1], pose: {translation: [0.0, 1.0, 1.0]}}
 """
-    _, _, station, context = _run(text, 0.0)
+    _, _, station, context = SimulateStation(text, 0.0)
     vectors = station.GetOutputPort("obstacle_vectors").Eval(
         context).reshape(2, 3)
     # B level with yaw 0 at (0, 0, 1): the sphere's nearest point is 0.9 m
