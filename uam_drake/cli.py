@@ -33,8 +33,11 @@ def _free_camera(args) -> int:
 
 
 def _fig2(args) -> int:
-    from uam_drake.analysis.free_camera_study import RunStudy
+    from uam_drake.analysis.free_camera_study import RewriteReport, RunStudy
 
+    if args.report_only:
+        print(RewriteReport(args.out).read_text())
+        return 0
     results = RunStudy(args.out, seeds=args.seeds, jobs=args.jobs,
                        accuracy_scenes=args.accuracy_scenes)
     print(Path(args.out, "report.md").read_text())
@@ -93,6 +96,9 @@ def MakeParser() -> argparse.ArgumentParser:
     p.add_argument("--accuracy-scenes", type=int, default=200,
                    help="scenes in the focal-accuracy part "
                         "(default: %(default)s)")
+    p.add_argument("--report-only", action="store_true",
+                   help="rewrite report.md from the results.json and "
+                        "monte_carlo.csv already in --out (no simulation)")
     p.set_defaults(run=_fig2)
 
     p = sub.add_parser(

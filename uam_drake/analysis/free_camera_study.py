@@ -386,8 +386,69 @@ def _fmt(x, spec=".3f"):
     return format(x, spec)
 
 
-def WriteReport(folder: Path, noise_rows, trajectory_rows, accuracy, summary,
-                rows, seconds) -> Path:
+def _findings(summary, noise_rows) -> list[str]:
+    """Plain statements with the measured numbers behind them."""
+    o = summary["overall"]
+    pos = summary["final_position_error_by_pixel_noise"]
+    foc = summary["focal_error_by_pixel_noise"]
+    noises = sorted(next(iter(pos.values())), key=float)
+    top = noises[-1]
+    one = next((k for k in noises if float(k) == 1.0), noises[0])
+
+    def rate(m):
+        return f"{o[m]['success_rate']:.0%}" if m in o else "—"
+    lines = ["## Findings", ""]
+    c, u = noise_rows.get("classical"), noise_rows.get("uibvs_raw")
+    if c and u:
+        lines.append(
+            "- Under 10 % white noise on the focal length (Fig. 2a/b) both "
+            "reach the goal, but UIBVS commands are "
+            f"{c['rms_linear_increment'] / u['rms_linear_increment']:.1f}× "
+            "smoother in translation (RMS step-to-step change "
+            f"{u['rms_linear_increment']:.2e} vs "
+            f"{c['rms_linear_increment']:.2e} m/s) and end "
+            f"{1000 * u['final_position_error']:.1f} mm from the goal vs "
+            f"{1000 * c['final_position_error']:.1f} mm: classical IBVS "
+            "reads each focal jump as motion along the optical axis. This "
+            "reproduces the paper's claim.")
+    if "classical" in o and "uibvs_raw" in o:
+        lines.append(
+            f"- UIBVS reached the goal in {rate('uibvs_raw')} of its runs "
+            f"(refined + filtered: {rate('uibvs_refined_filtered')}) over "
+            "focal errors −50 … +100 %; classical IBVS with s* from its "
+            f"assumed camera in {rate('classical')} — only the runs with "
+            "no focal error. With s* taught by the real camera, classical "
+            f"IBVS reached it in {rate('classical_teach')}.")
+    if "uibvs_raw" in foc and "uibvs_refined_filtered" in foc:
+        lines.append(
+            "- Refinement + filter cut the focal error of α̂ at "
+            f"{float(one):g} px noise from {foc['uibvs_raw'][one]:.2%} to "
+            f"{foc['uibvs_refined_filtered'][one]:.2%} (at {float(top):g} px:"
+            f" {foc['uibvs_raw'][top]:.2%} → "
+            f"{foc['uibvs_refined_filtered'][top]:.2%}), but **not** the "
+            "final pose error (at "
+            f"{float(top):g} px: {1000 * pos['uibvs_raw'][top]:.2f} mm raw, "
+            f"{1000 * pos['uibvs_refined_filtered'][top]:.2f} mm filtered): "
+            "the slow servo (Λ = 0.125) already averages the per-frame "
+            "jitter of α, and the remaining error comes from the pixel "
+            "noise on s itself.")
+    if "uibvs_teach" in pos:
+        lines.append(
+            "- Teach-by-showing is the most accurate at high noise "
+            f"({1000 * pos['uibvs_teach'][top]:.2f} mm UIBVS, "
+            f"{1000 * pos['classical_teach'][top]:.2f} mm classical at "
+            f"{float(top):g} px), since its s* does not depend on α̂.")
+    lines.append("")
+    return lines
+
+
+def WriteReport(folder: Path, results: dict, num_runs: int) -> Path:
+    """Writes ``report.md`` from the results (as saved in results.json)."""
+    noise_rows = results["focal_noise"]
+    trajectory_rows = results["image_trajectories"]
+    accuracy = results["focal_accuracy"]
+    summary = results["monte_carlo"]
+    seconds = results["seconds"]
     lines = ["# Free-camera study (paper Sec. V-A, Fig. 2)", "",
              "Produced by `uam-drake fig2`. Paper settings: 50 s, dt = 0.1 s,"
              " Λ = 0.125 I; success = final camera error under 5 cm and "
@@ -406,6 +467,7 @@ def WriteReport(folder: Path, noise_rows, trajectory_rows, accuracy, summary,
              "assumption (see the teach rows below and MATH.md, note on s*)."
              " UIBVS re-projects s* with its own α̂ every cycle, so it "
              "converges in both cases.", "",
+             *_findings(summary, noise_rows),
              "## 1. Focal-length white noise (Fig. 2a/b)", "",
              "10 % white noise on the true focal length (1 mm std on 10 mm), "
              "no pixel noise, exact α0. Smoothness = RMS of the twist "
@@ -438,7 +500,7 @@ def WriteReport(folder: Path, noise_rows, trajectory_rows, accuracy, summary,
             lines.append(f"| {where} | {key} | {r['median']:.2%} | "
                          f"{r['p90']:.2%} | {r['count']} |")
     lines += ["", "## 4. Monte Carlo", "",
-              f"{len(rows)} runs: seeds × methods × focal errors "
+              f"{num_runs} runs: seeds × methods × focal errors "
               f"{list(FOCAL_ERRORS)} × pixel noise {list(PIXEL_NOISES)} px. "
               "Raw rows in `monte_carlo.csv`.", "",
               "| method | runs | crashed | success | time to target [s] "
@@ -456,29 +518,30 @@ def WriteReport(folder: Path, noise_rows, trajectory_rows, accuracy, summary,
             f"{_fmt(r['final_orientation_error_median'], '.4f')} | "
             f"{_fmt(r['focal_error_late_median'], '.2%')} |")
     focal_errors = sorted(next(iter(
-        summary["success_by_focal_error"].values())).keys())
+        summary["success_by_focal_error"].values())).keys(), key=float)
     lines += ["", "Success rate by focal initialization error:", "",
-              "| method | " + " | ".join(f"{fe:+.0%}" for fe in focal_errors)
+              "| method | " + " | ".join(f"{float(fe):+.0%}"
+                                        for fe in focal_errors)
               + " |", "|---|" + "---|" * len(focal_errors)]
     for m, by in summary["success_by_focal_error"].items():
         lines.append(f"| {m} | " + " | ".join(
             f"{by[fe]:.0%}" for fe in focal_errors) + " |")
     noises = sorted(next(iter(
-        summary["success_by_pixel_noise"].values())).keys())
+        summary["success_by_pixel_noise"].values())).keys(), key=float)
     lines += ["", "Success rate by pixel noise:", "",
-              "| method | " + " | ".join(f"{px:g} px" for px in noises)
+              "| method | " + " | ".join(f"{float(px):g} px" for px in noises)
               + " |", "|---|" + "---|" * len(noises)]
     for m, by in summary["success_by_pixel_noise"].items():
         lines.append(f"| {m} | " + " | ".join(
             f"{by[px]:.0%}" for px in noises) + " |")
     lines += ["", "Median final position error [mm] by pixel noise:", "",
-              "| method | " + " | ".join(f"{px:g} px" for px in noises)
+              "| method | " + " | ".join(f"{float(px):g} px" for px in noises)
               + " |", "|---|" + "---|" * len(noises)]
     for m, by in summary["final_position_error_by_pixel_noise"].items():
         lines.append(f"| {m} | " + " | ".join(
             f"{1000 * by[px]:.2f}" for px in noises) + " |")
     lines += ["", "Median α̂ error over the last 10 s by pixel noise:", "",
-              "| method | " + " | ".join(f"{px:g} px" for px in noises)
+              "| method | " + " | ".join(f"{float(px):g} px" for px in noises)
               + " |", "|---|" + "---|" * len(noises)]
     for m, by in summary["focal_error_by_pixel_noise"].items():
         lines.append(f"| {m} | " + " | ".join(
@@ -516,6 +579,17 @@ def RunStudy(folder, *, seeds: int = 20, jobs: int = 2,
                    seconds=seconds, seeds=seeds)
     (folder / "results.json").write_text(
         json.dumps(results, indent=2, default=str) + "\n")
-    WriteReport(folder, noise_rows, trajectory_rows, accuracy, summary, rows,
-                seconds)
+    # Written from the JSON round trip, so --report-only gives the same.
+    WriteReport(folder, json.loads((folder / "results.json").read_text()),
+                len(rows))
     return results
+
+
+def RewriteReport(folder) -> Path:
+    """Regenerates ``report.md`` from ``results.json`` and
+    ``monte_carlo.csv`` in ``folder`` (no simulation)."""
+    folder = Path(folder)
+    results = json.loads((folder / "results.json").read_text())
+    with open(folder / "monte_carlo.csv") as f:
+        num_runs = sum(1 for _ in csv.DictReader(f))
+    return WriteReport(folder, results, num_runs)
