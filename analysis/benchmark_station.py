@@ -1,6 +1,7 @@
 """Real-time factor of the simulated station alone: hovering while the arm
-moves (a 0.5 rad/s sinusoidal velocity command on every joint), with and
-without the 20 Hz 640×480 camera rendering. Writes JSON.
+moves (a 0.5 rad/s sinusoidal velocity command on every joint, updated at
+the controller's 20 Hz), with and without the 20 Hz 640×480 camera
+rendering. Writes JSON.
 
     python analysis/benchmark_station.py [--out out/benchmark_station.json]
         [--duration 10]
@@ -20,17 +21,20 @@ from uam_drake.station import MakeUamStation
 
 
 class ArmWave(LeafSystem):
-    """q̇_i = 0.5 sin(2π 0.25 t + i) [rad/s] on every joint."""
+    """q̇_i = 0.5 sin(2π 0.25 t + i) [rad/s] on every joint, held at the
+    controller's 20 Hz like the real command source (a discrete state)."""
 
-    def __init__(self, m=6):
+    def __init__(self, m=6, period=0.05):
         super().__init__()
-        self.DeclareVectorOutputPort("command", m, self._calc)
         self._phase = np.arange(m)
+        state = self.DeclareDiscreteState(m)
+        self.DeclareStateOutputPort("command", state)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
 
-    def _calc(self, context, output):
+    def _update(self, context, discrete_state):
         t = context.get_time()
-        output.SetFromVector(0.5 * np.sin(2 * np.pi * 0.25 * t
-                                          + self._phase))
+        discrete_state.get_mutable_vector().SetFromVector(
+            0.5 * np.sin(2 * np.pi * 0.25 * t + self._phase))
 
 
 def RealTimeFactor(render: bool, duration: float) -> dict:

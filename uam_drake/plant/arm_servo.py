@@ -37,6 +37,7 @@ def bounded_velocity_step(q, v, v_command, lower, upper, max_velocity,
     # within d is n a dt with n = ⌊(√(1 + 8 d / (a dt²)) − 1) / 2⌋
     # (≈ √(2 a d) for d ≫ a dt²).
     k = 8.0 / (a_dt * dt)
+    two_a = 2.0 * max_acceleration
 
     def stop(d):
         return a_dt * math.floor(
@@ -46,8 +47,11 @@ def bounded_velocity_step(q, v, v_command, lower, upper, max_velocity,
     for qi, vi, ci, lo, hi in zip(q, v, v_command, lower, upper):
         target = ci if math.isfinite(ci) else 0.0
         target = min(max(target, -max_velocity), max_velocity)
-        target = min(target, stop(hi - qi))
-        target = max(target, -stop(qi - lo))
+        # stop(d) ≥ √(2 a d) − 1.5 a dt: skip it when far from the limit.
+        if target > 0.0 and (target + 1.5 * a_dt) ** 2 > two_a * (hi - qi):
+            target = min(target, stop(hi - qi))
+        elif target < 0.0 and (target - 1.5 * a_dt) ** 2 > two_a * (qi - lo):
+            target = max(target, -stop(qi - lo))
         incoming = vi
         vi = vi + min(max(target - vi, -a_dt), a_dt)
         qi = qi + vi * dt
