@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from pydrake.systems.analysis import Simulator
 
 from uam_drake.free_camera import RunFreeCamera
 from uam_drake.package_map import ModelsDirectory, ResolveModelUrl
+from uam_drake.analysis.station_response import StationSimulator
 from uam_drake.station import MakeUamStation
 from uam_drake.scenario import (
     LoadScenario, Scenario, ScenarioError, ShippedScenarios)
@@ -61,12 +61,7 @@ def test_shipped_scenarios_load_and_smoke(path):
     assert result.time[-1] == pytest.approx(2.0)
     assert np.all(np.isfinite(result.twist))
     station = MakeUamStation(scenario)
-    simulator = Simulator(station)
-    context = simulator.get_mutable_context()
-    station.GetInputPort("base_velocity_command").FixValue(context,
-                                                           np.zeros(4))
-    station.GetInputPort("arm_velocity_command").FixValue(context,
-                                                          np.zeros(6))
+    simulator, context = StationSimulator(station)
     simulator.AdvanceTo(0.2)
     for name in ("base_attitude", "base_position", "arm_position",
                  "obstacle_vectors"):

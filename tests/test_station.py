@@ -5,11 +5,10 @@ the obstacle vectors."""
 import cv2
 import numpy as np
 import pytest
-from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageRgba8U
 
 from uam_drake.analysis.station_response import (
-    AttitudeExcursion, SimulateStation, StepMetrics)
+    AttitudeExcursion, SimulateStation, StationSimulator, StepMetrics)
 from uam_drake.plant.uam_plant import BasePoseLookingAt
 from uam_drake.scenario import LoadScenario, ScenarioError
 from uam_drake.station import (
@@ -190,12 +189,7 @@ def test_meshcat_replay_is_written(tmp_path):
     station = MakeUamStation(LoadScenario(
         text="station: {start: hovering, render_camera: false, "
              "meshcat: true}"))
-    simulator = Simulator(station)
-    context = simulator.get_mutable_context()
-    station.GetInputPort("base_velocity_command").FixValue(context,
-                                                           np.zeros(4))
-    station.GetInputPort("arm_velocity_command").FixValue(context,
-                                                          np.zeros(6))
+    simulator, context = StationSimulator(station)
     station.StartRecording()
     simulator.AdvanceTo(0.3)
     path = station.WriteReplay(tmp_path / "replay.html")

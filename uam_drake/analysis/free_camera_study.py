@@ -517,35 +517,28 @@ def WriteReport(folder: Path, results: dict, num_runs: int) -> Path:
             f"{_fmt(r['final_position_error_median'], '.4f')} | "
             f"{_fmt(r['final_orientation_error_median'], '.4f')} | "
             f"{_fmt(r['focal_error_late_median'], '.2%')} |")
-    focal_errors = sorted(next(iter(
-        summary["success_by_focal_error"].values())).keys(), key=float)
-    lines += ["", "Success rate by focal initialization error:", "",
-              "| method | " + " | ".join(f"{float(fe):+.0%}"
-                                        for fe in focal_errors)
-              + " |", "|---|" + "---|" * len(focal_errors)]
-    for m, by in summary["success_by_focal_error"].items():
-        lines.append(f"| {m} | " + " | ".join(
-            f"{by[fe]:.0%}" for fe in focal_errors) + " |")
-    noises = sorted(next(iter(
-        summary["success_by_pixel_noise"].values())).keys(), key=float)
-    lines += ["", "Success rate by pixel noise:", "",
-              "| method | " + " | ".join(f"{float(px):g} px" for px in noises)
-              + " |", "|---|" + "---|" * len(noises)]
-    for m, by in summary["success_by_pixel_noise"].items():
-        lines.append(f"| {m} | " + " | ".join(
-            f"{by[px]:.0%}" for px in noises) + " |")
-    lines += ["", "Median final position error [mm] by pixel noise:", "",
-              "| method | " + " | ".join(f"{float(px):g} px" for px in noises)
-              + " |", "|---|" + "---|" * len(noises)]
-    for m, by in summary["final_position_error_by_pixel_noise"].items():
-        lines.append(f"| {m} | " + " | ".join(
-            f"{1000 * by[px]:.2f}" for px in noises) + " |")
-    lines += ["", "Median α̂ error over the last 10 s by pixel noise:", "",
-              "| method | " + " | ".join(f"{float(px):g} px" for px in noises)
-              + " |", "|---|" + "---|" * len(noises)]
-    for m, by in summary["focal_error_by_pixel_noise"].items():
-        lines.append(f"| {m} | " + " | ".join(
-            f"{by[px]:.2%}" for px in noises) + " |")
+    def table(title, by_method, header, cell):
+        keys = sorted(next(iter(by_method.values())).keys(), key=float)
+        out = ["", title, "", "| method | " + " | ".join(
+            header(float(k)) for k in keys) + " |",
+            "|---|" + "---|" * len(keys)]
+        for m, by in by_method.items():
+            out.append(f"| {m} | " + " | ".join(cell(by[k]) for k in keys)
+                       + " |")
+        return out
+
+    lines += table("Success rate by focal initialization error:",
+                   summary["success_by_focal_error"],
+                   lambda k: f"{k:+.0%}", lambda v: f"{v:.0%}")
+    lines += table("Success rate by pixel noise:",
+                   summary["success_by_pixel_noise"],
+                   lambda k: f"{k:g} px", lambda v: f"{v:.0%}")
+    lines += table("Median final position error [mm] by pixel noise:",
+                   summary["final_position_error_by_pixel_noise"],
+                   lambda k: f"{k:g} px", lambda v: f"{1000 * v:.2f}")
+    lines += table("Median α̂ error over the last 10 s by pixel noise:",
+                   summary["focal_error_by_pixel_noise"],
+                   lambda k: f"{k:g} px", lambda v: f"{v:.2%}")
     lines.append("")
     path = folder / "report.md"
     path.write_text("\n".join(lines))

@@ -15,6 +15,19 @@ V_W = slice(NQ + 3, NQ + 6)
 W_W = slice(NQ, NQ + 3)
 
 
+def StationSimulator(station, base_command=(0, 0, 0, 0),
+                     arm_command=(0, 0, 0, 0, 0, 0)):
+    """A Simulator of the station alone with its command inputs fixed;
+    returns (simulator, context)."""
+    simulator = Simulator(station)
+    context = simulator.get_mutable_context()
+    station.GetInputPort("base_velocity_command").FixValue(
+        context, np.asarray(base_command, dtype=float))
+    station.GetInputPort("arm_velocity_command").FixValue(
+        context, np.asarray(arm_command, dtype=float))
+    return simulator, context
+
+
 def SimulateStation(text: str, duration: float, base_command=(0, 0, 0, 0),
                     arm_command=None, sample: float = 0.01):
     """Simulates the station of the scenario ``text`` alone.
@@ -23,12 +36,8 @@ def SimulateStation(text: str, duration: float, base_command=(0, 0, 0, 0),
     (times, ground-truth UAM states, station, root context), sampled every
     ``sample`` seconds."""
     station = MakeUamStation(LoadScenario(text=text))
-    simulator = Simulator(station)
-    context = simulator.get_mutable_context()
-    station.GetInputPort("base_velocity_command").FixValue(
-        context, np.asarray(base_command, dtype=float))
+    simulator, context = StationSimulator(station, base_command)
     arm_port = station.GetInputPort("arm_velocity_command")
-    arm_port.FixValue(context, np.zeros(6))
     simulator.Initialize()
     times, states = [], []
     state_port = station.GetOutputPort("ground_truth.uam_state")
