@@ -194,9 +194,10 @@ def _null_vector(M: np.ndarray):
     Uses the eigenvectors of MᵀM (12×12, several times cheaper than an SVD
     of M at this size) when the two smallest eigenvalues are well separated
     relative to the largest, so its error (≈ ε λ_max / (λ_2 − λ_1)) stays
-    below 1e-10; otherwise falls back to the SVD of M."""
+    below 1e-8, far under any pixel-noise effect; otherwise (near-degenerate
+    sets, N = 6) falls back to the SVD of M."""
     eigenvalues, eigenvectors = np.linalg.eigh(M.T @ M)
-    if eigenvalues[1] - eigenvalues[0] > 1e-6 * eigenvalues[-1]:
+    if eigenvalues[1] - eigenvalues[0] > 1e-8 * eigenvalues[-1]:
         return (eigenvectors[:, 0],
                 np.sqrt(np.maximum(eigenvalues[::-1], 0.0)))
     _, singular_values, Vt = np.linalg.svd(M, full_matrices=False)
