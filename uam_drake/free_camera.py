@@ -22,7 +22,8 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from uam_drake.control.estimator import STATUS_OK, MakeServoEstimator
 from uam_drake.geometry import exp_se3, pose_error
-from uam_drake.scenario import Scenario
+from uam_drake.scenario import NoiseConfig, Scenario
+from uam_drake.vision.feature_sources import AddFreeCameraFeatureSource
 from uam_drake.vision.ground_truth import GroundTruthFeatures
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.upnp import prepare_target
@@ -119,41 +120,56 @@ class FreeCameraDiagram:
 
 def MakeFreeCameraDiagram(scenario: Scenario) -> FreeCameraDiagram:
     """Builds the free-camera diagram of ``scenario`` with loggers on the
-    camera pose, the twist, α̂, the true α, the image error and the status."""
-    p_T = scenario.target.Points(scenario.seed)
+    camera pose, the twist, α̂, the true α, the image error and the status.
+
+    The features come from ``vision.feature_source``: ground truth, or a
+    rendered camera on the ArUco rig into the detector (or the paper's
+    planar-marker mode). With a rendered source, a noise-free
+    GroundTruthFeatures of the same points is logged too (``features`` and
+    ``features_true``), so detection errors can be measured in the loop."""
     servo = scenario.servo
     builder = DiagramBuilder()
     X_WC0 = scenario.free_camera.initial_pose.ToRigidTransform()
     camera = builder.AddSystem(FreeCamera(X_WC0, servo.period))
-    features = builder.AddSystem(GroundTruthFeatures(
-        p_T, scenario.camera, scenario.noise, period=servo.period,
-        seed=scenario.seed))
+    source = AddFreeCameraFeatureSource(builder, scenario)
+    p_T = source.p_T
+    features = source.system
     desired = (taught_features(scenario, p_T)
                if servo.desired_features == "teach" else None)
     estimator = builder.AddSystem(MakeServoEstimator(
         p_T, scenario.camera.principal_point, servo, desired))
     builder.Connect(camera.GetOutputPort("camera_pose"),
-                    features.get_camera_pose_input_port())
-    builder.Connect(features.GetOutputPort("features"),
-                    estimator.get_features_input_port())
-    builder.Connect(features.GetOutputPort("features_valid"),
-                    estimator.get_features_valid_input_port())
-    builder.Connect(features.GetOutputPort("visibility"),
-                    estimator.get_visibility_input_port())
+                    source.camera_pose_input)
+    for name in ("features", "features_valid", "visibility"):
+        builder.Connect(features.GetOutputPort(name),
+                        estimator.GetInputPort(name))
+    truth = features
+    if scenario.vision.feature_source != "ground_truth":
+        truth = builder.AddSystem(GroundTruthFeatures(
+            p_T, scenario.camera, NoiseConfig(pixel_std=0.0),
+            period=servo.period, seed=scenario.seed))
+        truth.set_name("features_true")
+        builder.Connect(camera.GetOutputPort("camera_pose"),
+                        truth.GetInputPort("camera_pose"))
     if servo.method == "classical":
-        builder.Connect(features.GetOutputPort("depths"),
+        builder.Connect(truth.GetOutputPort("depths"),
                         estimator.get_depths_input_port())
     builder.Connect(estimator.GetOutputPort("camera_twist"),
                     camera.get_camera_twist_input_port())
     loggers = {}
-    for name, port in (
-            ("pose", camera.GetOutputPort("pose_vector")),
-            ("twist", estimator.GetOutputPort("camera_twist")),
-            ("focal_length", estimator.GetOutputPort("focal_length")),
-            ("status", estimator.GetOutputPort("status")),
-            ("image_error", estimator.GetOutputPort("image_error")),
-            ("focal_length_true",
-             features.GetOutputPort("focal_length_true"))):
+    ports = [("pose", camera.GetOutputPort("pose_vector")),
+             ("twist", estimator.GetOutputPort("camera_twist")),
+             ("focal_length", estimator.GetOutputPort("focal_length")),
+             ("status", estimator.GetOutputPort("status")),
+             ("image_error", estimator.GetOutputPort("image_error")),
+             ("focal_length_true", truth.GetOutputPort("focal_length_true")),
+             ("features", features.GetOutputPort("features")),
+             ("visibility", features.GetOutputPort("visibility")),
+             ("features_true", truth.GetOutputPort("features")),
+             ("visibility_true", truth.GetOutputPort("visibility"))]
+    if source.zoom is not None:
+        ports.append(("zoom", source.zoom.GetOutputPort("zoom_factor")))
+    for name, port in ports:
         loggers[name] = LogVectorOutput(port, builder, servo.period)
     diagram = builder.Build()
     diagram.set_name("free_camera")
@@ -180,6 +196,9 @@ class FreeCameraResult:
         desired_control_point_pixels: (4, 2) the true image of the control
             points at the desired pose (nominal α).
         p_T: (N, 3) the target points.
+        detection_error: (T,) median pixel error of the features against
+            the true projection, over the points seen (0 for the
+            ground-truth source without noise; NaN when none is seen).
         success: final errors under the scenario's thresholds.
         time_to_target: first time after which both errors stay under the
             thresholds [s] (NaN if never).
@@ -197,6 +216,7 @@ class FreeCameraResult:
     desired_pose: RigidTransform
     desired_control_point_pixels: np.ndarray
     p_T: np.ndarray
+    detection_error: np.ndarray
     success: bool
     time_to_target: float
 
@@ -216,7 +236,9 @@ class FreeCameraResult:
             final_orientation_error=self.final_orientation_error,
             focal_length_estimate=float(self.focal_length[-1]),
             focal_length_true=float(self.focal_length_true[-1]),
-            valid_fraction=float(np.mean(self.status == STATUS_OK)))
+            valid_fraction=float(np.mean(self.status == STATUS_OK)),
+            detection_error_median=float(np.nanmedian(self.detection_error))
+            if np.any(np.isfinite(self.detection_error)) else None)
 
 
 def RunFreeCamera(scenario: Scenario) -> FreeCameraResult:
@@ -234,6 +256,22 @@ def RunFreeCamera(scenario: Scenario) -> FreeCameraResult:
     errors = np.array([pose_error(X, X_TCd) for X in poses])
     c_T = prepare_target(built.p_T).control_points_T
     alpha_true = logs["focal_length_true"].data()[0]
+    zoom = logs["zoom"].data()[0] if "zoom" in logs else np.ones_like(
+        alpha_true)
+    # An image zoom scales the effective focal length and the true image
+    # about the principal point.
+    alpha_true = alpha_true * zoom
+    pp = np.asarray(scenario.camera.principal_point, dtype=float)
+    uv = logs["features"].data().T.reshape(len(time), -1, 2)
+    uv_true = pp + zoom[:, None, None] * (
+        logs["features_true"].data().T.reshape(len(time), -1, 2) - pp)
+    both = ((logs["visibility"].data().T > 0.5)
+            & (logs["visibility_true"].data().T > 0.5))
+    detection_error = np.full(len(time), np.nan)
+    for i in range(len(time)):
+        if both[i].any():
+            detection_error[i] = np.median(np.linalg.norm(
+                uv[i][both[i]] - uv_true[i][both[i]], axis=1))
     pixels = np.full((len(poses), 4, 2), np.nan)
     for i, X in enumerate(poses):
         c_C = X.inverse().multiply(c_T.T).T
@@ -259,5 +297,5 @@ def RunFreeCamera(scenario: Scenario) -> FreeCameraResult:
         desired_control_point_pixels=project(
             X_TCd.inverse().multiply(c_T.T).T, scenario.camera.focal_length,
             scenario.camera.principal_point),
-        p_T=built.p_T, success=success,
+        p_T=built.p_T, detection_error=detection_error, success=success,
         time_to_target=time_to_target)

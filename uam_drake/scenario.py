@@ -62,7 +62,8 @@ class TargetConfig:
 
     # "random": `num_points` points uniform in a box of half extents
     # `half_extent` about T's origin, drawn from the scenario seed (the
-    # paper's "random set of target features"); "points": use `points`.
+    # paper's "random set of target features"); "points": use `points`;
+    # "rig": the corners of the ArUco target rig (uam_drake.vision.target).
     kind: str = "random"
     # Number of random points (≥ 6).
     num_points: int = 20
@@ -75,6 +76,9 @@ class TargetConfig:
         """Returns the (N, 3) target points in T [m]."""
         if self.kind == "points":
             return np.asarray(self.points, dtype=float).reshape(-1, 3)
+        if self.kind == "rig":
+            from uam_drake.vision.target import RigPoints
+            return RigPoints()
         rng = np.random.default_rng([seed, 0x7A67])
         return rng.uniform(-1.0, 1.0, (self.num_points, 3)) * np.asarray(
             self.half_extent, dtype=float)
@@ -178,6 +182,42 @@ class FreeCameraConfig:
         translation=[0.15, -0.1, 0.85], rpy_deg=[-170.0, 8.0, 35.0]))
     # Simulated duration [s] (the paper's Sec. V-A uses 50).
     duration: float = 50.0
+
+
+@dataclass
+class ZoomConfig:
+    """An unaccounted zoom applied to the camera image
+    (uam_drake.vision.zoom_lens)."""
+
+    # "none", "step", "ramp" or "sine".
+    profile: str = "none"
+    # When the zoom starts [s].
+    start_time: float = 10.0
+    # Zoom factor: the final one for step and ramp, the peak 1 + (f − 1)
+    # of the sine.
+    factor: float = 1.2
+    # Ramp duration [s].
+    duration: float = 5.0
+    # Sine period [s].
+    period: float = 10.0
+
+
+@dataclass
+class VisionConfig:
+    """Where the image features come from."""
+
+    # "ground_truth": true projection of the target points plus noise (the
+    # motion-capture stand-in); "rendered": the VTK camera and the ArUco
+    # detector on the target rig; "planar_marker": the paper's own mode, one
+    # planar marker plus virtual 3-D features (needs an intrinsic guess).
+    feature_source: str = "ground_truth"
+    # Corner refinement of the detector: "edges" (this project's edge-line
+    # fit), or OpenCV's "subpix", "contour", "apriltag", "none".
+    corner_refinement: str = "edges"
+    # Marker id of the planar-marker mode.
+    planar_marker_id: int = 7
+    # The zoom lens between camera and detector (rendered sources only).
+    zoom: ZoomConfig = field(default_factory=ZoomConfig)
 
 
 @dataclass
@@ -304,6 +344,8 @@ class Scenario:
     free_camera: FreeCameraConfig = field(default_factory=FreeCameraConfig)
     # The simulated UAM station.
     station: StationConfig = field(default_factory=StationConfig)
+    # The feature source.
+    vision: VisionConfig = field(default_factory=VisionConfig)
 
 
 # ----------------------------------------------------------------------------
@@ -383,15 +425,15 @@ def ValidateScenario(s: Scenario) -> Scenario:
     _require(len(c.principal_point) == 2, "camera.principal_point",
              "needs 2 entries (u0, v0)")
     t = s.target
-    _require(t.kind in ("random", "points"), "target.kind",
-             f"must be 'random' or 'points', got '{t.kind}'")
+    _require(t.kind in ("random", "points", "rig"), "target.kind",
+             f"must be 'random', 'points' or 'rig', got '{t.kind}'")
     if t.kind == "random":
         _require(t.num_points >= 6, "target.num_points",
                  f"uncalibrated PnP needs at least 6 points, "
                  f"got {t.num_points}")
         _require(len(t.half_extent) == 3 and min(t.half_extent) > 0,
                  "target.half_extent", "needs 3 positive entries [m]")
-    else:
+    elif t.kind == "points":
         _require(len(t.points) >= 6, "target.points",
                  f"needs at least 6 points, got {len(t.points)}")
         for i, p in enumerate(t.points):
@@ -440,6 +482,7 @@ def ValidateScenario(s: Scenario) -> Scenario:
              "success.orientation_tolerance", "must be positive")
     _check_pose(s.free_camera.initial_pose, "free_camera.initial_pose")
     _validate_station(s.station)
+    _validate_vision(s)
     _require(s.free_camera.duration > 0, "free_camera.duration",
              "must be positive")
     return s
@@ -453,6 +496,30 @@ def _check_model(url: str, key: str):
     except Exception as e:  # Drake raises for an unknown package
         raise ScenarioError(f"'{key}': cannot resolve '{url}': {e}") from None
     _require(path.is_file(), key, f"model file '{url}' does not exist")
+
+
+def _validate_vision(s: Scenario):
+    v = s.vision
+    _require(v.feature_source in ("ground_truth", "rendered",
+                                  "planar_marker"), "vision.feature_source",
+             "must be 'ground_truth', 'rendered' or 'planar_marker', got "
+             f"'{v.feature_source}'")
+    _require(v.corner_refinement in ("edges", "subpix", "contour",
+                                     "apriltag", "none"),
+             "vision.corner_refinement",
+             f"unknown refinement '{v.corner_refinement}'")
+    if v.feature_source != "ground_truth":
+        _require(s.target.kind == "rig", "target.kind",
+                 f"the '{v.feature_source}' feature source sees the ArUco "
+                 "rig: set target.kind: rig")
+    z = v.zoom
+    _require(z.profile in ("none", "step", "ramp", "sine"),
+             "vision.zoom.profile",
+             f"must be none, step, ramp or sine, got '{z.profile}'")
+    _require(0.2 < z.factor < 5.0, "vision.zoom.factor",
+             f"must be in (0.2, 5), got {z.factor}")
+    _require(z.duration > 0, "vision.zoom.duration", "must be positive")
+    _require(z.period > 0, "vision.zoom.period", "must be positive")
 
 
 def _validate_station(st: StationConfig):

@@ -1,0 +1,100 @@
+"""Marker-detector time per frame (median, p95) at 640×480 and 1280×960 on
+rendered views of the rig, for the default edge refinement and OpenCV's
+cornerSubPix alone, with the corner accuracy of each. Writes JSON.
+
+    python analysis/benchmark_detector.py [--out out/benchmark_detector.json]
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.sensors import ImageRgba8U
+
+from uam_drake.scenario import CameraIntrinsics
+from uam_drake.vision.image_jacobian import project
+from uam_drake.vision.marker_detector import detect_features, make_detector
+from uam_drake.vision.rig_camera import RigRenderer
+from uam_drake.vision.target import RigPoints
+
+
+def _look_at(p, aim, roll):
+    z = aim - p
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    R = np.column_stack((x, np.cross(z, x), z)) @ \
+        RotationMatrix.MakeZRotation(roll).matrix()
+    return RigidTransform(RotationMatrix(R), p)
+
+
+def Benchmark(frames: int = 40, repeats: int = 5) -> dict:
+    results = {}
+    for scale in (1, 2):
+        intrinsics = CameraIntrinsics(
+            width=640 * scale, height=480 * scale,
+            focal_length=800.0 * scale,
+            principal_point=[319.5 * scale + 0.5 * (scale - 1),
+                             239.5 * scale + 0.5 * (scale - 1)])
+        renderer = RigRenderer(intrinsics)
+        rng = np.random.default_rng(0)
+        views = []
+        for _ in range(frames):
+            az = np.deg2rad(rng.uniform(-40, 40))
+            el = np.deg2rad(rng.uniform(15, 60))
+            d = rng.uniform(0.5, 1.2)
+            p = np.array([d * np.cos(el) * np.cos(az),
+                          d * np.cos(el) * np.sin(az), 0.15 + d * np.sin(el)])
+            X_TC = _look_at(p, np.array([0.0, 0.0, 0.15]),
+                            np.deg2rad(rng.uniform(-20, 20)))
+            rgb = renderer.Render(X_TC)
+            image = ImageRgba8U(intrinsics.width, intrinsics.height)
+            image.mutable_data[:, :, :3] = rgb
+            image.mutable_data[:, :, 3] = 255
+            views.append((X_TC, image))
+        size = f"{intrinsics.width}x{intrinsics.height}"
+        results[size] = {}
+        for method in ("edges", "subpix"):
+            detector = make_detector(method)
+            times, errors = [], []
+            for X_TC, image in views:
+                for _ in range(repeats):
+                    start = time.perf_counter()
+                    detection = detect_features(image, detector=detector,
+                                                refine=method == "edges")
+                    times.append((time.perf_counter() - start) * 1e3)
+                truth = project(X_TC.inverse().multiply(RigPoints().T).T,
+                                intrinsics.focal_length,
+                                intrinsics.principal_point)
+                errors.extend(np.linalg.norm(
+                    detection.uv - truth, axis=1)[detection.visible])
+            results[size][method] = dict(
+                median_ms=float(np.median(times)),
+                p95_ms=float(np.percentile(times, 95)),
+                corner_error_median_px=float(np.median(errors)),
+                corner_error_p90_px=float(np.percentile(errors, 90)),
+                corners=len(errors), frames=frames)
+    return results
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="out/benchmark_detector.json")
+    args = parser.parse_args()
+    results = Benchmark()
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=2) + "\n")
+    for size, methods in results.items():
+        for method, r in methods.items():
+            print(f"{size:9s} {method:7s} median {r['median_ms']:.2f} ms  "
+                  f"p95 {r['p95_ms']:.2f} ms  corner error median "
+                  f"{r['corner_error_median_px']:.3f} px")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

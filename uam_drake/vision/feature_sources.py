@@ -1,0 +1,89 @@
+"""The three feature sources of the scenario (``vision.feature_source``),
+all with the same outputs ``features``, ``visibility``, ``features_valid``:
+
+- "ground_truth": GroundTruthFeatures (true projection + noise);
+- "rendered": the VTK camera image (optionally zoomed) into MarkerDetector;
+- "planar_marker": the image into the paper's PlanarMarkerFeatures.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.math import RigidTransform
+
+from uam_drake.scenario import Scenario
+from uam_drake.vision.ground_truth import GroundTruthFeatures
+from uam_drake.vision.marker_detector import MarkerDetector
+from uam_drake.vision.planar_marker import PlanarMarkerFeatures
+from uam_drake.vision.rig_camera import AddRigCamera
+from uam_drake.vision.zoom_lens import ZoomLens
+
+
+@dataclass
+class FeatureSource:
+    """A feature source in a diagram.
+
+    Attributes:
+        system: the system with the ``features``, ``visibility`` and
+            ``features_valid`` outputs.
+        p_T: (N, 3) the 3-D points the features belong to, in T.
+        camera_pose_input: the input port that takes X_WC (the free
+            camera's pose), or None when the source reads an image port.
+        zoom: the ZoomLens, or None.
+    """
+
+    system: object
+    p_T: np.ndarray
+    camera_pose_input: object = None
+    zoom: object = None
+
+
+def AddImageFeatureSource(builder, scenario: Scenario, image_port
+                          ) -> FeatureSource:
+    """Detector ("rendered") or planar-marker features on ``image_port``
+    (ImageRgba8U), behind a ZoomLens when ``vision.zoom`` asks for one."""
+    vision = scenario.vision
+    camera = scenario.camera
+    zoom = None
+    if vision.zoom.profile != "none":
+        zoom = builder.AddSystem(ZoomLens(vision.zoom, camera.principal_point,
+                                          camera.width, camera.height))
+        builder.Connect(image_port, zoom.GetInputPort("rgb_image"))
+        image_port = zoom.GetOutputPort("rgb_image")
+    period = scenario.servo.period
+    if vision.feature_source == "rendered":
+        system = builder.AddSystem(MarkerDetector(
+            width=camera.width, height=camera.height, period=period,
+            corner_refinement=vision.corner_refinement))
+        p_T = scenario.target.Points(scenario.seed)
+    elif vision.feature_source == "planar_marker":
+        system = builder.AddSystem(PlanarMarkerFeatures(
+            marker_id=vision.planar_marker_id,
+            focal_guess=scenario.servo.assumed_focal_length,
+            principal_point=camera.principal_point, width=camera.width,
+            height=camera.height, period=period))
+        p_T = system.p_T
+    else:
+        raise ValueError("AddImageFeatureSource needs the 'rendered' or "
+                         "'planar_marker' feature source")
+    builder.Connect(image_port, system.GetInputPort("rgb_image"))
+    return FeatureSource(system=system, p_T=p_T, zoom=zoom)
+
+
+def AddFreeCameraFeatureSource(builder, scenario: Scenario,
+                               X_WT: RigidTransform = None) -> FeatureSource:
+    """The scenario's feature source for a free-flying camera: ground truth,
+    or a rendered camera looking at the rig (at X_WT) into the detector."""
+    if scenario.vision.feature_source == "ground_truth":
+        p_T = scenario.target.Points(scenario.seed)
+        system = builder.AddSystem(GroundTruthFeatures(
+            p_T, scenario.camera, scenario.noise,
+            period=scenario.servo.period, seed=scenario.seed, X_WT=X_WT))
+        return FeatureSource(system=system, p_T=p_T,
+                             camera_pose_input=system.GetInputPort(
+                                 "camera_pose"))
+    frame, image = AddRigCamera(builder, scenario.camera,
+                                rate=1.0 / scenario.servo.period, X_WT=X_WT)
+    source = AddImageFeatureSource(builder, scenario, image)
+    source.camera_pose_input = frame.GetInputPort("camera_pose")
+    return source

@@ -1,0 +1,300 @@
+"""Marker detection on camera images: the rig's ArUco corners as image
+features, in the fixed order of :func:`uam_drake.vision.target.RigPoints`
+(by marker id, then corner TL, TR, BR, BL).
+
+Frames: T target rig, C camera optical frame.
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.sensors import ImageRgba8U
+
+from uam_drake.vision.target import ArucoDictionary, RigMarkerIds, RigPoints
+from uam_drake.vision.upnp import MIN_POINTS, control_points
+
+# Markers with a corner closer than this to the image border are dropped [px].
+BORDER_MARGIN = 2.0
+
+
+@dataclass(frozen=True)
+class FeatureDetection:
+    """The result of :func:`detect_features`.
+
+    Attributes:
+        uv: (N, 2) pixel coordinates of every rig corner (0 where unseen).
+        visible: (N,) bool, the corner was detected.
+        valid: at least 6 visible corners, not coplanar.
+        ids: the rig marker ids detected, ascending.
+    """
+
+    uv: np.ndarray
+    visible: np.ndarray
+    valid: bool
+    ids: tuple
+
+
+CORNER_REFINEMENTS = ("edges", "subpix", "contour", "apriltag", "none")
+
+
+def make_detector(corner_refinement: str = "edges"):
+    """An ``ArucoDetector`` for the rig's dictionary. ``corner_refinement``:
+    "edges" (OpenCV's cornerSubPix, then :func:`refine_corners` in
+    :func:`detect_features`), or one of OpenCV's own: "subpix", "contour",
+    "apriltag", "none"."""
+    if corner_refinement not in CORNER_REFINEMENTS:
+        raise ValueError(f"corner_refinement must be one of "
+                         f"{CORNER_REFINEMENTS}, got '{corner_refinement}'")
+    parameters = cv2.aruco.DetectorParameters()
+    parameters.cornerRefinementMethod = {
+        "edges": cv2.aruco.CORNER_REFINE_SUBPIX,
+        "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
+        "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
+        "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
+        "none": cv2.aruco.CORNER_REFINE_NONE}[corner_refinement]
+    parameters.cornerRefinementWinSize = 3
+    parameters.cornerRefinementMaxIterations = 10
+    parameters.cornerRefinementMinAccuracy = 0.1
+    # Two adaptive-threshold window sizes (3 and 23 px) instead of three:
+    # 20 % faster, the same markers found on the rig renderings.
+    parameters.adaptiveThreshWinSizeStep = 20
+    return cv2.aruco.ArucoDetector(ArucoDictionary(), parameters)
+
+
+def refine_corners(gray: np.ndarray, quads: np.ndarray, *,
+                   half_width: float = 2.5, step: float = 0.5,
+                   samples: int = 12, max_shift: float = 5.0) -> np.ndarray:
+    """Sub-pixel corners from the marker edges (beyond OpenCV's refiners).
+
+    ``cornerSubPix`` and the contour refiner leave ArUco corners 0.3–0.5 px
+    inside the true ones (an L-corner is not the saddle they model), and
+    for small markers ArUco's quad is now and then 2–4 px off. Here
+    each side of each quad is re-located from ``samples`` intensity
+    profiles across it (±``half_width`` px, bilinear, every ``step`` px):
+    the
+    white→black edge is the strongest falling step along the inward normal,
+    refined by a parabola through the gradient peak; a line is fitted to
+    the edge points by total least squares with two rounds of MAD outlier
+    rejection, and each corner is the intersection of its two sides. A
+    corner whose refinement is ill-conditioned or moves it more than
+    ``max_shift`` px keeps its input value.
+
+    Args:
+        gray: (H, W) uint8 image.
+        quads: (M, 4, 2) corners in OpenCV's order (clockwise in the image).
+    Returns:
+        (M, 4, 2) refined corners.
+    """
+    quads = np.asarray(quads, dtype=float).reshape(-1, 4, 2)
+    m = len(quads)
+    if m == 0:
+        return quads
+    d = np.roll(quads, -1, axis=1) - quads       # side k: corner k → k+1
+    length = np.linalg.norm(d, axis=2, keepdims=True)
+    d = d / np.maximum(length, 1e-9)
+    inward = np.stack((-d[..., 1], d[..., 0]), axis=-1)
+    s = np.linspace(0.15, 0.85, samples)
+    t = np.arange(-half_width, half_width + 1e-9, step)
+    base = quads[:, :, None, :] + s[None, None, :, None] * (
+        length[:, :, None, :] * d[:, :, None, :])            # (M, 4, S, 2)
+    points = (base[:, :, :, None, :]
+              + t[None, None, None, :, None] * inward[:, :, None, None, :])
+    # Sample a float copy of just the region the profiles cover.
+    h, w = gray.shape
+    lo = np.floor(points.reshape(-1, 2).min(axis=0)).astype(int) - 1
+    hi = np.ceil(points.reshape(-1, 2).max(axis=0)).astype(int) + 2
+    x0, y0 = max(lo[0], 0), max(lo[1], 0)
+    x1, y1 = min(max(hi[0], x0 + 1), w), min(max(hi[1], y0 + 1), h)
+    region = gray[y0:y1, x0:x1].astype(np.float32)
+    map_x = (points[..., 0].reshape(-1, len(t)) - x0).astype(np.float32)
+    map_y = (points[..., 1].reshape(-1, len(t)) - y0).astype(np.float32)
+    profile = cv2.remap(region, map_x, map_y, cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+    falling = profile[:, :-1] - profile[:, 1:]   # white outside → black
+    i = np.clip(np.argmax(falling, axis=1), 1, falling.shape[1] - 2)
+    rows = np.arange(len(i))
+    a, b, c = falling[rows, i - 1], falling[rows, i], falling[rows, i + 1]
+    den = a - 2.0 * b + c
+    safe = np.abs(den) > 1e-9
+    offset = np.clip(np.where(safe, 0.5 * (a - c) / np.where(safe, den, 1.0),
+                              0.0), -0.5, 0.5)
+    depth = t[0] + (i + 0.5 + offset) * step
+    edge = (base.reshape(-1, 2) + depth[:, None] * np.repeat(
+        inward.reshape(-1, 2), samples, axis=0)).reshape(m, 4, samples, 2)
+    strength = b.reshape(m, 4, samples)
+    good = strength > np.maximum(0.3 * strength.max(axis=2, keepdims=True),
+                                 10.0)
+    for _ in range(2):
+        weight = good.astype(float)
+        count = np.maximum(weight.sum(-1, keepdims=True), 1.0)
+        center = (weight[..., None] * edge).sum(2) / count
+        D = edge - center[:, :, None, :]
+        sxx = (weight * D[..., 0] ** 2).sum(-1)
+        syy = (weight * D[..., 1] ** 2).sum(-1)
+        sxy = (weight * D[..., 0] * D[..., 1]).sum(-1)
+        theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+        u = np.stack((np.cos(theta), np.sin(theta)), axis=-1)
+        residual = np.abs(-D[..., 0] * u[..., None, 1]
+                          + D[..., 1] * u[..., None, 0])
+        # Median of the kept residuals per side (lower median).
+        ranked = np.sort(np.where(good, residual, np.inf), axis=-1)
+        middle = np.maximum(good.sum(-1, keepdims=True) - 1, 0) // 2
+        mad = np.take_along_axis(ranked, middle, axis=-1)
+        mad = np.where(np.isfinite(mad), mad, 0.0)
+        good = good & (residual < 3.0 * 1.4826 * mad + 0.05)
+    fitted = good.sum(-1) >= 4
+    # Corner k = side k−1 ∩ side k: c1 + α u1 = c2 + β u2 (Cramer).
+    c1, u1 = np.roll(center, 1, axis=1), np.roll(u, 1, axis=1)
+    det = -u1[..., 0] * u[..., 1] + u[..., 0] * u1[..., 1]
+    rhs = center - c1
+    well = np.abs(det) > 1e-3
+    alpha = ((-rhs[..., 0] * u[..., 1] + u[..., 0] * rhs[..., 1])
+             / np.where(well, det, 1.0))
+    corner = c1 + alpha[..., None] * u1
+    use = (fitted & np.roll(fitted, 1, axis=1) & well
+           & (np.linalg.norm(corner - quads, axis=-1) <= max_shift))
+    return np.where(use[..., None], corner, quads)
+
+
+def to_gray(image) -> np.ndarray:
+    """An 8-bit grey image from an ImageRgba8U or an (H, W[, 3|4]) uint8
+    array (RGB or RGBA). Raises ValueError for other types or shapes."""
+    if isinstance(image, ImageRgba8U):
+        image = np.asarray(image.data)
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f"image must be an ImageRgba8U or a numpy array, "
+                         f"got {type(image).__name__}")
+    if image.dtype != np.uint8:
+        raise ValueError(f"image must be uint8, got {image.dtype}")
+    if image.ndim == 2:
+        return image
+    if image.ndim == 3 and image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_RGBA2GRAY)
+    if image.ndim == 3 and image.shape[2] == 3:
+        return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    raise ValueError(f"image must be (H, W), (H, W, 3) or (H, W, 4); "
+                     f"got shape {image.shape}")
+
+
+def detect_features(image, *, detector=None, marker_ids=None,
+                    p_T=None, refine: bool = True) -> FeatureDetection:
+    """Detects the rig's markers in ``image`` and returns every corner.
+
+    Only ids of the rig count; an id seen twice in one image (a reflection,
+    a second rig) is dropped as ambiguous, so a wrong id never reaches the
+    estimator; a marker touching the image border is dropped (its corners
+    there are the border's). ``valid`` needs ≥ 6 detected corners that are not coplanar
+    in T (one marker face alone is planar and not enough). With ``refine``
+    the corners go through :func:`refine_corners`.
+    """
+    gray = to_gray(image)
+    detector = detector or make_detector()
+    marker_ids = list(marker_ids if marker_ids is not None
+                      else RigMarkerIds())
+    p_T = RigPoints() if p_T is None else p_T
+    index = {marker_id: i for i, marker_id in enumerate(marker_ids)}
+    n = 4 * len(marker_ids)
+    uv = np.zeros((n, 2))
+    visible = np.zeros(n, dtype=bool)
+    corners, ids, _ = detector.detectMarkers(gray)
+    found = []
+    if ids is not None:
+        ids = ids.ravel()
+        if refine:
+            corners = refine_corners(gray, np.array(corners).reshape(-1, 4, 2))
+        unique, counts = np.unique(ids, return_counts=True)
+        repeated = set(unique[counts > 1].tolist())
+        for quad, marker_id in zip(corners, ids):
+            marker_id = int(marker_id)
+            if marker_id not in index or marker_id in repeated:
+                continue
+            rows = slice(4 * index[marker_id], 4 * index[marker_id] + 4)
+            quad = quad.reshape(4, 2).astype(float)
+            if not np.all(np.isfinite(quad)):
+                continue
+            # A marker cut by the image border has its border corners on
+            # the image edge, not on the marker: drop it.
+            if (quad.min() < BORDER_MARGIN
+                    or np.any(quad[:, 0] > gray.shape[1] - 1 - BORDER_MARGIN)
+                    or np.any(quad[:, 1] > gray.shape[0] - 1 - BORDER_MARGIN)):
+                continue
+            uv[rows] = quad
+            visible[rows] = True
+            found.append(marker_id)
+    valid = False
+    if visible.sum() >= MIN_POINTS:
+        try:
+            control_points(p_T[visible])
+            valid = True
+        except ValueError:
+            valid = False
+    return FeatureDetection(uv=uv, visible=visible, valid=valid,
+                            ids=tuple(sorted(found)))
+
+
+class MarkerDetector(LeafSystem):
+    """ArUco detection of the rig's corners, sampled at the camera rate.
+
+    .. pydrake_system::
+
+        name: MarkerDetector
+        input_ports:
+        - rgb_image
+        output_ports:
+        - features
+        - visibility
+        - features_valid
+
+    Input ``rgb_image`` (ImageRgba8U, ``width``×``height``). Outputs, the
+    same as GroundTruthFeatures: ``features`` (2N) pixels of every rig
+    corner in RigPoints order (0 for unseen ones), ``visibility`` (N),
+    ``features_valid`` (1; at least 6 non-coplanar corners seen). A zero-
+    order hold of the discrete state, updated every ``period``. An image of
+    the wrong size or type raises ValueError on the first frame.
+    """
+
+    def __init__(self, *, width: int, height: int, period: float,
+                 corner_refinement: str = "edges"):
+        super().__init__()
+        self.set_name("MarkerDetector")
+        self._size = (int(width), int(height))
+        self._detector = make_detector(corner_refinement)
+        self._refine = corner_refinement == "edges"
+        self._ids = RigMarkerIds()
+        self._p_T = RigPoints()
+        n = len(self._p_T)
+        self._image = self.DeclareAbstractInputPort(
+            "rgb_image", AbstractValue.Make(ImageRgba8U(width, height)))
+        self._index = {}
+        for name, size in (("features", 2 * n), ("visibility", n),
+                           ("features_valid", 1)):
+            self._index[name] = self.DeclareDiscreteState(size)
+            self.DeclareStateOutputPort(name, self._index[name])
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+
+    def get_rgb_image_input_port(self):
+        return self._image
+
+    def _update(self, context, discrete_state):
+        image = self._image.Eval(context)
+        if not isinstance(image, ImageRgba8U):
+            raise ValueError("MarkerDetector needs an ImageRgba8U, got "
+                             f"{type(image).__name__}")
+        if (image.width(), image.height()) != self._size:
+            raise ValueError(
+                f"MarkerDetector configured for {self._size[0]}×"
+                f"{self._size[1]} images, got {image.width()}×"
+                f"{image.height()}")
+        detection = detect_features(image, detector=self._detector,
+                                    marker_ids=self._ids, p_T=self._p_T,
+                                    refine=self._refine)
+        discrete_state.get_mutable_vector(self._index["features"]) \
+            .SetFromVector(detection.uv.reshape(-1))
+        discrete_state.get_mutable_vector(self._index["visibility"]) \
+            .SetFromVector(detection.visible.astype(float))
+        discrete_state.get_mutable_vector(self._index["features_valid"]) \
+            .SetFromVector([float(detection.valid)])

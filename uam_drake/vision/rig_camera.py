@@ -1,0 +1,122 @@
+"""A free-flying rendered camera looking at the target rig: a SceneGraph
+with the rig (and optionally a ground), a camera frame whose pose comes from
+an input port, and an RgbdSensor with RenderEngineVtk on it.
+
+Used by the rendered free-camera experiment and by the detector's tests and
+benchmark. The world frame W is the rig frame T (the rig sits at the
+origin) unless ``X_WT`` says otherwise.
+"""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (
+    Box, ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera,
+    FramePoseVector, GeometryFrame, MakeRenderEngineVtk, RenderCameraCore,
+    RenderEngineVtkParams)
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import ZeroOrderHold
+from pydrake.systems.sensors import ImageRgba8U, RgbdSensor
+
+from uam_drake.package_map import ConfigureParser
+from uam_drake.plant.camera import MakeCameraInfo
+from uam_drake.scenario import CameraIntrinsics
+
+RENDERER = "rig_camera_vtk"
+RIG_URL = "package://uam_drake/target_rig.sdf"
+
+
+class CameraFrameSource(LeafSystem):
+    """A SceneGraph source with one dynamic frame (the camera) whose pose is
+    the ``camera_pose`` input (RigidTransform X_WC)."""
+
+    def __init__(self, scene_graph):
+        super().__init__()
+        self.set_name("camera_frame_source")
+        self._source = scene_graph.RegisterSource("free_camera")
+        self._frame = scene_graph.RegisterFrame(self._source,
+                                                GeometryFrame("camera"))
+        self._pose = self.DeclareAbstractInputPort(
+            "camera_pose", AbstractValue.Make(RigidTransform()))
+        self.DeclareAbstractOutputPort(
+            "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()),
+            self._calc)
+
+    def source_id(self):
+        return self._source
+
+    def frame_id(self):
+        return self._frame
+
+    def _calc(self, context, output):
+        poses = output.get_mutable_value()
+        poses.clear()
+        poses.set_value(self._frame, self._pose.Eval(context))
+
+
+def AddRigCamera(builder, intrinsics: CameraIntrinsics, *, rate: float = None,
+                 X_WT: RigidTransform = None, ground: bool = True):
+    """Adds the rig, a ground plane (grey, below the rig), a pose-driven
+    camera frame and an RgbdSensor with the true ``intrinsics``.
+
+    Returns (frame source, image port): connect an X_WC to the source's
+    ``camera_pose`` input; the image port is the colour image, held at
+    ``rate`` [Hz] by a zero-order hold when ``rate`` is given (rendered on
+    demand otherwise)."""
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    plant.set_name("rig_plant")
+    (rig,) = ConfigureParser(Parser(plant)).AddModels(url=RIG_URL)
+    body = plant.get_body(plant.GetBodyIndices(rig)[0])
+    plant.WeldFrames(plant.world_frame(), body.body_frame(),
+                     X_WT if X_WT is not None else RigidTransform())
+    if ground:
+        shape = Box(6.0, 6.0, 0.02)
+        X = RigidTransform([0.0, 0.0, -0.0105])
+        plant.RegisterVisualGeometry(plant.world_body(), X, shape, "ground",
+                                     np.array([0.5, 0.52, 0.5, 1.0]))
+    plant.Finalize()
+    scene_graph.AddRenderer(RENDERER,
+                            MakeRenderEngineVtk(RenderEngineVtkParams()))
+    source = builder.AddSystem(CameraFrameSource(scene_graph))
+    builder.Connect(source.GetOutputPort("geometry_pose"),
+                    scene_graph.get_source_pose_port(source.source_id()))
+    core = RenderCameraCore(RENDERER, MakeCameraInfo(intrinsics),
+                            ClippingRange(0.01, 20.0), RigidTransform())
+    sensor = builder.AddSystem(RgbdSensor(
+        parent_id=source.frame_id(), X_PB=RigidTransform(),
+        color_camera=ColorRenderCamera(core, False),
+        depth_camera=DepthRenderCamera(core, DepthRange(0.02, 19.0))))
+    sensor.set_name("rig_camera_sensor")
+    builder.Connect(scene_graph.get_query_output_port(),
+                    sensor.query_object_input_port())
+    image = sensor.color_image_output_port()
+    if rate is not None:
+        hold = builder.AddSystem(ZeroOrderHold(
+            1.0 / rate, AbstractValue.Make(
+                ImageRgba8U(intrinsics.width, intrinsics.height))))
+        hold.set_name("camera")
+        builder.Connect(image, hold.get_input_port())
+        image = hold.get_output_port()
+    return source, image
+
+
+class RigRenderer:
+    """Renders the rig from given camera poses (for tests and benchmarks).
+
+    ``Render(X_TC)`` returns an (H, W, 3) uint8 RGB image."""
+
+    def __init__(self, intrinsics: CameraIntrinsics, ground: bool = True):
+        builder = DiagramBuilder()
+        source, image = AddRigCamera(builder, intrinsics, ground=ground)
+        builder.ExportInput(source.GetInputPort("camera_pose"), "camera_pose")
+        builder.ExportOutput(image, "image")
+        self._diagram = builder.Build()
+        self._context = self._diagram.CreateDefaultContext()
+        self._pose = self._diagram.GetInputPort("camera_pose")
+        self._image = self._diagram.GetOutputPort("image")
+
+    def Render(self, X_TC: RigidTransform) -> np.ndarray:
+        self._pose.FixValue(self._context, X_TC)
+        return np.array(self._image.Eval(self._context).data)[:, :, :3]
