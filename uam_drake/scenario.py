@@ -324,6 +324,41 @@ class StationConfig:
 
 
 @dataclass
+class MissionConfig:
+    """The mission supervisor (uam_drake.control.mission): take-off →
+    approach along waypoints until the target is in view → servo until the
+    camera-pose error is under the success thresholds → land."""
+
+    # Take-off altitude of B above the start [m].
+    takeoff_altitude: float = 1.0
+    # Approach waypoints p_WB [m], flown in order after take-off; the
+    # servo may start as soon as the target is in view.
+    waypoints: list[list[float]] = field(default_factory=list)
+    # Heading at the waypoints [deg]; empty: keep the start heading.
+    waypoint_yaw_deg: list[float] = field(default_factory=list)
+    # Largest speed of the take-off, approach and hold phases [m/s].
+    cruise_speed: float = 0.4
+    # Position gain of those phases [1/s].
+    position_gain: float = 0.8
+    # Heading gain [1/s].
+    yaw_gain: float = 1.0
+    # A waypoint is reached within this distance [m].
+    waypoint_tolerance: float = 0.1
+    # Consecutive valid frames that make the target "in view".
+    in_view_frames: int = 3
+    # Consecutive frames under the success thresholds that end the servo.
+    converged_frames: int = 10
+    # Marker lost during the servo: hold, and abort (land) after this [s].
+    lost_timeout: float = 5.0
+    # The servo gives up (lands, unsuccessful) after this long [s].
+    servo_timeout: float = 120.0
+    # Landing descent speed [m/s].
+    landing_speed: float = 0.3
+    # Control period of the supervisor [s] (the camera period).
+    period: float = 0.05
+
+
+@dataclass
 class Scenario:
     """The whole configuration of one run."""
 
@@ -346,6 +381,8 @@ class Scenario:
     station: StationConfig = field(default_factory=StationConfig)
     # The feature source.
     vision: VisionConfig = field(default_factory=VisionConfig)
+    # The mission supervisor.
+    mission: MissionConfig = field(default_factory=MissionConfig)
 
 
 # ----------------------------------------------------------------------------
@@ -483,6 +520,7 @@ def ValidateScenario(s: Scenario) -> Scenario:
     _check_pose(s.free_camera.initial_pose, "free_camera.initial_pose")
     _validate_station(s.station)
     _validate_vision(s)
+    _validate_mission(s.mission)
     _require(s.free_camera.duration > 0, "free_camera.duration",
              "must be positive")
     return s
@@ -496,6 +534,24 @@ def _check_model(url: str, key: str):
     except Exception as e:  # Drake raises for an unknown package
         raise ScenarioError(f"'{key}': cannot resolve '{url}': {e}") from None
     _require(path.is_file(), key, f"model file '{url}' does not exist")
+
+
+def _validate_mission(m: MissionConfig):
+    _require(m.takeoff_altitude > 0, "mission.takeoff_altitude",
+             "must be positive")
+    for i, w in enumerate(m.waypoints):
+        _require(len(w) == 3, f"mission.waypoints[{i}]",
+                 f"needs 3 entries [m], got {len(w)}")
+    _require(len(m.waypoint_yaw_deg) in (0, len(m.waypoints)),
+             "mission.waypoint_yaw_deg",
+             "needs one heading per waypoint, or none")
+    for name in ("cruise_speed", "position_gain", "yaw_gain",
+                 "waypoint_tolerance", "lost_timeout", "servo_timeout",
+                 "landing_speed", "period"):
+        _require(getattr(m, name) > 0, f"mission.{name}", "must be positive")
+    _require(m.in_view_frames >= 1, "mission.in_view_frames", "must be ≥ 1")
+    _require(m.converged_frames >= 1, "mission.converged_frames",
+             "must be ≥ 1")
 
 
 def _validate_vision(s: Scenario):

@@ -56,7 +56,8 @@ class _ServoEstimatorBase(LeafSystem):
     """
 
     def __init__(self, p_T, principal_point, config: ServoConfig,
-                 error_size: int, initial_focal_length: float):
+                 error_size: int, initial_focal_length: float,
+                 offset: float = 0.0):
         super().__init__()
         self._target = prepare_target(p_T)
         self._n = self._target.p_T.shape[0]
@@ -93,7 +94,7 @@ class _ServoEstimatorBase(LeafSystem):
                 prerequisites_of_calc={
                     self.discrete_state_ticket(self._outputs_index)})
         self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=self._period, offset_sec=0.0, update=self._update)
+            period_sec=self._period, offset_sec=offset, update=self._update)
         # The same update on demand (CalcForcedDiscreteVariableUpdate), for
         # tests and for stepping the system by hand.
         self.DeclareForcedDiscreteUpdateEvent(self._update)
@@ -183,9 +184,10 @@ class UibvsEstimator(_ServoEstimatorBase):
     """
 
     def __init__(self, p_T, principal_point, config: ServoConfig,
-                 desired_features=None):
+                 desired_features=None, offset: float = 0.0):
         super().__init__(p_T, principal_point, config, error_size=8,
-                         initial_focal_length=config.assumed_focal_length)
+                         initial_focal_length=config.assumed_focal_length,
+                         offset=offset)
         self.set_name("UibvsEstimator")
         if config.desired_features == "teach":
             if desired_features is None:
@@ -274,11 +276,12 @@ class ClassicalIbvs(_ServoEstimatorBase):
     """
 
     def __init__(self, p_T, principal_point, config: ServoConfig,
-                 desired_features=None):
+                 desired_features=None, offset: float = 0.0):
         n = np.asarray(p_T).shape[0] if not isinstance(p_T, UpnpTarget) \
             else p_T.p_T.shape[0]
         super().__init__(p_T, principal_point, config, error_size=2 * n,
-                         initial_focal_length=config.assumed_focal_length)
+                         initial_focal_length=config.assumed_focal_length,
+                         offset=offset)
         self.set_name("ClassicalIbvs")
         self._alpha0 = config.assumed_focal_length
         self._depths = self.DeclareVectorInputPort("depths", BasicVector(n))
@@ -365,10 +368,14 @@ class ClassicalIbvs(_ServoEstimatorBase):
 
 
 def MakeServoEstimator(p_T, principal_point, config: ServoConfig,
-                       desired_features=None):
-    """The estimator the scenario asks for (``config.method``)."""
+                       desired_features=None, offset: float = 0.0):
+    """The estimator the scenario asks for (``config.method``); ``offset``
+    [s] shifts its periodic update (to run just after its feature source
+    within the same frame)."""
     if config.method == "uibvs":
-        return UibvsEstimator(p_T, principal_point, config, desired_features)
+        return UibvsEstimator(p_T, principal_point, config, desired_features,
+                              offset)
     if config.method == "classical":
-        return ClassicalIbvs(p_T, principal_point, config, desired_features)
+        return ClassicalIbvs(p_T, principal_point, config, desired_features,
+                             offset)
     raise ValueError(f"unknown servo.method '{config.method}'")

@@ -38,10 +38,12 @@ class FeatureSource:
     zoom: object = None
 
 
-def AddImageFeatureSource(builder, scenario: Scenario, image_port
-                          ) -> FeatureSource:
+def AddImageFeatureSource(builder, scenario: Scenario, image_port, *,
+                          offset: float = 0.0) -> FeatureSource:
     """Detector ("rendered") or planar-marker features on ``image_port``
-    (ImageRgba8U), behind a ZoomLens when ``vision.zoom`` asks for one."""
+    (ImageRgba8U), behind a ZoomLens when ``vision.zoom`` asks for one;
+    ``offset`` [s] shifts the detector's periodic update (so it reads the
+    frame the camera took at the same tick)."""
     vision = scenario.vision
     camera = scenario.camera
     zoom = None
@@ -54,14 +56,14 @@ def AddImageFeatureSource(builder, scenario: Scenario, image_port
     if vision.feature_source == "rendered":
         system = builder.AddSystem(MarkerDetector(
             width=camera.width, height=camera.height, period=period,
-            corner_refinement=vision.corner_refinement))
+            corner_refinement=vision.corner_refinement, offset=offset))
         p_T = scenario.target.Points(scenario.seed)
     elif vision.feature_source == "planar_marker":
         system = builder.AddSystem(PlanarMarkerFeatures(
             marker_id=vision.planar_marker_id,
             focal_guess=scenario.servo.assumed_focal_length,
             principal_point=camera.principal_point, width=camera.width,
-            height=camera.height, period=period))
+            height=camera.height, period=period, offset=offset))
         p_T = system.p_T
     else:
         raise ValueError("AddImageFeatureSource needs the 'rendered' or "

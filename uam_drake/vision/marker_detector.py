@@ -252,12 +252,13 @@ class MarkerDetector(LeafSystem):
     same as GroundTruthFeatures: ``features`` (2N) pixels of every rig
     corner in RigPoints order (0 for unseen ones), ``visibility`` (N),
     ``features_valid`` (1; at least 6 non-coplanar corners seen). A zero-
-    order hold of the discrete state, updated every ``period``. An image of
+    order hold of the discrete state, updated every ``period`` at
+    ``offset`` [s] (just after the camera's tick). An image of
     the wrong size or type raises ValueError on the first frame.
     """
 
     def __init__(self, *, width: int, height: int, period: float,
-                 corner_refinement: str = "edges"):
+                 corner_refinement: str = "edges", offset: float = 0.0):
         super().__init__()
         self.set_name("MarkerDetector")
         self._size = (int(width), int(height))
@@ -273,7 +274,7 @@ class MarkerDetector(LeafSystem):
                            ("features_valid", 1)):
             self._index[name] = self.DeclareDiscreteState(size)
             self.DeclareStateOutputPort(name, self._index[name])
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._update)
         self.DeclareForcedDiscreteUpdateEvent(self._update)
 
     def get_rgb_image_input_port(self):

@@ -95,7 +95,8 @@ class PlanarMarkerFeatures(LeafSystem):
     :func:`virtual_points_T` (``p_T``)."""
 
     def __init__(self, *, marker_id: int, focal_guess: float,
-                 principal_point, width: int, height: int, period: float):
+                 principal_point, width: int, height: int, period: float,
+                 offset: float = 0.0):
         super().__init__()
         self.set_name("PlanarMarkerFeatures")
         self._marker_id = marker_id
@@ -111,7 +112,7 @@ class PlanarMarkerFeatures(LeafSystem):
                            ("features_valid", 1)):
             self._index[name] = self.DeclareDiscreteState(size)
             self.DeclareStateOutputPort(name, self._index[name])
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._update)
         self.DeclareForcedDiscreteUpdateEvent(self._update)
 
     def get_rgb_image_input_port(self):

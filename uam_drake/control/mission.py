@@ -1,0 +1,311 @@
+"""The mission supervisor: take-off → approach along waypoints until the
+target is in view → visual servo until the camera-pose error is under the
+thresholds → land. It outputs the phase and switches the command source
+between its own position hold and the task-priority controller.
+
+The camera-pose error is *estimated* from the servo estimate alone (no
+ground truth, so the same supervisor flies the hardware): the control
+points c_j in C from UPnP and the desired control points c*_j = X_CdT c^T_j
+give X_CCd by a rigid fit (c_C = X_CCd c_Cd).
+"""
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from uam_drake.control.estimator import STATUS_OK
+from uam_drake.scenario import MissionConfig, SuccessCriteria
+from uam_drake.vision.upnp import fit_rigid_transform
+
+TAKEOFF, APPROACH, SERVO, HOLD, LAND, LANDED = range(6)
+PHASE_NAMES = ("takeoff", "approach", "servo", "hold", "land", "landed")
+# Height of B above the ground when standing on the feet [m]
+# (uam_drake.plant.uam_plant.LANDED_HEIGHT).
+LANDED_HEIGHT = 0.21
+
+
+@dataclass(frozen=True)
+class MissionState:
+    """Phase and bookkeeping of the supervisor (all plain numbers so it
+    lives in a discrete state vector)."""
+
+    phase: int = TAKEOFF
+    waypoint: int = 0
+    in_view: int = 0          # consecutive valid frames
+    converged: int = 0        # consecutive frames under the thresholds
+    lost_time: float = 0.0    # [s] since the marker was lost
+    servo_time: float = 0.0   # [s] in servo + hold
+    hold_x: float = 0.0       # position held while the marker is lost [m]
+    hold_y: float = 0.0
+    hold_z: float = 0.0
+    hold_yaw: float = 0.0
+    start_x: float = 0.0      # take-off position and heading
+    start_y: float = 0.0
+    start_z: float = 0.0
+    start_yaw: float = 0.0
+    success: int = 0          # 1 once the servo converged
+    aborted: int = 0          # 1 if the servo was abandoned
+    time_to_target: float = -1.0  # [s] mission time of convergence
+
+    FIELDS = ("phase", "waypoint", "in_view", "converged", "lost_time",
+              "servo_time", "hold_x", "hold_y", "hold_z", "hold_yaw",
+              "start_x", "start_y", "start_z", "start_yaw", "success",
+              "aborted", "time_to_target")
+
+    def to_vector(self) -> np.ndarray:
+        return np.array([float(getattr(self, f)) for f in self.FIELDS])
+
+    @staticmethod
+    def from_vector(x) -> "MissionState":
+        values = dict(zip(MissionState.FIELDS, x))
+        for name in ("phase", "waypoint", "in_view", "converged", "success",
+                     "aborted"):
+            values[name] = int(round(values[name]))
+        return MissionState(**values)
+
+
+def estimated_camera_error(control_points_C, desired_control_points_C):
+    """(position [m], orientation [rad]) of the camera's error to the goal
+    from the estimated control points (rigid fit c_C = X_CCd c_Cd)."""
+    R, t = fit_rigid_transform(np.asarray(desired_control_points_C),
+                               np.asarray(control_points_C))
+    angle = math.acos(min(1.0, max(-1.0, 0.5 * (np.trace(R) - 1.0))))
+    return float(np.linalg.norm(t)), angle
+
+
+def _R_WB(rpy) -> np.ndarray:
+    """R_WB = Rz(yaw) Ry(pitch) Rx(roll) (Drake's RollPitchYaw)."""
+    roll, pitch, yaw = rpy
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), \
+        math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def hold_command(p_WB, rpy, target, yaw_target, config: MissionConfig):
+    """Body-frame velocity command toward ``target`` (P, speed-limited) and
+    a heading P loop: [ν_B (3), ω_z]."""
+    v_W = config.position_gain * (np.asarray(target) - np.asarray(p_WB))
+    speed = np.linalg.norm(v_W)
+    if speed > config.cruise_speed:
+        v_W *= config.cruise_speed / speed
+    yaw = rpy[2]
+    error = math.atan2(math.sin(yaw_target - yaw), math.cos(yaw_target - yaw))
+    return np.concatenate((_R_WB(rpy).T @ v_W, [config.yaw_gain * error]))
+
+
+def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
+                 camera_error, controller_ok: bool, config: MissionConfig,
+                 criteria: SuccessCriteria):
+    """One supervisor step: the new state and whether the controller's
+    commands pass through (servo phase). ``camera_error`` is the estimated
+    (position, orientation) error or None when unknown."""
+    dt = config.period
+    s = state
+    if s.phase == TAKEOFF:
+        if p_WB[2] >= s.start_z + config.takeoff_altitude - 0.05:
+            s = replace(s, phase=APPROACH)
+    if s.phase == APPROACH:
+        s = replace(s, in_view=s.in_view + 1 if servo_ok else 0)
+        if s.waypoint < len(config.waypoints) and np.linalg.norm(
+                np.asarray(config.waypoints[s.waypoint]) - p_WB) \
+                < config.waypoint_tolerance:
+            s = replace(s, waypoint=s.waypoint + 1)
+        if s.in_view >= config.in_view_frames:
+            s = replace(s, phase=SERVO, lost_time=0.0)
+        elif s.waypoint >= len(config.waypoints):
+            # Nothing in view at the end of the route: wait, then give up.
+            s = replace(s, lost_time=s.lost_time + dt)
+            if s.lost_time > config.lost_timeout:
+                s = replace(s, phase=LAND, aborted=1, hold_x=p_WB[0],
+                            hold_y=p_WB[1])
+    elif s.phase in (SERVO, HOLD):
+        s = replace(s, servo_time=s.servo_time + dt)
+        if s.phase == SERVO and not (servo_ok and controller_ok):
+            s = replace(s, phase=HOLD, lost_time=0.0, hold_x=p_WB[0],
+                        hold_y=p_WB[1], hold_z=p_WB[2], hold_yaw=rpy[2],
+                        converged=0)
+        elif s.phase == HOLD:
+            if servo_ok and controller_ok:
+                s = replace(s, phase=SERVO)
+            else:
+                s = replace(s, lost_time=s.lost_time + dt)
+                if s.lost_time > config.lost_timeout:
+                    s = replace(s, phase=LAND, aborted=1, hold_x=p_WB[0],
+                                hold_y=p_WB[1])
+        if s.phase == SERVO and camera_error is not None:
+            inside = (camera_error[0] < criteria.position_tolerance
+                      and camera_error[1] < criteria.orientation_tolerance)
+            s = replace(s, converged=s.converged + 1 if inside else 0)
+            if s.converged >= config.converged_frames:
+                s = replace(s, phase=LAND, success=1, time_to_target=t,
+                            hold_x=p_WB[0], hold_y=p_WB[1])
+        if s.phase in (SERVO, HOLD) and s.servo_time > config.servo_timeout:
+            s = replace(s, phase=LAND, aborted=1, hold_x=p_WB[0],
+                        hold_y=p_WB[1])
+    elif s.phase == LAND:
+        if p_WB[2] < s.start_z + 0.02:
+            s = replace(s, phase=LANDED)
+    return s
+
+
+def phase_command(state: MissionState, p_WB, rpy, config: MissionConfig):
+    """The supervisor's own command in its non-servo phases."""
+    if state.phase == TAKEOFF:
+        target = (state.start_x, state.start_y,
+                  state.start_z + config.takeoff_altitude)
+        return hold_command(p_WB, rpy, target, state.start_yaw, config)
+    if state.phase == APPROACH:
+        if state.waypoint < len(config.waypoints):
+            target = config.waypoints[state.waypoint]
+            yaw = (math.radians(config.waypoint_yaw_deg[state.waypoint])
+                   if config.waypoint_yaw_deg else state.start_yaw)
+        else:
+            last = (config.waypoints[-1] if config.waypoints else
+                    (state.start_x, state.start_y,
+                     state.start_z + config.takeoff_altitude))
+            target = last
+            yaw = (math.radians(config.waypoint_yaw_deg[-1])
+                   if config.waypoint_yaw_deg else state.start_yaw)
+        return hold_command(p_WB, rpy, target, yaw, config)
+    if state.phase == HOLD:
+        return hold_command(p_WB, rpy, (state.hold_x, state.hold_y,
+                                        state.hold_z), state.hold_yaw, config)
+    if state.phase == LAND:
+        command = hold_command(p_WB, rpy, (state.hold_x, state.hold_y,
+                                           p_WB[2]), rpy[2], config)
+        # Straight down at the landing speed, in B.
+        command[:3] += _R_WB(rpy).T @ np.array(
+            [0.0, 0.0, -config.landing_speed])
+        return command
+    if state.phase == LANDED:
+        return np.array([0.0, 0.0, -0.1, 0.0])  # keep it pressed down
+    raise ValueError(f"no own command in phase {state.phase}")
+
+
+class MissionSupervisor(LeafSystem):
+    """The mission's phases and the switch of the command source.
+
+    .. pydrake_system::
+
+        name: MissionSupervisor
+        input_ports:
+        - base_position
+        - base_attitude
+        - servo_status
+        - control_points_C
+        - controller_base_command
+        - controller_arm_command
+        - controller_fault
+        output_ports:
+        - base_velocity_command
+        - arm_velocity_command
+        - phase
+        - mission_state
+        - camera_error_estimate
+
+    Inputs: the station's ``base_position`` (odometry p_WB) and
+    ``base_attitude`` (rpy); the estimator's ``servo_status`` and
+    ``control_points_C`` (12); the task-priority controller's commands and
+    its fault flag (1; > 0.5 = fault). Outputs: the commands for the
+    station (the controller's in the servo phase, the supervisor's position
+    hold, take-off, approach or landing otherwise; the arm is held still
+    outside the servo), ``phase`` (1; see PHASE_NAMES), ``mission_state``
+    (the MissionState vector) and ``camera_error_estimate`` (2: position
+    [m], orientation [rad], from the control points). Discrete, periodic at
+    ``config.period`` with ``offset`` (set it just after the controller's
+    tick so its fresh command passes through within the same frame).
+    """
+
+    def __init__(self, config: MissionConfig, criteria: SuccessCriteria, *,
+                 desired_control_points_C, initial_position,
+                 initial_yaw: float, offset: float = 0.0):
+        super().__init__()
+        self.set_name("MissionSupervisor")
+        self._config = config
+        self._criteria = criteria
+        self._desired = np.asarray(desired_control_points_C, dtype=float)
+        self._position = self.DeclareVectorInputPort("base_position",
+                                                     BasicVector(3))
+        self._attitude = self.DeclareVectorInputPort("base_attitude",
+                                                     BasicVector(3))
+        self._status = self.DeclareVectorInputPort("servo_status",
+                                                   BasicVector(1))
+        self._control_points = self.DeclareVectorInputPort(
+            "control_points_C", BasicVector(12))
+        self._base = self.DeclareVectorInputPort("controller_base_command",
+                                                 BasicVector(4))
+        self._arm = self.DeclareVectorInputPort("controller_arm_command",
+                                                BasicVector(6))
+        self._fault = self.DeclareVectorInputPort("controller_fault",
+                                                  BasicVector(1))
+        p = np.asarray(initial_position, dtype=float)
+        initial = MissionState(start_x=p[0], start_y=p[1], start_z=p[2],
+                               start_yaw=initial_yaw, hold_x=p[0],
+                               hold_y=p[1], hold_z=p[2],
+                               hold_yaw=initial_yaw)
+        self._state = self.DeclareDiscreteState(initial.to_vector())
+        self._commands = self.DeclareDiscreteState(10)
+        self._error = self.DeclareDiscreteState(np.full(2, -1.0))
+        self.DeclareVectorOutputPort(
+            "base_velocity_command", 4,
+            lambda c, o: o.SetFromVector(
+                c.get_discrete_state(self._commands).value()[:4]),
+            prerequisites_of_calc={self.discrete_state_ticket(
+                self._commands)})
+        self.DeclareVectorOutputPort(
+            "arm_velocity_command", 6,
+            lambda c, o: o.SetFromVector(
+                c.get_discrete_state(self._commands).value()[4:]),
+            prerequisites_of_calc={self.discrete_state_ticket(
+                self._commands)})
+        self.DeclareVectorOutputPort(
+            "phase", 1, lambda c, o: o.SetAtIndex(
+                0, c.get_discrete_state(self._state).value()[0]),
+            prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+        self.DeclareStateOutputPort("mission_state", self._state)
+        self.DeclareStateOutputPort("camera_error_estimate", self._error)
+        self.DeclarePeriodicDiscreteUpdateEvent(config.period, offset,
+                                                self._update)
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+
+    def _update(self, context, discrete_state):
+        state = MissionState.from_vector(
+            context.get_discrete_state(self._state).value())
+        p_WB = self._position.Eval(context)
+        rpy = self._attitude.Eval(context)
+        servo_ok = bool(self._status.Eval(context)[0] == STATUS_OK)
+        controller_ok = not (self._fault.Eval(context)[0] > 0.5)
+        error = None
+        if servo_ok:
+            c_C = self._control_points.Eval(context).reshape(4, 3)
+            if np.all(np.isfinite(c_C)):
+                error = estimated_camera_error(c_C, self._desired)
+        if not (np.all(np.isfinite(p_WB)) and np.all(np.isfinite(rpy))):
+            # Odometry lost: hover in place with the arm still.
+            discrete_state.get_mutable_vector(self._commands).SetZero()
+            return
+        state = mission_step(state, t=context.get_time(), p_WB=p_WB, rpy=rpy,
+                             servo_ok=servo_ok, camera_error=error,
+                             controller_ok=controller_ok,
+                             config=self._config, criteria=self._criteria)
+        if state.phase == SERVO:
+            base = self._base.Eval(context)
+            arm = self._arm.Eval(context)
+            command = np.concatenate((base, arm))
+            if not np.all(np.isfinite(command)):
+                command = np.zeros(10)
+        else:
+            command = np.concatenate((phase_command(state, p_WB, rpy,
+                                                    self._config),
+                                      np.zeros(6)))
+        discrete_state.get_mutable_vector(self._state).SetFromVector(
+            state.to_vector())
+        discrete_state.get_mutable_vector(self._commands).SetFromVector(
+            command)
+        discrete_state.get_mutable_vector(self._error).SetFromVector(
+            error if error is not None else [-1.0, -1.0])
