@@ -106,7 +106,7 @@ def test_ground_truth_focal_step_and_noise_is_seeded():
 
 def test_uibvs_converges_with_20_percent_focal_error():
     """The default scenario: 20 % focal initialization error, 0.5 px noise."""
-    scenario = LoadScenario()
+    scenario = LoadScenario("free_camera.yaml")
     assert scenario.servo.assumed_focal_length == pytest.approx(
         1.2 * scenario.camera.focal_length)
     result = RunFreeCamera(scenario)

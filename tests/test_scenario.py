@@ -11,11 +11,14 @@ from uam_drake.scenario import (
     LoadScenario, Scenario, ScenarioError, ShippedScenarios)
 
 
-def test_default_loads():
+def test_default_is_the_mission_and_the_free_camera_has_the_paper_settings():
     scenario = LoadScenario()
     assert isinstance(scenario, Scenario)
-    assert scenario.servo.gain == 0.125
-    assert scenario.servo.period == 0.1
+    assert scenario.vision.feature_source == "rendered"
+    assert scenario.target.kind == "rig"
+    free = LoadScenario("free_camera.yaml")
+    assert free.servo.gain == 0.125
+    assert free.servo.period == 0.1
 
 
 def test_text_overrides_only_given_keys():

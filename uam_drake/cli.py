@@ -19,7 +19,7 @@ def _free_camera(args) -> int:
     from uam_drake.free_camera import RunFreeCamera
     from uam_drake.scenario import LoadScenario
 
-    scenario = LoadScenario(args.scenario)
+    scenario = LoadScenario(args.scenario or "free_camera.yaml")
     if args.duration is not None:
         scenario.free_camera.duration = args.duration
     result = RunFreeCamera(scenario)
@@ -68,7 +68,7 @@ def MakeParser() -> argparse.ArgumentParser:
                     "if the servo misses the success thresholds.")
     p.add_argument("scenario", nargs="?", default=None,
                    help="scenario YAML (a path, or the name of a shipped "
-                        "scenario); default: the shipped default.yaml")
+                        "scenario); default: the shipped free_camera.yaml")
     p.add_argument("--out", default="out/free_camera",
                    help="output folder (default: %(default)s)")
     p.add_argument("--duration", type=float, default=None,

@@ -21,7 +21,13 @@ import yaml
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw
 
+from uam_drake.control.controller_config import (
+    TaskPriorityConfig, ValidateTaskPriorityConfig)
+from uam_drake.errors import ScenarioError
+
 DEFAULT_SCENARIO = "default.yaml"
+
+
 
 
 @dataclass
@@ -383,14 +389,12 @@ class Scenario:
     vision: VisionConfig = field(default_factory=VisionConfig)
     # The mission supervisor.
     mission: MissionConfig = field(default_factory=MissionConfig)
+    # The task-priority controller.
+    controller: TaskPriorityConfig = field(default_factory=TaskPriorityConfig)
 
 
 # ----------------------------------------------------------------------------
 # Loading and validation.
-
-class ScenarioError(ValueError):
-    """A scenario file has an unknown key or a bad value."""
-
 
 def _check_types(schema, data, path: str):
     """Walks raw YAML data against the dataclass ``schema``, raising
@@ -521,6 +525,7 @@ def ValidateScenario(s: Scenario) -> Scenario:
     _validate_station(s.station)
     _validate_vision(s)
     _validate_mission(s.mission)
+    ValidateTaskPriorityConfig(s.controller, "controller")
     _require(s.free_camera.duration > 0, "free_camera.duration",
              "must be positive")
     return s

@@ -15,7 +15,8 @@ Contract ports (both implementations):
 | ``obstacle_vectors`` | out | 3k | B's origin to the k nearest obstacle points, in B |
 
 The simulated station also exports ground truth under the ``ground_truth.``
-prefix (``ground_truth.uam_state``, ``ground_truth.camera_pose`` X_WC), for
+prefix (``ground_truth.uam_state``, ``ground_truth.camera_pose`` X_WC and
+``ground_truth.camera_pose_vector`` [p_WC, quaternion wxyz]), for
 the motion-capture feature source and for logging; the contract is the set
 of ports without that prefix.
 """
@@ -48,8 +49,9 @@ GROUND_TRUTH_PREFIX = "ground_truth."
 class BodyPose(LeafSystem):
     """Selects one body's pose X_WB from the plant's ``body_poses``.
 
-    Input ``body_poses`` (list of RigidTransform); output ``pose``
-    (RigidTransform)."""
+    Input ``body_poses`` (list of RigidTransform); outputs ``pose``
+    (RigidTransform) and ``pose_vector`` (7: p_WB, quaternion wxyz, for
+    loggers)."""
 
     def __init__(self, body_index):
         super().__init__()
@@ -58,9 +60,15 @@ class BodyPose(LeafSystem):
             "body_poses", AbstractValue.Make([RigidTransform()]))
         self.DeclareAbstractOutputPort(
             "pose", lambda: AbstractValue.Make(RigidTransform()), self._calc)
+        self.DeclareVectorOutputPort("pose_vector", 7, self._calc_vector)
 
     def _calc(self, context, output):
         output.set_value(self._poses.Eval(context)[self._index])
+
+    def _calc_vector(self, context, output):
+        X = self._poses.Eval(context)[self._index]
+        output.SetFromVector(np.concatenate(
+            (X.translation(), X.rotation().ToQuaternion().wxyz())))
 
 
 class UamStation(Diagram):
@@ -163,6 +171,8 @@ class UamStation(Diagram):
                         camera_pose.GetInputPort("body_poses"))
         builder.ExportOutput(camera_pose.GetOutputPort("pose"),
                              GROUND_TRUTH_PREFIX + "camera_pose")
+        builder.ExportOutput(camera_pose.GetOutputPort("pose_vector"),
+                             GROUND_TRUTH_PREFIX + "camera_pose_vector")
         builder.ExportOutput(plant.get_state_output_port(uam),
                              GROUND_TRUTH_PREFIX + "uam_state")
 

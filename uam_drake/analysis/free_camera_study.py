@@ -59,7 +59,7 @@ PIXEL_NOISES = (0.0, 1.0, 2.0, 3.0)
 
 def PaperScenario() -> Scenario:
     """The default scenario with the paper's Sec. V-A settings."""
-    scenario = LoadScenario()
+    scenario = LoadScenario("free_camera.yaml")
     scenario.servo.gain = 0.125
     scenario.servo.period = 0.1
     scenario.free_camera.duration = 50.0

@@ -17,7 +17,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from uam_drake.scenario import ScenarioError
+from uam_drake.errors import ScenarioError
 
 TASK_NAMES = ("I", "S", "G", "L")
 LAWS = ("hierarchical", "weighted_sum")

@@ -44,6 +44,7 @@ Eq. 26 literally. The projectors stay exact (undamped): Eq. 24 never inverts
 a projected Jacobian, so only the task inverses need damping.
 """
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -80,21 +81,24 @@ def damping_factors(singular_values, damping: Damping | None,
     rcond·σ_max) without damping; σ_i/(σ_i² + λ(σ_i)²) with the smooth
     damping profile of :func:`damped_pinv`."""
     s = np.asarray(singular_values, dtype=float)
-    f = np.zeros_like(s)
     if s.size == 0:
-        return f
+        return np.zeros(0)
     if damping is None or damping.max_damping == 0.0:
         cut = rcond * max(float(s.max()), 0.0)
-        mask = s > cut
-        f[mask] = 1.0 / s[mask]
-        return f
-    eps = damping.threshold
-    ratio = np.minimum(s / eps, 1.0)
-    lam2 = damping.max_damping ** 2 * (1.0 - ratio ** 2) ** 2
-    denominator = s ** 2 + lam2
-    mask = denominator > 0.0
-    f[mask] = s[mask] / denominator[mask]
-    return f
+        return np.divide(1.0, s, out=np.zeros_like(s), where=s > cut)
+    ratio = np.minimum(s * (1.0 / damping.threshold), 1.0)
+    lam2 = damping.max_damping ** 2 * (1.0 - ratio * ratio) ** 2
+    return s / (s * s + lam2)
+
+
+def _scalar_factor(s: float, damping: Damping | None) -> float:
+    """damping_factors for one singular value s ≥ 0, on floats (the
+    hierarchy's hot path for scalar tasks)."""
+    if damping is None or damping.max_damping == 0.0:
+        return 1.0 / s if s > 0.0 else 0.0
+    ratio = min(s / damping.threshold, 1.0)
+    lam2 = damping.max_damping ** 2 * (1.0 - ratio * ratio) ** 2
+    return s / (s * s + lam2)
 
 
 def _inverse_from_svd(J, damping, rcond):
@@ -230,9 +234,11 @@ def _level_inverse(J, weight, damping):
         Jt = J
     if r == 1:
         row = Jt[0]
-        s = float(np.sqrt(row @ row))
-        f = damping_factors(np.array([s]), damping)[0]
-        inverse = (row * (f / s if s > 0.0 else 0.0))[:, None]
+        s = math.sqrt(float(row @ row))
+        f = _scalar_factor(s, damping)
+        inverse = (row * (f / s if s > 0.0 else 0.0)).reshape(n, 1)
+    elif r < n:
+        inverse = _inverse_from_gram(Jt, damping)
     else:
         inverse = _inverse_from_svd(Jt, damping, RCOND)
     if root is None:
@@ -240,16 +246,36 @@ def _level_inverse(J, weight, damping):
     return root[:, None] * inverse if root.ndim == 1 else root @ inverse
 
 
+def _inverse_from_gram(J, damping):
+    """J⁺ (damped or not) of a wide J (r < n) from the eigen-decomposition
+    of the r × r Gram matrix J Jᵀ = U Σ² Uᵀ: J⁺ = Jᵀ U diag(f_i/σ_i) Uᵀ
+    with f of :func:`damping_factors` (f_i/σ_i = 1/(σ_i² + λ_i²) when
+    damped). Cheaper than the SVD of J, and as accurate for the task inverse
+    (the projectors use the SVD)."""
+    G = J @ J.T
+    s2, U = np.linalg.eigh(G)
+    s2 = np.maximum(s2, 0.0)
+    if damping is None or damping.max_damping == 0.0:
+        cut = (RCOND * math.sqrt(float(s2[-1]))) ** 2
+        g = np.divide(1.0, s2, out=np.zeros_like(s2), where=s2 > cut)
+    else:
+        ratio2 = np.minimum(s2 * (1.0 / damping.threshold ** 2), 1.0)
+        g = 1.0 / (s2 + damping.max_damping ** 2 * (1.0 - ratio2) ** 2)
+    return J.T @ ((U * g) @ U.T)
+
+
 def _project(J, N, tolerance):
-    """Singular values, rank and the rank-r right singular basis of J N."""
-    JN = J @ N
-    scale = float(np.sqrt(np.sum(J * J)))
+    """Singular values, rank and the rank-r right singular basis of J N
+    (N None = identity)."""
+    JN = J if N is None else J @ N
     if J.shape[0] == 1:
+        scale = math.sqrt(float(J[0] @ J[0]))
         v = JN[0]
-        s = float(np.sqrt(v @ v))
+        s = math.sqrt(float(v @ v))
         rank = int(s > tolerance * scale and s > 0.0)
-        basis = (v / s)[None, :] if rank else np.zeros((0, J.shape[1]))
+        basis = (v * (1.0 / s)).reshape(1, -1) if rank else None
         return np.array([s]), rank, basis
+    scale = math.sqrt(float(np.vdot(J, J)))
     _, s, Vt = np.linalg.svd(JN, full_matrices=False)
     rank = int(np.count_nonzero(s > tolerance * scale)) if scale > 0 else 0
     return s, rank, Vt[:rank]
@@ -259,7 +285,8 @@ def solve_hierarchy(jacobians, rates, weights=None, *,
                     bar_jacobians=None, varpi=None,
                     compensation: str = "additive",
                     damping: Damping | None = None,
-                    rank_tolerance: float = 1e-6) -> HierarchyResult:
+                    rank_tolerance: float = 1e-6,
+                    check: bool = True) -> HierarchyResult:
     """The η-level task-priority law of Eq. 24 with the ϖ compensation.
 
     q̇ = Σ_i N_{0|…|i−1} J_i^# σ̃_i − J̄_{0|…|η} ϖ, N_{0|…|−1} = I, with
@@ -284,6 +311,8 @@ def solve_hierarchy(jacobians, rates, weights=None, *,
             + (I − N_{0|…|i−1} J_i^# J_i) J̄_{0|…|i−1}.
         damping: None (Moore–Penrose) or the damped-inverse parameters.
         rank_tolerance: relative rank threshold of the projected Jacobians.
+        check: verify that every value is finite (callers that already
+            checked their inputs may skip it).
 
     Raises:
         ValueError: mismatched sizes, non-finite values or an unknown
@@ -303,7 +332,7 @@ def solve_hierarchy(jacobians, rates, weights=None, *,
         if J.shape[1] != n or rate.shape != (J.shape[0],):
             raise ValueError(f"level {i}: Jacobian {J.shape} and rate "
                              f"{rate.shape} do not match {n} DoF")
-        if not (np.isfinite(J).all() and np.isfinite(rate).all()):
+        if check and not math.isfinite(float(J.sum()) + float(rate.sum())):
             raise ValueError(f"level {i}: non-finite Jacobian or rate")
         sigmas.append(rate)
     if weights is None:
@@ -321,16 +350,50 @@ def solve_hierarchy(jacobians, rates, weights=None, *,
             if Jbar.shape != (J.shape[0], p):
                 raise ValueError(f"level {i}: J̄ must be ({J.shape[0]}, {p})")
             bars.append(Jbar)
-        if not np.isfinite(varpi).all():
+        if check and not np.isfinite(varpi).all():
             raise ValueError("non-finite ϖ")
         Jbar_acc = np.zeros((n, p))
-    N = np.eye(n)
+    N = None                      # identity until a level has rank > 0
     q = np.zeros(n)
     total_rank = 0
     levels = []
     for i, (J, rate, weight) in enumerate(zip(Js, sigmas, weights)):
+        if J.shape[0] == 1 and not J.any():
+            # A zero row (e.g. an inactive safety task, J_I H = 0):
+            # J⁺ = 0, no contribution, N unchanged.
+            levels.append(LevelReport(singular_values=np.zeros(1), rank=0,
+                                      nullity=n - total_rank,
+                                      contribution=np.zeros(n)))
+            continue
+        if J.shape[0] == 1 and weight is None:
+            # Scalar task, fast path. N is symmetric, so N J_iᵀ is both
+            # (J_i N)ᵀ (the projected Jacobian) and, scaled by f/‖J_i‖, the
+            # column N J_i⁺.
+            row = J[0]
+            norm = math.sqrt(float(row @ row))
+            Nj = row if N is None else N @ row
+            f = _scalar_factor(norm, damping)
+            N_inverse = (Nj * (f / norm)).reshape(n, 1)
+            term = N_inverse[:, 0] * float(rate[0])
+            q += term
+            if use_varpi:
+                if compensation == "additive":
+                    Jbar_acc = Jbar_acc + N_inverse @ bars[i]
+                else:
+                    Jbar_acc = (N_inverse @ bars[i] + Jbar_acc
+                                - N_inverse @ (J @ Jbar_acc))
+            s_proj = math.sqrt(float(Nj @ Nj))
+            rank = int(s_proj > rank_tolerance * norm and s_proj > 0.0)
+            if rank:
+                N = ((np.eye(n) if N is None else N)
+                     - np.outer(Nj, Nj) * (1.0 / (s_proj * s_proj)))
+            total_rank += rank
+            levels.append(LevelReport(
+                singular_values=np.array([s_proj]), rank=rank,
+                nullity=n - total_rank, contribution=term))
+            continue
         inverse = _level_inverse(J, weight, damping)
-        N_inverse = N @ inverse
+        N_inverse = inverse if N is None else N @ inverse
         term = N_inverse @ rate
         q += term
         if use_varpi:
@@ -341,7 +404,7 @@ def solve_hierarchy(jacobians, rates, weights=None, *,
                             + Jbar_acc - N_inverse @ (J @ Jbar_acc))
         s, rank, basis = _project(J, N, rank_tolerance)
         if rank:
-            N = N - basis.T @ basis
+            N = (np.eye(n) if N is None else N) - basis.T @ basis
         total_rank += rank
         levels.append(LevelReport(singular_values=s, rank=rank,
                                   nullity=n - total_rank, contribution=term))
@@ -350,7 +413,8 @@ def solve_hierarchy(jacobians, rates, weights=None, *,
     else:
         Jbar_acc = np.zeros((n, 0))
     return HierarchyResult(velocity=q, levels=levels,
-                           compensation=Jbar_acc, projector=N)
+                           compensation=Jbar_acc,
+                           projector=np.eye(n) if N is None else N)
 
 
 def hierarchical_velocity(jacobians, rates, weight=None, *,

@@ -1,0 +1,546 @@
+"""TaskPriorityController (uam_drake.control.task_priority) with FixValue
+inputs, against Eq. 30 written out with numpy, hand values, and the task
+functions tested in test_tasks.py; plus its configuration."""
+
+import dataclasses
+import re
+
+import numpy as np
+import pytest
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.systems.analysis import Simulator
+
+from uam_drake.control.controller_config import (
+    CommandLimitsConfig, DampingConfig, SafetyTaskConfig, TaskPriorityConfig,
+    ValidateTaskPriorityConfig)
+from uam_drake.control.task_priority import (
+    DIAGNOSTICS_SIZE, TaskPriorityController, UnpackDiagnostics,
+    limit_command)
+from uam_drake.control.tasks import (
+    NUM_BASE, UamKinematics, cog_task, joint_limit_task, motion_gamma,
+    motion_weight, split_servo_jacobian)
+from uam_drake.scenario import ScenarioError
+
+FAR = [5.0, 0.0, 0.0]     # the station's "no obstacle" vector
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return UamKinematics()
+
+
+def loose_limits():
+    return CommandLimitsConfig(
+        max_linear_speed=1e3, max_yaw_rate=1e3, max_joint_speed=1e3,
+        max_linear_acceleration=1e6, max_yaw_acceleration=1e6,
+        max_joint_acceleration=1e6)
+
+
+def make_config(**changes):
+    config = TaskPriorityConfig(limits=loose_limits(),
+                                damping=DampingConfig(enabled=False))
+    return dataclasses.replace(config, **changes)
+
+
+class Rig:
+    """A controller, its context and default inputs."""
+
+    def __init__(self, kin, config=None, k=1, connect_obstacles=True,
+                 **inputs):
+        self.system = TaskPriorityController(config or make_config(),
+                                             num_obstacle_vectors=k,
+                                             kinematics=kin)
+        self.context = self.system.CreateDefaultContext()
+        self.values = self.system.AllocateDiscreteVariables()
+        q_mid = 0.5 * (kin.lower + kin.upper)
+        self.inputs = dict(
+            camera_twist=np.array([0.02, -0.01, 0.03, 0.01, -0.02, 0.015]),
+            servo_error=np.array([0.1, -0.2, 0.3, 0.05, 0.0, -0.1]),
+            control_points_C=np.tile([0.05, -0.02, 0.9], 4),
+            servo_status=np.array([1.0]),
+            base_attitude=np.array([0.04, -0.03, 0.7]),
+            base_angular_velocity=np.array([0.08, -0.05, 0.02]),
+            arm_position=q_mid + np.array([0.2, -0.3, 0.25, 0.1, 0.15, -0.2]),
+            obstacle_vectors=np.array(FAR * k, dtype=float))
+        if not connect_obstacles:
+            del self.inputs["obstacle_vectors"]
+        self.inputs.update({key: np.asarray(v, dtype=float)
+                            for key, v in inputs.items()})
+        self.fix()
+
+    def fix(self, **changes):
+        self.inputs.update({key: np.asarray(v, dtype=float)
+                            for key, v in changes.items()})
+        for name, value in self.inputs.items():
+            self.system.GetInputPort(name).FixValue(self.context, value)
+
+    def step(self, n=1):
+        for _ in range(n):
+            self.system.CalcForcedDiscreteVariableUpdate(self.context,
+                                                         self.values)
+            self.context.SetDiscreteState(self.values)
+        return self.command()
+
+    def command(self):
+        return np.concatenate([
+            self.system.get_base_velocity_command_output_port().Eval(
+                self.context),
+            self.system.get_arm_velocity_command_output_port().Eval(
+                self.context)])
+
+    def fault(self):
+        return self.system.get_fault_output_port().Eval(self.context)[0]
+
+    def diagnostics(self):
+        return UnpackDiagnostics(
+            self.system.get_diagnostics_output_port().Eval(self.context))
+
+
+def servo_parts(kin, rig):
+    J_S, Jbar_S = split_servo_jacobian(
+        kin.camera_jacobian(rig.inputs["arm_position"]))
+    return J_S, Jbar_S
+
+
+def eq18(J, w):
+    W_inv = np.diag(1.0 / w)
+    return W_inv @ J.T @ np.linalg.inv(J @ W_inv @ J.T)
+
+
+def literal_projector(jacobians):
+    J = np.vstack(jacobians)
+    return np.eye(J.shape[1]) - np.linalg.pinv(J) @ J
+
+
+def expected_eq30(kin, rig, config, safety_rows=None):
+    """Eq. 30 with numpy: safety (given as (J_I H, σ̃_I) or inactive),
+    servo with W(d) and the additive ϖ compensation, CoG, joint limits."""
+    x = rig.inputs
+    J_S, Jbar_S = servo_parts(kin, rig)
+    varpi = x["base_angular_velocity"][:2]
+    xi = x["camera_twist"] - Jbar_S @ varpi
+    d = np.linalg.norm(x["control_points_C"][:3])
+    s = config.servo
+    w = motion_weight(motion_gamma(d, s.gamma_min, s.near_distance,
+                                   s.far_distance, s.gamma_margin))
+    roll, pitch = x["base_attitude"][:2]
+    G = cog_task(*kin.arm_cog(x["arm_position"]), roll, pitch,
+                 config.cog.gain)
+    L = joint_limit_task(x["arm_position"], kin.lower, kin.upper,
+                         config.joint_limits.gain)
+    if safety_rows is None:
+        J_IH, rate_I = np.zeros((1, 10)), np.zeros(1)
+    else:
+        J_IH, rate_I = safety_rows
+    N_I = literal_projector([J_IH])
+    return (np.linalg.pinv(J_IH) @ rate_I + N_I @ eq18(J_S, w) @ xi
+            + literal_projector([J_IH, J_S]) @ np.linalg.pinv(G.jacobian)
+            @ G.rate
+            + literal_projector([J_IH, J_S, G.jacobian])
+            @ np.linalg.pinv(L.jacobian) @ L.rate)
+
+
+# ----------------------------------------------------------------------------
+# Ports and outputs.
+
+def test_ports_and_sizes(kin):
+    system = Rig(kin, k=3).system
+    inputs = {system.get_input_port(i).get_name():
+              system.get_input_port(i).size()
+              for i in range(system.num_input_ports())}
+    assert inputs == dict(camera_twist=6, servo_error=6, control_points_C=12,
+                          servo_status=1, base_attitude=3,
+                          base_angular_velocity=3, arm_position=6,
+                          obstacle_vectors=9)
+    outputs = {system.get_output_port(i).get_name():
+               system.get_output_port(i).size()
+               for i in range(system.num_output_ports())}
+    assert outputs == dict(base_velocity_command=4, arm_velocity_command=6,
+                           diagnostics=DIAGNOSTICS_SIZE, fault=1)
+    period = system.GetUniquePeriodicDiscreteUpdateAttribute()
+    assert period.period_sec() == TaskPriorityConfig().period
+    assert period.offset_sec() == 0.0
+
+
+def test_outputs_are_eq30_with_inactive_safety(kin):
+    config = make_config()
+    rig = Rig(kin, config)
+    rig.step()
+    expected = expected_eq30(kin, rig, config)
+    np.testing.assert_allclose(rig.command(), expected, atol=1e-12)
+    assert rig.fault() == 0.0
+    # Gyro compensation: J_S q̇ + J̄_S ϖ = the commanded twist (Eq. 14).
+    J_S, Jbar_S = servo_parts(kin, rig)
+    np.testing.assert_allclose(
+        J_S @ rig.command()
+        + Jbar_S @ rig.inputs["base_angular_velocity"][:2],
+        rig.inputs["camera_twist"], atol=1e-12)
+
+    d = rig.diagnostics()
+    assert [lv["task"] for lv in d["levels"]] == ["I", "S", "G", "L"]
+    assert [lv["rank"] for lv in d["levels"]] == [0, 6, 1, 1]
+    assert [lv["nullity"] for lv in d["levels"]] == [10, 4, 3, 2]  # Sec. VI
+    np.testing.assert_allclose(d["levels"][1]["singular_values"],
+                               np.linalg.svd(J_S, compute_uv=False),
+                               rtol=1e-12)
+    x = rig.inputs
+    G = cog_task(*kin.arm_cog(x["arm_position"]), *x["base_attitude"][:2],
+                 config.cog.gain)
+    N_IS = literal_projector([J_S])
+    assert d["levels"][2]["singular_values"][0] == pytest.approx(
+        np.linalg.norm(G.jacobian @ N_IS), rel=1e-10)
+    assert d["levels"][0]["error"] == pytest.approx(
+        config.safety.gain * (config.safety.inflation_radius - 5.0))
+    assert d["levels"][1]["error"] == pytest.approx(
+        np.linalg.norm(x["servo_error"]))
+    assert d["levels"][2]["error"] == pytest.approx(G.error[0])
+    L = joint_limit_task(x["arm_position"], kin.lower, kin.upper)
+    assert d["levels"][3]["error"] == pytest.approx(L.error[0])
+    assert d["gamma"] == pytest.approx(motion_gamma(
+        np.linalg.norm(x["control_points_C"][:3]), 0.1, 0.6, 1.5, 1e-3))
+    assert d["servo_distance"] == pytest.approx(
+        np.linalg.norm(x["control_points_C"][:3]))
+    assert d["velocity_scale"] == 1.0 and d["acceleration_scale"] == 1.0
+    assert d["servo_ok"] == 1.0 and d["fault"] == 0.0
+    assert d["safety_engaged"] == 0.0 and d["safety_activation"] == 0.0
+
+
+def test_servo_only_is_eq16_and_unweighted_without_distribution(kin):
+    config = make_config(tasks=["S"])
+    config.servo.motion_distribution = False
+    rig = Rig(kin, config)
+    J_S, Jbar_S = servo_parts(kin, rig)
+    xi = rig.inputs["camera_twist"] - Jbar_S @ rig.inputs[
+        "base_angular_velocity"][:2]
+    np.testing.assert_allclose(rig.step(),
+                               J_S.T @ np.linalg.solve(J_S @ J_S.T, xi),
+                               atol=1e-12)
+
+
+def test_damping_changes_nothing_away_from_singularities(kin):
+    plain = Rig(kin, make_config())
+    damped = Rig(kin, make_config(damping=DampingConfig(enabled=True)))
+    np.testing.assert_allclose(damped.step(), plain.step(), atol=1e-12)
+
+
+def test_servo_status_not_ok_holds_the_camera(kin):
+    rig = Rig(kin, make_config(tasks=["S"]), servo_status=[0.0],
+              base_angular_velocity=[0.0, 0.0, 0.3])
+    assert not rig.step().any()
+    rig.fix(base_angular_velocity=[0.1, -0.2, 0.0])
+    q = rig.step()
+    J_S, Jbar_S = servo_parts(kin, rig)
+    np.testing.assert_allclose(J_S @ q + Jbar_S @ [0.1, -0.2], 0.0,
+                               atol=1e-12)
+    assert rig.diagnostics()["servo_ok"] == 0.0
+
+
+@pytest.mark.parametrize("port", [
+    "camera_twist", "servo_error", "control_points_C", "servo_status",
+    "base_attitude", "base_angular_velocity", "arm_position",
+    "obstacle_vectors"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_input_gives_zero_command_and_fault(kin, port, bad):
+    rig = Rig(kin, make_config(limits=CommandLimitsConfig()))
+    assert rig.step().any() and rig.fault() == 0.0
+    value = rig.inputs[port].copy()
+    value[0] = bad
+    rig.fix(**{port: value})
+    assert not rig.step().any()
+    assert rig.fault() == 1.0
+    diag = rig.system.get_diagnostics_output_port().Eval(rig.context)
+    assert np.isfinite(diag).all() and UnpackDiagnostics(diag)["fault"] == 1
+    value[0] = 0.0 if port != "servo_status" else 1.0
+    rig.fix(**{port: value})
+    rig.step()
+    assert rig.fault() == 0.0
+
+
+def test_unconnected_obstacles_mean_none(kin):
+    rig = Rig(kin, make_config(), connect_obstacles=False)
+    reference = Rig(kin, make_config())
+    np.testing.assert_allclose(rig.step(), reference.step(), atol=1e-15)
+
+
+# ----------------------------------------------------------------------------
+# Command bounds.
+
+def test_velocity_limit_scales_the_whole_vector(kin):
+    free = Rig(kin, make_config(), camera_twist=[2, -1, 3, 1, -2, 1.5])
+    limits = dataclasses.replace(loose_limits(), max_linear_speed=0.5,
+                                 max_yaw_rate=0.5, max_joint_speed=1.0)
+    bounded = Rig(kin, make_config(limits=limits),
+                  camera_twist=[2, -1, 3, 1, -2, 1.5])
+    q_free, q = free.step(), bounded.step()
+    scale = bounded.diagnostics()["velocity_scale"]
+    assert 0 < scale < 1
+    np.testing.assert_allclose(q, scale * q_free, atol=1e-12)
+    ratios = [np.linalg.norm(q[:3]) / 0.5, abs(q[3]) / 0.5,
+              np.max(np.abs(q[4:])) / 1.0]
+    assert max(ratios) == pytest.approx(1.0)
+
+
+def test_acceleration_limit_scales_the_change(kin):
+    limits = dataclasses.replace(loose_limits(), max_linear_acceleration=0.2,
+                                 max_yaw_acceleration=0.2,
+                                 max_joint_acceleration=0.4)
+    free = Rig(kin, make_config())
+    rig = Rig(kin, make_config(limits=limits))
+    target = free.step()
+    dt = TaskPriorityConfig().period
+    previous = np.zeros(10)
+    for _ in range(200):
+        q = rig.step()
+        change = q - previous
+        # Along the segment toward the target, within every bound.
+        s = rig.diagnostics()["acceleration_scale"]
+        np.testing.assert_allclose(change, s * (target - previous),
+                                   atol=1e-12)
+        assert np.linalg.norm(change[:3]) <= 0.2 * dt + 1e-12
+        assert abs(change[3]) <= 0.2 * dt + 1e-12
+        assert np.max(np.abs(change[4:])) <= 0.4 * dt + 1e-12
+        previous = q
+    np.testing.assert_allclose(q, target, atol=1e-12)
+
+
+def test_limit_command_by_hand():
+    limits = CommandLimitsConfig(max_linear_speed=1.0, max_yaw_rate=1.0,
+                                 max_joint_speed=1.0,
+                                 max_linear_acceleration=10.0,
+                                 max_yaw_acceleration=10.0,
+                                 max_joint_acceleration=10.0)
+    desired = np.r_[3.0, 4.0, 0.0, 0.5, np.full(6, 0.1)]   # ‖ν‖ = 5
+    command, s_v, s_a = limit_command(desired, np.zeros(10), limits, 1.0)
+    assert s_v == pytest.approx(0.2) and s_a == 1.0
+    np.testing.assert_allclose(command, 0.2 * desired)
+    command, s_v, s_a = limit_command(desired, np.zeros(10), limits, 0.1)
+    assert s_a == pytest.approx(1.0)          # change ‖ν‖ = 1 = 10 · 0.1
+    command, _, s_a = limit_command(desired, np.zeros(10), limits, 0.05)
+    assert s_a == pytest.approx(0.5)
+    np.testing.assert_allclose(command, 0.1 * desired)
+
+
+# ----------------------------------------------------------------------------
+# Safety task in the loop.
+
+def test_safety_blocks_only_the_clamped_axis(kin):
+    """Obstacle 0.3 m to the left: y is clamped, the vehicle is pushed right
+    at λ_I (r_I + b − 0.3)/(2 · 0.3) and every other component is the
+    servo-only solution."""
+    safety = SafetyTaskConfig(inflation_radius=0.5, gain=1.0, hysteresis=0.1,
+                              activation_time=0.0)
+    with_I = Rig(kin, make_config(tasks=["I", "S"], safety=safety),
+                 obstacle_vectors=[0.0, 0.3, 0.0])
+    only_S = Rig(kin, make_config(tasks=["S"]))
+    q, q_S = with_I.step(), only_S.step()
+    assert q[1] == pytest.approx(-(0.6 - 0.3) / (2 * 0.3))    # −0.5 m/s
+    np.testing.assert_allclose(np.delete(q, 1), np.delete(q_S, 1),
+                               atol=1e-12)
+    assert q_S[1] != 0.0         # the servo wanted some ν_y: it was blocked
+    d = with_I.diagnostics()
+    assert [lv["nullity"] for lv in d["levels"]] == [9, 3]
+    assert d["safety_engaged"] == 1.0 and d["safety_activation"] == 1.0
+    assert d["obstacle_distance"] == pytest.approx(0.3)
+
+
+def test_safety_diagonal_obstacle_clamps_its_direction(kin):
+    safety = SafetyTaskConfig(activation_time=0.0)
+    vector = np.array([0.2, -0.25, 0.0])         # ahead and to the right
+    d_o = -vector
+    with_I = Rig(kin, make_config(tasks=["I", "S"], safety=safety),
+                 obstacle_vectors=vector)
+    only_S = Rig(kin, make_config(tasks=["S"]))
+    q, q_S = with_I.step(), only_S.step()
+    distance = np.linalg.norm(d_o)
+    rate = -safety.gain * (safety.inflation_radius + safety.hysteresis
+                           - distance)
+    np.testing.assert_allclose(-2 * d_o @ q[:3], rate, atol=1e-12)
+    u = d_o / distance
+    # Motion across d_o (and everything but ν) is the servo's.
+    np.testing.assert_allclose(q[:3] - (q[:3] @ u) * u,
+                               q_S[:3] - (q_S[:3] @ u) * u, atol=1e-12)
+    np.testing.assert_allclose(q[3:], q_S[3:], atol=1e-12)
+    assert q[:3] @ u > 0                          # away from the obstacle
+
+
+def test_full_stack_with_active_safety_is_eq30(kin):
+    config = make_config(safety=SafetyTaskConfig(activation_time=0.0))
+    rig = Rig(kin, config, obstacle_vectors=[0.0, 0.0, -0.35])  # below
+    rig.step()
+    J_IH = np.zeros((1, 10))
+    J_IH[0, 2] = -2 * 0.35
+    rate = -(0.5 + 0.1 - 0.35)
+    np.testing.assert_allclose(
+        rig.command(), expected_eq30(kin, rig, config, (J_IH, [rate])),
+        atol=1e-12)
+    assert rig.command()[2] > 0                   # climbs away
+    d = rig.diagnostics()
+    assert [lv["nullity"] for lv in d["levels"]] == [9, 3, 2, 1]
+
+
+def test_hysteresis_in_the_loop(kin):
+    rig = Rig(kin, make_config(safety=SafetyTaskConfig(
+        inflation_radius=0.5, hysteresis=0.1, activation_time=0.0)))
+    engaged = []
+    for y in (0.55, 0.45, 0.55, 0.59, 0.62, 0.55):
+        rig.fix(obstacle_vectors=[0.0, y, 0.0])
+        rig.step()
+        engaged.append(rig.diagnostics()["safety_engaged"])
+    assert engaged == [0, 1, 1, 1, 0, 0]
+
+
+def test_smooth_activation_blends_the_two_hierarchies(kin):
+    ramped = make_config(safety=SafetyTaskConfig(activation_time=0.25))
+    instant = make_config(safety=SafetyTaskConfig(activation_time=0.0))
+    inside = [0.0, 0.3, 0.0]
+    q_on = Rig(kin, instant, obstacle_vectors=inside).step()
+    q_off = Rig(kin, instant).step()
+    rig = Rig(kin, ramped, obstacle_vectors=inside)
+    for k in range(1, 7):
+        q = rig.step()
+        rho = min(1.0, k * 0.05 / 0.25)
+        a = 3 * rho**2 - 2 * rho**3
+        assert rig.diagnostics()["safety_activation"] == pytest.approx(a)
+        np.testing.assert_allclose(q, a * q_on + (1 - a) * q_off,
+                                   atol=1e-12)
+
+
+# ----------------------------------------------------------------------------
+# Singular arm poses, laws, compensation.
+
+@pytest.mark.parametrize("q_a", [
+    np.zeros(6),                                  # stretched: q2 = q3 = 0
+    np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.5]),
+    np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0])])
+def test_singular_arm_pose_gives_bounded_commands(kin, q_a):
+    J_a = kin.camera_jacobian(q_a)[:, 6:]
+    assert np.linalg.svd(J_a, compute_uv=False)[-1] < 1e-9   # singular
+    config = TaskPriorityConfig()                # real limits, damping on
+    rig = Rig(kin, config, arm_position=q_a,
+              camera_twist=[0.5, -0.4, 0.3, 0.6, -0.5, 0.4])
+    for _ in range(30):
+        q = rig.step()
+        assert np.isfinite(q).all() and rig.fault() == 0.0
+        assert np.linalg.norm(q[:3]) <= config.limits.max_linear_speed + 1e-12
+        assert abs(q[3]) <= config.limits.max_yaw_rate + 1e-12
+        assert np.max(np.abs(q[4:])) <= config.limits.max_joint_speed + 1e-12
+    d = rig.diagnostics()
+    assert [lv["nullity"] for lv in d["levels"]] == [10, 4, 3, 2]
+
+
+def test_weighted_sum_law(kin):
+    config = make_config(law="weighted_sum")
+    rig = Rig(kin, config)
+    q = rig.step()
+    hierarchical = Rig(kin, make_config()).step()
+    assert not np.allclose(q, hierarchical)
+    J_S, Jbar_S = servo_parts(kin, rig)
+    np.testing.assert_allclose(
+        J_S @ q + Jbar_S @ rig.inputs["base_angular_velocity"][:2],
+        rig.inputs["camera_twist"], atol=1e-12)
+    d = rig.diagnostics()
+    assert [lv["task"] for lv in d["levels"]] == ["I", "S", "Σ"]
+    assert [lv["nullity"] for lv in d["levels"]] == [10, 4, 3]
+    x = rig.inputs
+    G = cog_task(*kin.arm_cog(x["arm_position"]), *x["base_attitude"][:2],
+                 1.0)
+    L = joint_limit_task(x["arm_position"], kin.lower, kin.upper)
+    J_sum = G.jacobian + L.jacobian
+    assert d["levels"][2]["error"] == pytest.approx(G.error[0] + L.error[0])
+    xi = x["camera_twist"] - Jbar_S @ x["base_angular_velocity"][:2]
+    w = motion_weight(d["gamma"])
+    expected = (eq18(J_S, w) @ xi + literal_projector([J_S])
+                @ np.linalg.pinv(J_sum) @ (G.rate + L.rate))
+    np.testing.assert_allclose(q, expected, atol=1e-12)
+
+
+def test_recursive_compensation_keeps_the_servo_task(kin):
+    rig = Rig(kin, make_config(compensation="recursive"))
+    q = rig.step()
+    J_S, Jbar_S = servo_parts(kin, rig)
+    np.testing.assert_allclose(
+        J_S @ q + Jbar_S @ rig.inputs["base_angular_velocity"][:2],
+        rig.inputs["camera_twist"], atol=1e-12)
+    additive = Rig(kin, make_config()).step()
+    assert not np.allclose(q, additive)       # the ϖ leak into G, L differs
+
+
+@pytest.mark.parametrize("tasks, nullities", [
+    (["S"], [4]), (["S", "G"], [4, 3]), (["S", "G", "L"], [4, 3, 2])])
+def test_paper_arrangements(kin, tasks, nullities):
+    rig = Rig(kin, make_config(tasks=tasks))
+    rig.step()
+    d = rig.diagnostics()
+    assert [lv["task"] for lv in d["levels"]] == tasks
+    assert [lv["nullity"] for lv in d["levels"]] == nullities
+
+
+def test_periodic_update_in_a_simulator(kin):
+    rig = Rig(kin, make_config())
+    simulator = Simulator(rig.system, rig.context)
+    simulator.AdvanceTo(0.12)
+    expected = expected_eq30(kin, rig, make_config())
+    np.testing.assert_allclose(rig.command(), expected, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------
+# Configuration.
+
+def test_config_loads_with_yaml_load_typed():
+    config = yaml_load_typed(
+        schema=TaskPriorityConfig,
+        data="tasks: [S, G]\nlaw: weighted_sum\n"
+             "safety: {inflation_radius: 0.7}\nlimits: {max_yaw_rate: 0.3}",
+        defaults=TaskPriorityConfig())
+    assert config.tasks == ["S", "G"] and config.law == "weighted_sum"
+    assert config.safety.inflation_radius == 0.7
+    assert config.limits.max_yaw_rate == 0.3
+    assert config.servo.gamma_min == TaskPriorityConfig().servo.gamma_min
+    ValidateTaskPriorityConfig(config)
+
+
+@pytest.mark.parametrize("change, key", [
+    (dict(tasks=["S", "X"]), "controller.tasks[1]"),
+    (dict(tasks=["S", "S"]), "controller.tasks"),
+    (dict(tasks=[]), "controller.tasks"),
+    (dict(law="magic"), "controller.law"),
+    (dict(law="weighted_sum", tasks=["G", "L"]), "controller.tasks"),
+    (dict(law="weighted_sum", tasks=["S", "I"]), "controller.tasks"),
+    (dict(compensation="both"), "controller.compensation"),
+    (dict(period=0.0), "controller.period"),
+    (dict(period=float("inf")), "controller.period"),
+    (dict(payload_mass=-1.0), "controller.payload_mass"),
+    (dict(rank_tolerance=0.0), "controller.rank_tolerance"),
+    (dict(safety=SafetyTaskConfig(hysteresis=-0.1)),
+     "controller.safety.hysteresis"),
+    (dict(safety=SafetyTaskConfig(axis_threshold=0.6)),
+     "controller.safety.axis_threshold"),
+    (dict(damping=DampingConfig(threshold=0.0)),
+     "controller.damping.threshold"),
+    (dict(limits=CommandLimitsConfig(max_joint_speed=-1.0)),
+     "controller.limits.max_joint_speed"),
+])
+def test_config_errors_name_the_key(change, key):
+    config = dataclasses.replace(TaskPriorityConfig(), **change)
+    with pytest.raises(ScenarioError, match=re.escape(f"'{key}'")):
+        ValidateTaskPriorityConfig(config)
+
+
+@pytest.mark.parametrize("field, value, key", [
+    ("gamma_min", 1.0, "controller.servo.gamma_min"),
+    ("far_distance", 0.5, "controller.servo.far_distance"),
+    ("gamma_margin", 0.95, "controller.servo.gamma_margin"),
+])
+def test_servo_config_errors_name_the_key(field, value, key):
+    config = TaskPriorityConfig()
+    setattr(config.servo, field, value)
+    with pytest.raises(ScenarioError, match=re.escape(f"'{key}'")):
+        ValidateTaskPriorityConfig(config, prefix="controller")
+
+
+def test_controller_rejects_bad_config(kin):
+    with pytest.raises(ScenarioError, match="'controller.tasks"):
+        TaskPriorityController(make_config(tasks=["Q"]), kinematics=kin)
+    with pytest.raises(ValueError, match="num_obstacle_vectors"):
+        TaskPriorityController(make_config(), num_obstacle_vectors=0,
+                               kinematics=kin)

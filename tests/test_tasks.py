@@ -1,0 +1,415 @@
+"""Task errors and Jacobians (uam_drake.control.tasks) against central
+finite differences of the controller's MultibodyPlant poses, hand formulas
+(Eqs. 12, 19, 33–45) and the URDF's masses."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.tree import JacobianWrtVariable
+
+from uam_drake.control.hierarchy import (
+    activated_pinv, nullspace_projector, weighted_pinv)
+from uam_drake.control.tasks import (
+    NUM_BASE, SafetyState, UamKinematics, cog_horizontal_offset, cog_task,
+    horizontal_rotation, joint_limit_task, motion_gamma, motion_weight,
+    obstacle_offset, safety_axes, safety_task, servo_task, smooth_activation,
+    split_servo_jacobian, update_safety)
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return UamKinematics()
+
+
+def skew(r):
+    return np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
+
+
+def exp_se3(omega, nu) -> RigidTransform:
+    """Exp of a body twist [ω; ν] (closed form)."""
+    th = np.linalg.norm(omega)
+    W = skew(omega)
+    if th < 1e-14:
+        R, V = np.eye(3) + W, np.eye(3) + 0.5 * W
+    else:
+        R = np.eye(3) + np.sin(th) / th * W + (1 - np.cos(th)) / th**2 * W @ W
+        V = (np.eye(3) + (1 - np.cos(th)) / th**2 * W
+             + (th - np.sin(th)) / th**3 * W @ W)
+    return RigidTransform(RotationMatrix(R), V @ nu)
+
+
+def log_se3(X: RigidTransform) -> np.ndarray:
+    """Log of a pose as the twist [t; Ω] (translation first)."""
+    aa = X.rotation().ToAngleAxis()
+    w = aa.axis() * aa.angle()
+    th = aa.angle()
+    W = skew(w)
+    V = np.eye(3) if th < 1e-14 else (
+        np.eye(3) + (1 - np.cos(th)) / th**2 * W
+        + (th - np.sin(th)) / th**3 * W @ W)
+    return np.concatenate([np.linalg.solve(V, X.translation()), w])
+
+
+class PlantPoses:
+    """Camera and body poses of a floating UAM at a given (non-identity)
+    base pose, straight from Drake's forward kinematics (independent of
+    UamKinematics' Jacobian code)."""
+
+    def __init__(self, kin):
+        self.plant = kin.plant
+        self.context = kin.plant.CreateDefaultContext()
+        self.base = kin.plant.GetBodyByName("base_link")
+        self.camera = kin.plant.GetFrameByName("camera_link")
+        self.joints = kin.arm_joints
+
+    def set(self, X_WB, q_a):
+        self.plant.SetFreeBodyPose(self.context, self.base, X_WB)
+        for joint, q in zip(self.joints, q_a):
+            joint.set_angle(self.context, q)
+
+    def X_WC(self, X_WB, q_a):
+        self.set(X_WB, q_a)
+        return self.plant.CalcRelativeTransform(
+            self.context, self.plant.world_frame(), self.camera)
+
+
+def random_arm(rng, kin):
+    return rng.uniform(kin.lower, kin.upper)
+
+
+# ----------------------------------------------------------------------------
+# The controller's model.
+
+def test_model_limits_and_arm_mass(kin):
+    assert kin.num_arm_joints == 6
+    np.testing.assert_allclose(np.rad2deg(kin.lower),
+                               [-67.5, 0, 0, -85, -30, -110])
+    np.testing.assert_allclose(np.rad2deg(kin.upper),
+                               [67.5, 135, 115, 85, 30, 110])
+    # URDF: m_1..m_6 = 40, 35, 40, 45, 20, 20 g (MASSES AND INERTIAS).
+    assert kin.arm_mass == pytest.approx(0.200)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_camera_jacobian_matches_finite_differences(kin, seed):
+    """J_qa (Eqs. 10–13) from CalcJacobianSpatialVelocity against central
+    differences of X_WC under body-frame base twists and joint rates, at a
+    random, tilted base pose (J_qa must not depend on it)."""
+    rng = np.random.default_rng(seed)
+    poses = PlantPoses(kin)
+    q_a = random_arm(rng, kin)
+    X_WB = RigidTransform(RollPitchYaw(rng.uniform(-0.5, 0.5, 3)),
+                          rng.uniform(-2, 2, 3))
+    X_WC0 = poses.X_WC(X_WB, q_a)
+    h = 1e-5
+    J_fd = np.zeros((6, 12))
+    for col in range(12):
+        twists = []
+        for sign in (1.0, -1.0):
+            nu, omega, dq = np.zeros(3), np.zeros(3), np.zeros(6)
+            if col < 3:
+                nu[col] = sign * h
+            elif col < 6:
+                omega[col - 3] = sign * h
+            else:
+                dq[col - 6] = sign * h
+            X = poses.X_WC(X_WB.multiply(exp_se3(omega, nu)), q_a + dq)
+            twists.append(log_se3(X_WC0.inverse().multiply(X)))
+        J_fd[:, col] = (twists[0] - twists[1]) / (2 * h)
+    J = kin.camera_jacobian(q_a)
+    np.testing.assert_allclose(J, J_fd, atol=1e-9)
+
+
+def test_camera_jacobian_base_block_is_eq12(kin, rng):
+    """The base columns are [R_CB, −R_CB [p_BC]×; 0, R_CB] (Eq. 12) with
+    X_BC from forward kinematics."""
+    q_a = random_arm(rng, kin)
+    X_BC = kin.camera_pose(q_a)
+    R_CB = X_BC.rotation().matrix().T
+    expected = np.block([[R_CB, -R_CB @ skew(X_BC.translation())],
+                         [np.zeros((3, 3)), R_CB]])
+    np.testing.assert_allclose(kin.camera_jacobian(q_a)[:, :6], expected,
+                               atol=1e-12)
+
+
+def test_camera_pose_matches_model_header(kin):
+    # models/uam.urdf: q = 0 puts the camera at (0.150, 0, -0.075) in B,
+    # optical axis +x_B.
+    X_BC = kin.camera_pose(np.zeros(6))
+    np.testing.assert_allclose(X_BC.translation(), [0.150, 0.0, -0.075],
+                               atol=1e-12)
+    np.testing.assert_allclose(X_BC.rotation().matrix()[:, 2], [1, 0, 0],
+                               atol=1e-12)
+
+
+def test_split_removes_the_uncontrolled_columns(kin, rng):
+    J_qa = kin.camera_jacobian(random_arm(rng, kin))
+    J_S, Jbar_S = split_servo_jacobian(J_qa)
+    np.testing.assert_array_equal(J_S, J_qa[:, [0, 1, 2, 5, 6, 7, 8, 9, 10,
+                                                11]])
+    np.testing.assert_array_equal(Jbar_S, J_qa[:, [3, 4]])
+    # Eq. 14: the split Jacobians reproduce the full camera twist.
+    v_qa = rng.normal(size=12)
+    qdot = v_qa[[0, 1, 2, 5, 6, 7, 8, 9, 10, 11]]
+    np.testing.assert_allclose(J_S @ qdot + Jbar_S @ v_qa[3:5], J_qa @ v_qa,
+                               atol=1e-14)
+
+
+def test_servo_task_with_gyro_compensation_meets_the_twist(kin, rng):
+    """Eqs. 15–18: q̇ = J_S^# ξ with ξ = v_c − J̄_S ϖ gives
+    J_S q̇ + J̄_S ϖ = v_c, weighted or not."""
+    J_qa = kin.camera_jacobian(random_arm(rng, kin))
+    twist = rng.normal(size=6) * 0.1
+    varpi = rng.normal(size=2) * 0.3
+    for weight in (None, motion_weight(0.3)):
+        task = servo_task(J_qa, twist, weight=weight)
+        xi = task.compensated_rate(varpi)
+        inverse = (np.linalg.pinv(task.jacobian) if weight is None
+                   else weighted_pinv(task.jacobian, weight))
+        qdot = inverse @ xi
+        np.testing.assert_allclose(
+            task.jacobian @ qdot + task.bar_jacobian @ varpi, twist,
+            atol=1e-12)
+
+
+def test_servo_jacobian_has_full_row_rank_everywhere(kin, rng):
+    # The base's ν gives every camera translation and the arm's axes span
+    # the rotations, so J_S never loses rank (also at arm singularities).
+    for q_a in [np.zeros(6), 0.5 * (kin.lower + kin.upper)] + [
+            random_arm(rng, kin) for _ in range(20)]:
+        J_S, _ = split_servo_jacobian(kin.camera_jacobian(q_a))
+        assert np.linalg.svd(J_S, compute_uv=False)[-1] > 1e-3
+
+
+# ----------------------------------------------------------------------------
+# Motion distribution (Eqs. 17–19).
+
+def test_gamma_endpoints_and_clamp():
+    gmin, near, far = 0.2, 0.5, 1.5
+    eps = 0.5 * (1 - gmin) * (1 - np.tanh(np.pi))   # MATH.md §4.4
+    assert motion_gamma(near, gmin, near, far) == pytest.approx(gmin + eps)
+    assert motion_gamma(far, gmin, near, far) == pytest.approx(1 - eps)
+    assert motion_gamma(0.5 * (near + far), gmin, near, far) == \
+        pytest.approx(0.5 * (1 + gmin))
+    # Far away tanh rounds to 1: γ is clamped to 1 − margin (W invertible).
+    assert motion_gamma(100.0, gmin, near, far, 1e-3) == 1 - 1e-3
+    assert motion_gamma(-100.0, gmin, near, far) == gmin
+    d = np.linspace(0, 3, 200)
+    g = [motion_gamma(x, gmin, near, far) for x in d]
+    assert np.all(np.diff(g) >= 0)
+    np.testing.assert_array_equal(motion_weight(0.3),
+                                  [0.7] * 4 + [0.3] * 6)
+
+
+def test_motion_distribution_moves_base_far_and_arm_near(kin, rng):
+    """A pure camera translation (the base alone could do it): far away
+    (γ → 1) the arm is frozen, near the target (γ → γ̲) it takes a share."""
+    J_qa = kin.camera_jacobian(0.5 * (kin.lower + kin.upper))
+    twist = np.array([0.05, -0.02, 0.1, 0.0, 0.0, 0.0])
+    arm = {}
+    for d in (0.3, 3.0):
+        gamma = motion_gamma(d, 0.1, 0.6, 1.5)
+        task = servo_task(J_qa, twist, weight=motion_weight(gamma))
+        q = weighted_pinv(task.jacobian, task.weight) @ task.rate
+        np.testing.assert_allclose(task.jacobian @ q, twist, atol=1e-12)
+        arm[d] = np.linalg.norm(q[NUM_BASE:])
+    assert arm[3.0] < 1e-3 * arm[0.3]
+    plain = np.linalg.pinv(task.jacobian) @ twist
+    assert np.linalg.norm(plain[NUM_BASE:]) > 10 * arm[3.0]
+
+
+# ----------------------------------------------------------------------------
+# CoG (Eqs. 35–41).
+
+def cog_by_hand(kin, q_a):
+    """Σ m_i p^b_Gi / Σ m_i over arm_link_1..6 (Eq. 37) from each body's
+    pose and the URDF CoM offsets."""
+    plant = kin.plant
+    context = plant.CreateDefaultContext()
+    for joint, q in zip(kin.arm_joints, q_a):
+        joint.set_angle(context, q)
+    moment, mass = np.zeros(3), 0.0
+    for i in range(1, 7):
+        body = plant.GetBodyByName(f"arm_link_{i}")
+        X_BL = plant.CalcRelativeTransform(
+            context, plant.GetFrameByName("base_link"), body.body_frame())
+        moment += body.default_mass() * X_BL.multiply(body.default_com())
+        mass += body.default_mass()
+    return moment / mass
+
+
+def test_arm_cog_position_and_jacobian(kin, rng):
+    h = 1e-6
+    for _ in range(4):
+        q_a = random_arm(rng, kin)
+        p_BG, J_BG = kin.arm_cog(q_a)
+        np.testing.assert_allclose(p_BG, cog_by_hand(kin, q_a), atol=1e-14)
+        J_fd = np.column_stack([
+            (cog_by_hand(kin, q_a + h * e) - cog_by_hand(kin, q_a - h * e))
+            / (2 * h) for e in np.eye(6)])
+        np.testing.assert_allclose(J_BG, J_fd, atol=1e-10)
+
+
+def test_arm_cog_jacobian_equals_mass_weighted_body_jacobians(kin, rng):
+    """The other Drake route: Σ m_i CalcJacobianTranslationalVelocity of
+    each link's CoM, / Σ m_i."""
+    q_a = random_arm(rng, kin)
+    _, J_BG = kin.arm_cog(q_a)
+    plant = kin.plant
+    context = plant.CreateDefaultContext()
+    for joint, q in zip(kin.arm_joints, q_a):
+        joint.set_angle(context, q)
+    B = plant.GetFrameByName("base_link")
+    total = np.zeros((3, plant.num_velocities()))
+    for i in range(1, 7):
+        body = plant.GetBodyByName(f"arm_link_{i}")
+        total += body.default_mass() * plant.CalcJacobianTranslationalVelocity(
+            context, JacobianWrtVariable.kV, body.body_frame(),
+            body.default_com(), B, B)
+    columns = [j.velocity_start() for j in kin.arm_joints]
+    np.testing.assert_allclose(J_BG, total[:, columns] / kin.arm_mass,
+                               atol=1e-14)
+    assert not total[:, :6].any()      # base motion does not move it in B
+
+
+def test_cog_task_jacobian_matches_finite_differences(kin, rng):
+    h = 1e-6
+    for _ in range(4):
+        q_a = random_arm(rng, kin)
+        roll, pitch = rng.uniform(-0.4, 0.4, 2)
+        gain = 2.5
+        p_BG, J_BG = kin.arm_cog(q_a)
+        task = cog_task(p_BG, J_BG, roll, pitch, gain)
+
+        def f(q):
+            p = cog_horizontal_offset(cog_by_hand(kin, q), roll, pitch)
+            return p @ p
+
+        J_fd = [(f(q_a + h * e) - f(q_a - h * e)) / (2 * h)
+                for e in np.eye(6)]
+        assert not task.jacobian[0, :NUM_BASE].any()
+        np.testing.assert_allclose(task.jacobian[0, NUM_BASE:], J_fd,
+                                   atol=1e-10)
+        assert task.error[0] == pytest.approx(gain * f(q_a), rel=1e-12)
+        assert task.rate[0] == -task.error[0]
+        assert not task.bar_jacobian.any()
+
+
+def test_horizontal_rotation_is_rpy_without_yaw():
+    for roll, pitch in [(0.3, -0.2), (-0.5, 0.4)]:
+        np.testing.assert_allclose(
+            horizontal_rotation(roll, pitch),
+            RollPitchYaw(roll, pitch, 0.0).ToRotationMatrix().matrix(),
+            atol=1e-15)
+
+
+def test_cog_task_reduces_the_offset(kin):
+    # q̇ = J_G⁺ σ̃_G lowers ‖p_Gxy‖² at the rate λ_G (printed Eq. 41).
+    q_a = 0.5 * (kin.lower + kin.upper)
+    gain, dt = 1.0, 1e-4
+    p_BG, J_BG = kin.arm_cog(q_a)
+    task = cog_task(p_BG, J_BG, 0.1, -0.05, gain)
+    qdot = np.linalg.pinv(task.jacobian) @ task.rate
+    after = cog_task(*kin.arm_cog(q_a + dt * qdot[NUM_BASE:]), 0.1, -0.05,
+                     gain)
+    rate = (after.error[0] - task.error[0]) / dt
+    assert rate == pytest.approx(-gain * task.error[0], rel=1e-3)
+
+
+# ----------------------------------------------------------------------------
+# Joint limits (Eqs. 42–45).
+
+def test_joint_limit_task_value_gradient_and_sign(kin, rng):
+    lower, upper = kin.lower, kin.upper
+    h = 1e-6
+    for _ in range(4):
+        q_a = random_arm(rng, kin)
+        task = joint_limit_task(q_a, lower, upper, gain=1.0)
+        mid = 0.5 * (lower + upper)
+        by_hand = np.sum(((q_a - mid) / (upper - lower)) ** 2)   # Eq. 42
+        assert task.error[0] == pytest.approx(by_hand, rel=1e-12)
+
+        def f(q):
+            return joint_limit_task(q, lower, upper).error[0]
+
+        J_fd = [(f(q_a + h * e) - f(q_a - h * e)) / (2 * h)
+                for e in np.eye(6)]
+        np.testing.assert_allclose(task.jacobian[0, NUM_BASE:], J_fd,
+                                   atol=1e-9)
+        assert not task.jacobian[0, :NUM_BASE].any()
+    # +2 (MATH.md): integrating q̇ = J_L⁺ σ̃_L converges to q* (with −2 it
+    # diverges).
+    q = lower + 0.1 * (upper - lower)
+    for _ in range(200):
+        task = joint_limit_task(q, lower, upper)
+        q = q + 0.05 * (np.linalg.pinv(task.jacobian) @ task.rate)[NUM_BASE:]
+    assert joint_limit_task(q, lower, upper).error[0] < 1e-4
+    with pytest.raises(ValueError, match="upper > lower"):
+        joint_limit_task(q, upper, lower)
+
+
+# ----------------------------------------------------------------------------
+# Safety (Eqs. 32–34).
+
+def test_obstacle_offset_points_from_obstacle_to_vehicle():
+    vectors = np.array([2.0, 0.0, 0.0, 0.1, 0.3, 0.0, 5.0, 0.0, 0.0])
+    np.testing.assert_array_equal(obstacle_offset(vectors), [-0.1, -0.3, 0])
+    with pytest.raises(ValueError):
+        obstacle_offset([])
+
+
+def test_safety_task_jacobian_axes_and_push_away():
+    # An obstacle 0.3 m to the left (+y_B), with a tiny x component.
+    d_o = -np.array([0.005, 0.3, 0.0])
+    task, J_I, h = safety_task(d_o, True, 0.5, 1.0, hysteresis=0.1,
+                               axis_threshold=0.01)
+    np.testing.assert_array_equal(J_I[0], np.r_[-2 * d_o, np.zeros(7)])
+    np.testing.assert_array_equal(h, np.r_[0, 1, 0, np.zeros(7)])  # y only
+    np.testing.assert_array_equal(task.jacobian, J_I * h)
+    assert task.error[0] == pytest.approx(1.0 * (0.6 - np.linalg.norm(d_o)))
+    v = activated_pinv(J_I, h) @ task.rate
+    # The push is along +H d_o (away from the obstacle, −y) and clamps y.
+    assert v[1] < 0 and not np.delete(v, 1).any()
+    np.testing.assert_allclose(J_I[0] @ v, task.rate[0])
+    N_I = nullspace_projector(task.jacobian)
+    np.testing.assert_allclose(N_I, np.diag(np.r_[1, 0, np.ones(8)]),
+                               atol=1e-15)
+    inactive, _, h_off = safety_task(d_o, False, 0.5, 1.0)
+    assert not inactive.jacobian.any() and not inactive.rate.any()
+    assert not h_off.any()
+
+
+def test_safety_rate_is_unilateral():
+    # Active but beyond the release radius (while ramping out): no pull
+    # toward the obstacle.
+    task, _, _ = safety_task(np.array([0.0, -0.8, 0.0]), True, 0.5, 1.0,
+                             hysteresis=0.1)
+    assert task.error[0] < 0 and task.rate[0] == 0.0
+
+
+def test_safety_axes_threshold():
+    np.testing.assert_array_equal(safety_axes([0.2, -0.005, 0.02], 0.01),
+                                  [1, 0, 1])
+
+
+def test_hysteresis_and_smooth_ramp():
+    r, b, tau, dt = 0.5, 0.1, 0.2, 0.05
+    s = SafetyState()
+    s = update_safety(0.55, s, r, b, tau, dt)
+    assert not s.engaged and s.ramp == 0.0          # band, not engaged
+    ramps = []
+    for _ in range(5):
+        s = update_safety(0.45, s, r, b, tau, dt)
+        ramps.append(s.ramp)
+    assert s.engaged
+    np.testing.assert_allclose(ramps, [0.25, 0.5, 0.75, 1.0, 1.0])
+    s = update_safety(0.58, s, r, b, tau, dt)
+    assert s.engaged and s.ramp == 1.0             # band: still engaged
+    s = update_safety(0.61, s, r, b, tau, dt)
+    assert not s.engaged and s.ramp == 0.75        # released, ramps out
+    assert update_safety(0.45, SafetyState(), r, b, 0.0, dt).ramp == 1.0
+    # Smoothstep: 0, ½, 1 and zero slope at both ends.
+    assert smooth_activation(0.0) == 0.0 and smooth_activation(1.0) == 1.0
+    assert smooth_activation(0.5) == 0.5
+    assert smooth_activation(1e-4) < 1e-7
+    assert 1 - smooth_activation(1 - 1e-4) < 1e-7

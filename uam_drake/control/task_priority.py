@@ -1,0 +1,498 @@
+"""The task-priority controller as a Drake LeafSystem: the hierarchy of
+Eq. 30 on the UAM (or the weighted-sum baseline of the paper's ref. [28]).
+
+The math is in ``uam_drake.control.hierarchy`` (projectors, inverses, Eq. 24)
+and ``uam_drake.control.tasks`` (task errors and Jacobians, the controller's
+own MultibodyPlant); this module only moves data, applies the command
+bounds and guards against bad values.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from uam_drake.control.controller_config import (
+    TaskPriorityConfig, ValidateTaskPriorityConfig)
+from uam_drake.control.estimator import STATUS_OK
+from uam_drake.control.hierarchy import Damping, solve_hierarchy
+from uam_drake.control.tasks import (
+    NUM_BASE, SafetyState, Task, UamKinematics, cog_task, joint_limit_task,
+    motion_gamma, motion_weight, obstacle_offset, safety_task, servo_task,
+    smooth_activation, update_safety)
+
+# Diagnostics layout: MAX_LEVELS blocks of LEVEL_FIELDS (in the order of the
+# configured stack; absent levels are zero with present = 0), then
+# GLOBAL_FIELDS.
+MAX_LEVELS = 4
+MAX_SINGULAR_VALUES = 6
+LEVEL_FIELDS = ("task", "present", "error", "rank", "nullity") + tuple(
+    f"singular_value_{i}" for i in range(MAX_SINGULAR_VALUES))
+GLOBAL_FIELDS = ("law", "gamma", "servo_distance", "obstacle_distance",
+                 "safety_engaged", "safety_activation", "velocity_scale",
+                 "acceleration_scale", "servo_ok", "fault")
+DIAGNOSTICS_SIZE = MAX_LEVELS * len(LEVEL_FIELDS) + len(GLOBAL_FIELDS)
+# Codes of the `task` field and of the `law` field.
+TASK_CODES = {"I": 1.0, "S": 2.0, "G": 3.0, "L": 4.0, "Σ": 5.0}
+LAW_CODES = {"hierarchical": 1.0, "weighted_sum": 2.0}
+
+NUM_DOF = 10
+
+
+def UnpackDiagnostics(vector) -> dict:
+    """The ``diagnostics`` output as a dict: ``levels`` (list of dicts with
+    ``task`` (name), ``error``, ``rank``, ``nullity``, ``singular_values``),
+    present levels only, and the GLOBAL_FIELDS."""
+    v = np.asarray(vector, dtype=float)
+    names = {code: name for name, code in TASK_CODES.items()}
+    levels = []
+    k = len(LEVEL_FIELDS)
+    for i in range(MAX_LEVELS):
+        block = v[i * k:(i + 1) * k]
+        if block[1] < 0.5:
+            continue
+        rows = 1 if block[0] != TASK_CODES["S"] else 6
+        levels.append(dict(task=names.get(block[0], "?"), error=block[2],
+                           rank=int(round(block[3])),
+                           nullity=int(round(block[4])),
+                           singular_values=block[5:5 + rows].copy()))
+    out = dict(levels=levels)
+    start = MAX_LEVELS * k
+    for j, name in enumerate(GLOBAL_FIELDS):
+        out[name] = float(v[start + j])
+    return out
+
+
+# ----------------------------------------------------------------------------
+# Command bounds (plain functions).
+
+def velocity_scale(qdot, max_linear_speed, max_yaw_rate,
+                   max_joint_speed) -> float:
+    """The largest s ≤ 1 with s q̇ within the bounds: ‖ν‖ ≤ max_linear_speed,
+    |ω_z| ≤ max_yaw_rate, |q̇_i| ≤ max_joint_speed."""
+    q = np.asarray(qdot, dtype=float).tolist()   # floats: 10 entries
+    s = 1.0
+    linear = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
+    if linear > max_linear_speed:
+        s = min(s, max_linear_speed / linear)
+    yaw = abs(q[3])
+    if yaw > max_yaw_rate:
+        s = min(s, max_yaw_rate / yaw)
+    joint = max((abs(v) for v in q[NUM_BASE:]), default=0.0)
+    if joint > max_joint_speed:
+        s = min(s, max_joint_speed / joint)
+    return s
+
+
+def limit_command(desired, previous, limits, dt):
+    """The bounded command: the velocity bounds scale the whole desired
+    vector (direction kept), then the acceleration bounds scale the whole
+    change from ``previous`` (the command moves along the straight segment
+    toward the velocity-limited one). Never clipped per component.
+
+    Returns (command, velocity_scale, acceleration_scale)."""
+    desired = np.asarray(desired, dtype=float)
+    s_v = velocity_scale(desired, limits.max_linear_speed,
+                         limits.max_yaw_rate, limits.max_joint_speed)
+    target = s_v * desired
+    previous = np.asarray(previous, dtype=float)
+    s_a = velocity_scale(target - previous,
+                         limits.max_linear_acceleration * dt,
+                         limits.max_yaw_acceleration * dt,
+                         limits.max_joint_acceleration * dt)
+    return previous + s_a * (target - previous), s_v, s_a
+
+
+# ----------------------------------------------------------------------------
+
+@dataclass
+class _Inputs:
+    twist: np.ndarray
+    sigma: np.ndarray
+    control_points: np.ndarray
+    status: float
+    attitude: np.ndarray
+    gyro: np.ndarray
+    q_a: np.ndarray
+    obstacles: np.ndarray
+
+
+class TaskPriorityController(LeafSystem):
+    """The hierarchical task-priority controller of Eq. 30 (or the
+    weighted-sum baseline), periodic at the camera period.
+
+    .. pydrake_system::
+
+        name: TaskPriorityController
+        input_ports:
+        - camera_twist
+        - servo_error
+        - control_points_C
+        - servo_status
+        - base_attitude
+        - base_angular_velocity
+        - arm_position
+        - obstacle_vectors
+        output_ports:
+        - base_velocity_command
+        - arm_velocity_command
+        - diagnostics
+        - fault
+
+    Inputs, from the estimator (``uam_drake.control.estimator``):
+    ``camera_twist`` (6) −Λ_S σ_S = [t; Ω] in C, the servo task's rate
+    (Eqs. 9, 13); ``servo_error`` (6) σ_S (Eq. 13; reported only);
+    ``control_points_C`` (12) c_j in C [m], d = ‖c_1‖ drives γ(d) (Eq. 19);
+    ``servo_status`` (1) the estimator's ``status`` (1 = OK; otherwise the
+    servo rate is zero: the servo task keeps its place and holds the
+    camera, with the gyro compensation). From the station:
+    ``base_attitude`` (3) roll, pitch, yaw [rad] (R_b of Eq. 36);
+    ``base_angular_velocity`` (3) gyro in B, ϖ = (ω_x, ω_y) (Eq. 14);
+    ``arm_position`` (6) q_a [rad]; ``obstacle_vectors`` (3k) B to the k
+    nearest obstacle points, in B [m] (d_o = −nearest, Eq. 32; unconnected
+    = no obstacle).
+
+    Outputs (state, zero-order hold): ``base_velocity_command`` (4)
+    ν_x, ν_y, ν_z [m/s] in B, ω_z [rad/s]; ``arm_velocity_command`` (6)
+    q̇_a [rad/s]; ``diagnostics`` (DIAGNOSTICS_SIZE, see UnpackDiagnostics):
+    per level the task error, rank and singular values of J_i N_{0|…|i−1},
+    dim N_{0|…|i}, then γ, d, safety state, the bound scales and flags;
+    ``fault`` (1): 1 when an input or the solution was non-finite (the
+    command is then zero), else 0. Nothing non-finite ever leaves the system.
+
+    The law (Eq. 30 with MATH.md §7.1): q̇ = J_I^# σ̃_I + N_I J_S^# ξ
+    + N_{I|S} J_G⁺ σ̃_G + N_{I|S|G} J_L⁺ σ̃_L with ξ = −Λ_S σ_S − J̄_S ϖ
+    (Eq. 15, additive compensation) or the Eq. 25 recursion, in the order
+    and subset of ``config.tasks``; J_S^# weighted by W(d) (Eqs. 17–19);
+    J_I^# = (J_I H)⁺ (Eq. 34). The safety task's activation is smoothed
+    (beyond the paper): q̇ = a q̇(with I) + (1 − a) q̇(without I), a ramping
+    in ``safety.activation_time``; engagement has a hysteresis band.
+
+    Args:
+        config: the controller configuration (validated here).
+        num_obstacle_vectors: k, the size of ``obstacle_vectors`` / 3.
+        kinematics: an existing UamKinematics (default: a new one from
+            ``config.model``).
+    """
+
+    def __init__(self, config: TaskPriorityConfig = None,
+                 num_obstacle_vectors: int = 1,
+                 kinematics: UamKinematics = None):
+        super().__init__()
+        self.set_name("TaskPriorityController")
+        config = config or TaskPriorityConfig()
+        ValidateTaskPriorityConfig(config)
+        if num_obstacle_vectors < 1:
+            raise ValueError("num_obstacle_vectors must be ≥ 1")
+        self._config = config
+        self._kin = kinematics or UamKinematics(config.model,
+                                                config.payload_mass)
+        self._m = self._kin.num_arm_joints
+        if NUM_BASE + self._m != NUM_DOF:
+            raise ValueError(f"the model has {self._m} arm joints, the "
+                             "controller needs 6")
+        self._period = config.period
+        self._damping = (Damping(config.damping.threshold,
+                                 config.damping.max_damping)
+                         if config.damping.enabled else None)
+        self._tasks = list(config.tasks)
+        self._k = num_obstacle_vectors
+
+        self._camera_twist = self.DeclareVectorInputPort(
+            "camera_twist", BasicVector(6))
+        self._servo_error = self.DeclareVectorInputPort(
+            "servo_error", BasicVector(6))
+        self._control_points = self.DeclareVectorInputPort(
+            "control_points_C", BasicVector(12))
+        self._servo_status = self.DeclareVectorInputPort(
+            "servo_status", BasicVector(1))
+        self._attitude = self.DeclareVectorInputPort(
+            "base_attitude", BasicVector(3))
+        self._gyro = self.DeclareVectorInputPort(
+            "base_angular_velocity", BasicVector(3))
+        self._arm_position = self.DeclareVectorInputPort(
+            "arm_position", BasicVector(self._m))
+        self._obstacles = self.DeclareVectorInputPort(
+            "obstacle_vectors", BasicVector(3 * num_obstacle_vectors))
+
+        # State: command (10), fault (1), diagnostics, safety engaged (1),
+        # safety ramp (1).
+        self._s_cmd = slice(0, NUM_DOF)
+        self._s_fault = NUM_DOF
+        self._s_diag = slice(NUM_DOF + 1, NUM_DOF + 1 + DIAGNOSTICS_SIZE)
+        self._s_engaged = NUM_DOF + 1 + DIAGNOSTICS_SIZE
+        self._s_ramp = self._s_engaged + 1
+        size = self._s_ramp + 1
+        initial = np.zeros(size)
+        initial[self._s_diag] = self._diagnostics_template()
+        self._index = self.DeclareDiscreteState(initial)
+        ticket = {self.discrete_state_ticket(self._index)}
+
+        def output(part):
+            def calc(context, out):
+                out.SetFromVector(
+                    context.get_discrete_state(self._index).value()[part])
+            return calc
+
+        self._base_command = self.DeclareVectorOutputPort(
+            "base_velocity_command", NUM_BASE, output(slice(0, NUM_BASE)),
+            prerequisites_of_calc=ticket)
+        self._arm_command = self.DeclareVectorOutputPort(
+            "arm_velocity_command", self._m,
+            output(slice(NUM_BASE, NUM_DOF)), prerequisites_of_calc=ticket)
+        self._diagnostics = self.DeclareVectorOutputPort(
+            "diagnostics", DIAGNOSTICS_SIZE, output(self._s_diag),
+            prerequisites_of_calc=ticket)
+        self._fault = self.DeclareVectorOutputPort(
+            "fault", 1, output(slice(self._s_fault, self._s_fault + 1)),
+            prerequisites_of_calc=ticket)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=self._period, offset_sec=0.0, update=self._update)
+        # The same update on demand (CalcForcedDiscreteVariableUpdate).
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+
+    # -- port accessors -------------------------------------------------------
+
+    def kinematics(self) -> UamKinematics:
+        return self._kin
+
+    def config(self) -> TaskPriorityConfig:
+        return self._config
+
+    def get_camera_twist_input_port(self):
+        return self._camera_twist
+
+    def get_servo_error_input_port(self):
+        return self._servo_error
+
+    def get_control_points_input_port(self):
+        return self._control_points
+
+    def get_servo_status_input_port(self):
+        return self._servo_status
+
+    def get_base_attitude_input_port(self):
+        return self._attitude
+
+    def get_base_angular_velocity_input_port(self):
+        return self._gyro
+
+    def get_arm_position_input_port(self):
+        return self._arm_position
+
+    def get_obstacle_vectors_input_port(self):
+        return self._obstacles
+
+    def get_base_velocity_command_output_port(self):
+        return self._base_command
+
+    def get_arm_velocity_command_output_port(self):
+        return self._arm_command
+
+    def get_diagnostics_output_port(self):
+        return self._diagnostics
+
+    def get_fault_output_port(self):
+        return self._fault
+
+    def SetSafetyState(self, context, engaged: bool, ramp: float):
+        """Sets the safety task's activation memory (hysteresis flag and
+        ramp ρ ∈ [0, 1]) in ``context``, e.g. to start a run engaged."""
+        x = context.get_discrete_state(self._index).value().copy()
+        x[self._s_engaged] = float(bool(engaged))
+        x[self._s_ramp] = min(max(float(ramp), 0.0), 1.0)
+        context.SetDiscreteState(self._index, x)
+
+    # -- the update -----------------------------------------------------------
+
+    def _diagnostics_template(self):
+        d = np.zeros(DIAGNOSTICS_SIZE)
+        d[MAX_LEVELS * len(LEVEL_FIELDS)] = LAW_CODES[self._config.law]
+        return d
+
+    def _read(self, context) -> _Inputs:
+        if self._obstacles.HasValue(context):
+            obstacles = self._obstacles.Eval(context)
+        else:
+            obstacles = None
+        return _Inputs(
+            twist=self._camera_twist.Eval(context),
+            sigma=self._servo_error.Eval(context),
+            control_points=self._control_points.Eval(context),
+            status=float(self._servo_status.Eval(context)[0]),
+            attitude=self._attitude.Eval(context),
+            gyro=self._gyro.Eval(context),
+            q_a=self._arm_position.Eval(context),
+            obstacles=obstacles)
+
+    @staticmethod
+    def _finite(inputs: _Inputs) -> bool:
+        total = (inputs.twist.sum() + inputs.sigma.sum()
+                 + inputs.control_points.sum() + inputs.status
+                 + inputs.attitude.sum() + inputs.gyro.sum()
+                 + inputs.q_a.sum())
+        if inputs.obstacles is not None:
+            total += inputs.obstacles.sum()
+        return bool(np.isfinite(total))
+
+    def _update(self, context, discrete_state):
+        previous = context.get_discrete_state(self._index).value()
+        x = previous.copy()
+        inputs = self._read(context)
+        result = None
+        if self._finite(inputs):
+            try:
+                result = self._step(inputs, previous)
+            except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+                result = None
+        if result is None:
+            x[self._s_cmd] = 0.0
+            x[self._s_fault] = 1.0
+            diag = self._diagnostics_template()
+            diag[-1] = 1.0
+            x[self._s_diag] = diag
+        else:
+            command, diag, safety = result
+            x[self._s_cmd] = command
+            x[self._s_fault] = 0.0
+            x[self._s_diag] = diag
+            x[self._s_engaged] = float(safety.engaged)
+            x[self._s_ramp] = safety.ramp
+        discrete_state.get_mutable_vector(self._index).SetFromVector(x)
+
+    def _step(self, inputs: _Inputs, previous):
+        """One control step; returns (command, diagnostics, safety state) or
+        None if anything came out non-finite."""
+        config = self._config
+        m = self._m
+        servo_ok = inputs.status == STATUS_OK
+        varpi = inputs.gyro[:2]
+        roll, pitch = float(inputs.attitude[0]), float(inputs.attitude[1])
+        q_a = inputs.q_a
+        names = self._tasks
+
+        # Motion distribution (Eqs. 17–19).
+        c_1 = inputs.control_points[:3]
+        distance = math.sqrt(float(c_1 @ c_1))
+        if not distance > 0.0:
+            distance = config.servo.default_distance
+        sv = config.servo
+        gamma = motion_gamma(distance, sv.gamma_min, sv.near_distance,
+                             sv.far_distance, sv.gamma_margin)
+
+        tasks = {}
+        if "S" in names:
+            J_qa = self._kin.camera_jacobian(q_a)
+            twist = inputs.twist if servo_ok else np.zeros(6)
+            weight = motion_weight(gamma, m) if sv.motion_distribution \
+                else None
+            tasks["S"] = servo_task(J_qa, twist, inputs.sigma, weight)
+        if "G" in names:
+            p_BG, J_BG = self._kin.arm_cog(q_a)
+            tasks["G"] = cog_task(p_BG, J_BG, roll, pitch, config.cog.gain)
+        if "L" in names:
+            tasks["L"] = joint_limit_task(q_a, self._kin.lower,
+                                          self._kin.upper,
+                                          config.joint_limits.gain)
+
+        # Safety (Eqs. 32–34) with hysteresis and smooth activation.
+        safety = SafetyState(bool(previous[self._s_engaged] > 0.5),
+                             float(previous[self._s_ramp]))
+        obstacle_distance = 0.0
+        activation = 0.0
+        if "I" in names:
+            sc = config.safety
+            if inputs.obstacles is not None:
+                d_o = obstacle_offset(inputs.obstacles)
+            else:
+                d_o = np.array([-1e3, 0.0, 0.0])  # none
+            obstacle_distance = float(np.sqrt(d_o @ d_o))
+            safety = update_safety(obstacle_distance, safety,
+                                   sc.inflation_radius, sc.hysteresis,
+                                   sc.activation_time, self._period)
+            activation = smooth_activation(safety.ramp)
+            on = (safety_task(d_o, True, sc.inflation_radius, sc.gain,
+                              sc.hysteresis, sc.axis_threshold, m)[0]
+                  if activation > 0.0 else None)
+            # Inactive: H = 0, so J_I H = 0 and no rate (Eq. 34).
+            off = Task("I", np.array([sc.gain * (sc.inflation_radius
+                                                 - obstacle_distance)]),
+                       np.zeros((1, NUM_DOF)), np.zeros((1, 2)),
+                       np.zeros(1))
+        else:
+            on = off = None
+
+        solve_on = activation > 0.0
+        solve_off = activation < 1.0
+        result_on = (self._solve(names, tasks, on, varpi)
+                     if solve_on else None)
+        result_off = (self._solve(names, tasks, off, varpi)
+                      if solve_off else None)
+        if result_on is not None and result_off is not None:
+            qdot = (activation * result_on[0].velocity
+                    + (1.0 - activation) * result_off[0].velocity)
+        else:
+            qdot = (result_on or result_off)[0].velocity
+        report = result_on if activation >= 0.5 else result_off
+
+        command, s_v, s_a = limit_command(qdot, previous[self._s_cmd],
+                                          config.limits, self._period)
+        values = []
+        result, level_tasks = report
+        for task, level in zip(level_tasks, result.levels):
+            sv_values = level.singular_values.tolist()[:MAX_SINGULAR_VALUES]
+            error = (math.sqrt(float(task.error @ task.error))
+                     if task.name == "S" else float(task.error[0]))
+            values += [TASK_CODES[task.name], 1.0, error, level.rank,
+                       level.nullity] + sv_values + [0.0] * (
+                           MAX_SINGULAR_VALUES - len(sv_values))
+        values += [0.0] * (len(LEVEL_FIELDS) * (MAX_LEVELS
+                                                 - len(level_tasks)))
+        values += [LAW_CODES[config.law], gamma, distance, obstacle_distance,
+                   float(safety.engaged), activation, s_v, s_a,
+                   float(servo_ok), 0.0]
+        diag = np.array(values)
+        if not math.isfinite(float(command.sum()) + float(diag.sum())):
+            return None
+        return command, diag, safety
+
+    def _solve(self, names, tasks, safety, varpi):
+        """The hierarchy (or weighted sum) for one safety variant; returns
+        (HierarchyResult, level tasks)."""
+        config = self._config
+        stack = []
+        for name in names:
+            stack.append(safety if name == "I" else tasks[name])
+        if config.law == "weighted_sum":
+            split = names.index("S") + 1
+            subtasks = stack[split:]
+            stack = stack[:split]
+            if subtasks:
+                w = {"G": config.weighted_sum.cog_weight,
+                     "L": config.weighted_sum.joint_limit_weight}
+                weights = [w[t.name] for t in subtasks]
+                stack.append(Task(
+                    "Σ",
+                    np.array([sum(wk * t.error[0]
+                                  for wk, t in zip(weights, subtasks))]),
+                    sum(wk * t.jacobian for wk, t in zip(weights, subtasks)),
+                    np.zeros((1, 2)),
+                    np.array([sum(wk * t.rate[0]
+                                  for wk, t in zip(weights, subtasks))])))
+        jacobians = [t.jacobian for t in stack]
+        weights = [t.weight for t in stack]
+        if config.compensation == "additive":
+            # Fold −J̄_i ϖ into the rates (Eq. 15); only S has a J̄.
+            rates = [t.compensated_rate(varpi) if t.name == "S" else t.rate
+                     for t in stack]
+            result = solve_hierarchy(
+                jacobians, rates, weights, damping=self._damping,
+                rank_tolerance=config.rank_tolerance, check=False)
+        else:
+            result = solve_hierarchy(
+                jacobians, [t.rate for t in stack], weights,
+                bar_jacobians=[t.bar_jacobian for t in stack], varpi=varpi,
+                compensation="recursive", damping=self._damping,
+                rank_tolerance=config.rank_tolerance, check=False)
+        return result, stack
