@@ -17,7 +17,7 @@ from uam_drake.control.task_priority import (
     DIAGNOSTICS_SIZE, TaskPriorityController, UnpackDiagnostics,
     limit_command)
 from uam_drake.control.tasks import (
-    NUM_BASE, UamKinematics, cog_task, joint_limit_task, motion_gamma,
+    UamKinematics, cog_task, joint_limit_task, motion_gamma,
     motion_weight, split_servo_jacobian)
 from uam_drake.scenario import ScenarioError
 
@@ -378,15 +378,77 @@ def test_full_stack_with_active_safety_is_eq30(kin):
     assert [lv["nullity"] for lv in d["levels"]] == [9, 3, 2, 1]
 
 
+def camera_twist_for_base(kin, rig, nu_B):
+    """The camera twist a base translation ν_B alone produces (Eq. 12)."""
+    X_BC = kin.camera_pose(rig.inputs["arm_position"])
+    return np.r_[X_BC.rotation().matrix().T @ nu_B, np.zeros(3)]
+
+
 def test_hysteresis_in_the_loop(kin):
     rig = Rig(kin, make_config(safety=SafetyTaskConfig(
         inflation_radius=0.5, hysteresis=0.1, activation_time=0.0)))
+    # The servo asks to move toward the obstacle (+y_B): engaged inside
+    # r_I, held through the band, released beyond r_I + b.
+    rig.fix(camera_twist=camera_twist_for_base(kin, rig, [0.0, 0.2, 0.0]),
+            base_angular_velocity=np.zeros(3))
     engaged = []
     for y in (0.55, 0.45, 0.55, 0.59, 0.62, 0.55):
         rig.fix(obstacle_vectors=[0.0, y, 0.0])
         rig.step()
         engaged.append(rig.diagnostics()["safety_engaged"])
     assert engaged == [0, 1, 1, 1, 0, 0]
+    # Unilateral: in the band, a servo motion that leaves the obstacle
+    # releases the clamp (inside r_I it does not).
+    rig.fix(obstacle_vectors=[0.0, 0.45, 0.0])
+    rig.step()
+    rig.fix(camera_twist=camera_twist_for_base(kin, rig, [0.0, -0.2, 0.0]))
+    rig.step()
+    assert rig.diagnostics()["safety_engaged"] == 1.0
+    rig.fix(obstacle_vectors=[0.0, 0.55, 0.0])
+    q = rig.step()
+    assert rig.diagnostics()["safety_engaged"] == 0.0
+    free = Rig(kin, make_config(tasks=["S", "G", "L"]), **rig.inputs)
+    np.testing.assert_allclose(q, free.step(), atol=1e-12)
+    assert q[1] < 0.0
+
+
+def run_noisy_boundary(kin, hysteresis, activation_time, steps=300):
+    """A kinematic loop: the servo drives the base at 0.3 m/s straight at an
+    obstacle 1 m ahead, whose measured vector carries 5 mm of noise. Returns
+    the number of engage/release switches after the approach and the
+    distances."""
+    rng = np.random.default_rng(7)
+    config = make_config(tasks=["I", "S"], limits=CommandLimitsConfig(),
+                         safety=SafetyTaskConfig(
+                             hysteresis=hysteresis,
+                             activation_time=activation_time))
+    rig = Rig(kin, config, base_angular_velocity=np.zeros(3),
+              control_points_C=np.tile([0.0, 0.0, 3.0], 4))
+    p = np.zeros(3)
+    engaged, distances = [], []
+    for _ in range(steps):
+        rig.fix(camera_twist=camera_twist_for_base(kin, rig, [0.3, 0, 0]),
+                obstacle_vectors=np.array([1.0, 0.0, 0.0]) - p
+                + rng.normal(0.0, 0.005, 3))
+        q = rig.step()
+        engaged.append(rig.diagnostics()["safety_engaged"])
+        distances.append(1.0 - p[0])
+        p = p + config.period * q[:3]
+        rig.fix(arm_position=np.clip(
+            rig.inputs["arm_position"] + config.period * q[4:],
+            kin.lower, kin.upper))
+    switches = int(np.abs(np.diff(engaged[100:])).sum())
+    return switches, np.array(distances)
+
+
+def test_hysteresis_stops_boundary_chattering(kin):
+    paper_switches, paper_d = run_noisy_boundary(kin, 0.0, 0.0)
+    switches, d = run_noisy_boundary(kin, 0.1, 0.25)
+    assert paper_switches > 20            # the paper's rule chatters
+    assert switches <= paper_switches / 4
+    # Both keep the vehicle out of the inflation radius (up to the ramp-in
+    # and the noise).
+    assert paper_d.min() > 0.45 and d.min() > 0.45
 
 
 def test_smooth_activation_blends_the_two_hierarchies(kin):
@@ -536,6 +598,15 @@ def test_servo_config_errors_name_the_key(field, value, key):
     setattr(config.servo, field, value)
     with pytest.raises(ScenarioError, match=re.escape(f"'{key}'")):
         ValidateTaskPriorityConfig(config, prefix="controller")
+
+
+def test_update_offset(kin):
+    system = TaskPriorityController(make_config(), kinematics=kin,
+                                    offset=0.003)
+    event = system.GetUniquePeriodicDiscreteUpdateAttribute()
+    assert event.offset_sec() == 0.003
+    with pytest.raises(ValueError, match="offset"):
+        TaskPriorityController(make_config(), kinematics=kin, offset=0.05)
 
 
 def test_controller_rejects_bad_config(kin):

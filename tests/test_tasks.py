@@ -408,6 +408,11 @@ def test_hysteresis_and_smooth_ramp():
     s = update_safety(0.61, s, r, b, tau, dt)
     assert not s.engaged and s.ramp == 0.75        # released, ramps out
     assert update_safety(0.45, SafetyState(), r, b, 0.0, dt).ramp == 1.0
+    # Unilateral release: the other tasks' motion leaves the obstacle.
+    held = SafetyState(True, 1.0)
+    assert not update_safety(0.52, held, r, b, tau, dt, leaving=True).engaged
+    assert update_safety(0.52, held, r, b, tau, dt, leaving=False).engaged
+    assert update_safety(0.48, held, r, b, tau, dt, leaving=True).engaged
     # Smoothstep: 0, ½, 1 and zero slope at both ends.
     assert smooth_activation(0.0) == 0.0 and smooth_activation(1.0) == 1.0
     assert smooth_activation(0.5) == 0.5

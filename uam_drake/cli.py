@@ -1,5 +1,6 @@
 """The ``uam-drake`` command line.
 
+    uam-drake simulate [SCENARIO.yaml] [--out DIR] [--features rendered|ground-truth]
     uam-drake free-camera [SCENARIO.yaml] [--out DIR] [--no-replay]
     uam-drake fig2 [--out DIR] [--seeds N] [--jobs J]
     uam-drake benchmark [--out FILE]
@@ -12,6 +13,27 @@ import json
 import os
 import sys
 from pathlib import Path
+
+
+def _simulate(args) -> int:
+    from uam_drake.analysis.mission_outputs import WriteMissionOutputs
+    from uam_drake.diagram import RunMission
+    from uam_drake.scenario import LoadScenario
+
+    scenario = LoadScenario(args.scenario)
+    if args.features is not None:
+        scenario.vision.feature_source = args.features.replace("-", "_")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = RunMission(scenario, duration=args.duration, progress=True,
+                        replay_path=None if args.no_replay
+                        else out / "replay.html")
+    summary = WriteMissionOutputs(result, scenario, out)
+    print(json.dumps(summary, indent=2))
+    print(f"wrote {out}/: summary.json, log.npz, pose_error.png, "
+          "actuator_velocities.png, focal_length.png, image_trajectories.png"
+          + ("" if args.no_replay else ", replay.html"))
+    return 0 if summary["success"] else 1
 
 
 def _free_camera(args) -> int:
@@ -58,6 +80,28 @@ def MakeParser() -> argparse.ArgumentParser:
         description="Uncalibrated image-based visual servoing of an "
                     "unmanned aerial manipulator, as a Drake diagram.")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser(
+        "simulate", help="run the whole UAM mission (the main job)",
+        description="Simulates the mission of the scenario — take-off, "
+                    "approach, uncalibrated visual servo through the "
+                    "task-priority controller, landing — and writes "
+                    "summary.json, log.npz, PNG plots and a Meshcat HTML "
+                    "replay to --out. Exits 1 if the mission fails.")
+    p.add_argument("scenario", nargs="?", default=None,
+                   help="scenario YAML (a path or a shipped name); default: "
+                        "the shipped default.yaml")
+    p.add_argument("--out", default="out/mission",
+                   help="output folder (default: %(default)s)")
+    p.add_argument("--features", choices=["rendered", "ground-truth",
+                                          "planar-marker"], default=None,
+                   help="override vision.feature_source")
+    p.add_argument("--duration", type=float, default=None,
+                   help="stop after this simulated time [s] (default: when "
+                        "landed, or the servo timeout)")
+    p.add_argument("--no-replay", action="store_true",
+                   help="skip the Meshcat HTML replay")
+    p.set_defaults(run=_simulate)
 
     p = sub.add_parser(
         "free-camera",

@@ -160,3 +160,128 @@ def MakeMissionDiagram(scenario: Scenario, *, meshcat=None) -> MissionDiagram:
     diagram.set_name("uam_mission")
     return MissionDiagram(diagram=diagram, station=station, half=half,
                           loggers=loggers)
+
+
+@dataclass
+class MissionResult:
+    """Logs and outcome of one mission (see ``summary()``)."""
+
+    time: np.ndarray
+    phase: np.ndarray
+    camera_pose: np.ndarray          # (T, 7) X_WC [p, quaternion wxyz]
+    position_error: np.ndarray       # (T,) true camera error to the goal [m]
+    orientation_error: np.ndarray    # (T,) [rad]
+    error_estimate: np.ndarray       # (T, 2) the supervisor's estimate
+    state: np.ndarray                # (T, 25) UAM state
+    base_command: np.ndarray         # (T, 4)
+    arm_command: np.ndarray          # (T, 6)
+    focal_length: np.ndarray         # (T,) α̂
+    status: np.ndarray               # (T,) estimator status
+    features: np.ndarray             # (T, 2N)
+    visibility: np.ndarray           # (T, N)
+    obstacle_distance: np.ndarray    # (T,) nearest obstacle to B [m]
+    joint_limit_violation: np.ndarray  # (T,) [rad], ≥ 0
+    mission_state: np.ndarray        # (T, len(MissionState.FIELDS))
+    diagnostics: np.ndarray
+    fault: np.ndarray
+    focal_length_true: float
+    criteria: object
+
+    def summary(self) -> dict:
+        from uam_drake.control.mission import MissionState, SERVO, HOLD
+        final = MissionState.from_vector(self.mission_state[-1])
+        servo = np.flatnonzero((self.phase == SERVO) | (self.phase == HOLD))
+        servo_start = float(self.time[servo[0]]) if servo.size else None
+        # The true camera error when the servo ended (convergence, abort or
+        # the end of the log).
+        end = servo[-1] if servo.size else len(self.time) - 1
+        position, orientation = (float(self.position_error[end]),
+                                 float(self.orientation_error[end]))
+        success = bool(final.success and
+                       position < self.criteria.position_tolerance and
+                       orientation < self.criteria.orientation_tolerance)
+        time_to_target = (final.time_to_target - servo_start
+                          if final.success and servo_start is not None
+                          else float("nan"))
+        return dict(
+            success=success, supervisor_success=bool(final.success),
+            aborted=bool(final.aborted),
+            time_to_target=float(time_to_target),
+            servo_start_time=servo_start,
+            mission_time=float(self.time[-1]),
+            final_phase=int(final.phase),
+            final_position_error=position,
+            final_orientation_error=orientation,
+            min_obstacle_distance=float(np.min(self.obstacle_distance)),
+            max_joint_limit_violation=float(np.max(
+                self.joint_limit_violation)),
+            focal_length_estimate=float(self.focal_length[end]),
+            focal_length_true=float(self.focal_length_true),
+            controller_faults=int(np.sum(self.fault > 0.5)))
+
+
+def RunMission(scenario: Scenario, *, duration: float = None,
+               progress: bool = False, meshcat=None, replay_path=None
+               ) -> MissionResult:
+    """Simulates the mission until it has landed (or ``duration``, default
+    take-off + approach + the servo timeout + landing)."""
+    from pydrake.systems.analysis import Simulator
+    from tqdm import tqdm
+
+    from uam_drake.control.mission import LANDED
+    from uam_drake.geometry import pose_error
+    from uam_drake.free_camera import vector_to_pose
+
+    if replay_path is not None and meshcat is None:
+        from pydrake.geometry import Meshcat
+        meshcat = Meshcat()
+    built = MakeMissionDiagram(scenario, meshcat=meshcat)
+    simulator = Simulator(built.diagram)
+    context = simulator.get_mutable_context()
+    simulator.Initialize()
+    if replay_path is not None:
+        built.station.StartRecording()
+    if duration is None:
+        duration = 30.0 + scenario.mission.servo_timeout + 20.0
+    phase_port = built.half.supervisor.GetOutputPort("phase")
+    supervisor_context = built.half.supervisor.GetMyContextFromRoot(context)
+    chunk = 1.0
+    with tqdm(total=duration, disable=not progress, unit="sim s",
+              desc="mission", bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f}"
+              " s [{elapsed}<{remaining}]") as bar:
+        t = 0.0
+        while t < duration - 1e-9:
+            t = min(t + chunk, duration)
+            simulator.AdvanceTo(t)
+            bar.update(chunk)
+            if phase_port.Eval(supervisor_context)[0] == LANDED:
+                # Log a little of the landed state, then stop.
+                simulator.AdvanceTo(t + 0.5)
+                break
+    if replay_path is not None:
+        built.station.WriteReplay(replay_path)
+    logs = {name: logger.FindLog(context).data().T
+            for name, logger in built.loggers.items()}
+    time = built.loggers["state"].FindLog(context).sample_times()
+    X_WT = scenario.station.target_pose.ToRigidTransform()
+    X_WCd = X_WT.multiply(scenario.servo.desired_camera_pose.ToRigidTransform())
+    errors = np.array([pose_error(vector_to_pose(x), X_WCd)
+                       for x in logs["camera_pose"]])
+    parts = built.station.parts
+    q = logs["state"][:, 7:13]
+    violation = np.maximum(np.maximum(q - parts.arm_upper,
+                                      parts.arm_lower - q), 0.0).max(axis=1)
+    obstacles = logs["obstacles"].reshape(len(time), -1, 3)
+    return MissionResult(
+        time=time, phase=logs["phase"][:, 0].round().astype(int),
+        camera_pose=logs["camera_pose"], position_error=errors[:, 0],
+        orientation_error=errors[:, 1], error_estimate=logs["error_estimate"],
+        state=logs["state"], base_command=logs["command_base"],
+        arm_command=logs["command_arm"],
+        focal_length=logs["focal_length"][:, 0], status=logs["status"][:, 0],
+        features=logs["features"], visibility=logs["visibility"],
+        obstacle_distance=np.linalg.norm(obstacles, axis=2).min(axis=1),
+        joint_limit_violation=violation, mission_state=logs["mission"],
+        diagnostics=logs["diagnostics"], fault=logs["fault"][:, 0],
+        focal_length_true=scenario.camera.focal_length,
+        criteria=scenario.success)

@@ -37,8 +37,9 @@ class SafetyTaskConfig:
     # (Eq. 33) the distance grows at λ_I (r − ‖d_o‖) / (2 ‖d_o‖) [m/s].
     gain: float = 1.0
     # Hysteresis band b [m] (beyond the paper): once engaged, the task pushes
-    # the vehicle out to r_I + b (σ_I uses r = r_I + b) and releases only
-    # beyond r_I + b, where its own rate is zero. 0 gives the paper's rule.
+    # the vehicle out to r_I + b (σ_I uses r = r_I + b) and releases beyond
+    # r_I + b, or anywhere outside r_I as soon as the other tasks' motion
+    # leaves the obstacle (a unilateral clamp). 0 gives the paper's rule.
     hysteresis: float = 0.1
     # Time τ [s] over which the activation ramps between 0 and 1 (C¹
     # smoothstep) after engaging or releasing; the command is the blend of

@@ -227,6 +227,16 @@ def _level_inverse(J, weight, damping):
     one row."""
     r, n = J.shape
     root = None
+    if weight is not None and 1 < r < n and np.ndim(weight) == 1:
+        # Diagonal W, wide J: J^# = W⁻¹Jᵀ(J W⁻¹ Jᵀ)⁻¹ (Eq. 18) from the Gram
+        # matrix of J W^{-1/2} (same factors as Eq. 17, no square roots).
+        w = np.asarray(weight, dtype=float)
+        if w.shape != (n,) or not w.min() > 0.0:
+            raise ValueError("the weight W must be positive definite "
+                             f"(diagonal {w})")
+        w_inv = 1.0 / w
+        WJt = J.T * w_inv[:, None]
+        return WJt @ _gram_inverse_factor(J @ WJt, damping)
     if weight is not None:
         root = _weight_root_inverse(weight, n)
         Jt = J * root if root.ndim == 1 else J @ root
@@ -252,7 +262,12 @@ def _inverse_from_gram(J, damping):
     with f of :func:`damping_factors` (f_i/σ_i = 1/(σ_i² + λ_i²) when
     damped). Cheaper than the SVD of J, and as accurate for the task inverse
     (the projectors use the SVD)."""
-    G = J @ J.T
+    return J.T @ _gram_inverse_factor(J @ J.T, damping)
+
+
+def _gram_inverse_factor(G, damping):
+    """U diag(f_i/σ_i) Uᵀ for the Gram matrix G = U diag(σ²) Uᵀ, i.e.
+    (G)⁻¹ (pseudo-inverse), or the damped (G + U Λ² Uᵀ)⁻¹."""
     s2, U = np.linalg.eigh(G)
     s2 = np.maximum(s2, 0.0)
     if damping is None or damping.max_damping == 0.0:
@@ -261,7 +276,7 @@ def _inverse_from_gram(J, damping):
     else:
         ratio2 = np.minimum(s2 * (1.0 / damping.threshold ** 2), 1.0)
         g = 1.0 / (s2 + damping.max_damping ** 2 * (1.0 - ratio2) ** 2)
-    return J.T @ ((U * g) @ U.T)
+    return (U * g) @ U.T
 
 
 def _project(J, N, tolerance):
@@ -386,7 +401,7 @@ def solve_hierarchy(jacobians, rates, weights=None, *,
             rank = int(s_proj > rank_tolerance * norm and s_proj > 0.0)
             if rank:
                 N = ((np.eye(n) if N is None else N)
-                     - np.outer(Nj, Nj) * (1.0 / (s_proj * s_proj)))
+                     - (Nj * (1.0 / (s_proj * s_proj)))[:, None] * Nj)
             total_rank += rank
             levels.append(LevelReport(
                 singular_values=np.array([s_proj]), rank=rank,

@@ -165,26 +165,36 @@ class TaskPriorityController(LeafSystem):
     + N_{I|S} J_G⁺ σ̃_G + N_{I|S|G} J_L⁺ σ̃_L with ξ = −Λ_S σ_S − J̄_S ϖ
     (Eq. 15, additive compensation) or the Eq. 25 recursion, in the order
     and subset of ``config.tasks``; J_S^# weighted by W(d) (Eqs. 17–19);
-    J_I^# = (J_I H)⁺ (Eq. 34). The safety task's activation is smoothed
-    (beyond the paper): q̇ = a q̇(with I) + (1 − a) q̇(without I), a ramping
-    in ``safety.activation_time``; engagement has a hysteresis band.
+    J_I^# = (J_I H)⁺ (Eq. 34). Beyond the paper, the safety task engages
+    below r_I and releases beyond r_I + b (hysteresis) or, outside r_I, when
+    the hierarchy without it already leaves the obstacle (unilateral); its
+    activation is smoothed in time: q̇ = a q̇(with I) + (1 − a) q̇(without I),
+    a = smoothstep of a ramp over ``safety.activation_time``.
+
+    Bounds (``config.limits``): the velocity bounds scale the whole q̇, the
+    acceleration bounds the whole change from the previous command; never
+    per component.
 
     Args:
         config: the controller configuration (validated here).
         num_obstacle_vectors: k, the size of ``obstacle_vectors`` / 3.
         kinematics: an existing UamKinematics (default: a new one from
             ``config.model``).
+        offset: time offset [s] of the periodic update within the period
+            (e.g. a few ms after the estimator's, for a pipelined chain).
     """
 
     def __init__(self, config: TaskPriorityConfig = None,
                  num_obstacle_vectors: int = 1,
-                 kinematics: UamKinematics = None):
+                 kinematics: UamKinematics = None, offset: float = 0.0):
         super().__init__()
         self.set_name("TaskPriorityController")
         config = config or TaskPriorityConfig()
         ValidateTaskPriorityConfig(config)
         if num_obstacle_vectors < 1:
             raise ValueError("num_obstacle_vectors must be ≥ 1")
+        if not 0.0 <= offset < config.period:
+            raise ValueError(f"offset must be in [0, period), got {offset}")
         self._config = config
         self._kin = kinematics or UamKinematics(config.model,
                                                 config.payload_mass)
@@ -248,7 +258,7 @@ class TaskPriorityController(LeafSystem):
             "fault", 1, output(slice(self._s_fault, self._s_fault + 1)),
             prerequisites_of_calc=ticket)
         self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=self._period, offset_sec=0.0, update=self._update)
+            period_sec=self._period, offset_sec=offset, update=self._update)
         # The same update on demand (CalcForcedDiscreteVariableUpdate).
         self.DeclareForcedDiscreteUpdateEvent(self._update)
 
@@ -401,39 +411,47 @@ class TaskPriorityController(LeafSystem):
                              float(previous[self._s_ramp]))
         obstacle_distance = 0.0
         activation = 0.0
+        result_off = None
         if "I" in names:
             sc = config.safety
             if inputs.obstacles is not None:
                 d_o = obstacle_offset(inputs.obstacles)
             else:
                 d_o = np.array([-1e3, 0.0, 0.0])  # none
-            obstacle_distance = float(np.sqrt(d_o @ d_o))
-            safety = update_safety(obstacle_distance, safety,
-                                   sc.inflation_radius, sc.hysteresis,
-                                   sc.activation_time, self._period)
-            activation = smooth_activation(safety.ramp)
-            on = (safety_task(d_o, True, sc.inflation_radius, sc.gain,
-                              sc.hysteresis, sc.axis_threshold, m)[0]
-                  if activation > 0.0 else None)
+            obstacle_distance = math.sqrt(float(d_o @ d_o))
             # Inactive: H = 0, so J_I H = 0 and no rate (Eq. 34).
             off = Task("I", np.array([sc.gain * (sc.inflation_radius
                                                  - obstacle_distance)]),
                        np.zeros((1, NUM_DOF)), np.zeros((1, 2)),
                        np.zeros(1))
+            leaving = False
+            if safety.engaged and obstacle_distance >= sc.inflation_radius:
+                # Release test: does the motion without the safety task
+                # leave the obstacle (unilateral clamp)?
+                result_off = self._solve(names, tasks, off, varpi)
+                leaving = float(d_o @ result_off[0].velocity[:3]) >= 0.0
+            safety = update_safety(obstacle_distance, safety,
+                                   sc.inflation_radius, sc.hysteresis,
+                                   sc.activation_time, self._period,
+                                   leaving)
+            activation = smooth_activation(safety.ramp)
+            on = (safety_task(d_o, True, sc.inflation_radius, sc.gain,
+                              sc.hysteresis, sc.axis_threshold, m)[0]
+                  if activation > 0.0 else None)
         else:
             on = off = None
 
-        solve_on = activation > 0.0
-        solve_off = activation < 1.0
         result_on = (self._solve(names, tasks, on, varpi)
-                     if solve_on else None)
-        result_off = (self._solve(names, tasks, off, varpi)
-                      if solve_off else None)
-        if result_on is not None and result_off is not None:
+                     if activation > 0.0 else None)
+        if activation < 1.0 and result_off is None:
+            result_off = self._solve(names, tasks, off, varpi)
+        if activation <= 0.0:
+            qdot = result_off[0].velocity
+        elif activation >= 1.0:
+            qdot = result_on[0].velocity
+        else:
             qdot = (activation * result_on[0].velocity
                     + (1.0 - activation) * result_off[0].velocity)
-        else:
-            qdot = (result_on or result_off)[0].velocity
         report = result_on if activation >= 0.5 else result_off
 
         command, s_v, s_a = limit_command(qdot, previous[self._s_cmd],

@@ -121,10 +121,12 @@ class UamKinematics:
         arm_v = [j.velocity_start() for j in self.arm_joints]
         self._arm_v = np.array(arm_v)
         self._arm_q = np.array([j.position_start() for j in self.arm_joints])
-        # Drake's floating velocities are [ω (3), v (3)]; J_qa's columns are
-        # [ν (3), ω (3), q̇_a].
+        # Drake's floating velocities are [ω (3), v (3)] and its spatial
+        # Jacobian rows [ω; v]; J_qa's columns are [ν (3), ω (3), q̇_a] and
+        # its rows [t; Ω].
         self._columns = np.array(
             [v0 + 3, v0 + 4, v0 + 5, v0, v0 + 1, v0 + 2] + arm_v)
+        self._reorder = np.ix_([3, 4, 5, 0, 1, 2], self._columns)
         self.lower = np.array([j.position_lower_limits()[0]
                                for j in self.arm_joints])
         self.upper = np.array([j.position_upper_limits()[0]
@@ -182,8 +184,7 @@ class UamKinematics:
         J = self.plant.CalcJacobianSpatialVelocity(
             self.context, JacobianWrtVariable.kV, self._camera_frame,
             np.zeros(3), self._world, self._camera_frame)
-        # Drake's rows are [ω; v]; the twist is [t; Ω].
-        return np.vstack([J[3:6], J[0:3]])[:, self._columns]
+        return J[self._reorder]
 
     def arm_cog(self, q_a):
         """(p^b_G (3,), J^b_G (3 × m)): the arm's CoG in B (Eq. 37) and its
@@ -236,8 +237,7 @@ def motion_gamma(d: float, gamma_min: float, near: float, far: float,
 def motion_weight(gamma: float, num_arm_joints: int = 6) -> np.ndarray:
     """The diagonal of W(d) = diag((1 − γ) I_4, γ I_m) (Eq. 19 with MATH.md's
     I_m)."""
-    return np.concatenate([np.full(NUM_BASE, 1.0 - gamma),
-                           np.full(num_arm_joints, gamma)])
+    return np.array([1.0 - gamma] * NUM_BASE + [gamma] * num_arm_joints)
 
 
 def servo_task(J_qa, camera_twist, sigma_S=None, weight=None) -> Task:
@@ -285,21 +285,27 @@ def safety_axes(d_o, threshold: float) -> np.ndarray:
 
 
 def update_safety(distance: float, state: SafetyState, radius: float,
-                  hysteresis: float, activation_time: float,
-                  dt: float) -> SafetyState:
-    """Hysteresis and smooth activation (beyond the paper).
+                  hysteresis: float, activation_time: float, dt: float,
+                  leaving: bool = False) -> SafetyState:
+    """Hysteresis and smooth activation of the safety task (beyond the
+    paper).
 
-    Engages when ``distance`` < r_I, releases when it exceeds r_I + b
-    (b = ``hysteresis``); between the two the previous state holds. The ramp
-    ρ moves toward 1 (engaged) or 0 by dt/τ per step (τ =
-    ``activation_time``; τ = 0 jumps)."""
+    Engages when ``distance`` < r_I. Once engaged it releases when the
+    distance exceeds r_I + b (b = ``hysteresis``), or, anywhere outside r_I,
+    when the motion the other tasks ask for already leaves the obstacle
+    (``leaving``: d_oᵀ ν ≥ 0 for the hierarchy without the safety task).
+    The second rule makes the clamp unilateral: an equality task would also
+    block motion AWAY from the obstacle and, pushing only asymptotically to
+    r_I + b, would hold the vehicle on that sphere. The ramp ρ moves toward
+    1 (engaged) or 0 by dt/τ per step (τ = ``activation_time``; τ = 0
+    jumps)."""
     if state.engaged:
-        engaged = not distance > radius + hysteresis
+        engaged = not (distance > radius + hysteresis
+                       or (leaving and distance >= radius))
     else:
         engaged = distance < radius
-    target = 1.0 if engaged else 0.0
     if activation_time <= 0.0:
-        ramp = target
+        ramp = 1.0 if engaged else 0.0
     else:
         step = dt / activation_time
         ramp = (min(1.0, state.ramp + step) if engaged
@@ -383,19 +389,34 @@ def cog_horizontal_offset(p_BG, roll: float, pitch: float) -> np.ndarray:
 # ----------------------------------------------------------------------------
 # Joint limits (Eqs. 42–45).
 
+_LIMIT_TERMS = {}
+
+
+def _limit_terms(lower, upper):
+    """(Λ_L diagonal, q*) of Eqs. 44–45, cached per limit vector pair."""
+    lower = np.asarray(lower, dtype=float)
+    upper = np.asarray(upper, dtype=float)
+    key = (lower.tobytes(), upper.tobytes())
+    terms = _LIMIT_TERMS.get(key)
+    if terms is None:
+        span = upper - lower
+        if not np.all(span > 0):
+            raise ValueError("joint limits need upper > lower for every "
+                             "joint")
+        terms = (1.0 / span ** 2, 0.5 * (upper + lower))
+        if len(_LIMIT_TERMS) < 64:
+            _LIMIT_TERMS[key] = terms
+    return terms
+
+
 def joint_limit_task(q_a, lower, upper, gain: float = 1.0) -> Task:
     """σ_L = λ_L (q_a − q*)ᵀ Λ_L (q_a − q*) with Λ_L = diag((q̄ − q̲)⁻²) and
     q* = ½(q̄ + q̲) (Eqs. 43–44); J_L = [0_{1×4}, +2 (Λ_L (q_a − q*))ᵀ]
     (Eq. 45 with MATH.md's sign, the gradient of the unscaled quadratic);
     σ̃_L = −σ_L."""
     q_a = np.asarray(q_a, dtype=float)
-    lower = np.asarray(lower, dtype=float)
-    upper = np.asarray(upper, dtype=float)
-    span = upper - lower
-    if not np.all(span > 0):
-        raise ValueError("joint limits need upper > lower for every joint")
-    Lambda = 1.0 / span ** 2
-    delta = q_a - 0.5 * (upper + lower)
+    Lambda, mid = _limit_terms(lower, upper)
+    delta = q_a - mid
     sigma = gain * float(delta @ (Lambda * delta))
     J = np.zeros((1, NUM_BASE + q_a.size))
     J[0, NUM_BASE:] = 2.0 * Lambda * delta
