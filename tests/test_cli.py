@@ -55,3 +55,19 @@ def test_bad_scenario_is_a_clear_error(tmp_path):
         timeout=120)
     assert result.returncode != 0
     assert "servo.gian" in result.stderr
+
+
+def test_simulate_writes_the_mission_outputs(tmp_path):
+    code = main(["simulate", "--out", str(tmp_path), "--features",
+                 "ground-truth"])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert code == 0 and summary["success"] is True
+    for key in ("time_to_target", "final_position_error",
+                "final_orientation_error", "min_obstacle_distance",
+                "max_joint_limit_violation", "focal_length_estimate",
+                "focal_length_true"):
+        assert key in summary
+    for name in ("log.npz", "pose_error.png", "actuator_velocities.png",
+                 "focal_length.png", "image_trajectories.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert "<html" in (tmp_path / "replay.html").read_text().lower()

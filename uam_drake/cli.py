@@ -23,6 +23,9 @@ def _simulate(args) -> int:
     scenario = LoadScenario(args.scenario)
     if args.features is not None:
         scenario.vision.feature_source = args.features.replace("-", "_")
+        if scenario.vision.feature_source == "ground_truth":
+            # Nothing reads the camera: do not render it.
+            scenario.station.render_camera = False
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = RunMission(scenario, duration=args.duration, progress=True,

@@ -25,6 +25,7 @@ from uam_drake.scenario import Scenario
 from uam_drake.station import MakeUamStation
 from uam_drake.vision.feature_sources import AddImageFeatureSource
 from uam_drake.vision.ground_truth import GroundTruthFeatures
+from uam_drake.vision.occlusion import FeatureOcclusion
 from uam_drake.vision.upnp import prepare_target
 
 # Update offsets within a camera period [s].
@@ -64,6 +65,15 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
             builder, scenario, station.GetOutputPort("camera.rgb_image"),
             offset=DETECTOR_OFFSET)
         features, p_T = source.system, source.p_T
+    vision = scenario.vision
+    if vision.occlusion_start >= 0.0 and vision.occlusion_duration > 0.0:
+        # Fault injection (simulation only): the target hidden for a while.
+        occlusion = builder.AddSystem(FeatureOcclusion(
+            len(p_T), vision.occlusion_start, vision.occlusion_duration))
+        for name in ("features", "features_valid", "visibility"):
+            builder.Connect(features.GetOutputPort(name),
+                            occlusion.GetInputPort(name))
+        features = occlusion
     estimator = builder.AddSystem(MakeServoEstimator(
         p_T, scenario.camera.principal_point, servo, offset=ESTIMATOR_OFFSET))
     for name in ("features", "features_valid", "visibility"):

@@ -224,6 +224,11 @@ class VisionConfig:
     planar_marker_id: int = 7
     # The zoom lens between camera and detector (rendered sources only).
     zoom: ZoomConfig = field(default_factory=ZoomConfig)
+    # A total occlusion of the target (a fault injection): from this time
+    # [s] (negative: none) for `occlusion_duration` [s] no feature is seen.
+    occlusion_start: float = -1.0
+    # Length of the occlusion [s].
+    occlusion_duration: float = 0.0
 
 
 @dataclass
@@ -354,6 +359,9 @@ class MissionConfig:
     in_view_frames: int = 3
     # Consecutive frames under the success thresholds that end the servo.
     converged_frames: int = 10
+    # The servo ends when the *estimated* error is under this fraction of
+    # the success thresholds (a margin for the estimate's own error).
+    convergence_margin: float = 0.8
     # Marker lost during the servo: hold, and abort (land) after this [s].
     lost_timeout: float = 5.0
     # The servo gives up (lands, unsuccessful) after this long [s].
@@ -555,6 +563,8 @@ def _validate_mission(m: MissionConfig):
                  "landing_speed", "period"):
         _require(getattr(m, name) > 0, f"mission.{name}", "must be positive")
     _require(m.in_view_frames >= 1, "mission.in_view_frames", "must be ≥ 1")
+    _require(0 < m.convergence_margin <= 1, "mission.convergence_margin",
+             "must be in (0, 1]")
     _require(m.converged_frames >= 1, "mission.converged_frames",
              "must be ≥ 1")
 
@@ -580,6 +590,8 @@ def _validate_vision(s: Scenario):
     _require(0.2 < z.factor < 5.0, "vision.zoom.factor",
              f"must be in (0.2, 5), got {z.factor}")
     _require(z.duration > 0, "vision.zoom.duration", "must be positive")
+    _require(v.occlusion_duration >= 0, "vision.occlusion_duration",
+             "must be ≥ 0")
     _require(z.period > 0, "vision.zoom.period", "must be positive")
 
 

@@ -138,8 +138,10 @@ def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
                     s = replace(s, phase=LAND, aborted=1, hold_x=p_WB[0],
                                 hold_y=p_WB[1])
         if s.phase == SERVO and camera_error is not None:
-            inside = (camera_error[0] < criteria.position_tolerance
-                      and camera_error[1] < criteria.orientation_tolerance)
+            margin = config.convergence_margin
+            inside = (camera_error[0] < margin * criteria.position_tolerance
+                      and camera_error[1]
+                      < margin * criteria.orientation_tolerance)
             s = replace(s, converged=s.converged + 1 if inside else 0)
             if s.converged >= config.converged_frames:
                 s = replace(s, phase=LAND, success=1, time_to_target=t,
