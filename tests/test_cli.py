@@ -8,7 +8,7 @@ import pytest
 
 from uam_drake.cli import MakeParser, main
 
-SUBCOMMANDS = ["simulate", "free-camera", "fig2", "benchmark"]
+SUBCOMMANDS = ["simulate", "sweep", "free-camera", "fig2", "benchmark"]
 
 
 def test_subcommands_are_the_documented_ones():

@@ -75,6 +75,15 @@ def test_convergence_lands_with_success_and_time():
     assert s.phase == m.LANDED
 
 
+def test_touchdown_on_something_higher_ends_the_landing():
+    s = m.MissionState(phase=m.LAND, start_z=0.21, last_z=0.6)
+    for _ in range(19):                     # 0.95 s at rest at 0.6 m
+        s = step(s, p=(0, 0, 0.6))
+        assert s.phase == m.LAND
+    s = step(s, p=(0, 0, 0.6))
+    assert s.phase == m.LANDED
+
+
 def test_servo_timeout_lands_unsuccessful():
     s = m.MissionState(phase=m.SERVO, servo_time=9.98)
     s = step(s, ok=True, error=(1.0, 1.0))

@@ -1,6 +1,7 @@
 """The ``uam-drake`` command line.
 
     uam-drake simulate [SCENARIO.yaml] [--out DIR] [--features rendered|ground-truth]
+    uam-drake sweep [SCENARIO.yaml] [--runs N] [--jobs J] [--dask ADDRESS]
     uam-drake free-camera [SCENARIO.yaml] [--out DIR] [--no-replay]
     uam-drake fig2 [--out DIR] [--seeds N] [--jobs J]
     uam-drake benchmark [--out FILE]
@@ -37,6 +38,33 @@ def _simulate(args) -> int:
           "actuator_velocities.png, focal_length.png, image_trajectories.png"
           + ("" if args.no_replay else ", replay.html"))
     return 0 if summary["success"] else 1
+
+
+def _sweep(args) -> int:
+    from uam_drake.analysis.sweep import RunSweep, SweepCase, WriteSweep
+    from uam_drake.scenario import LoadScenario
+
+    scenario = LoadScenario(args.scenario)
+    if args.features is not None:
+        scenario.vision.feature_source = args.features.replace("-", "_")
+    if scenario.vision.feature_source == "ground_truth":
+        scenario.station.render_camera = False
+    variants = {"default": {}}
+    if args.tasks:
+        variants = {stack: {"controller": {"tasks": list(stack.split("+"))}}
+                    for stack in args.tasks}
+    if args.law:
+        variants = {f"{name}, {law}": dict(patch, controller=dict(
+            patch.get("controller", {}), law=law))
+            for name, patch in variants.items() for law in args.law}
+    cases = [SweepCase(seed, name, patch) for name, patch in variants.items()
+             for seed in range(args.first_seed, args.first_seed + args.runs)]
+    rows = RunSweep(scenario, cases, jobs=args.jobs,
+                    dask_address=args.dask)
+    WriteSweep(rows, args.out)
+    print(Path(args.out, "table.md").read_text())
+    print(f"wrote {args.out}/: results.csv, summary.json, table.md")
+    return 0
 
 
 def _free_camera(args) -> int:
@@ -105,6 +133,36 @@ def MakeParser() -> argparse.ArgumentParser:
     p.add_argument("--no-replay", action="store_true",
                    help="skip the Meshcat HTML replay")
     p.set_defaults(run=_simulate)
+
+    p = sub.add_parser(
+        "sweep", help="Monte Carlo over seeded random missions",
+        description="Runs missions with seeded random start, approach "
+                    "waypoint and desired camera pose, on a local process "
+                    "pool (or a Dask cluster with --dask), for each task "
+                    "stack and law asked for; writes results.csv (every "
+                    "run, crashes included), summary.json and table.md "
+                    "(mean, std, success rate).")
+    p.add_argument("scenario", nargs="?", default=None,
+                   help="base scenario (default: the shipped default.yaml)")
+    p.add_argument("--out", default="out/sweep",
+                   help="output folder (default: %(default)s)")
+    p.add_argument("--runs", type=int, default=20,
+                   help="seeds per variant (default: %(default)s)")
+    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                   help="local worker processes (default: the core count)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run on this Dask distributed scheduler instead, "
+                        "e.g. tcp://127.0.0.1:8786")
+    p.add_argument("--features", choices=["rendered", "ground-truth"],
+                   default="ground-truth",
+                   help="feature source (default: %(default)s, fast)")
+    p.add_argument("--tasks", nargs="*", default=None, metavar="STACK",
+                   help="task stacks to compare, e.g. S S+G S+G+L I+S+G+L")
+    p.add_argument("--law", nargs="*", default=None,
+                   choices=["hierarchical", "weighted_sum"],
+                   help="laws to compare")
+    p.set_defaults(run=_sweep)
 
     p = sub.add_parser(
         "free-camera",

@@ -21,6 +21,9 @@ from uam_drake.vision.upnp import fit_rigid_transform
 
 TAKEOFF, APPROACH, SERVO, HOLD, LAND, LANDED = range(6)
 PHASE_NAMES = ("takeoff", "approach", "servo", "hold", "land", "landed")
+# Touchdown: vertical speed below this [m/s] for this long [s] while landing.
+TOUCHDOWN_SPEED = 0.03
+TOUCHDOWN_TIME = 1.0
 # Height of B above the ground when standing on the feet [m]
 # (uam_drake.plant.uam_plant.LANDED_HEIGHT).
 LANDED_HEIGHT = 0.21
@@ -48,11 +51,13 @@ class MissionState:
     success: int = 0          # 1 once the servo converged
     aborted: int = 0          # 1 if the servo was abandoned
     time_to_target: float = -1.0  # [s] mission time of convergence
+    last_z: float = 0.0       # altitude at the previous step [m]
+    still_time: float = 0.0   # [s] descending without moving (touchdown)
 
     FIELDS = ("phase", "waypoint", "in_view", "converged", "lost_time",
               "servo_time", "hold_x", "hold_y", "hold_z", "hold_yaw",
               "start_x", "start_y", "start_z", "start_yaw", "success",
-              "aborted", "time_to_target")
+              "aborted", "time_to_target", "last_z", "still_time")
 
     def to_vector(self) -> np.ndarray:
         return np.array([float(getattr(self, f)) for f in self.FIELDS])
@@ -150,9 +155,13 @@ def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
             s = replace(s, phase=LAND, aborted=1, hold_x=p_WB[0],
                         hold_y=p_WB[1])
     elif s.phase == LAND:
-        if p_WB[2] < s.start_z + 0.02:
+        # Touchdown: back at the take-off height, or no longer descending
+        # for TOUCHDOWN_TIME (landed on something higher than the start).
+        still = abs(p_WB[2] - s.last_z) < TOUCHDOWN_SPEED * dt
+        s = replace(s, still_time=s.still_time + dt if still else 0.0)
+        if p_WB[2] < s.start_z + 0.02 or s.still_time >= TOUCHDOWN_TIME:
             s = replace(s, phase=LANDED)
-    return s
+    return replace(s, last_z=float(p_WB[2]))
 
 
 def phase_command(state: MissionState, p_WB, rpy, config: MissionConfig):

@@ -1,0 +1,81 @@
+"""The mission sweep: seeded random missions, crash recording, the table,
+and the Dask path on a local cluster (127.0.0.1 only)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from uam_drake.analysis import sweep
+from uam_drake.cli import main
+from uam_drake.scenario import LoadScenario
+
+
+def base():
+    scenario = LoadScenario()
+    scenario.vision.feature_source = "ground_truth"
+    scenario.station.render_camera = False
+    return scenario
+
+
+def test_random_missions_are_seeded_and_vary():
+    a = sweep.RandomMission(base(), 3)
+    b = sweep.RandomMission(base(), 3)
+    c = sweep.RandomMission(base(), 4)
+    assert a.servo.desired_camera_pose == b.servo.desired_camera_pose
+    assert a.station.initial_base_position == b.station.initial_base_position
+    assert a.servo.desired_camera_pose != c.servo.desired_camera_pose
+
+
+def test_crashed_run_is_recorded_not_dropped(monkeypatch):
+    def explode(*args, **kwargs):
+        raise RuntimeError("boom")
+    monkeypatch.setattr("uam_drake.diagram.RunMission", explode)
+    rows = sweep.RunSweep(base(), [sweep.SweepCase(0)], jobs=1,
+                          progress=False)
+    assert len(rows) == 1 and rows[0]["status"].startswith("crashed")
+    summary = sweep.Summarize(rows)
+    assert summary["default"]["crashed"] == 1
+    assert summary["default"]["success_rate"] == 0.0
+
+
+def test_summary_statistics_hand_computed():
+    rows = [dict(variant="v", seed=i, status="ok", success=s,
+                 time_to_target=t, final_position_error=0.01,
+                 final_orientation_error=0.01, min_obstacle_distance=1.0,
+                 max_joint_limit_violation=0.0, mission_time=20.0)
+            for i, (s, t) in enumerate([(True, 10.0), (True, 20.0),
+                                        (False, float("nan"))])]
+    summary = sweep.Summarize(rows)["v"]
+    assert summary["success_rate"] == pytest.approx(2 / 3)
+    assert summary["time_to_target"]["mean"] == pytest.approx(15.0)
+    assert summary["time_to_target"]["std"] == pytest.approx(5.0)
+
+
+def test_sweep_cli_writes_the_table(tmp_path):
+    code = main(["sweep", "--runs", "2", "--jobs", "2", "--out",
+                 str(tmp_path), "--tasks", "S+G+L"])
+    assert code == 0
+    rows = (tmp_path / "results.csv").read_text().splitlines()
+    assert len(rows) == 3  # header + 2 runs
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["S+G+L"]["runs"] == 2
+    assert summary["S+G+L"]["success_rate"] == 1.0
+    assert "S+G+L" in (tmp_path / "table.md").read_text()
+
+
+def test_dask_local_cluster_runs_the_same_missions():
+    distributed = pytest.importorskip("distributed")
+    # A scheduler and one worker process on 127.0.0.1, free ports.
+    cluster = distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True,
+        host="127.0.0.1", scheduler_port=0, dashboard_address=None)
+    try:
+        rows = sweep.RunSweep(base(), [sweep.SweepCase(5)],
+                              dask_address=cluster.scheduler_address,
+                              progress=False)
+    finally:
+        cluster.close()
+    local = sweep.RunCase(base(), sweep.SweepCase(5))
+    assert rows[0]["status"] == "ok" and rows[0]["success"]
+    assert rows[0]["time_to_target"] == pytest.approx(local["time_to_target"])

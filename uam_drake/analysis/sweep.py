@@ -1,0 +1,223 @@
+"""Monte Carlo over missions: seeded random initial conditions and desired
+poses, run on a local process pool or on a Dask distributed cluster.
+
+A run that fails or crashes is recorded as such (``status``), never
+dropped.
+"""
+
+import copy
+import csv
+import json
+import multiprocessing
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+from tqdm import tqdm
+
+from uam_drake.scenario import Pose, Scenario
+
+# Summary fields aggregated in the table.
+METRICS = ("time_to_target", "final_position_error",
+           "final_orientation_error", "min_obstacle_distance",
+           "max_joint_limit_violation", "mission_time")
+
+
+@dataclass
+class SweepCase:
+    """One run: a seed and a variant (a patch of the scenario)."""
+
+    seed: int
+    variant: str = "default"
+    patch: dict = field(default_factory=dict)
+
+
+def _apply_patch(scenario: Scenario, patch: dict) -> Scenario:
+    """Sets nested attributes from {"section": {"key": value}} (dicts of
+    dicts descend)."""
+    scenario = copy.deepcopy(scenario)
+
+    def apply(node, values):
+        for key, value in values.items():
+            if isinstance(value, dict):
+                apply(getattr(node, key), value)
+            else:
+                setattr(node, key, value)
+    apply(scenario, patch)
+    return scenario
+
+
+def _camera_in_body(scenario: Scenario) -> RigidTransform:
+    """X_BC with the arm at its initial configuration (cached per model)."""
+    from uam_drake.station import MakeUamStation
+    probe = copy.deepcopy(scenario)
+    probe.station.render_camera = False
+    station = MakeUamStation(probe)
+    plant = station.parts.plant
+    context = plant.CreateDefaultContext()
+    return plant.CalcRelativeTransform(
+        context, plant.GetFrameByName("base_link", station.parts.uam),
+        plant.GetFrameByName("camera_link", station.parts.uam))
+
+
+_X_BC_CACHE = {}
+
+
+def RandomMission(base: Scenario, seed: int) -> Scenario:
+    """A seeded random mission around ``base``: the start moved by up to
+    ±0.3 m and ±15° of heading, the approach waypoint by ±0.15 m, and a
+    desired camera pose 0.5–0.7 m from the rig along the optical axis of a
+    level hover with the arm at mid-range, shifted by up to ±0.05 m and
+    yawed by up to ±10° about the vertical through the aim point."""
+    scenario = copy.deepcopy(base)
+    scenario.seed = int(seed)
+    rng = np.random.default_rng([int(seed), 0x5EEF])
+    key = (base.station.uam_model, tuple(base.station.initial_arm_position_deg))
+    if key not in _X_BC_CACHE:
+        _X_BC_CACHE[key] = _camera_in_body(base)
+    X_BC = _X_BC_CACHE[key]
+    X_WT = base.station.target_pose.ToRigidTransform()
+    aim = X_WT.multiply([0.0, 0.0, 0.15])
+    axis_B = X_BC.rotation().matrix()[:, 2]
+    yaw0 = -np.arctan2(axis_B[1], axis_B[0])
+
+    def looking(distance, yaw_offset, shift):
+        R = RollPitchYaw(0.0, 0.0, yaw0 + yaw_offset).ToRotationMatrix()
+        p_WC = aim + shift - distance * (R.matrix() @ axis_B)
+        X_WB = RigidTransform(R, p_WC - R.matrix() @ X_BC.translation())
+        return X_WB, X_WB.multiply(X_BC)
+
+    _, X_WCd = looking(rng.uniform(0.5, 0.7), np.deg2rad(rng.uniform(-10, 10)),
+                       rng.uniform(-0.05, 0.05, 3))
+    X_TCd = X_WT.inverse().multiply(X_WCd)
+    scenario.servo.desired_camera_pose = Pose(
+        translation=list(map(float, X_TCd.translation())),
+        rpy_deg=list(map(float, np.rad2deg(
+            RollPitchYaw(X_TCd.rotation()).vector()))))
+    X_WB_view, _ = looking(1.0, np.deg2rad(rng.uniform(-10, 10)),
+                           np.zeros(3))
+    waypoint = X_WB_view.translation() + rng.uniform(-0.15, 0.15, 3)
+    scenario.mission.waypoints = [list(map(float, waypoint))]
+    scenario.mission.waypoint_yaw_deg = [float(np.rad2deg(RollPitchYaw(
+        X_WB_view.rotation()).yaw_angle()))]
+    start = np.asarray(base.station.initial_base_position, dtype=float)
+    start[:2] += rng.uniform(-0.3, 0.3, 2)
+    scenario.station.initial_base_position = list(map(float, start))
+    scenario.station.initial_yaw_deg = float(
+        base.station.initial_yaw_deg + rng.uniform(-15, 15))
+    return scenario
+
+
+def RunCase(base: Scenario, case: SweepCase) -> dict:
+    """Runs one mission; returns its summary row (never raises)."""
+    from uam_drake.diagram import RunMission
+    row = dict(seed=case.seed, variant=case.variant)
+    start = time.perf_counter()
+    try:
+        scenario = _apply_patch(RandomMission(base, case.seed), case.patch)
+        summary = RunMission(scenario).summary()
+        row.update(status="ok", **{k: summary[k] for k in (
+            "success", "aborted", *METRICS, "focal_length_estimate")})
+    except Exception as e:  # recorded, never dropped
+        row.update(status=f"crashed: {type(e).__name__}: {e}",
+                   success=False)
+    row["wall_seconds"] = time.perf_counter() - start
+    return row
+
+
+def _run_case_tuple(args):
+    return RunCase(*args)
+
+
+def RunSweep(base: Scenario, cases, *, jobs: int = 2, dask_address=None,
+             progress: bool = True) -> list[dict]:
+    """Runs every case on a local process pool (``jobs``) or, with
+    ``dask_address``, on that Dask distributed scheduler."""
+    cases = list(cases)
+    rows = []
+    bar = tqdm(total=len(cases), disable=not progress, desc="sweep",
+               unit="mission")
+    if dask_address is not None:
+        from distributed import Client, as_completed
+        with Client(dask_address) as client:
+            futures = [client.submit(RunCase, base, case, pure=False)
+                       for case in cases]
+            for future in as_completed(futures):
+                rows.append(future.result())
+                bar.update(1)
+    elif jobs > 1:
+        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+            for row in pool.imap_unordered(
+                    _run_case_tuple, [(base, case) for case in cases]):
+                rows.append(row)
+                bar.update(1)
+    else:
+        for case in cases:
+            rows.append(RunCase(base, case))
+            bar.update(1)
+    bar.close()
+    rows.sort(key=lambda r: (r["variant"], r["seed"]))
+    return rows
+
+
+def Summarize(rows) -> dict:
+    """Per variant: runs, crashes, success rate and mean ± std of every
+    metric (over the successful runs for time_to_target, all ok runs
+    otherwise)."""
+    out = {}
+    for variant in dict.fromkeys(r["variant"] for r in rows):
+        mine = [r for r in rows if r["variant"] == variant]
+        ok = [r for r in mine if r["status"] == "ok"]
+        good = [r for r in ok if r["success"]]
+        entry = dict(runs=len(mine), crashed=len(mine) - len(ok),
+                     success_rate=len(good) / len(mine) if mine else 0.0)
+        for metric in METRICS:
+            pool = good if metric == "time_to_target" else ok
+            values = [r[metric] for r in pool
+                      if r.get(metric) is not None and np.isfinite(r[metric])]
+            entry[metric] = dict(
+                mean=float(np.mean(values)) if values else None,
+                std=float(np.std(values)) if values else None,
+                max=float(np.max(values)) if values else None,
+                min=float(np.min(values)) if values else None)
+        out[variant] = entry
+    return out
+
+
+def WriteSweep(rows, folder) -> dict:
+    """results.csv (every run), summary.json and table.md."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    keys = sorted({k for r in rows for k in r})
+    with open(folder / "results.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(rows)
+    summary = Summarize(rows)
+    (folder / "summary.json").write_text(json.dumps(summary, indent=2)
+                                         + "\n")
+
+    def fmt(stat, scale=1.0, digits=1):
+        if stat["mean"] is None:
+            return "—"
+        return (f"{scale * stat['mean']:.{digits}f} ± "
+                f"{scale * stat['std']:.{digits}f}")
+    lines = ["| variant | runs | crashed | success | time to target [s] | "
+             "final pos. err. [mm] | final orient. err. [mrad] | "
+             "min obstacle dist. [m] | max joint-limit violation [rad] |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for variant, s in summary.items():
+        lines.append(
+            f"| {variant} | {s['runs']} | {s['crashed']} | "
+            f"{s['success_rate']:.0%} | {fmt(s['time_to_target'])} | "
+            f"{fmt(s['final_position_error'], 1000)} | "
+            f"{fmt(s['final_orientation_error'], 1000)} | "
+            f"{s['min_obstacle_distance']['min']:.2f} | "
+            f"{s['max_joint_limit_violation']['max']:.3f} |"
+            if s['min_obstacle_distance']['min'] is not None else
+            f"| {variant} | {s['runs']} | {s['crashed']} | "
+            f"{s['success_rate']:.0%} | — | — | — | — | — |")
+    (folder / "table.md").write_text("\n".join(lines) + "\n")
+    return summary
