@@ -68,6 +68,7 @@ def test_simulate_writes_the_mission_outputs(tmp_path):
                 "focal_length_true"):
         assert key in summary
     for name in ("log.npz", "pose_error.png", "actuator_velocities.png",
-                 "focal_length.png", "image_trajectories.png"):
+                 "task_velocities.png", "focal_length.png",
+                 "image_trajectories.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert "<html" in (tmp_path / "replay.html").read_text().lower()

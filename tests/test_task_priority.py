@@ -156,7 +156,8 @@ def test_ports_and_sizes(kin):
                system.get_output_port(i).size()
                for i in range(system.num_output_ports())}
     assert outputs == dict(base_velocity_command=4, arm_velocity_command=6,
-                           diagnostics=DIAGNOSTICS_SIZE, fault=1)
+                           diagnostics=DIAGNOSTICS_SIZE, fault=1,
+                           task_velocities=50)
     period = system.GetUniquePeriodicDiscreteUpdateAttribute()
     assert period.period_sec() == TaskPriorityConfig().period
     assert period.offset_sec() == 0.0
@@ -615,3 +616,47 @@ def test_controller_rejects_bad_config(kin):
     with pytest.raises(ValueError, match="num_obstacle_vectors"):
         TaskPriorityController(make_config(), num_obstacle_vectors=0,
                                kinematics=kin)
+
+
+def test_task_velocities_sum_to_the_unbounded_command():
+    """The per-task terms (Fig. 9) add up to q̇ of Eq. 24 when the command
+    bounds are inactive (generous limits), and each lower term lies in the
+    null space of the higher tasks."""
+    from uam_drake.control.task_priority import TASK_VELOCITY_SLOTS
+    config = TaskPriorityConfig(tasks=["S", "G", "L"])
+    config.limits.max_linear_speed = 100.0
+    config.limits.max_yaw_rate = 100.0
+    config.limits.max_joint_speed = 100.0
+    config.limits.max_linear_acceleration = 1e6
+    config.limits.max_yaw_acceleration = 1e6
+    config.limits.max_joint_acceleration = 1e6
+    system = TaskPriorityController(config)
+    context = system.CreateDefaultContext()
+    q_a = 0.5 * (system.kinematics().lower + system.kinematics().upper) + 0.1
+    for name, value in (("camera_twist", [0.02, -0.01, 0.03, 0.01, 0, 0.02]),
+                        ("servo_error", np.zeros(6)),
+                        ("control_points_C", [0, 0, 0.8] * 4),
+                        ("servo_status", [1.0]),
+                        ("base_attitude", [0.02, -0.01, 0.3]),
+                        ("base_angular_velocity", [0.0, 0.0, 0.0]),
+                        ("arm_position", q_a),
+                        ("obstacle_vectors", [5.0, 0, 0])):
+        system.GetInputPort(name).FixValue(context, np.asarray(value, float))
+    values = system.AllocateDiscreteVariables()
+    system.CalcForcedDiscreteVariableUpdate(context, values)
+    context.SetDiscreteState(values)
+    terms = system.GetOutputPort("task_velocities").Eval(context).reshape(
+        len(TASK_VELOCITY_SLOTS), 10)
+    command = np.concatenate((
+        system.GetOutputPort("base_velocity_command").Eval(context),
+        system.GetOutputPort("arm_velocity_command").Eval(context)))
+    np.testing.assert_allclose(terms.sum(axis=0), command, atol=1e-9)
+    assert np.all(terms[TASK_VELOCITY_SLOTS.index("I")] == 0.0)
+    assert np.linalg.norm(terms[TASK_VELOCITY_SLOTS.index("G")]) > 0.0
+    J_S = system.kinematics().camera_jacobian(q_a)
+    from uam_drake.control.tasks import servo_task
+    S = servo_task(J_S, np.zeros(6), np.zeros(6), None)
+    for slot in ("G", "L"):
+        np.testing.assert_allclose(
+            S.jacobian @ terms[TASK_VELOCITY_SLOTS.index(slot)], 0.0,
+            atol=1e-8)

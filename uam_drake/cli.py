@@ -35,8 +35,9 @@ def _simulate(args) -> int:
     summary = WriteMissionOutputs(result, scenario, out)
     print(json.dumps(summary, indent=2))
     print(f"wrote {out}/: summary.json, log.npz, pose_error.png, "
-          "actuator_velocities.png, focal_length.png, image_trajectories.png"
-          + ("" if args.no_replay else ", replay.html"))
+          "actuator_velocities.png, task_velocities.png, focal_length.png, "
+          "image_trajectories.png" + ("" if args.no_replay
+                                      else ", replay.html"))
     return 0 if summary["success"] else 1
 
 

@@ -164,6 +164,8 @@ def MakeMissionDiagram(scenario: Scenario, *, meshcat=None) -> MissionDiagram:
             ("features", half.features.GetOutputPort("features")),
             ("visibility", half.features.GetOutputPort("visibility")),
             ("diagnostics", half.controller.GetOutputPort("diagnostics")),
+            ("task_velocities",
+             half.controller.GetOutputPort("task_velocities")),
             ("fault", half.controller.GetOutputPort("fault"))):
         loggers[name] = LogVectorOutput(port, builder, period)
     diagram = builder.Build()
@@ -193,6 +195,7 @@ class MissionResult:
     joint_limit_violation: np.ndarray  # (T,) [rad], ≥ 0
     mission_state: np.ndarray        # (T, len(MissionState.FIELDS))
     diagnostics: np.ndarray
+    task_velocities: np.ndarray      # (T, 5, 10) per task, TASK_VELOCITY_SLOTS
     fault: np.ndarray
     focal_length_true: float
     criteria: object
@@ -292,6 +295,8 @@ def RunMission(scenario: Scenario, *, duration: float = None,
         features=logs["features"], visibility=logs["visibility"],
         obstacle_distance=np.linalg.norm(obstacles, axis=2).min(axis=1),
         joint_limit_violation=violation, mission_state=logs["mission"],
-        diagnostics=logs["diagnostics"], fault=logs["fault"][:, 0],
+        diagnostics=logs["diagnostics"],
+        task_velocities=logs["task_velocities"].reshape(len(time), -1, 10),
+        fault=logs["fault"][:, 0],
         focal_length_true=scenario.camera.focal_length,
         criteria=scenario.success)

@@ -75,6 +75,35 @@ def PlotMission(result: MissionResult, scenario: Scenario, folder: Path):
     fig.suptitle("actuator velocity commands")
     _save(fig, folder / "actuator_velocities.png")
 
+    from uam_drake.control.task_priority import TASK_VELOCITY_SLOTS
+    present = [i for i, name in enumerate(TASK_VELOCITY_SLOTS)
+               if np.any(result.task_velocities[:, i] != 0.0)]
+    if present:
+        titles = dict(I="safety", S="visual servo", G="CoG alignment",
+                      L="joint limits", Σ="weighted sum of G and L")
+        fig, axes = plt.subplots(len(present), 2, sharex=True, squeeze=False,
+                                 figsize=(11, 2.2 * len(present) + 0.8))
+        for row, i in enumerate(present):
+            terms = result.task_velocities[:, i]
+            for k, name in enumerate(("ν_x", "ν_y", "ν_z", "ω_z")):
+                axes[row, 0].plot(t, terms[:, k], label=name, lw=1)
+            for k in range(6):
+                axes[row, 1].plot(t, terms[:, 4 + k], label=f"q̇_{k + 1}",
+                                  lw=1)
+            name = TASK_VELOCITY_SLOTS[i]
+            axes[row, 0].set_ylabel(f"{titles[name]}\n[m/s, rad/s]",
+                                    fontsize=8)
+            axes[row, 1].set_ylabel("[rad/s]", fontsize=8)
+            for ax in axes[row]:
+                _phase_bands(ax, result)
+        axes[0, 0].legend(ncol=4, fontsize=7)
+        axes[0, 1].legend(ncol=6, fontsize=7)
+        axes[-1, 0].set_xlabel("time [s]")
+        axes[-1, 1].set_xlabel("time [s]")
+        fig.suptitle("actuator velocities by task (Fig. 9): base (left), "
+                     "arm (right)")
+        _save(fig, folder / "task_velocities.png")
+
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(t, result.focal_length, label="α̂")
     ax.axhline(result.focal_length_true, color="k", ls="--", lw=0.8,
@@ -123,6 +152,7 @@ def WriteMissionOutputs(result: MissionResult, scenario: Scenario,
         features=result.features, visibility=result.visibility,
         obstacle_distance=result.obstacle_distance,
         joint_limit_violation=result.joint_limit_violation,
-        diagnostics=result.diagnostics, fault=result.fault)
+        diagnostics=result.diagnostics,
+        task_velocities=result.task_velocities, fault=result.fault)
     PlotMission(result, scenario, folder)
     return summary

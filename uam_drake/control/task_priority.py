@@ -38,6 +38,10 @@ TASK_CODES = {"I": 1.0, "S": 2.0, "G": 3.0, "L": 4.0, "Σ": 5.0}
 LAW_CODES = {"hierarchical": 1.0, "weighted_sum": 2.0}
 
 NUM_DOF = 10
+# The ``task_velocities`` output: one NUM_DOF block per task, in this order
+# (Σ is the weighted-sum baseline's combined secondary task).
+TASK_VELOCITY_SLOTS = ("I", "S", "G", "L", "Σ")
+TASK_VELOCITIES_SIZE = len(TASK_VELOCITY_SLOTS) * NUM_DOF
 
 
 def UnpackDiagnostics(vector) -> dict:
@@ -139,6 +143,7 @@ class TaskPriorityController(LeafSystem):
         - arm_velocity_command
         - diagnostics
         - fault
+        - task_velocities
 
     Inputs, from the estimator (``uam_drake.control.estimator``):
     ``camera_twist`` (6) −Λ_S σ_S = [t; Ω] in C, the servo task's rate
@@ -159,7 +164,11 @@ class TaskPriorityController(LeafSystem):
     per level the task error, rank and singular values of J_i N_{0|…|i−1},
     dim N_{0|…|i}, then γ, d, safety state, the bound scales and flags;
     ``fault`` (1): 1 when an input or the solution was non-finite (the
-    command is then zero), else 0. Nothing non-finite ever leaves the system.
+    command is then zero), else 0; ``task_velocities`` (50): each task's
+    term N_{0|…|i−1} J_i^# σ̃_i of Eq. 24 (before the command bounds), one
+    10-vector per task in TASK_VELOCITY_SLOTS order (I, S, G, L, Σ), zero
+    for absent tasks — the actuator velocities split by task (Fig. 9).
+    Nothing non-finite ever leaves the system.
 
     The law (Eq. 30 with MATH.md §7.1): q̇ = J_I^# σ̃_I + N_I J_S^# ξ
     + N_{I|S} J_G⁺ σ̃_G + N_{I|S|G} J_L⁺ σ̃_L with ξ = −Λ_S σ_S − J̄_S ϖ
@@ -233,7 +242,9 @@ class TaskPriorityController(LeafSystem):
         self._s_diag = slice(NUM_DOF + 1, NUM_DOF + 1 + DIAGNOSTICS_SIZE)
         self._s_engaged = NUM_DOF + 1 + DIAGNOSTICS_SIZE
         self._s_ramp = self._s_engaged + 1
-        size = self._s_ramp + 1
+        self._s_terms = slice(self._s_ramp + 1,
+                              self._s_ramp + 1 + TASK_VELOCITIES_SIZE)
+        size = self._s_terms.stop
         initial = np.zeros(size)
         initial[self._s_diag] = self._diagnostics_template()
         self._index = self.DeclareDiscreteState(initial)
@@ -256,6 +267,9 @@ class TaskPriorityController(LeafSystem):
             prerequisites_of_calc=ticket)
         self._fault = self.DeclareVectorOutputPort(
             "fault", 1, output(slice(self._s_fault, self._s_fault + 1)),
+            prerequisites_of_calc=ticket)
+        self._task_velocities = self.DeclareVectorOutputPort(
+            "task_velocities", TASK_VELOCITIES_SIZE, output(self._s_terms),
             prerequisites_of_calc=ticket)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=self._period, offset_sec=offset, update=self._update)
@@ -362,13 +376,15 @@ class TaskPriorityController(LeafSystem):
             diag = self._diagnostics_template()
             diag[-1] = 1.0
             x[self._s_diag] = diag
+            x[self._s_terms] = 0.0
         else:
-            command, diag, safety = result
+            command, diag, safety, terms = result
             x[self._s_cmd] = command
             x[self._s_fault] = 0.0
             x[self._s_diag] = diag
             x[self._s_engaged] = float(safety.engaged)
             x[self._s_ramp] = safety.ramp
+            x[self._s_terms] = terms
         discrete_state.get_mutable_vector(self._index).SetFromVector(x)
 
     def _step(self, inputs: _Inputs, previous):
@@ -471,9 +487,21 @@ class TaskPriorityController(LeafSystem):
                    float(safety.engaged), activation, s_v, s_a,
                    float(servo_ok), 0.0]
         diag = np.array(values)
-        if not math.isfinite(float(command.sum()) + float(diag.sum())):
+        # Each task's term N_{0|…|i−1} J_i^# σ̃_i (blended like q̇ during
+        # the safety ramp), for the actuator-velocities-per-task plots.
+        terms = np.zeros((len(TASK_VELOCITY_SLOTS), NUM_DOF))
+        for weight, solved in ((activation, result_on),
+                               (1.0 - activation, result_off)):
+            if solved is None or weight <= 0.0:
+                continue
+            for task, level in zip(solved[1], solved[0].levels):
+                terms[TASK_VELOCITY_SLOTS.index(task.name)] += (
+                    weight * level.contribution)
+        terms = terms.reshape(-1)
+        if not math.isfinite(float(command.sum()) + float(diag.sum())
+                             + float(terms.sum())):
             return None
-        return command, diag, safety
+        return command, diag, safety, terms
 
     def _solve(self, names, tasks, safety, varpi):
         """The hierarchy (or weighted sum) for one safety variant; returns

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from uam_drake.vision.target import ArucoDictionary, RigMarkerIds, RigPoints
@@ -235,7 +235,54 @@ def detect_features(image, *, detector=None, marker_ids=None,
                             ids=tuple(sorted(found)))
 
 
-class MarkerDetector(LeafSystem):
+class ImageFeatureSystem(LeafSystem):
+    """Base of the image feature sources: an ``rgb_image`` input and the
+    ``features`` (2N), ``visibility`` (N), ``features_valid`` (1) outputs as
+    discrete state, updated every ``period`` at ``offset``. Subclasses
+    implement ``_detect(image) -> (uv (N, 2), visible (N,), valid)``. An
+    image of the wrong type or size raises ValueError on the first frame.
+    """
+
+    def __init__(self, num_points: int, *, width: int, height: int,
+                 period: float, offset: float):
+        super().__init__()
+        self._size = (int(width), int(height))
+        self._image = self.DeclareAbstractInputPort(
+            "rgb_image", AbstractValue.Make(ImageRgba8U(width, height)))
+        self._index = {}
+        for name, size in (("features", 2 * num_points),
+                           ("visibility", num_points), ("features_valid", 1)):
+            self._index[name] = self.DeclareDiscreteState(size)
+            self.DeclareStateOutputPort(name, self._index[name])
+        self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._update)
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+
+    def get_rgb_image_input_port(self):
+        return self._image
+
+    def _update(self, context, discrete_state):
+        image = self._image.Eval(context)
+        name = type(self).__name__
+        if not isinstance(image, ImageRgba8U):
+            raise ValueError(f"{name} needs an ImageRgba8U, got "
+                             f"{type(image).__name__}")
+        if (image.width(), image.height()) != self._size:
+            raise ValueError(
+                f"{name} configured for {self._size[0]}×{self._size[1]} "
+                f"images, got {image.width()}×{image.height()}")
+        uv, visible, valid = self._detect(image)
+        discrete_state.get_mutable_vector(self._index["features"]) \
+            .SetFromVector(np.asarray(uv, dtype=float).reshape(-1))
+        discrete_state.get_mutable_vector(self._index["visibility"]) \
+            .SetFromVector(np.asarray(visible, dtype=float))
+        discrete_state.get_mutable_vector(self._index["features_valid"]) \
+            .SetFromVector([float(valid)])
+
+    def _detect(self, image):
+        raise NotImplementedError
+
+
+class MarkerDetector(ImageFeatureSystem):
     """ArUco detection of the rig's corners, sampled at the camera rate.
 
     .. pydrake_system::
@@ -253,49 +300,22 @@ class MarkerDetector(LeafSystem):
     corner in RigPoints order (0 for unseen ones), ``visibility`` (N),
     ``features_valid`` (1; at least 6 non-coplanar corners seen). A zero-
     order hold of the discrete state, updated every ``period`` at
-    ``offset`` [s] (just after the camera's tick). An image of
-    the wrong size or type raises ValueError on the first frame.
+    ``offset`` [s] (just after the camera's tick). An image of the wrong
+    size or type raises ValueError on the first frame.
     """
 
     def __init__(self, *, width: int, height: int, period: float,
                  corner_refinement: str = "edges", offset: float = 0.0):
-        super().__init__()
+        self._p_T = RigPoints()
+        super().__init__(len(self._p_T), width=width, height=height,
+                         period=period, offset=offset)
         self.set_name("MarkerDetector")
-        self._size = (int(width), int(height))
         self._detector = make_detector(corner_refinement)
         self._refine = corner_refinement == "edges"
         self._ids = RigMarkerIds()
-        self._p_T = RigPoints()
-        n = len(self._p_T)
-        self._image = self.DeclareAbstractInputPort(
-            "rgb_image", AbstractValue.Make(ImageRgba8U(width, height)))
-        self._index = {}
-        for name, size in (("features", 2 * n), ("visibility", n),
-                           ("features_valid", 1)):
-            self._index[name] = self.DeclareDiscreteState(size)
-            self.DeclareStateOutputPort(name, self._index[name])
-        self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._update)
-        self.DeclareForcedDiscreteUpdateEvent(self._update)
 
-    def get_rgb_image_input_port(self):
-        return self._image
-
-    def _update(self, context, discrete_state):
-        image = self._image.Eval(context)
-        if not isinstance(image, ImageRgba8U):
-            raise ValueError("MarkerDetector needs an ImageRgba8U, got "
-                             f"{type(image).__name__}")
-        if (image.width(), image.height()) != self._size:
-            raise ValueError(
-                f"MarkerDetector configured for {self._size[0]}×"
-                f"{self._size[1]} images, got {image.width()}×"
-                f"{image.height()}")
+    def _detect(self, image):
         detection = detect_features(image, detector=self._detector,
                                     marker_ids=self._ids, p_T=self._p_T,
                                     refine=self._refine)
-        discrete_state.get_mutable_vector(self._index["features"]) \
-            .SetFromVector(detection.uv.reshape(-1))
-        discrete_state.get_mutable_vector(self._index["visibility"]) \
-            .SetFromVector(detection.visible.astype(float))
-        discrete_state.get_mutable_vector(self._index["features_valid"]) \
-            .SetFromVector([float(detection.valid)])
+        return detection.uv, detection.visible, detection.valid

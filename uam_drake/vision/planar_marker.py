@@ -15,11 +15,9 @@ intrinsics anywhere.
 
 import cv2
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
-from pydrake.systems.sensors import ImageRgba8U
 
-from uam_drake.vision.marker_detector import make_detector, to_gray
+from uam_drake.vision.marker_detector import (
+    ImageFeatureSystem, make_detector, to_gray)
 from uam_drake.vision.target import RigMarkers
 
 
@@ -77,7 +75,7 @@ def planar_marker_features(image, marker_id: int, focal_guess: float,
     return uv, True
 
 
-class PlanarMarkerFeatures(LeafSystem):
+class PlanarMarkerFeatures(ImageFeatureSystem):
     """The paper's feature mode as a system (see the module docstring for
     what it needs).
 
@@ -97,40 +95,17 @@ class PlanarMarkerFeatures(LeafSystem):
     def __init__(self, *, marker_id: int, focal_guess: float,
                  principal_point, width: int, height: int, period: float,
                  offset: float = 0.0):
-        super().__init__()
+        super().__init__(8, width=width, height=height, period=period,
+                         offset=offset)
         self.set_name("PlanarMarkerFeatures")
         self._marker_id = marker_id
         self._focal = float(focal_guess)
         self._pp = tuple(float(x) for x in principal_point)
-        self._size = (int(width), int(height))
         self._detector = make_detector("subpix")
         self.p_T = virtual_points_T(marker_id)
-        self._image = self.DeclareAbstractInputPort(
-            "rgb_image", AbstractValue.Make(ImageRgba8U(width, height)))
-        self._index = {}
-        for name, size in (("features", 16), ("visibility", 8),
-                           ("features_valid", 1)):
-            self._index[name] = self.DeclareDiscreteState(size)
-            self.DeclareStateOutputPort(name, self._index[name])
-        self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._update)
-        self.DeclareForcedDiscreteUpdateEvent(self._update)
 
-    def get_rgb_image_input_port(self):
-        return self._image
-
-    def _update(self, context, discrete_state):
-        image = self._image.Eval(context)
-        if (image.width(), image.height()) != self._size:
-            raise ValueError(
-                f"PlanarMarkerFeatures configured for {self._size[0]}×"
-                f"{self._size[1]} images, got {image.width()}×"
-                f"{image.height()}")
+    def _detect(self, image):
         uv, valid = planar_marker_features(
             image, self._marker_id, self._focal, self._pp,
             detector=self._detector)
-        discrete_state.get_mutable_vector(self._index["features"]) \
-            .SetFromVector(uv.reshape(-1))
-        discrete_state.get_mutable_vector(self._index["visibility"]) \
-            .SetFromVector(np.full(8, float(valid)))
-        discrete_state.get_mutable_vector(self._index["features_valid"]) \
-            .SetFromVector([float(valid)])
+        return uv, np.full(8, float(valid)), valid
