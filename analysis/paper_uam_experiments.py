@@ -270,7 +270,9 @@ def main():
     f3 = results["fig3"]
 
     def final(name, key):
-        return float(np.nanmean(_curve(rows[name], key)[-8:]))
+        """The curve's mean over 8–9 s of servo (all runs still servoing)."""
+        window = (GRID >= 8.0) & (GRID <= 9.0)
+        return float(np.nanmean(_curve(rows[name], key)[window]))
     times = {n: results[n]["time_mean"] for n in
              ("S", "S+G", "S+G+L", "weighted_sum", "hierarchical")}
     lines += ["", "## Findings", "",
@@ -288,8 +290,8 @@ def main():
               "it does not slow the servo either. (Our weighted-sum "
               "baseline keeps S on top and sums G and L; the paper's ref. "
               "[28] may also have summed the servo, which would slow it.)",
-              "- What the lower tasks do reproduce: G cuts the arm's "
-              "gravity torque on the base from "
+              "- What the lower tasks do reproduce (means over 8–9 s of "
+              "servo): G cuts the arm's gravity torque on the base from "
               f"{final('S', 'curve_torque'):.3f} to "
               f"{final('S+G', 'curve_torque'):.3f} N m (Fig. 7), and L "
               "lowers the normalized joint-limit error σ_L from "
