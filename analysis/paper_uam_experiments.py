@@ -103,6 +103,44 @@ def _batch(cases, jobs, desc):
                          desc=desc))
 
 
+def Fig3Cases(features, far_distance=2.2, start_x=-1.0):
+    """Fig. 3: a long servo (from ``far_distance`` to 0.6 m along the
+    optical axis, the vehicle starting at x = ``start_x``) with an obstacle
+    0.2 m left of the middle of the base's straight path; the start of the
+    servo, its goal and the approach stay outside the 0.5 m inflation
+    radius. Returns ([without, with obstacle] cases, obstacle p_W)."""
+    from uam_drake.plant.uam_plant import BasePoseLookingAt
+    from uam_drake.scenario import ObstacleConfig, Pose
+    from uam_drake.station import MakeUamStation
+    probe = _base(features)
+    probe.station.render_camera = False
+    parts = MakeUamStation(probe).parts
+    aim = parts.X_WT.multiply([0.0, 0.0, 0.15])
+    far = BasePoseLookingAt(parts, aim, far_distance)
+    near = BasePoseLookingAt(parts, aim, 0.6)
+    heading = np.arctan2(far.rotation().matrix()[1, 0],
+                         far.rotation().matrix()[0, 0])
+    left = np.array([-np.sin(heading), np.cos(heading), 0.0])
+    obstacle = 0.5 * (far.translation() + near.translation()) + 0.2 * left
+    cases = []
+    for with_obstacle in (False, True):
+        patch = {"mission": {"waypoints": [list(map(float,
+                                                    far.translation()))],
+                             "waypoint_yaw_deg": [float(np.rad2deg(heading))],
+                             "takeoff_altitude": float(
+                                 far.translation()[2] - 0.21)},
+                 "controller": {"tasks": ["I", "S", "G", "L"]},
+                 "station": {"initial_base_position": [start_x, 0.0, 1.0],
+                             "obstacles": [ObstacleConfig(
+                                 shape="cylinder", size=[0.03, 3.0],
+                                 pose=Pose(translation=[float(obstacle[0]),
+                                                        float(obstacle[1]),
+                                                        1.5]))]
+                             if with_obstacle else []}}
+        cases.append((features, 0, patch, False))
+    return cases, obstacle
+
+
 def _stats(rows):
     good = [r for r in rows if r.get("success")]
     times = [r["time_to_target"] for r in good]
@@ -144,37 +182,7 @@ def main():
         rows[law] = _batch([(args.features, s, {"controller": {
             "tasks": ["S", "G", "L"], "law": law}}, True) for s in seeds],
             args.jobs, law)
-    # Fig. 3: a long servo (from 1.8 m to 0.6 m along the optical axis)
-    # with an obstacle 0.2 m left of the middle of the base's path, so the
-    # goal itself stays outside the 0.5 m inflation radius.
-    from uam_drake.plant.uam_plant import BasePoseLookingAt
-    from uam_drake.scenario import ObstacleConfig, Pose
-    from uam_drake.station import MakeUamStation
-    base = _base(args.features)
-    probe = copy.deepcopy(base)
-    probe.station.render_camera = False
-    parts = MakeUamStation(probe).parts
-    aim = parts.X_WT.multiply([0.0, 0.0, 0.15])
-    far = BasePoseLookingAt(parts, aim, 1.8)
-    near = BasePoseLookingAt(parts, aim, 0.6)
-    heading = np.arctan2(far.rotation().matrix()[1, 0],
-                         far.rotation().matrix()[0, 0])
-    left = np.array([-np.sin(heading), np.cos(heading), 0.0])
-    obstacle = 0.5 * (far.translation() + near.translation()) + 0.2 * left
-    fig3_cases = []
-    for with_obstacle in (False, True):
-        patch = {"mission": {"waypoints": [list(map(float,
-                                                    far.translation()))],
-                             "waypoint_yaw_deg": [float(np.rad2deg(heading))],
-                             "takeoff_altitude": float(
-                                 far.translation()[2] - 0.21)},
-                 "controller": {"tasks": ["I", "S", "G", "L"]},
-                 "station": {"obstacles": [ObstacleConfig(
-                     shape="cylinder", size=[0.03, 3.0],
-                     pose=Pose(translation=[float(obstacle[0]),
-                                            float(obstacle[1]), 1.5]))]
-                     if with_obstacle else []}}
-        fig3_cases.append((args.features, 0, patch, False))
+    fig3_cases, obstacle = Fig3Cases(args.features)
     fig3 = _batch(fig3_cases, args.jobs, "fig3")
 
     results = {name: _stats(r) for name, r in rows.items()}
@@ -300,18 +308,26 @@ def main():
               "came near a joint limit.",
               "- Fig. 3 does **not** reproduce: the safety task engages "
               "only inside the inflation radius (B came to "
-              f"{f3['min_distance']:.2f} m of the obstacle), and with the "
-              "obstacle beside the straight path the servo and the "
-              "clamped axes settle in a local minimum instead of sliding "
-              "around it. The approach phase (the supervisor's own "
-              "position hold) does not use the safety task at all.",
+              f"{f3['min_distance']:.2f} m of the obstacle) and deflects "
+              "the base; the servo, fighting the clamp with the arm, turns "
+              "the camera until the rig leaves its view, the supervisor "
+              "alternates between hold and servo and aborts after the "
+              "lost-marker timeout. The supervisor's own phases (approach, "
+              "hold) do not use the safety task at all — the next step is "
+              "to route them through it." if not f3["success"] else
+              "- Fig. 3: with the obstacle 0.2 m beside the path the "
+              f"mission succeeded; B came to {f3['min_distance']:.2f} m "
+              "of the obstacle (inflation radius 0.5 m).",
               ""]
     lines += ["", "![](fig4_stacks_rmse.png)", "",
               "![](fig5_laws_rmse.png)", "",
               "![](fig7_fig8_cog_limits.png)", "",
               "## Fig. 3: safety", "",
-              f"An obstacle 0.2 m left of the servo path, inflation radius "
-              f"0.5 m: the minimum distance from B to it was "
+              f"A servo from 2.2 m to 0.6 m from the rig with an obstacle "
+              f"0.2 m left of the middle of the base's straight path "
+              f"(inflation radius 0.5 m; the servo's start and goal and the "
+              f"approach lie outside it): the minimum distance from B to it "
+              f"was "
               f"{f3['min_distance']:.3f} m; the mission "
               f"{'succeeded' if f3['success'] else 'failed'} (time to target "
               f"{f3['time_to_target']:.1f} s vs "
