@@ -283,6 +283,10 @@ class ArmServoConfig:
     max_velocity: float = 1.0
     # Bound on each joint's acceleration [rad/s²].
     max_acceleration: float = 4.0
+    # Update period of the bounded integrator [s] (the joint PD runs at
+    # the plant step; 5 ms keeps the reference smooth at a fifth of the
+    # Python cost of 1 kHz).
+    period: float = 0.005
     # PD stiffness of every joint actuator [N m/rad].
     kp: float = 20.0
     # PD damping of every joint actuator [N m s/rad].
@@ -641,6 +645,8 @@ def _validate_station(st: StationConfig):
     _require(0 < a.max_tilt_deg < 80, "station.attitude_loop.max_tilt_deg",
              "must be in (0, 80) deg")
     s = st.arm_servo
+    _require(st.time_step <= s.period <= 0.05, "station.arm_servo.period",
+             "must be between station.time_step and 0.05 s")
     for name in ("max_velocity", "max_acceleration", "kp", "kd"):
         _require(getattr(s, name) > 0, f"station.arm_servo.{name}",
                  "must be positive")

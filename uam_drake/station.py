@@ -120,7 +120,8 @@ class UamStation(Diagram):
 
         servo = builder.AddSystem(ArmServo(
             config.arm_servo, lower=parts.arm_lower, upper=parts.arm_upper,
-            initial=parts.initial_arm_position, period=config.time_step))
+            initial=parts.initial_arm_position,
+            period=config.arm_servo.period))
         effort = [plant.get_joint_actuator(i).effort_limit()
                   for i in plant.GetJointActuatorIndices(uam)]
         pd = builder.AddSystem(JointPd(
