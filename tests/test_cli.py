@@ -8,7 +8,8 @@ import pytest
 
 from uam_drake.cli import MakeParser, main
 
-SUBCOMMANDS = ["simulate", "sweep", "free-camera", "fig2", "benchmark"]
+SUBCOMMANDS = ["simulate", "sweep", "analyze", "free-camera", "fig2",
+               "benchmark"]
 
 
 def test_subcommands_are_the_documented_ones():
@@ -72,3 +73,14 @@ def test_simulate_writes_the_mission_outputs(tmp_path):
                  "image_trajectories.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert "<html" in (tmp_path / "replay.html").read_text().lower()
+
+
+def test_analyze_writes_the_stability_report(tmp_path):
+    assert main(["analyze", "--out", str(tmp_path), "--features",
+                 "ground-truth"]) == 0
+    summary = json.loads((tmp_path / "stability.json").read_text())
+    for key in ("hurwitz", "max_real_eigenvalue", "nullspace_dims",
+                "independence_max", "orthogonality_max"):
+        assert key in summary
+    assert summary["nullspace_dims"][:3] == [10, 4, 3]
+    assert "Hurwitz" in (tmp_path / "report.md").read_text()

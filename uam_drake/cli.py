@@ -2,6 +2,7 @@
 
     uam-drake simulate [SCENARIO.yaml] [--out DIR] [--features rendered|ground-truth]
     uam-drake sweep [SCENARIO.yaml] [--runs N] [--jobs J] [--dask ADDRESS]
+    uam-drake analyze [--scenario F] [--out DIR]
     uam-drake free-camera [SCENARIO.yaml] [--out DIR] [--no-replay]
     uam-drake fig2 [--out DIR] [--seeds N] [--jobs J]
     uam-drake benchmark [--out FILE]
@@ -65,6 +66,26 @@ def _sweep(args) -> int:
     WriteSweep(rows, args.out)
     print(Path(args.out, "table.md").read_text())
     print(f"wrote {args.out}/: results.csv, summary.json, table.md")
+    return 0
+
+
+def _analyze(args) -> int:
+    from uam_drake.analysis.stability import (
+        AnalyzeMission, WriteStabilityReport)
+    from uam_drake.diagram import RunMission
+    from uam_drake.scenario import LoadScenario
+
+    scenario = LoadScenario(args.scenario)
+    if args.features is not None:
+        scenario.vision.feature_source = args.features.replace("-", "_")
+    if scenario.vision.feature_source == "ground_truth":
+        scenario.station.render_camera = False
+    result = RunMission(scenario, progress=True)
+    summary = WriteStabilityReport(AnalyzeMission(result, scenario),
+                                   args.out)
+    print(json.dumps(summary, indent=2))
+    print(f"wrote {args.out}/: stability.json, report.md, eigenvalues.png, "
+          "coupling.png, lyapunov.png")
     return 0
 
 
@@ -164,6 +185,22 @@ def MakeParser() -> argparse.ArgumentParser:
                    choices=["hierarchical", "weighted_sum"],
                    help="laws to compare")
     p.set_defaults(run=_sweep)
+
+    p = sub.add_parser(
+        "analyze", help="stability along a mission (corrected Eq. 29)",
+        description="Runs the scenario's mission and evaluates, at every "
+                    "servo step, the closed-loop matrix of the task errors "
+                    "(corrected Eq. 29), its eigenvalues, the orthogonality "
+                    "and independence conditions, the null-space "
+                    "dimensions and the tasks' Lyapunov functions; writes "
+                    "stability.json, PNG plots and report.md.")
+    p.add_argument("--scenario", default=None,
+                   help="scenario YAML (default: the shipped default.yaml)")
+    p.add_argument("--out", default="out/stability",
+                   help="output folder (default: %(default)s)")
+    p.add_argument("--features", choices=["rendered", "ground-truth"],
+                   default=None, help="override vision.feature_source")
+    p.set_defaults(run=_analyze)
 
     p = sub.add_parser(
         "free-camera",

@@ -106,3 +106,164 @@ def paper_eq29_matrix(J0, J1, gain0, gain1) -> np.ndarray:
     L1 = gain1 * np.eye(r1) if np.ndim(gain1) == 0 else gain1
     return np.block([[-L0, np.zeros((r0, r1))],
                      [-J1 @ pinv(J0) @ L0, -L1]])
+
+
+def AnalyzeMission(result, scenario) -> dict:
+    """Eq. 29 (corrected) along a logged mission's servo phase: at every
+    control step the closed-loop matrix of the S, G, L levels (in the
+    configured order; the safety task is left out — its activation is
+    reported), its eigenvalues, the orthogonality and independence norms,
+    the nullities, and the Lyapunov functions V_i = ½‖σ_i‖² of the
+    controller's own task errors with the sign of their derivatives."""
+    from uam_drake.control.mission import SERVO
+    from uam_drake.control.task_priority import UnpackDiagnostics
+    from uam_drake.control.tasks import (
+        UamKinematics, cog_task, joint_limit_task, motion_weight, servo_task)
+    from uam_drake.plant.attitude_loop_math import (
+        quaternion_to_rotation, roll_pitch_yaw)
+
+    config = scenario.controller
+    kin = UamKinematics(config.model, config.payload_mass)
+    gains = dict(S=scenario.servo.gain, G=config.cog.gain,
+                 L=config.joint_limits.gain)
+    names = [t for t in config.tasks if t in gains]
+    rows = []
+    servo = np.flatnonzero(result.phase == SERVO)
+    for i in servo:
+        x = result.state[i]
+        q_a = x[7:13]
+        roll, pitch, _ = roll_pitch_yaw(quaternion_to_rotation(x[0:4]))
+        diag = UnpackDiagnostics(result.diagnostics[i])
+        tasks = dict(
+            S=servo_task(kin.camera_jacobian(q_a), np.zeros(6)),
+            G=cog_task(*kin.arm_cog(q_a), roll, pitch, gains["G"]),
+            L=joint_limit_task(q_a, kin.lower, kin.upper, gains["L"]))
+        stack = [tasks[n] for n in names]
+        weight = (motion_weight(diag["gamma"]) if "S" == names[0]
+                  and config.servo.motion_distribution else None)
+        analysis = analyze_hierarchy(
+            [t.jacobian for t in stack], [gains[n] for n in names],
+            bar_jacobians=[t.bar_jacobian for t in stack],
+            top_weight=weight)
+        errors = {level["task"]: float(level["error"])
+                  for level in diag["levels"]}
+        rows.append(dict(
+            time=float(result.time[i]), analysis=analysis,
+            safety_activation=diag["safety_activation"],
+            V={n: 0.5 * errors.get(n, 0.0) ** 2 for n in names}))
+    if not rows:
+        raise ValueError("the mission has no servo phase to analyze")
+    t = np.array([r["time"] for r in rows])
+    max_real = np.array([r["analysis"].max_real_eigenvalue for r in rows])
+    orth = np.array([r["analysis"].orthogonality for r in rows])
+    indep = np.array([r["analysis"].independence for r in rows])
+    V = {n: np.array([r["V"][n] for r in rows]) for n in names}
+    dV = {n: np.diff(v) / np.diff(t) for n, v in V.items()}
+    return dict(
+        tasks=names, time=t, max_real=max_real, orthogonality=orth,
+        independence=indep, V=V,
+        summary=dict(
+            tasks=names,
+            hurwitz=bool(np.all(max_real < 0.0)),
+            max_real_eigenvalue=float(max_real.max()),
+            nullspace_dims=[10] + rows[0]["analysis"].nullities,
+            nullspace_dims_min=[int(min(r["analysis"].nullities[k]
+                                        for r in rows))
+                                for k in range(len(names))],
+            orthogonality_max=float(np.nanmax(orth)) if orth.size else 0.0,
+            independence_max=float(np.nanmax(indep)) if indep.size else 0.0,
+            lyapunov_increasing_fraction={
+                n: float(np.mean(d > 1e-9)) for n, d in dV.items()},
+            safety_ever_active=bool(any(r["safety_activation"] > 0.0
+                                        for r in rows)),
+            steps=len(rows)))
+
+
+def WriteStabilityReport(analysis: dict, folder) -> dict:
+    """stability.json, eigenvalues.png, coupling.png, lyapunov.png and
+    report.md (the paper's claims, with the verdict of the corrected
+    Eq. 29)."""
+    import json
+    from pathlib import Path
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    s = analysis["summary"]
+    (folder / "stability.json").write_text(json.dumps(s, indent=2) + "\n")
+    t = analysis["time"]
+    names = analysis["tasks"]
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(t, analysis["max_real"])
+    ax.axhline(0.0, color="k", lw=0.7)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("max Re λ(A)")
+    ax.set_title("largest eigenvalue of the corrected Eq. 29 (servo phase)")
+    fig.tight_layout()
+    fig.savefig(folder / "eigenvalues.png", dpi=110)
+    plt.close(fig)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
+    for k, name in enumerate(names[1:]):
+        axes[0].semilogy(t, np.maximum(analysis["orthogonality"][:, k],
+                                       1e-16), label=f"{name} vs above")
+        axes[1].semilogy(t, np.maximum(analysis["independence"][:, k],
+                                       1e-16), label=f"{name} vs above")
+    axes[0].set_title("orthogonality ‖J_i J_{0..i−1}⁺‖")
+    axes[1].set_title("independence ‖J_i J_{0..i−1}⁺ J̄_{0..i−1}‖")
+    for ax in axes:
+        ax.set_xlabel("time [s]")
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(folder / "coupling.png", dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for name in names:
+        ax.semilogy(t, np.maximum(analysis["V"][name], 1e-16),
+                    label=f"V_{name} = ½‖σ_{name}‖²")
+    ax.set_xlabel("time [s]")
+    ax.legend()
+    ax.set_title("Lyapunov functions of the tasks")
+    fig.tight_layout()
+    fig.savefig(folder / "lyapunov.png", dpi=110)
+    plt.close(fig)
+    increasing = s["lyapunov_increasing_fraction"]
+    lines = [
+        "# Stability of the task hierarchy along the mission", "",
+        f"Servo phase of the mission, {s['steps']} control steps, tasks "
+        f"{' > '.join(names)} (safety "
+        f"{'active at times' if s['safety_ever_active'] else 'never active'}"
+        "). A is the closed-loop matrix of the stacked task errors, "
+        "A_ik = −J_i N_{0..k−1} J_k^# Λ_k (MATH.md §6, corrected Eq. 29).",
+        "", "| claim of the paper | here | verdict |", "|---|---|---|",
+        f"| the closed loop of the errors is Hurwitz | max Re λ = "
+        f"{s['max_real_eigenvalue']:.3g} over the trajectory | "
+        f"{'holds' if s['hurwitz'] else 'fails'} — with the corrected "
+        "(2,2) blocks −J_i N J_i^# Λ_i |",
+        f"| J₁N₀J₁⁺ = I (printed Eq. 29) | orthogonality ‖J_i J⁺‖ up to "
+        f"{s['orthogonality_max']:.3g} | " + (
+            "holds: the tasks are orthogonal |"
+            if s["orthogonality_max"] < 1e-9 else
+            "fails: the tasks are not orthogonal, so the printed block "
+            "−Λ₁ is wrong here; only the corrected form applies |"),
+        f"| independence J₁J₀⁺J̄₀ = 0 (ϖ does not reach lower tasks) | up "
+        f"to {s['independence_max']:.3g} | " + (
+            "holds |" if s["independence_max"] < 1e-9 else
+            "fails: the uncontrolled rates leak into the lower tasks |"),
+        f"| null-space dimensions 10, 4, 3 (Sec. VI) | "
+        f"{', '.join(map(str, s['nullspace_dims']))} | " + (
+            "holds" if s["nullspace_dims"][:3] == [10, 4, 3] else "differs")
+        + " (after none, S, G; the last entry is after L) |",
+        "| every V_i decreases | fraction of steps with V̇ > 0: " +
+        ", ".join(f"{n} {v:.0%}" for n, v in increasing.items()) + " | " +
+        ("holds" if all(v < 0.05 for v in increasing.values()) else
+         "fails for " + ", ".join(n for n, v in increasing.items()
+                                  if v >= 0.05) +
+         ": lower tasks act only in what the higher ones leave, and the "
+         "measured errors carry the estimate's noise") + " |", "",
+        "![](eigenvalues.png)", "", "![](coupling.png)", "",
+        "![](lyapunov.png)", ""]
+    (folder / "report.md").write_text("\n".join(lines))
+    return s
