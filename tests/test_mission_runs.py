@@ -86,3 +86,14 @@ def test_zoom_step_mid_servo_still_converges():
 def test_two_pixel_noise_converges():
     check_success(RunMission(mission(GROUND_TRUTH,
                                      {"noise": {"pixel_std": 2.0}})))
+
+
+def test_mismatched_periods_are_a_clear_error():
+    from uam_drake.diagram import MakeMissionDiagram
+    from uam_drake.scenario import ScenarioError
+    scenario = LoadScenario()
+    scenario.station.camera_rate = 30.0
+    with pytest.raises(ScenarioError, match="servo.period"):
+        MakeMissionDiagram(scenario)
+    with pytest.raises(ScenarioError, match="servo.period"):
+        MakeMissionDiagram(LoadScenario("free_camera.yaml"))

@@ -46,11 +46,28 @@ class ControllerHalf:
     p_T: np.ndarray
 
 
+def CheckMissionPeriods(scenario: Scenario):
+    """The controller half runs at the camera period: ``servo.period``,
+    ``controller.period`` and ``mission.period`` must all equal
+    1/``station.camera_rate``. Raises ScenarioError naming the keys."""
+    from uam_drake.errors import ScenarioError
+    camera = 1.0 / scenario.station.camera_rate
+    for key, value in (("servo.period", scenario.servo.period),
+                       ("controller.period", scenario.controller.period),
+                       ("mission.period", scenario.mission.period)):
+        if abs(value - camera) > 1e-9:
+            raise ScenarioError(
+                f"'{key}': the mission runs at the camera period "
+                f"1/station.camera_rate = {camera:g} s, got {value:g} s")
+
+
 def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
     """Adds the feature source, the estimator, the task-priority controller
     and the mission supervisor, and connects them to ``station``'s contract
     ports (the ground-truth source also reads
-    ``ground_truth.camera_pose``)."""
+    ``ground_truth.camera_pose``). The periods must agree
+    (:func:`CheckMissionPeriods`)."""
+    CheckMissionPeriods(scenario)
     servo = scenario.servo
     if scenario.vision.feature_source == "ground_truth":
         p_T = scenario.target.Points(scenario.seed)
