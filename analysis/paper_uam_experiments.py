@@ -33,7 +33,7 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from uam_drake.analysis.sweep import RandomMission, _apply_patch  # noqa: E402
-from uam_drake.control.mission import SERVO  # noqa: E402
+from uam_drake.control.mission import HOLD, SERVO  # noqa: E402
 from uam_drake.scenario import LoadScenario  # noqa: E402
 
 PAPER = {"S": (42.1, 17.4), "S+G": (30.0, 12.8), "S+G+L": (29.0, 11.9),
@@ -64,11 +64,15 @@ def _run(args):
     except Exception as e:
         return dict(seed=seed, status=f"crashed: {e}", success=False)
     summary = result.summary()
-    servo = np.flatnonzero(result.phase >= SERVO)
+    # The curves cover the servo (and hold) phase only, not the landing.
+    in_servo = (result.phase == SERVO) | (result.phase == HOLD)
+    servo = np.flatnonzero(in_servo)
     start = result.time[servo[0]] if servo.size else 0.0
     t = result.time - start
+    end = t[servo[-1]] if servo.size else 0.0
     position = np.interp(GRID, t, result.position_error, left=np.nan,
                          right=np.nan)
+    position[GRID > end] = np.nan
     kin = UamKinematics()
     lower, upper = kin.lower, kin.upper
     torque, sigma_l = [], []
@@ -88,10 +92,10 @@ def _run(args):
     return dict(
         seed=seed, status="ok", **summary,
         curve_position=position.tolist(),
-        curve_torque=np.interp(GRID, t, torque, left=np.nan,
-                               right=np.nan).tolist(),
-        curve_sigma_l=np.interp(GRID, t, sigma_l, left=np.nan,
-                                right=np.nan).tolist(),
+        curve_torque=np.where(GRID > end, np.nan, np.interp(
+            GRID, t, torque, left=np.nan, right=np.nan)).tolist(),
+        curve_sigma_l=np.where(GRID > end, np.nan, np.interp(
+            GRID, t, sigma_l, left=np.nan, right=np.nan)).tolist(),
         trajectory=result.state[:, 4:7][::4].tolist(),
         obstacle_distance=result.obstacle_distance[::4].tolist(),
         safety=safety[::4], time=result.time[::4].tolist())
