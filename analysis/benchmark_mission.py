@@ -13,14 +13,11 @@ from pathlib import Path
 
 from uam_drake.analysis.sweep import RunSweep, SweepCase
 from uam_drake.diagram import RunMission
-from uam_drake.scenario import LoadScenario
+from uam_drake.scenario import LoadScenario, WithFeatureSource
 
 
 def _scenario(features):
-    scenario = LoadScenario()
-    scenario.vision.feature_source = features
-    scenario.station.render_camera = features != "ground_truth"
-    return scenario
+    return WithFeatureSource(LoadScenario(), features)
 
 
 def main():

@@ -8,7 +8,6 @@ classical IBVS. Writes results.json, report.md and plots.
 """
 
 import argparse
-import copy
 import json
 import time
 from pathlib import Path
@@ -19,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from uam_drake.analysis.sweep import ApplyPatch  # noqa: E402
 from uam_drake.free_camera import RunFreeCamera  # noqa: E402
 from uam_drake.scenario import LoadScenario  # noqa: E402
 
@@ -39,20 +39,6 @@ CASES = {
 }
 
 
-def _apply(scenario, patch):
-    scenario = copy.deepcopy(scenario)
-    for section, values in patch.items():
-        target = getattr(scenario, section)
-        for key, value in values.items():
-            if isinstance(value, dict):
-                sub = getattr(target, key)
-                for k, v in value.items():
-                    setattr(sub, k, v)
-            else:
-                setattr(target, key, value)
-    return scenario
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out",
@@ -63,7 +49,7 @@ def main():
     base = LoadScenario("free_camera_rendered.yaml")
     rows, results = {}, {}
     for name, patch in CASES.items():
-        scenario = _apply(base, patch)
+        scenario = ApplyPatch(base, patch)
         start = time.perf_counter()
         result = RunFreeCamera(scenario)
         seconds = time.perf_counter() - start

@@ -19,7 +19,6 @@ PNGs.
 """
 
 import argparse
-import copy
 import json
 import multiprocessing
 import time
@@ -32,9 +31,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from uam_drake.analysis.sweep import RandomMission, _apply_patch  # noqa: E402
+from uam_drake.analysis.sweep import ApplyPatch, RandomMission  # noqa: E402
 from uam_drake.control.mission import HOLD, SERVO  # noqa: E402
-from uam_drake.scenario import LoadScenario  # noqa: E402
+from uam_drake.scenario import LoadScenario, WithFeatureSource  # noqa: E402
 
 PAPER = {"S": (42.1, 17.4), "S+G": (30.0, 12.8), "S+G+L": (29.0, 11.9),
          "weighted_sum": (85.4, 46.6), "hierarchical": (51.0, 21.5)}
@@ -42,10 +41,7 @@ GRID = np.linspace(0.0, 20.0, 81)   # servo time grid for the curves [s]
 
 
 def _base(features):
-    scenario = LoadScenario()
-    scenario.vision.feature_source = features
-    scenario.station.render_camera = features != "ground_truth"
-    return scenario
+    return WithFeatureSource(LoadScenario(), features)
 
 
 def _run(args):
@@ -57,8 +53,8 @@ def _run(args):
     from uam_drake.plant.attitude_loop_math import roll_pitch_yaw, \
         quaternion_to_rotation
     base = _base(features)
-    scenario = RandomMission(base, seed) if random else copy.deepcopy(base)
-    scenario = _apply_patch(scenario, patch)
+    scenario = ApplyPatch(RandomMission(base, seed) if random else base,
+                          patch)
     try:
         result = RunMission(scenario)
     except Exception as e:

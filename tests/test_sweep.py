@@ -8,14 +8,11 @@ import pytest
 
 from uam_drake.analysis import sweep
 from uam_drake.cli import main
-from uam_drake.scenario import LoadScenario
+from uam_drake.scenario import LoadScenario, WithFeatureSource
 
 
 def base():
-    scenario = LoadScenario()
-    scenario.vision.feature_source = "ground_truth"
-    scenario.station.render_camera = False
-    return scenario
+    return WithFeatureSource(LoadScenario(), "ground_truth")
 
 
 def test_random_missions_are_seeded_and_vary():

@@ -20,14 +20,9 @@ from pathlib import Path
 def _simulate(args) -> int:
     from uam_drake.analysis.mission_outputs import WriteMissionOutputs
     from uam_drake.diagram import RunMission
-    from uam_drake.scenario import LoadScenario
+    from uam_drake.scenario import LoadScenario, WithFeatureSource
 
-    scenario = LoadScenario(args.scenario)
-    if args.features is not None:
-        scenario.vision.feature_source = args.features.replace("-", "_")
-        if scenario.vision.feature_source == "ground_truth":
-            # Nothing reads the camera: do not render it.
-            scenario.station.render_camera = False
+    scenario = WithFeatureSource(LoadScenario(args.scenario), args.features)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = RunMission(scenario, duration=args.duration, progress=True,
@@ -44,13 +39,9 @@ def _simulate(args) -> int:
 
 def _sweep(args) -> int:
     from uam_drake.analysis.sweep import RunSweep, SweepCase, WriteSweep
-    from uam_drake.scenario import LoadScenario
+    from uam_drake.scenario import LoadScenario, WithFeatureSource
 
-    scenario = LoadScenario(args.scenario)
-    if args.features is not None:
-        scenario.vision.feature_source = args.features.replace("-", "_")
-    if scenario.vision.feature_source == "ground_truth":
-        scenario.station.render_camera = False
+    scenario = WithFeatureSource(LoadScenario(args.scenario), args.features)
     variants = {"default": {}}
     if args.tasks:
         variants = {stack: {"controller": {"tasks": list(stack.split("+"))}}
@@ -73,13 +64,9 @@ def _analyze(args) -> int:
     from uam_drake.analysis.stability import (
         AnalyzeMission, WriteStabilityReport)
     from uam_drake.diagram import RunMission
-    from uam_drake.scenario import LoadScenario
+    from uam_drake.scenario import LoadScenario, WithFeatureSource
 
-    scenario = LoadScenario(args.scenario)
-    if args.features is not None:
-        scenario.vision.feature_source = args.features.replace("-", "_")
-    if scenario.vision.feature_source == "ground_truth":
-        scenario.station.render_camera = False
+    scenario = WithFeatureSource(LoadScenario(args.scenario), args.features)
     result = RunMission(scenario, progress=True)
     summary = WriteStabilityReport(AnalyzeMission(result, scenario),
                                    args.out)
@@ -92,7 +79,7 @@ def _analyze(args) -> int:
 def _free_camera(args) -> int:
     from uam_drake.analysis.outputs import WriteRunOutputs
     from uam_drake.free_camera import RunFreeCamera
-    from uam_drake.scenario import LoadScenario
+    from uam_drake.scenario import LoadScenario, WithFeatureSource
 
     scenario = LoadScenario(args.scenario or "free_camera.yaml")
     if args.duration is not None:

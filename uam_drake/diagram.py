@@ -126,23 +126,22 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
         initial_position=X_WB0.translation(),
         initial_yaw=RollPitchYaw(X_WB0.rotation()).yaw_angle(),
         offset=SUPERVISOR_OFFSET))
-    for name in ("base_position", "base_attitude"):
-        builder.Connect(station.GetOutputPort(name),
-                        supervisor.GetInputPort(name))
-    builder.Connect(estimator.GetOutputPort("status"),
-                    supervisor.GetInputPort("servo_status"))
-    builder.Connect(estimator.GetOutputPort("control_points_C"),
-                    supervisor.GetInputPort("control_points_C"))
-    builder.Connect(controller.GetOutputPort("base_velocity_command"),
-                    supervisor.GetInputPort("controller_base_command"))
-    builder.Connect(controller.GetOutputPort("arm_velocity_command"),
-                    supervisor.GetInputPort("controller_arm_command"))
-    builder.Connect(controller.GetOutputPort("fault"),
-                    supervisor.GetInputPort("controller_fault"))
-    builder.Connect(supervisor.GetOutputPort("base_velocity_command"),
-                    station.GetInputPort("base_velocity_command"))
-    builder.Connect(supervisor.GetOutputPort("arm_velocity_command"),
-                    station.GetInputPort("arm_velocity_command"))
+    for source, output, sink, input_name in (
+            (station, "base_position", supervisor, "base_position"),
+            (station, "base_attitude", supervisor, "base_attitude"),
+            (estimator, "status", supervisor, "servo_status"),
+            (estimator, "control_points_C", supervisor, "control_points_C"),
+            (controller, "base_velocity_command", supervisor,
+             "controller_base_command"),
+            (controller, "arm_velocity_command", supervisor,
+             "controller_arm_command"),
+            (controller, "fault", supervisor, "controller_fault"),
+            (supervisor, "base_velocity_command", station,
+             "base_velocity_command"),
+            (supervisor, "arm_velocity_command", station,
+             "arm_velocity_command")):
+        builder.Connect(source.GetOutputPort(output),
+                        sink.GetInputPort(input_name))
     return ControllerHalf(features=features, estimator=estimator,
                           controller=controller, supervisor=supervisor,
                           p_T=p_T)

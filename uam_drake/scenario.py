@@ -691,6 +691,19 @@ def LoadScenario(filename=None, *, text: str = None) -> Scenario:
     return ValidateScenario(scenario)
 
 
+def WithFeatureSource(scenario: Scenario, feature_source: str = None
+                      ) -> Scenario:
+    """Sets ``vision.feature_source`` when given ("ground-truth" is read as
+    "ground_truth") and, when the source is ground truth, switches the
+    station camera off: nothing reads its image then. Returns the scenario
+    (changed in place)."""
+    if feature_source is not None:
+        scenario.vision.feature_source = feature_source.replace("-", "_")
+    if scenario.vision.feature_source == "ground_truth":
+        scenario.station.render_camera = False
+    return scenario
+
+
 def ShippedScenarios() -> list[Path]:
     """Every scenario file shipped in ``uam_drake/scenarios``."""
     return sorted(ScenarioDirectory().glob("*.yaml"))

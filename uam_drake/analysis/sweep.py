@@ -34,9 +34,9 @@ class SweepCase:
     patch: dict = field(default_factory=dict)
 
 
-def _apply_patch(scenario: Scenario, patch: dict) -> Scenario:
-    """Sets nested attributes from {"section": {"key": value}} (dicts of
-    dicts descend)."""
+def ApplyPatch(scenario: Scenario, patch: dict) -> Scenario:
+    """A copy of ``scenario`` with nested attributes set from
+    {"section": {"key": value}} (dicts of dicts descend)."""
     scenario = copy.deepcopy(scenario)
 
     def apply(node, values):
@@ -116,7 +116,7 @@ def RunCase(base: Scenario, case: SweepCase) -> dict:
     row = dict(seed=case.seed, variant=case.variant)
     start = time.perf_counter()
     try:
-        scenario = _apply_patch(RandomMission(base, case.seed), case.patch)
+        scenario = ApplyPatch(RandomMission(base, case.seed), case.patch)
         summary = RunMission(scenario).summary()
         row.update(status="ok", **{k: summary[k] for k in (
             "success", "aborted", *METRICS, "focal_length_estimate")})
