@@ -377,6 +377,92 @@ class MissionConfig:
 
 
 @dataclass
+class MavlinkConfig:
+    """The autopilot link of the hardware station (uam_drake.hardware)."""
+
+    # pymavlink connection string of the companion side, e.g.
+    # "udpin:0.0.0.0:14540" (listen), "udpout:10.0.0.2:14557",
+    # "tcp:127.0.0.1:5760" or a serial device "/dev/ttyAMA0".
+    connection: str = "udpin:127.0.0.1:14540"
+    # Serial baud rate (serial connections only).
+    baudrate: int = 921600
+    # "px4" (offboard, custom main mode 6) or "ardupilot" (GUIDED, mode 4).
+    autopilot: str = "px4"
+    # Our MAVLink system and component ids (191: onboard computer).
+    source_system: int = 1
+    source_component: int = 191
+    # The autopilot's system and component ids.
+    target_system: int = 1
+    target_component: int = 1
+    # Requested ATTITUDE and LOCAL_POSITION_NED rates [Hz].
+    attitude_rate: float = 100.0
+    position_rate: float = 50.0
+    # Velocity set-point stream rate [Hz] (PX4 needs > 2 Hz).
+    setpoint_rate: float = 20.0
+    # Zero velocity after this long without a controller update [s].
+    setpoint_watchdog: float = 0.3
+    # Unhealthy when the autopilot heartbeat is older than this [s].
+    heartbeat_timeout: float = 3.0
+    # Unhealthy when ATTITUDE is older than this [s].
+    attitude_timeout: float = 0.25
+    # Set-points streamed before arming and switching mode [s] (PX4 needs
+    # more than 1 s).
+    preflight_stream: float = 1.5
+    # Arm and switch to offboard/GUIDED ourselves (false: wait for the
+    # pilot to do it, then follow).
+    engage: bool = True
+    # Pose in W of the autopilot's local frame L, expressed z-up: L's x is
+    # north, y west, z up, with its origin at the NED origin.
+    local_frame: Pose = field(default_factory=Pose)
+
+
+@dataclass
+class ArmBusConfig:
+    """The arm's Dynamixel Protocol 2.0 bus (X-series control table)."""
+
+    # Serial device of the bus (a U2D2, or the SITL's pseudo-terminal).
+    device: str = "/dev/ttyUSB0"
+    baudrate: int = 1000000
+    # Dynamixel ids of joints 1..6.
+    ids: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5, 6])
+    # +1 or -1 per joint: the servo's positive sense against the model's.
+    directions: list[int] = field(default_factory=lambda: [1] * 6)
+    # Present-position ticks at joint angle 0.
+    zero_ticks: list[int] = field(default_factory=lambda: [2048] * 6)
+    # "velocity" (goal velocity, operating mode 1) or "position" (goal
+    # position integrated from the command, operating mode 3).
+    mode: str = "velocity"
+
+
+@dataclass
+class CameraCaptureConfig:
+    """The hardware camera (cv2.VideoCapture)."""
+
+    # A device index ("0"), a stream URL ("http://…/stream.mjpg",
+    # "rtsp://…"), a video file, or an image-sequence pattern
+    # ("frames/%04d.png") for replay.
+    source: str = "0"
+    # Replay pace for files [frames/s]; 0 uses the file's own rate.
+    fps: float = 0.0
+    # Loop a replayed file at its end.
+    loop: bool = False
+
+
+@dataclass
+class HardwareConfig:
+    """The hardware station (``MakeUamStation(scenario, hardware=True)``,
+    ``uam-drake deploy``). Intrinsics are never needed; the image size must
+    match ``camera.width``/``camera.height``."""
+
+    mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
+    arm_bus: ArmBusConfig = field(default_factory=ArmBusConfig)
+    camera: CameraCaptureConfig = field(default_factory=CameraCaptureConfig)
+    # Stop the deployment after this long [s]; 0 runs until the mission
+    # is landed or interrupted.
+    duration: float = 0.0
+
+
+@dataclass
 class Scenario:
     """The whole configuration of one run."""
 
@@ -403,6 +489,8 @@ class Scenario:
     mission: MissionConfig = field(default_factory=MissionConfig)
     # The task-priority controller.
     controller: TaskPriorityConfig = field(default_factory=TaskPriorityConfig)
+    # The hardware station and deployment (unused in simulation).
+    hardware: HardwareConfig = field(default_factory=HardwareConfig)
 
 
 # ----------------------------------------------------------------------------
@@ -536,6 +624,7 @@ def ValidateScenario(s: Scenario) -> Scenario:
     _check_pose(s.free_camera.initial_pose, "free_camera.initial_pose")
     _validate_station(s.station)
     _validate_vision(s)
+    _validate_hardware(s.hardware)
     _validate_mission(s.mission)
     ValidateTaskPriorityConfig(s.controller, "controller")
     _require(s.free_camera.duration > 0, "free_camera.duration",
@@ -650,6 +739,43 @@ def _validate_station(st: StationConfig):
     for name in ("max_velocity", "max_acceleration", "kp", "kd"):
         _require(getattr(s, name) > 0, f"station.arm_servo.{name}",
                  "must be positive")
+
+
+def _validate_hardware(h: HardwareConfig):
+    m = h.mavlink
+    _require(m.autopilot in ("px4", "ardupilot"), "hardware.mavlink.autopilot",
+             f"must be 'px4' or 'ardupilot', got '{m.autopilot}'")
+    _require(bool(m.connection), "hardware.mavlink.connection",
+             "must not be empty")
+    for name in ("source_system", "source_component", "target_system",
+                 "target_component"):
+        _require(0 <= getattr(m, name) <= 255, f"hardware.mavlink.{name}",
+                 "must be in [0, 255]")
+    for name in ("attitude_rate", "position_rate", "setpoint_rate",
+                 "setpoint_watchdog", "heartbeat_timeout", "attitude_timeout",
+                 "baudrate"):
+        _require(getattr(m, name) > 0, f"hardware.mavlink.{name}",
+                 "must be positive")
+    _require(m.setpoint_rate > 2, "hardware.mavlink.setpoint_rate",
+             "must be above 2 Hz (PX4 leaves offboard below)")
+    _require(m.preflight_stream >= 1.0, "hardware.mavlink.preflight_stream",
+             "must be at least 1 s (PX4 offboard rule)")
+    _check_pose(m.local_frame, "hardware.mavlink.local_frame")
+    a = h.arm_bus
+    _require(len(a.ids) == 6 and len(set(a.ids)) == 6
+             and all(0 <= i <= 252 for i in a.ids), "hardware.arm_bus.ids",
+             "needs 6 distinct ids in [0, 252]")
+    _require(len(a.directions) == 6 and all(d in (-1, 1) for d in a.directions),
+             "hardware.arm_bus.directions", "needs 6 entries, each +1 or -1")
+    _require(len(a.zero_ticks) == 6, "hardware.arm_bus.zero_ticks",
+             "needs 6 entries")
+    _require(a.mode in ("velocity", "position"), "hardware.arm_bus.mode",
+             f"must be 'velocity' or 'position', got '{a.mode}'")
+    _require(a.baudrate > 0, "hardware.arm_bus.baudrate", "must be positive")
+    _require(bool(h.camera.source), "hardware.camera.source",
+             "must not be empty")
+    _require(h.camera.fps >= 0, "hardware.camera.fps", "must be ≥ 0")
+    _require(h.duration >= 0, "hardware.duration", "must be ≥ 0 s")
 
 
 def ScenarioDirectory() -> Path:
