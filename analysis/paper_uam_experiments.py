@@ -80,11 +80,18 @@ def _run(args):
         torque.append(kin.arm_mass * 9.81 * np.linalg.norm(offset))
         sigma_l.append(float(np.sum(((x[7:13] - 0.5 * (lower + upper))
                                      / (upper - lower)) ** 2)))
-    safety = []
+    safety, servo_sigma = [], []
     if result.diagnostics.size:
         from uam_drake.control.task_priority import UnpackDiagnostics
-        safety = [UnpackDiagnostics(d)["safety_activation"]
-                  for d in result.diagnostics]
+        for d in result.diagnostics:
+            unpacked = UnpackDiagnostics(d)
+            safety.append(unpacked["safety_activation"])
+            # The servo's smallest singular value in the null space of the
+            # levels above it (σ_min of J_S N_I with the safety task on).
+            servo_sigma.append(min(
+                (float(level["singular_values"][-1])
+                 for level in unpacked["levels"] if level["task"] == "S"),
+                default=float("nan")))
     return dict(
         seed=seed, status="ok", **summary,
         curve_position=position.tolist(),
@@ -94,7 +101,8 @@ def _run(args):
             GRID, t, sigma_l, left=np.nan, right=np.nan)).tolist(),
         trajectory=result.state[:, 4:7][::4].tolist(),
         obstacle_distance=result.obstacle_distance[::4].tolist(),
-        safety=safety[::4], time=result.time[::4].tolist())
+        safety=safety[::4], servo_sigma_min=servo_sigma[::4],
+        time=result.time[::4].tolist())
 
 
 def _batch(cases, jobs, desc):
@@ -139,6 +147,20 @@ def Fig3Cases(features, far_distance=2.2, start_x=-1.0):
                              if with_obstacle else []}}
         cases.append((features, 0, patch, False))
     return cases, obstacle
+
+
+def _fmt(value):
+    return "n/a" if value is None else f"{value:.3f}"
+
+
+def _median_where(run, active: bool):
+    """Median of the servo's σ_min(J_S N) over the servo steps with the
+    safety task fully active (``active``) or off."""
+    sigma = np.asarray(run["servo_sigma_min"], float)
+    on = np.asarray(run["safety"], float)
+    mask = (on >= 0.999) if active else (on <= 0.0)
+    mask &= np.isfinite(sigma) & (sigma > 0)
+    return float(np.median(sigma[mask])) if mask.any() else None
 
 
 def _stats(rows):
@@ -191,7 +213,9 @@ def main():
         min_distance=float(min(fig3[1]["obstacle_distance"])),
         success=bool(fig3[1]["success"]),
         time_to_target=fig3[1]["time_to_target"],
-        time_to_target_without=fig3[0]["time_to_target"])
+        time_to_target_without=fig3[0]["time_to_target"],
+        servo_sigma_min_safety_on=_median_where(fig3[1], True),
+        servo_sigma_min_safety_off=_median_where(fig3[1], False))
     results["seconds"] = time.perf_counter() - start
     results["features"] = args.features
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
@@ -306,15 +330,25 @@ def main():
               f"{final('S+G', 'curve_sigma_l'):.3f} to "
               f"{final('S+G+L', 'curve_sigma_l'):.3f} (Fig. 8); no run "
               "came near a joint limit.",
-              "- Fig. 3 does **not** reproduce: the safety task engages "
-              "only inside the inflation radius (B came to "
-              f"{f3['min_distance']:.2f} m of the obstacle) and deflects "
-              "the base; the servo, fighting the clamp with the arm, turns "
-              "the camera until the rig leaves its view, the supervisor "
-              "alternates between hold and servo and aborts after the "
-              "lost-marker timeout. The supervisor's own phases (approach, "
-              "hold) do not use the safety task at all — the next step is "
-              "to route them through it." if not f3["success"] else
+              "- Fig. 3 reproduces only its safety half: the inflation "
+              "radius holds (the task engages at r_I + 0.15 m, so its "
+              "activation ramp completes before r_I; B stayed "
+              f"{f3['min_distance']:.2f} m from the obstacle, 0.5 m "
+              "required), but the servo does not reach the target. With "
+              "the base's motion along d_o taken by the safety task the "
+              "arm must supply the camera's motion toward the obstacle, "
+              "and it barely can: the servo's smallest singular value in "
+              "the safety null space is "
+              f"{_fmt(f3['servo_sigma_min_safety_on'])} against "
+              f"{_fmt(f3['servo_sigma_min_safety_off'])} with the task "
+              "off. The realized camera motion departs from the IBVS "
+              "one, the rig drifts out of view, the supervisor holds and "
+              "aborts after the lost-marker timeout. Plain pseudo-inverse, "
+              "no damping or the stack I+S alone fail the same way; "
+              "moving the obstacle to 0.3 or 0.4 m from the path does "
+              "not help either. Take-off, approach and hold now pass "
+              "the same safety task (the supervisor's safety filter)."
+              if not f3["success"] else
               "- Fig. 3: with the obstacle 0.2 m beside the path the "
               f"mission succeeded; B came to {f3['min_distance']:.2f} m "
               "of the obstacle (inflation radius 0.5 m).",

@@ -119,3 +119,68 @@ def test_estimated_camera_error_matches_the_true_pose_error(rng):
         X_CdC.inverse().translation()), rel=1e-9)
     assert angle == pytest.approx(
         X_CdC.rotation().ToAngleAxis().angle(), rel=1e-9)
+
+
+# ----------------------------------------------------------------------------
+# The supervisor's own commands through the safety task.
+
+def test_safety_filter_far_obstacle_passes_the_command():
+    from uam_drake.control.controller_config import SafetyTaskConfig
+    from uam_drake.control.tasks import SafetyState
+    u = np.array([0.3, -0.1, 0.05, 0.2])
+    out, state, distance = m.safety_filter(
+        u, [2.0, 0.0, 0.0], SafetyState(), SafetyTaskConfig(), 0.05)
+    np.testing.assert_array_equal(out, u)
+    assert not state.engaged and distance == pytest.approx(2.0)
+
+
+def test_safety_filter_inside_removes_the_approach_and_pushes_out():
+    """Obstacle 0.4 m straight ahead (+x_B), approach at 0.3 m/s: engaged
+    instantly (τ = 0), ν_x becomes the push-out λ(r_I + m + b − d)/(2d)
+    away from it (hand-computed), ν_y, ν_z and ω_z pass unchanged."""
+    from uam_drake.control.controller_config import SafetyTaskConfig
+    from uam_drake.control.tasks import SafetyState
+    config = SafetyTaskConfig(inflation_radius=0.5, engage_margin=0.15,
+                              hysteresis=0.1, gain=1.0, activation_time=0.0)
+    u = np.array([0.3, -0.1, 0.05, 0.2])
+    out, state, distance = m.safety_filter(
+        u, [0.4, 0.0, 0.0], SafetyState(), config, 0.05)
+    assert state.engaged and state.ramp == 1.0
+    push = 1.0 * (0.5 + 0.15 + 0.1 - 0.4) / (2 * 0.4)
+    np.testing.assert_allclose(out, [-push, -0.1, 0.05, 0.2], atol=1e-12)
+    # Inside the margin band the approach is stopped before r_I.
+    out, state, _ = m.safety_filter(u, [0.6, 0.0, 0.0], SafetyState(),
+                                    config, 0.05)
+    assert state.engaged and out[0] < 0.0
+
+
+def test_supervisor_filters_its_approach_command_with_fixed_inputs():
+    """The LeafSystem with FixValue inputs: in take-off with an obstacle
+    0.4 m above B, the climb command is replaced by the push-down."""
+    from uam_drake.control.controller_config import SafetyTaskConfig
+    config = MissionConfig(takeoff_altitude=1.0)
+    safety = SafetyTaskConfig(activation_time=0.0)
+    sup = m.MissionSupervisor(
+        config, SuccessCriteria(), desired_control_points_C=np.ones((4, 3)),
+        initial_position=[0.0, 0.0, 0.2], initial_yaw=0.0, safety=safety)
+    context = sup.CreateDefaultContext()
+    for name, value in (("base_position", [0.0, 0.0, 0.2]),
+                        ("base_attitude", [0.0, 0.0, 0.0]),
+                        ("servo_status", [0.0]),
+                        ("control_points_C", np.zeros(12)),
+                        ("controller_base_command", np.zeros(4)),
+                        ("controller_arm_command", np.zeros(6)),
+                        ("controller_fault", [0.0]),
+                        ("obstacle_vectors", [0.0, 0.0, 0.4])):
+        sup.GetInputPort(name).FixValue(context, value)
+    free = m.phase_command(m.MissionState(start_z=0.2), [0.0, 0.0, 0.2],
+                           [0.0, 0.0, 0.0], config)
+    assert free[2] > 0.0                                  # wants to climb
+    sup.CalcForcedDiscreteVariableUpdate(context, context.get_mutable_discrete_state())
+    command = sup.GetOutputPort("base_velocity_command").Eval(context)
+    push = safety.gain * (safety.inflation_radius + safety.engage_margin
+                          + safety.hysteresis - 0.4) / (2 * 0.4)
+    np.testing.assert_allclose(command, [free[0], free[1], -push, free[3]],
+                               atol=1e-12)
+    np.testing.assert_array_equal(
+        sup.GetOutputPort("arm_velocity_command").Eval(context), np.zeros(6))

@@ -329,7 +329,7 @@ def test_safety_blocks_only_the_clamped_axis(kin):
     at λ_I (r_I + b − 0.3)/(2 · 0.3) and every other component is the
     servo-only solution."""
     safety = SafetyTaskConfig(inflation_radius=0.5, gain=1.0, hysteresis=0.1,
-                              activation_time=0.0)
+                              activation_time=0.0, engage_margin=0.0)
     with_I = Rig(kin, make_config(tasks=["I", "S"], safety=safety),
                  obstacle_vectors=[0.0, 0.3, 0.0])
     only_S = Rig(kin, make_config(tasks=["S"]))
@@ -353,7 +353,8 @@ def test_safety_diagonal_obstacle_clamps_its_direction(kin):
     only_S = Rig(kin, make_config(tasks=["S"]))
     q, q_S = with_I.step(), only_S.step()
     distance = np.linalg.norm(d_o)
-    rate = -safety.gain * (safety.inflation_radius + safety.hysteresis
+    rate = -safety.gain * (safety.inflation_radius + safety.engage_margin
+                           + safety.hysteresis
                            - distance)
     np.testing.assert_allclose(-2 * d_o @ q[:3], rate, atol=1e-12)
     u = d_o / distance
@@ -370,7 +371,7 @@ def test_full_stack_with_active_safety_is_eq30(kin):
     rig.step()
     J_IH = np.zeros((1, 10))
     J_IH[0, 2] = -2 * 0.35
-    rate = -(0.5 + 0.1 - 0.35)
+    rate = -(0.5 + 0.15 + 0.1 - 0.35)      # r_I + m + b − d
     np.testing.assert_allclose(
         rig.command(), expected_eq30(kin, rig, config, (J_IH, [rate])),
         atol=1e-12)
@@ -387,7 +388,8 @@ def camera_twist_for_base(kin, rig, nu_B):
 
 def test_hysteresis_in_the_loop(kin):
     rig = Rig(kin, make_config(safety=SafetyTaskConfig(
-        inflation_radius=0.5, hysteresis=0.1, activation_time=0.0)))
+        inflation_radius=0.5, hysteresis=0.1, activation_time=0.0,
+        engage_margin=0.0)))
     # The servo asks to move toward the obstacle (+y_B): engaged inside
     # r_I, held through the band, released beyond r_I + b.
     rig.fix(camera_twist=camera_twist_for_base(kin, rig, [0.0, 0.2, 0.0]),
@@ -413,7 +415,8 @@ def test_hysteresis_in_the_loop(kin):
     assert q[1] < 0.0
 
 
-def run_noisy_boundary(kin, hysteresis, activation_time, steps=300):
+def run_noisy_boundary(kin, hysteresis, activation_time, engage_margin,
+                       steps=300):
     """A kinematic loop: the servo drives the base at 0.3 m/s straight at an
     obstacle 1 m ahead, whose measured vector carries 5 mm of noise. Returns
     the number of engage/release switches after the approach and the
@@ -422,7 +425,8 @@ def run_noisy_boundary(kin, hysteresis, activation_time, steps=300):
     config = make_config(tasks=["I", "S"], limits=CommandLimitsConfig(),
                          safety=SafetyTaskConfig(
                              hysteresis=hysteresis,
-                             activation_time=activation_time))
+                             activation_time=activation_time,
+                             engage_margin=engage_margin))
     rig = Rig(kin, config, base_angular_velocity=np.zeros(3),
               control_points_C=np.tile([0.0, 0.0, 3.0], 4))
     p = np.zeros(3)
@@ -443,13 +447,13 @@ def run_noisy_boundary(kin, hysteresis, activation_time, steps=300):
 
 
 def test_hysteresis_stops_boundary_chattering(kin):
-    paper_switches, paper_d = run_noisy_boundary(kin, 0.0, 0.0)
-    switches, d = run_noisy_boundary(kin, 0.1, 0.25)
+    paper_switches, paper_d = run_noisy_boundary(kin, 0.0, 0.0, 0.0)
+    switches, d = run_noisy_boundary(kin, 0.1, 0.25, 0.15)
     assert paper_switches > 20            # the paper's rule chatters
     assert switches <= paper_switches / 4
-    # Both keep the vehicle out of the inflation radius (up to the ramp-in
-    # and the noise).
-    assert paper_d.min() > 0.45 and d.min() > 0.45
+    # Both keep the vehicle out of the inflation radius (the paper's rule up
+    # to the ramp-in and the noise; with the margin, entirely).
+    assert paper_d.min() > 0.45 and d.min() > 0.5
 
 
 def test_smooth_activation_blends_the_two_hierarchies(kin):

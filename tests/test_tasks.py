@@ -413,6 +413,18 @@ def test_hysteresis_and_smooth_ramp():
     assert not update_safety(0.52, held, r, b, tau, dt, leaving=True).engaged
     assert update_safety(0.52, held, r, b, tau, dt, leaving=False).engaged
     assert update_safety(0.48, held, r, b, tau, dt, leaving=True).engaged
+    # Engagement margin m: engages at r_I + m, releases beyond r_I + m + b,
+    # and the unilateral release still applies outside r_I itself.
+    m = 0.15
+    assert update_safety(0.64, SafetyState(), r, b, 0.0, dt,
+                         engage_margin=m).engaged
+    assert not update_safety(0.66, SafetyState(), r, b, 0.0, dt,
+                             engage_margin=m).engaged
+    assert update_safety(0.74, held, r, b, tau, dt, engage_margin=m).engaged
+    assert not update_safety(0.76, held, r, b, tau, dt,
+                             engage_margin=m).engaged
+    assert not update_safety(0.52, held, r, b, tau, dt, leaving=True,
+                             engage_margin=m).engaged
     # Smoothstep: 0, ½, 1 and zero slope at both ends.
     assert smooth_activation(0.0) == 0.0 and smooth_activation(1.0) == 1.0
     assert smooth_activation(0.5) == 0.5

@@ -125,7 +125,13 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
         desired_control_points_C=X_CdT.multiply(c_T.T).T,
         initial_position=X_WB0.translation(),
         initial_yaw=RollPitchYaw(X_WB0.rotation()).yaw_angle(),
-        offset=SUPERVISOR_OFFSET))
+        offset=SUPERVISOR_OFFSET,
+        safety=(scenario.controller.safety if "I" in scenario.controller.tasks
+                else None),
+        num_obstacle_vectors=scenario.station.num_obstacle_vectors))
+    if "I" in scenario.controller.tasks:
+        builder.Connect(station.GetOutputPort("obstacle_vectors"),
+                        supervisor.GetInputPort("obstacle_vectors"))
     for source, output, sink, input_name in (
             (station, "base_position", supervisor, "base_position"),
             (station, "base_attitude", supervisor, "base_attitude"),

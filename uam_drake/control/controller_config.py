@@ -45,6 +45,11 @@ class SafetyTaskConfig:
     # smoothstep) after engaging or releasing; the command is the blend of
     # the hierarchies with and without the task. 0 switches instantly.
     activation_time: float = 0.25
+    # Engagement margin m [m] (beyond the paper): the task engages at
+    # r_I + m (and, engaged, pushes out to r_I + m + b), so the activation
+    # ramp and the vehicle's deceleration complete before r_I itself. 0 is
+    # the paper's rule (engage at r_I).
+    engage_margin: float = 0.15
     # Axis threshold ε [m]: body axis k is clamped (h_k = 1) when the task is
     # engaged and |d_o,k| > ε (MATH.md §7.2 reading of Eq. 34).
     axis_threshold: float = 0.01
@@ -241,6 +246,8 @@ def ValidateTaskPriorityConfig(config: TaskPriorityConfig,
     _positive(s.gain, f"{p}.safety.gain")
     _require(s.hysteresis >= 0, f"{p}.safety.hysteresis",
              f"must be ≥ 0 m, got {s.hysteresis}")
+    _require(s.engage_margin >= 0, f"{p}.safety.engage_margin",
+             f"must be ≥ 0 m, got {s.engage_margin}")
     _require(s.activation_time >= 0, f"{p}.safety.activation_time",
              f"must be ≥ 0 s, got {s.activation_time}")
     _require(0 <= s.axis_threshold < s.inflation_radius,

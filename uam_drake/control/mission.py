@@ -15,7 +15,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from uam_drake.control.controller_config import SafetyTaskConfig
 from uam_drake.control.estimator import STATUS_OK
+from uam_drake.control.hierarchy import solve_hierarchy
+from uam_drake.control.tasks import (
+    SafetyState, obstacle_offset, safety_task, smooth_activation,
+    update_safety)
 from uam_drake.scenario import MissionConfig, SuccessCriteria
 from uam_drake.vision.upnp import fit_rigid_transform
 
@@ -198,6 +203,34 @@ def phase_command(state: MissionState, p_WB, rpy, config: MissionConfig):
     raise ValueError(f"no own command in phase {state.phase}")
 
 
+def safety_filter(command, obstacle_vectors, state: SafetyState,
+                  config: SafetyTaskConfig, dt: float):
+    """The supervisor's own base command (take-off, approach, hold, land)
+    through the same safety task the controller puts on top of its stack
+    (Eqs. 32–34 with the engagement margin, hysteresis and smooth
+    activation of :func:`update_safety`): q̇ = J_I^# σ̃_I + N_I u, with the
+    command u = [ν_B, ω_z] as the only lower task. Returns (filtered
+    command (4), new SafetyState, obstacle distance [m])."""
+    u = np.asarray(command, dtype=float)
+    d_o = obstacle_offset(obstacle_vectors)
+    distance = float(np.linalg.norm(d_o))
+    leaving = float(d_o @ u[:3]) >= 0.0
+    state = update_safety(distance, state, config.inflation_radius,
+                          config.hysteresis, config.activation_time, dt,
+                          leaving, config.engage_margin)
+    activation = smooth_activation(state.ramp)
+    if activation <= 0.0:
+        return u.copy(), state, distance
+    task = safety_task(d_o, True, config.inflation_radius
+                       + config.engage_margin, config.gain,
+                       config.hysteresis, config.axis_threshold,
+                       num_arm_joints=0)[0]
+    result = solve_hierarchy([task.jacobian, np.eye(4)], [task.rate, u],
+                             check=False)
+    filtered = activation * result.velocity + (1.0 - activation) * u
+    return filtered, state, distance
+
+
 class MissionSupervisor(LeafSystem):
     """The mission's phases and the switch of the command source.
 
@@ -212,6 +245,7 @@ class MissionSupervisor(LeafSystem):
         - controller_base_command
         - controller_arm_command
         - controller_fault
+        - obstacle_vectors (with a safety config)
         output_ports:
         - base_velocity_command
         - arm_velocity_command
@@ -219,8 +253,10 @@ class MissionSupervisor(LeafSystem):
         - mission_state
         - camera_error_estimate
 
-    Inputs: the station's ``base_position`` (odometry p_WB) and
-    ``base_attitude`` (rpy); the estimator's ``servo_status`` and
+    Inputs: the station's ``base_position`` (odometry p_WB),
+    ``base_attitude`` (rpy) and, with a ``safety`` config,
+    ``obstacle_vectors`` (3k; the own commands then pass the safety task,
+    :func:`safety_filter`); the estimator's ``servo_status`` and
     ``control_points_C`` (12); the task-priority controller's commands and
     its fault flag (1; > 0.5 = fault). Outputs: the commands for the
     station (the controller's in the servo phase, the supervisor's position
@@ -234,7 +270,9 @@ class MissionSupervisor(LeafSystem):
 
     def __init__(self, config: MissionConfig, criteria: SuccessCriteria, *,
                  desired_control_points_C, initial_position,
-                 initial_yaw: float, offset: float = 0.0):
+                 initial_yaw: float, offset: float = 0.0,
+                 safety: SafetyTaskConfig = None,
+                 num_obstacle_vectors: int = 1):
         super().__init__()
         self.set_name("MissionSupervisor")
         self._config = config
@@ -254,6 +292,14 @@ class MissionSupervisor(LeafSystem):
                                                 BasicVector(6))
         self._fault = self.DeclareVectorInputPort("controller_fault",
                                                   BasicVector(1))
+        # With ``safety``, the own commands pass the safety task
+        # (:func:`safety_filter`) on the station's ``obstacle_vectors``.
+        self._safety = safety
+        self._obstacles = None
+        if safety is not None:
+            self._obstacles = self.DeclareVectorInputPort(
+                "obstacle_vectors", BasicVector(3 * num_obstacle_vectors))
+        self._safety_state = self.DeclareDiscreteState(2)
         p = np.asarray(initial_position, dtype=float)
         initial = MissionState(start_x=p[0], start_y=p[1], start_z=p[2],
                                start_yaw=initial_yaw, hold_x=p[0],
@@ -311,9 +357,18 @@ class MissionSupervisor(LeafSystem):
             if not np.all(np.isfinite(command)):
                 command = np.zeros(10)
         else:
-            command = np.concatenate((phase_command(state, p_WB, rpy,
-                                                    self._config),
-                                      np.zeros(6)))
+            base = phase_command(state, p_WB, rpy, self._config)
+            if self._safety is not None and state.phase != LANDED:
+                x = context.get_discrete_state(self._safety_state).value()
+                vectors = self._obstacles.Eval(context)
+                if np.all(np.isfinite(vectors)):
+                    base, safety, _ = safety_filter(
+                        base, vectors, SafetyState(bool(x[0] > 0.5), x[1]),
+                        self._safety, self._config.period)
+                    discrete_state.get_mutable_vector(
+                        self._safety_state).SetFromVector(
+                            [float(safety.engaged), safety.ramp])
+            command = np.concatenate((base, np.zeros(6)))
         discrete_state.get_mutable_vector(self._state).SetFromVector(
             state.to_vector())
         discrete_state.get_mutable_vector(self._commands).SetFromVector(

@@ -449,9 +449,11 @@ class TaskPriorityController(LeafSystem):
             safety = update_safety(obstacle_distance, safety,
                                    sc.inflation_radius, sc.hysteresis,
                                    sc.activation_time, self._period,
-                                   leaving)
+                                   leaving, sc.engage_margin)
             activation = smooth_activation(safety.ramp)
-            on = (safety_task(d_o, True, sc.inflation_radius, sc.gain,
+            # Engaged, the task pushes out to r_I + m + b.
+            on = (safety_task(d_o, True,
+                              sc.inflation_radius + sc.engage_margin, sc.gain,
                               sc.hysteresis, sc.axis_threshold, m)[0]
                   if activation > 0.0 else None)
         else:

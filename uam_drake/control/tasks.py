@@ -286,12 +286,15 @@ def safety_axes(d_o, threshold: float) -> np.ndarray:
 
 def update_safety(distance: float, state: SafetyState, radius: float,
                   hysteresis: float, activation_time: float, dt: float,
-                  leaving: bool = False) -> SafetyState:
+                  leaving: bool = False,
+                  engage_margin: float = 0.0) -> SafetyState:
     """Hysteresis and smooth activation of the safety task (beyond the
     paper).
 
-    Engages when ``distance`` < r_I. Once engaged it releases when the
-    distance exceeds r_I + b (b = ``hysteresis``), or, anywhere outside r_I,
+    Engages when ``distance`` < r_I + m (m = ``engage_margin``, so that the
+    activation ramp completes before the vehicle reaches r_I; m = 0 is the
+    paper's rule). Once engaged it releases when the distance exceeds
+    r_I + m + b (b = ``hysteresis``), or, anywhere outside r_I,
     when the motion the other tasks ask for already leaves the obstacle
     (``leaving``: d_oᵀ ν ≥ 0 for the hierarchy without the safety task).
     The second rule makes the clamp unilateral: an equality task would also
@@ -300,10 +303,10 @@ def update_safety(distance: float, state: SafetyState, radius: float,
     1 (engaged) or 0 by dt/τ per step (τ = ``activation_time``; τ = 0
     jumps)."""
     if state.engaged:
-        engaged = not (distance > radius + hysteresis
+        engaged = not (distance > radius + engage_margin + hysteresis
                        or (leaving and distance >= radius))
     else:
-        engaged = distance < radius
+        engaged = distance < radius + engage_margin
     if activation_time <= 0.0:
         ramp = 1.0 if engaged else 0.0
     else:
