@@ -24,6 +24,35 @@ def test_random_missions_are_seeded_and_vary():
     assert a.servo.desired_camera_pose != c.servo.desired_camera_pose
 
 
+def test_random_obstacle_stands_beside_the_route_clear_of_the_stops():
+    for seed in range(20):
+        s = sweep.RandomMission(base(), seed, obstacle=True)
+        (pole,) = s.station.obstacles
+        p = np.array(pole.pose.translation[:2])
+        a = np.array(s.station.initial_base_position[:2])
+        b = np.array(s.mission.waypoints[0][:2])
+        # Distance to the route segment a→b.
+        t = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        route = np.linalg.norm(p - (a + t * (b - a)))
+        assert 0.45 - 1e-9 <= route <= 0.75 + 1e-9
+        assert np.linalg.norm(p - a) >= 0.65 - 1e-9
+        assert np.linalg.norm(p - b) >= 0.65 - 1e-9
+    assert not sweep.RandomMission(base(), 0).station.obstacles
+
+
+def test_sweep_with_obstacles_keeps_the_inflation_radius_and_the_limits():
+    """Three random missions with a pole beside the approach: the safety
+    task (controller and supervisor) keeps B outside r_I = 0.5 m, and no
+    joint leaves its limits."""
+    rows = sweep.RunSweep(base(), [sweep.SweepCase(seed, obstacle=True)
+                                   for seed in range(3)], jobs=2,
+                          progress=False)
+    assert [r["status"] for r in rows] == ["ok"] * 3
+    for r in rows:
+        assert r["min_obstacle_distance"] >= 0.5
+        assert r["max_joint_limit_violation"] == 0.0
+
+
 def test_crashed_run_is_recorded_not_dropped(monkeypatch):
     def explode(*args, **kwargs):
         raise RuntimeError("boom")

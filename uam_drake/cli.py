@@ -6,6 +6,8 @@
     uam-drake free-camera [SCENARIO.yaml] [--out DIR] [--no-replay]
     uam-drake fig2 [--out DIR] [--seeds N] [--jobs J]
     uam-drake benchmark [--out FILE]
+    uam-drake deploy HARDWARE.yaml [--duration S] [--out DIR]
+    uam-drake sitl [SCENARIO.yaml] [--mavlink udpout:127.0.0.1:PORT] [--write-hardware FILE]
 
 ``uam-drake SUBCOMMAND --help`` documents each.
 """
@@ -50,7 +52,8 @@ def _sweep(args) -> int:
         variants = {f"{name}, {law}": dict(patch, controller=dict(
             patch.get("controller", {}), law=law))
             for name, patch in variants.items() for law in args.law}
-    cases = [SweepCase(seed, name, patch) for name, patch in variants.items()
+    cases = [SweepCase(seed, name, patch, obstacle=args.obstacle)
+             for name, patch in variants.items()
              for seed in range(args.first_seed, args.first_seed + args.runs)]
     rows = RunSweep(scenario, cases, jobs=args.jobs,
                     dask_address=args.dask)
@@ -114,6 +117,31 @@ def _benchmark(args) -> int:
     return 0
 
 
+def _deploy(args) -> int:
+    from uam_drake.hardware.deploy import RunDeploy
+    from uam_drake.scenario import LoadScenario
+
+    scenario = LoadScenario(args.scenario)
+    tty = sys.stderr.isatty()
+
+    def status(line):
+        if tty:
+            sys.stderr.write("\r" + line + "\x1b[K")
+        else:
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+
+    summary = RunDeploy(scenario, duration=args.duration,
+                        status=None if args.quiet else status, out=args.out,
+                        failsafe_exit=args.exit_after_failsafe,
+                        status_period=0.5 if tty else 1.0)
+    if tty and not args.quiet:
+        sys.stderr.write("\n")
+    print(json.dumps(summary, indent=2, default=str))
+    print(f"wrote {args.out}/: summary.json, log.npz")
+    return summary["exit_code"]
+
+
 def MakeParser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="uam-drake",
@@ -171,6 +199,9 @@ def MakeParser() -> argparse.ArgumentParser:
     p.add_argument("--law", nargs="*", default=None,
                    choices=["hierarchical", "weighted_sum"],
                    help="laws to compare")
+    p.add_argument("--obstacle", action="store_true",
+                   help="put a random pole beside each run's approach route "
+                        "(the safety task deflects it)")
     p.set_defaults(run=_sweep)
 
     p = sub.add_parser(
@@ -242,6 +273,46 @@ def MakeParser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=2000,
                    help="timed calls per entry (default: %(default)s)")
     p.set_defaults(run=_benchmark)
+
+    p = sub.add_parser(
+        "deploy", help="fly the controller half on the hardware station",
+        description="Runs the controller half (the same as in simulate) "
+                    "against the hardware station of HARDWARE.yaml "
+                    "(hardware.mavlink autopilot link, hardware.arm_bus "
+                    "Dynamixel bus, hardware.camera capture) in real time, "
+                    "with a status line (mission phase, link health, rate). "
+                    "Stops at --duration, when landed, or on Ctrl-C; writes "
+                    "summary.json (phase reached, servo reached, health "
+                    "events, loop timing) and log.npz to --out. Exit code: "
+                    "0 ended healthy, 1 a link/arm failure, 2 start failed.")
+    p.add_argument("scenario", metavar="HARDWARE.yaml",
+                   help="scenario YAML with the hardware section (a path or "
+                        "a shipped name)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="stop after this wall-clock time [s] (default: "
+                        "hardware.duration; 0: until landed or Ctrl-C)")
+    p.add_argument("--out", default="out/deploy",
+                   help="output folder (default: %(default)s)")
+    p.add_argument("--exit-after-failsafe", type=float, default=None,
+                   metavar="S",
+                   help="stop S seconds after the link failed or was "
+                        "disengaged (default: stay in the failsafe — zero "
+                        "velocity, arm held — until a stop)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no status line")
+    p.set_defaults(run=_deploy)
+
+    from uam_drake.sitl.cli import AddSitlArguments, RunSitl
+    p = sub.add_parser(
+        "sitl", help="the simulated vehicle behind PX4-like MAVLink, a "
+                     "Dynamixel pty and an MJPEG camera stream",
+        description="Runs the simulated station in real time as a PX4-like "
+                    "MAVLink vehicle (offboard velocity set-points), with "
+                    "the arm as a Dynamixel Protocol 2.0 bus on a "
+                    "pseudo-terminal and the camera as MJPEG over HTTP, for "
+                    "`uam-drake deploy` (see uam_drake/sitl/vehicle.py).")
+    AddSitlArguments(p)
+    p.set_defaults(run=RunSitl)
     return parser
 
 

@@ -32,6 +32,8 @@ class SweepCase:
     seed: int
     variant: str = "default"
     patch: dict = field(default_factory=dict)
+    # A random pole beside the approach route (RandomMission's obstacle).
+    obstacle: bool = False
 
 
 def ApplyPatch(scenario: Scenario, patch: dict) -> Scenario:
@@ -65,12 +67,19 @@ def _camera_in_body(scenario: Scenario) -> RigidTransform:
 _X_BC_CACHE = {}
 
 
-def RandomMission(base: Scenario, seed: int) -> Scenario:
+def RandomMission(base: Scenario, seed: int, obstacle: bool = False
+                  ) -> Scenario:
     """A seeded random mission around ``base``: the start moved by up to
     ±0.3 m and ±15° of heading, the approach waypoint by ±0.15 m, and a
     desired camera pose 0.5–0.7 m from the rig along the optical axis of a
     level hover with the arm at mid-range, shifted by up to ±0.05 m and
-    yawed by up to ±10° about the vertical through the aim point."""
+    yawed by up to ±10° about the vertical through the aim point.
+
+    With ``obstacle``, a vertical pole (3 cm radius) stands beside the
+    route from the start to the waypoint, 0.45–0.75 m from it (inside the
+    safety task's engagement band r_I + m for the default 0.5 + 0.15 m, so
+    the approach is deflected), and at least r_I + m from the start, the
+    waypoint and the goal's base position."""
     scenario = copy.deepcopy(base)
     scenario.seed = int(seed)
     rng = np.random.default_rng([int(seed), 0x5EEF])
@@ -89,8 +98,9 @@ def RandomMission(base: Scenario, seed: int) -> Scenario:
         X_WB = RigidTransform(R, p_WC - R.matrix() @ X_BC.translation())
         return X_WB, X_WB.multiply(X_BC)
 
-    _, X_WCd = looking(rng.uniform(0.5, 0.7), np.deg2rad(rng.uniform(-10, 10)),
-                       rng.uniform(-0.05, 0.05, 3))
+    X_WB_goal, X_WCd = looking(rng.uniform(0.5, 0.7),
+                               np.deg2rad(rng.uniform(-10, 10)),
+                               rng.uniform(-0.05, 0.05, 3))
     X_TCd = X_WT.inverse().multiply(X_WCd)
     scenario.servo.desired_camera_pose = Pose(
         translation=list(map(float, X_TCd.translation())),
@@ -107,7 +117,35 @@ def RandomMission(base: Scenario, seed: int) -> Scenario:
     scenario.station.initial_base_position = list(map(float, start))
     scenario.station.initial_yaw_deg = float(
         base.station.initial_yaw_deg + rng.uniform(-15, 15))
+    if obstacle:
+        safety = base.controller.safety
+        clear = safety.inflation_radius + safety.engage_margin
+        p_obstacle = _obstacle_beside(
+            rng, start[:2], waypoint[:2], [start[:2], waypoint[:2],
+                                           X_WB_goal.translation()[:2]],
+            clear)
+        from uam_drake.scenario import ObstacleConfig
+        scenario.station.obstacles = list(base.station.obstacles) + [
+            ObstacleConfig(shape="cylinder", size=[0.03, 3.0], pose=Pose(
+                translation=[float(p_obstacle[0]), float(p_obstacle[1]),
+                             1.5]))]
     return scenario
+
+
+def _obstacle_beside(rng, a, b, keep_clear, clear, tries=1000):
+    """A point 0.45–0.75 m beside the segment a→b (at 20–80 % of it), at
+    least ``clear`` from every point of ``keep_clear`` (rejection
+    sampling; the last draw if none qualifies)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    direction = (b - a) / max(np.linalg.norm(b - a), 1e-9)
+    left = np.array([-direction[1], direction[0]])
+    for _ in range(tries):
+        p = (a + rng.uniform(0.2, 0.8) * (b - a)
+             + rng.choice([-1.0, 1.0]) * rng.uniform(0.45, 0.75) * left)
+        if all(np.linalg.norm(p - np.asarray(q, float)[:2]) >= clear
+               for q in keep_clear):
+            return p
+    return p
 
 
 def RunCase(base: Scenario, case: SweepCase) -> dict:
@@ -116,7 +154,9 @@ def RunCase(base: Scenario, case: SweepCase) -> dict:
     row = dict(seed=case.seed, variant=case.variant)
     start = time.perf_counter()
     try:
-        scenario = ApplyPatch(RandomMission(base, case.seed), case.patch)
+        scenario = ApplyPatch(RandomMission(base, case.seed,
+                                            obstacle=case.obstacle),
+                              case.patch)
         summary = RunMission(scenario).summary()
         row.update(status="ok", **{k: summary[k] for k in (
             "success", "aborted", *METRICS, "focal_length_estimate")})
