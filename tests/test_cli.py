@@ -9,7 +9,7 @@ import pytest
 from uam_drake.cli import MakeParser, main
 
 SUBCOMMANDS = ["simulate", "sweep", "analyze", "free-camera", "fig2",
-               "benchmark"]
+               "benchmark", "deploy", "sitl"]
 
 
 def test_subcommands_are_the_documented_ones():

@@ -180,9 +180,11 @@ def test_payload_mass_is_added():
     assert heavy.mass - light.mass == pytest.approx(0.1)
 
 
-def test_hardware_station_is_not_available_yet():
-    with pytest.raises(NotImplementedError):
-        MakeUamStation(LoadScenario(), hardware=True)
+def test_hardware_station_is_built_without_opening_devices():
+    # Port parity and the devices: tests/test_hardware.py.
+    station = MakeUamStation(LoadScenario(), hardware=True)
+    assert station.contract_ports() == MakeUamStation(LoadScenario(
+        text="station: {render_camera: false}")).contract_ports()
 
 
 def test_meshcat_replay_is_written(tmp_path):

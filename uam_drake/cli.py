@@ -64,18 +64,43 @@ def _sweep(args) -> int:
 
 
 def _analyze(args) -> int:
+    import time
+
     from uam_drake.analysis.stability import (
         AnalyzeMission, WriteStabilityReport)
     from uam_drake.diagram import RunMission
     from uam_drake.scenario import LoadScenario, WithFeatureSource
 
+    started = time.perf_counter()
     scenario = WithFeatureSource(LoadScenario(args.scenario), args.features)
     result = RunMission(scenario, progress=True)
-    summary = WriteStabilityReport(AnalyzeMission(result, scenario),
-                                   args.out)
-    print(json.dumps(summary, indent=2))
+    timing = dict(mission_s=round(time.perf_counter() - started, 3))
+    analysis = AnalyzeMission(result, scenario)
+    timing["mission_analysis_s"] = round(
+        time.perf_counter() - started - timing["mission_s"], 3)
+    linearization = None
+    if not getattr(args, "skip_linearization", False):
+        from uam_drake.analysis.linearization import AnalyzeLinearization
+        lap = time.perf_counter()
+        linearization = AnalyzeLinearization(
+            scenario, rays=getattr(args, "roa_rays", 100))
+        timing["linearization_s"] = round(time.perf_counter() - lap, 3)
+    summary = WriteStabilityReport(analysis, args.out,
+                                   linearization=linearization,
+                                   timing=timing, started=started)
+    print(json.dumps({k: v for k, v in summary.items()
+                      if k != "linearization"}, indent=2))
+    if linearization is not None:
+        lin = summary["linearization"]
+        print(f"linearized closed loop: {lin['zero_eigenvalues']} zero "
+              "eigenvalues (self-motion), transversal max Re λ = "
+              f"{lin['transversal_max_real_eigenvalue']:.4g} "
+              f"({'Hurwitz' if lin['hurwitz'] else 'not Hurwitz'}); "
+              "details in stability.json 'linearization'")
     print(f"wrote {args.out}/: stability.json, report.md, eigenvalues.png, "
-          "coupling.png, lyapunov.png")
+          "coupling.png, lyapunov.png" + (
+              "" if linearization is None
+              else ", linearization_eigenvalues.png"))
     return 0
 
 
@@ -210,14 +235,24 @@ def MakeParser() -> argparse.ArgumentParser:
                     "servo step, the closed-loop matrix of the task errors "
                     "(corrected Eq. 29), its eigenvalues, the orthogonality "
                     "and independence conditions, the null-space "
-                    "dimensions and the tasks' Lyapunov functions; writes "
-                    "stability.json, PNG plots and report.md.")
+                    "dimensions and the tasks' Lyapunov functions; then "
+                    "linearizes the servo closed loop with the plant in it "
+                    "(Drake's Linearize) about the servo equilibrium: "
+                    "eigenvalues, Lyapunov equation, an SDP certificate, a "
+                    "sampled region of attraction, the 20 Hz sampled loop. "
+                    "Writes stability.json, PNG plots and report.md.")
     p.add_argument("--scenario", default=None,
                    help="scenario YAML (default: the shipped default.yaml)")
     p.add_argument("--out", default="out/stability",
                    help="output folder (default: %(default)s)")
     p.add_argument("--features", choices=["rendered", "ground-truth"],
                    default=None, help="override vision.feature_source")
+    p.add_argument("--skip-linearization", action="store_true",
+                   help="skip the linearized closed loop with the plant "
+                        "(Lyapunov, SDP, region of attraction; ~20 s)")
+    p.add_argument("--roa-rays", type=int, default=100,
+                   help="random rays of the region-of-attraction estimate "
+                        "(0 skips it; default: %(default)s)")
     p.set_defaults(run=_analyze)
 
     p = sub.add_parser(

@@ -398,7 +398,7 @@ class MavlinkConfig:
     # The autopilot's system and component ids.
     target_system: int = 1
     target_component: int = 1
-    # Requested ATTITUDE and LOCAL_POSITION_NED rates [Hz].
+    # Requested ATTITUDE (at least 50) and LOCAL_POSITION_NED rates [Hz].
     attitude_rate: float = 100.0
     position_rate: float = 50.0
     # Velocity set-point stream rate [Hz] (PX4 needs > 2 Hz).
@@ -760,6 +760,9 @@ def _validate_hardware(h: HardwareConfig):
                  "baudrate"):
         _require(getattr(m, name) > 0, f"hardware.mavlink.{name}",
                  "must be positive")
+    _require(m.attitude_rate >= 50, "hardware.mavlink.attitude_rate",
+             "must be at least 50 Hz (the attitude is the gyro of the "
+             "servo's ϖ compensation; 0.25 s staleness fails the link)")
     _require(m.setpoint_rate > 2, "hardware.mavlink.setpoint_rate",
              "must be above 2 Hz (PX4 leaves offboard below)")
     _require(m.preflight_stream >= 1.0, "hardware.mavlink.preflight_stream",

@@ -44,6 +44,26 @@ CONTRACT_OUTPUTS = {"camera.rgb_image": None, "base_attitude": 3,
                     "base_angular_velocity": 3, "base_position": 3,
                     "arm_position": 6, "obstacle_vectors": None}
 GROUND_TRUTH_PREFIX = "ground_truth."
+# The hardware station's extra ports (``hardware.status``).
+HARDWARE_PREFIX = "hardware."
+
+
+def ContractPorts(system) -> dict:
+    """{name: size or None (abstract)} of ``system``'s contract ports: all
+    its ports but the ``ground_truth.`` and ``hardware.`` ones."""
+    ports = {}
+    for i in range(system.num_input_ports()):
+        port = system.get_input_port(i)
+        ports[port.get_name()] = port.size()
+    for i in range(system.num_output_ports()):
+        port = system.get_output_port(i)
+        if port.get_name().startswith((GROUND_TRUTH_PREFIX,
+                                       HARDWARE_PREFIX)):
+            continue
+        ports[port.get_name()] = (
+            port.size() if port.get_data_type().name == "kVectorValued"
+            else None)
+    return ports
 
 
 class BodyPose(LeafSystem):
@@ -206,26 +226,16 @@ class UamStation(Diagram):
 
     def contract_ports(self) -> dict:
         """{name: size or None (abstract)} of the contract ports exported."""
-        ports = {}
-        for i in range(self.num_input_ports()):
-            port = self.get_input_port(i)
-            ports[port.get_name()] = port.size()
-        for i in range(self.num_output_ports()):
-            port = self.get_output_port(i)
-            if port.get_name().startswith(GROUND_TRUTH_PREFIX):
-                continue
-            ports[port.get_name()] = (
-                port.size() if port.get_data_type().name == "kVectorValued"
-                else None)
-        return ports
+        return ContractPorts(self)
 
 
 def MakeUamStation(scenario: Scenario, hardware: bool = False, *,
                    meshcat: Meshcat = None):
     """The station of ``scenario``: simulated, or (``hardware=True``) the
-    hardware station with the same contract ports."""
+    hardware station with the same contract ports
+    (:class:`uam_drake.hardware.station.HardwareStation`; its devices open
+    only on ``Start()``)."""
     if hardware:
-        raise NotImplementedError(
-            "the hardware station is not available yet (issue: hardware "
-            "station, SITL vehicle and deployment)")
+        from uam_drake.hardware.station import HardwareStation
+        return HardwareStation(scenario)
     return UamStation(scenario, meshcat)

@@ -1,6 +1,9 @@
 """Stability of the task hierarchy (MATH.md §6, corrected Eq. 29), in plain
 numpy: the closed-loop matrix of the stacked task errors, its eigenvalues,
-and the independence and orthogonality conditions between levels.
+and the independence and orthogonality conditions between levels. (The
+closed loop with the plant, linearized, is
+:mod:`uam_drake.analysis.linearization`; its report section is written
+here.)
 
 With q̇ = Σ_k T_k Λ_k σ̃_k, σ̃_k = −σ_k and T_k = N_{0|…|k−1} J_k^# (the
 level's term of Eq. 24), the errors obey σ̇_i = J_i q̇ + (ϖ terms), so
@@ -13,6 +16,7 @@ The paper's printed (2,2) block −Λ1 assumes J1 N0 J1⁺ = I, which holds
 only for orthogonal tasks (J0 J1ᵀ = 0).
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -176,24 +180,35 @@ def AnalyzeMission(result, scenario) -> dict:
                 n: float(np.mean(d > 1e-9)) for n, d in dV.items()},
             safety_ever_active=bool(any(r["safety_activation"] > 0.0
                                         for r in rows)),
+            servo_start_camera_error=[
+                float(result.position_error[servo[0]]),
+                float(result.orientation_error[servo[0]])],
             steps=len(rows)))
 
 
-def WriteStabilityReport(analysis: dict, folder) -> dict:
+def WriteStabilityReport(analysis: dict, folder, *, linearization=None,
+                         timing=None, started=None) -> dict:
     """stability.json, eigenvalues.png, coupling.png, lyapunov.png and
     report.md (the paper's claims, with the verdict of the corrected
-    Eq. 29)."""
+    Eq. 29); with ``linearization`` (the result of
+    :func:`uam_drake.analysis.linearization.AnalyzeLinearization`) also its
+    section of stability.json, linearization_eigenvalues.png and a report
+    section. ``timing`` (a dict of seconds) goes to stability.json's
+    ``timing``, completed with ``report_s`` and, given ``started`` (a
+    ``time.perf_counter()`` value), ``total_s`` up to the JSON written
+    last. Returns the JSON content."""
     import json
+    import time
     from pathlib import Path
 
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    report_start = time.perf_counter()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    s = analysis["summary"]
-    (folder / "stability.json").write_text(json.dumps(s, indent=2) + "\n")
+    s = dict(analysis["summary"])
     t = analysis["time"]
     names = analysis["tasks"]
     fig, ax = plt.subplots(figsize=(7, 3.5))
@@ -265,5 +280,230 @@ def WriteStabilityReport(analysis: dict, folder) -> dict:
          "measured errors carry the estimate's noise") + " |", "",
         "![](eigenvalues.png)", "", "![](coupling.png)", "",
         "![](lyapunov.png)", ""]
+    if linearization is not None:
+        s["linearization"] = linearization["summary"]
+        _plot_linearization(linearization,
+                            folder / "linearization_eigenvalues.png")
+        lines += LinearizationReportLines(linearization["summary"], s)
     (folder / "report.md").write_text("\n".join(lines))
+    if timing is not None:
+        timing = dict(timing)
+        timing["report_s"] = round(time.perf_counter() - report_start, 3)
+        if started is not None:
+            timing["total_s"] = round(time.perf_counter() - started, 3)
+            timing["scope"] = ("in-process wall time of the command's work "
+                               "(interpreter start-up and imports not "
+                               "included)")
+        s["timing"] = timing
+    (folder / "stability.json").write_text(json.dumps(s, indent=2) + "\n")
     return s
+
+
+def _plot_linearization(linearization, path):
+    import matplotlib.pyplot as plt
+    lam = np.asarray(linearization["eigenvalues"])
+    mu = np.asarray(linearization["sampled_eigenvalues"])
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    ax = axes[0]
+    ax.scatter(lam.real, lam.imag, s=14)
+    ax.set_xscale("symlog", linthresh=0.1)
+    ax.axvline(0.0, color="k", lw=0.7)
+    ax.set_xlabel("Re λ [1/s]")
+    ax.set_ylabel("Im λ [1/s]")
+    ax.set_title("continuous closed loop, eigenvalues of A")
+    ax = axes[1]
+    t = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(np.cos(t), np.sin(t), "k", lw=0.7)
+    ax.scatter(mu.real, mu.imag, s=14, color="C1")
+    ax.set_aspect("equal")
+    ax.set_xlabel("Re μ")
+    ax.set_ylabel("Im μ")
+    ax.set_title("20 Hz sampled loop, eigenvalues of the period map")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _g(value, digits=3):
+    return f"{value:.{digits}g}"
+
+
+def LinearizationReportLines(lin: dict, mission: dict = None) -> list:
+    """The report.md section on the closed loop with the plant
+    (linearized), with verdicts that follow the numbers."""
+    eq = lin["equilibrium"]
+    gain = lin["servo_gain"]
+    slow = lin["transversal_max_real_eigenvalue"]
+    hurwitz = lin["hurwitz"]
+    lyap = lin["lyapunov"]
+    sdp = lin.get("sdp") or {}
+    roa = lin.get("region_of_attraction")
+    sampled = lin["sampled_loop"]
+    lower = lin.get("lower_tasks")
+    model = lin["model"]
+    no_ki = lin["transversal_max_real_without_velocity_integral"]
+    lines = [
+        "## The closed loop with the plant, linearized", "",
+        "One Drake Diagram, linearized with Drake's `Linearize` (AutoDiffXd) "
+        "about the servo equilibrium (uam_drake/analysis/linearization.py):",
+        ""]
+    lines += [f"- {name.replace('_', ' ')}: {text}"
+              for name, text in model.items()]
+    lines += [
+        "", f"Task stack in the linearized loop: "
+        f"{' > '.join(lin['tasks'])}. Equilibrium: the camera at the "
+        f"desired pose (error {_g(eq['camera_position_error'])} m, "
+        f"{_g(eq['camera_orientation_error'])} rad), the base level at "
+        "rest, the arm "
+        f"{_g(eq['arm_offset_from_mid_range'])} rad from mid-range, "
+        f"‖ẋ‖∞ = {_g(eq['residual'])}; {lin['state_dimension']} states. "
+        f"Linearize agrees with central differences of the float "
+        f"diagram to {_g(lin['linearize_vs_finite_differences'])} "
+        "(relative, max entry).", "",
+        "| claim | here | verdict |", "|---|---|---|",
+        f"| the servo task leaves a {lin['self_motion_dimension']}-D "
+        "null space (10 − 6 DoF) | "
+        f"{lin['zero_eigenvalues']} zero eigenvalues; the camera moves "
+        f"{_g(lin['self_motion_camera_motion'])} along them (per unit "
+        "state) | " + (
+            "holds: they are the servo task's self-motion, a manifold of "
+            "equilibria; stability is decided on the other "
+            f"{lin['state_dimension'] - lin['zero_eigenvalues']} "
+            "(transversal) states |"
+            if lin["zero_eigenvalues"] == lin["self_motion_dimension"]
+            else "differs |"),
+        f"| the servo error converges exponentially (Eq. 29 top block, "
+        f"σ̇_S = −λ_S σ_S, λ_S = {_g(gain)}) | slowest transversal "
+        f"eigenvalue {_g(slow)}; the six slowest "
+        f"{', '.join(_g(v) for v in lin['transversal_slowest'])} | " + (
+            ("holds with the plant in the loop (Hurwitz), " + (
+                "at the kinematic rate |" if slow <= -0.98 * gain else
+                f"but not at the rate λ_S: the slowest mode decays at "
+                f"{_g(-slow)} 1/s, {_g(-slow / gain * 100, 2)} % of λ_S; "
+                "its largest components are "
+                f"{', '.join(lin['slowest_mode_states'])}"
+                + (f", and without the velocity loop's integral action "
+                   f"the slowest is {_g(no_ki)} 1/s: the base velocity "
+                   "PI's integrators slow the servo"
+                   if no_ki < slow else "") + " |"))
+            if hurwitz else "fails: the transversal dynamics are not "
+            "Hurwitz |"),
+        f"| a quadratic Lyapunov function (RealContinuousLyapunovEquation, "
+        f"Q = I) | residual {_g(lyap['residual'])}, P eigenvalues "
+        f"{_g(lyap['P_min_eigenvalue'])}…{_g(lyap['P_max_eigenvalue'])} | "
+        + ("holds |" if lyap["positive_definite"] and hurwitz
+           else "fails: P is not positive definite |")]
+    if sdp.get("holds"):
+        lines.append(
+            f"| (beyond the paper) an SDP certificate with a decay rate "
+            f"({sdp['solver']}): I ⪯ P ⪯ κI, A_rᵀP + PA_r + 2αP ⪯ "
+            f"−{_g(sdp['margin'])}·I | α = {_g(sdp['decay_rate'])} 1/s "
+            f"(bound {_g(sdp['decay_rate_bound'])}), κ = "
+            f"{_g(sdp['condition_bound'])}; measured: λ_min(P) = "
+            f"{_g(sdp['P_min_eigenvalue'], 8)}, λ_max(LMI) = "
+            f"{_g(sdp['decay_lmi_max_eigenvalue'])} | holds: "
+            f"‖z(t)‖ ≤ {_g(math.sqrt(sdp['condition_bound']))} "
+            f"e^(−{_g(sdp['decay_rate'])} t) ‖z(0)‖ for the linearization |")
+    else:
+        lines.append(f"| (beyond the paper) an SDP certificate | "
+                     f"{sdp.get('reason', 'not computed')} | fails |")
+    lines.append(
+        f"| the 20 Hz sampling does not matter (the law treated as "
+        f"continuous) | one-period map with the {_g(sampled['delay'] * 1e3)}"
+        f" ms pipeline delay: spectral radius "
+        f"{_g(sampled['spectral_radius'], 6)} (besides "
+        f"{sampled['unit_eigenvalues']} eigenvalues at 1, the self-motion), "
+        f"i.e. {_g(sampled['equivalent_rate'])} 1/s | " + (
+            "holds |" if sampled["stable"] and
+            abs(sampled["equivalent_rate"] - slow) < 0.05 * abs(slow)
+            else ("stable, but the rate differs |" if sampled["stable"]
+                  else "fails: the sampled loop is unstable |")))
+    if roa:
+        best = roa["sets"][roa["best"]]
+        name = {"lyapunov_equation": "the Lyapunov-equation V",
+                "sdp": "the SDP's V"}[roa["best"]]
+        start = (mission or {}).get("servo_start_camera_error")
+        runs = roa.get("validation") or []
+        converged = all(r["position"] < 0.05 and r["orientation"] < 0.026
+                        and r["in_view"] for r in runs)
+        lines.append(
+            f"| (beyond the paper) a region of attraction of the servo "
+            f"error | sampled ({best['rays']} rays, sets {{V ≤ ρ}} of both "
+            f"V; best {name}): from rest, camera errors up to "
+            f"{_g(best['position_radius'])} m (any direction) or "
+            f"{_g(best['orientation_radius'])} rad, limited by "
+            f"{best['limited_by']} ({best['worst_ray']}); the dynamics "
+            f"alone (ideal estimator seeing the whole target) "
+            f"{_g(best['position_radius_dynamics'])} m or "
+            f"{_g(best['orientation_radius_dynamics'])} rad"
+            + (f"; the mission's servo starts {_g(start[0])} m, "
+               f"{_g(start[1])} rad from the goal, outside it"
+               if start and start[0] > best["position_radius"] else "")
+            + " | an estimate, not a proof" + (
+                f"; simulations from its boundary converge (to "
+                f"{_g(max(r['position'] for r in runs))} m in "
+                f"{_g(runs[0]['duration'])} s, target in view) |"
+                if runs and converged else
+                ("; a simulation from its boundary did NOT converge |"
+                 if runs else " |")))
+    if lower:
+        samples = lower["samples"]
+        first, last = (samples[0], samples[-1]) if samples else (None, None)
+        at_rest = lower["command_norm_at_goal"] < 1e-6
+        reasons = []
+        if not at_rest:
+            reasons.append("the goal is not an equilibrium of the whole "
+                           "stack")
+        if last and last["command_norm"] > 1e-9 and \
+                lower["command_decay_exponent"] is not None:
+            reasons.append(
+                "the flow comes to rest only algebraically (∝ t^−"
+                f"{_g(lower['command_decay_exponent'], 2)}), not "
+                "exponentially: G's Jacobian (Eq. 41) vanishes at its "
+                "minimum p_Gxy = 0 and the damped inverse weakens it "
+                "further")
+        if last and last["sigma_L"] > first["sigma_L"]:
+            reasons.append("σ_L grows: L gives way to G")
+        lines.append(
+            f"| the whole stack {' > '.join(lower['tasks'])} comes to rest "
+            f"at the goal (every V_i decreases) | at the goal with the arm "
+            f"at mid-range the stack commands ‖q̇‖ = "
+            f"{_g(lower['command_norm_at_goal'])}"
+            + (f"; along the kinematic flow ‖q̇‖ = "
+               f"{_g(first['command_norm'])} at {_g(first['time'])} s and "
+               f"{_g(last['command_norm'])} at {_g(last['time'])} s, σ_G "
+               f"{_g(first['sigma_G'])} → {_g(last['sigma_G'])}, σ_L "
+               f"{_g(first['sigma_L'])} → {_g(last['sigma_L'])}, camera "
+               f"error ≤ {_g(last['camera_position_error'])} m"
+               if last else "")
+            + " | " + ("fails: " + "; ".join(reasons)
+                       + " — so only the S-only loop has an equilibrium to "
+                       "linearize |" if reasons else "holds |"))
+    lines += [
+        "", "**What holds.** " + (
+            f"With the plant in the loop and the servo task on top, the "
+            f"servo error is locally exponentially stable: the "
+            f"linearization is Hurwitz on the states transversal to the "
+            f"servo task's {lin['zero_eigenvalues']}-D self-motion "
+            f"(slowest {_g(slow)} 1/s against the kinematic "
+            f"{_g(-gain)} 1/s), with a Lyapunov-equation certificate and an "
+            f"SDP certificate of decay rate {_g(sdp.get('decay_rate', 0))} "
+            "1/s; the 20 Hz sampling with the pipeline delay keeps it "
+            "stable at the same rate."
+            if hurwitz and sdp.get("holds") else
+            "The servo equilibrium is not exponentially stable with the "
+            "plant in the loop.")
+        + (f" The region of attraction is estimated by sampling only "
+           f"(camera errors from rest up to "
+           f"{_g(roa['sets'][roa['best']]['position_radius'])} m or "
+           f"{_g(roa['sets'][roa['best']]['orientation_radius'])} rad), "
+           f"the field of view being the binding limit."
+           if roa and roa["sets"][roa["best"]]["limited_by"]
+           == "target out of view" else "")
+        + (" The paper's stability argument does not carry over to the "
+           "lower tasks: with G and L below the servo task the goal is not "
+           "an equilibrium, and the self-motion settles only "
+           "algebraically." if lower and
+           lower["command_norm_at_goal"] >= 1e-6 else ""),
+        "", "![](linearization_eigenvalues.png)", ""]
+    return lines

@@ -1,0 +1,1230 @@
+"""The hardware station (issue 8): port parity with the simulated station,
+the autopilot link (state machine, set-points, failsafes, fuzzing) against
+a scripted fake autopilot on loopback UDP, the arm bus against the SITL's
+Dynamixel emulator, the frame grabber on generated files, the station's
+latching, the real-time loop's overrun handling and a short deploy.
+
+Every socket is on 127.0.0.1 with an ephemeral port; every wait is
+bounded."""
+
+import json
+import math
+import socket
+import threading
+import time
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+from pymavlink.dialects.v20 import common as mavlink
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageRgba8U
+
+from uam_drake.hardware import mavlink_link as ml
+from uam_drake.hardware.arm_bus import (
+    ArmSnapshot, DynamixelArmBus, integrate_position_goal,
+    limit_joint_velocities)
+from uam_drake.hardware.camera_capture import FrameGrabber, FrameSnapshot
+from uam_drake.hardware.deploy import (
+    CheckDeployScenario, RealtimeLoop, RunDeploy, TimingSummary)
+from uam_drake.hardware.mavlink_transport import ParseConnection
+from uam_drake.hardware.obstacles import obstacle_vectors
+from uam_drake.hardware.station import STATUS, HardwareStation
+from uam_drake.scenario import (
+    ArmBusConfig, CameraCaptureConfig, LoadScenario, MavlinkConfig,
+    ScenarioDirectory, ScenarioError)
+from uam_drake.station import MakeUamStation
+
+PX4_OFFBOARD = 6 << 16
+PX4_POSCTL = 3 << 16
+ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+
+def wait_for(predicate, timeout: float, step: float = 0.01):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(step)
+    return bool(predicate())
+
+
+# ----------------------------------------------------------------------------
+# A scripted fake autopilot (PX4 or ArduPilot) on loopback UDP.
+
+class FakeAutopilot:
+    """Sends HEARTBEAT, ATTITUDE and LOCAL_POSITION_NED to the link's UDP
+    port and obeys SET_MESSAGE_INTERVAL, DO_SET_MODE, ARM and NAV_TAKEOFF
+    like the real ones do (PX4 refuses offboard without a set-point stream
+    older than 1 s). Records the set-points and heartbeats it receives."""
+
+    def __init__(self, link_port: int, autopilot: str = "px4", *,
+                 system: int = 1, component: int = 1,
+                 heartbeat_rate: float = 4.0, attitude_rate: float = 10.0,
+                 position_rate: float = 10.0, rpy=(0.0, 0.0, 0.0)):
+        self.autopilot = autopilot
+        self.link = ("127.0.0.1", link_port)
+        self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.socket.bind(("127.0.0.1", 0))
+        self.socket.settimeout(0.005)
+        self.mav = mavlink.MAVLink(None, system, component)
+        self.heartbeat_rate = heartbeat_rate
+        self.attitude_rate = attitude_rate
+        self.position_rate = position_rate
+        self.heartbeat_on = True
+        self.attitude_on = True
+        self.position_on = True
+        self.rpy = tuple(rpy)
+        self.p_NED = [0.0, 0.0, 0.0]
+        self.base_mode = CUSTOM
+        self.custom_mode = PX4_POSCTL if autopilot == "px4" else 0
+        self.climb_to = None
+        self.setpoints = []          # (time, message)
+        self.link_heartbeats = []    # (time, message)
+        self.commands = []           # (time, command, params)
+        self.intervals = {}
+        self._stream_start = None
+        self._last_setpoint = -math.inf
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(2.0)
+        self.socket.close()
+
+    def send(self, message):
+        self.socket.sendto(bytes(message.pack(self.mav)), self.link)
+
+    def heartbeat(self):
+        self.send(self.mav.heartbeat_encode(
+            mavlink.MAV_TYPE_QUADROTOR,
+            mavlink.MAV_AUTOPILOT_PX4 if self.autopilot == "px4"
+            else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            self.base_mode, self.custom_mode, mavlink.MAV_STATE_ACTIVE))
+
+    def _ack(self, command, result):
+        self.send(self.mav.command_ack_encode(command, result))
+
+    def _command(self, m, now):
+        params = [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6,
+                  m.param7]
+        self.commands.append((now, m.command, params))
+        if m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self.intervals[int(m.param1)] = m.param2
+            rate = 1e6 / m.param2
+            if int(m.param1) == mavlink.MAVLINK_MSG_ID_ATTITUDE:
+                self.attitude_rate = rate
+            if int(m.param1) == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+                self.position_rate = rate
+            self._ack(m.command, mavlink.MAV_RESULT_ACCEPTED)
+        elif m.command == mavlink.MAV_CMD_DO_SET_MODE:
+            if self.autopilot == "px4":
+                streaming = (self._stream_start is not None
+                             and now - self._last_setpoint < 0.5
+                             and now - self._stream_start > 1.0)
+                if int(m.param2) == 6 and not streaming:
+                    self._ack(m.command, mavlink.MAV_RESULT_DENIED)
+                    return
+                self.custom_mode = int(m.param2) << 16 | int(m.param3) << 24
+            else:
+                self.custom_mode = int(m.param2)
+            self._ack(m.command, mavlink.MAV_RESULT_ACCEPTED)
+            self.heartbeat()
+        elif m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if m.param1 == 1.0:
+                self.base_mode |= ARMED
+            else:
+                self.base_mode &= ~ARMED
+            self._ack(m.command, mavlink.MAV_RESULT_ACCEPTED)
+            self.heartbeat()
+        elif m.command == mavlink.MAV_CMD_NAV_TAKEOFF:
+            ok = (self.autopilot == "ardupilot" and self.custom_mode == 4
+                  and self.base_mode & ARMED)
+            if ok:
+                self.climb_to = -float(m.param7)
+            self._ack(m.command, mavlink.MAV_RESULT_ACCEPTED if ok
+                      else mavlink.MAV_RESULT_DENIED)
+
+    def _receive(self, now):
+        try:
+            data, _ = self.socket.recvfrom(65535)
+        except (socket.timeout, BlockingIOError):
+            return
+        except OSError:
+            return
+        now = time.monotonic()          # the receipt time
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        for m in parser.parse_buffer(data) or []:
+            kind = m.get_type()
+            if kind == "SET_POSITION_TARGET_LOCAL_NED":
+                if (self._stream_start is None
+                        or now - self._last_setpoint > 0.5):
+                    self._stream_start = now
+                self._last_setpoint = now
+                self.setpoints.append((now, m))
+            elif kind == "HEARTBEAT":
+                self.link_heartbeats.append((now, m))
+            elif kind == "COMMAND_LONG":
+                self._command(m, now)
+
+    def _run(self):
+        due = dict(heartbeat=0.0, attitude=0.0, position=0.0)
+        t0 = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if self.climb_to is not None and self.p_NED[2] > self.climb_to:
+                self.p_NED[2] = max(self.climb_to, self.p_NED[2] - 0.05)
+            for name, on, rate, send in (
+                    ("heartbeat", self.heartbeat_on, self.heartbeat_rate,
+                     self.heartbeat),
+                    ("attitude", self.attitude_on, self.attitude_rate,
+                     lambda: self.send(self.mav.attitude_encode(
+                         int(1e3 * (now - t0)), *self.rpy, 0.01, -0.02,
+                         0.03))),
+                    ("position", self.position_on, self.position_rate,
+                     lambda: self.send(self.mav.local_position_ned_encode(
+                         int(1e3 * (now - t0)), *self.p_NED, 0.1, 0.2,
+                         -0.3)))):
+                if now >= due[name]:
+                    due[name] = max(due[name] + 1.0 / rate, now)
+                    if on:
+                        send()
+            self._receive(now)
+
+
+def link_config(**overrides) -> MavlinkConfig:
+    values = dict(connection="udpin:127.0.0.1:0", preflight_stream=1.05,
+                  attitude_rate=100.0, position_rate=50.0)
+    values.update(overrides)
+    return MavlinkConfig(**values)
+
+
+@pytest.fixture
+def px4():
+    """An engaged PX4 link: (link, fake autopilot)."""
+    link = ml.AutopilotLink(link_config())
+    link.start()
+    port = link.transport.local_address[1]
+    with FakeAutopilot(port, "px4") as fake:
+        assert wait_for(lambda: link.latest().engaged, 6.0), \
+            (link.latest(), link.events)
+        yield link, fake
+    link.stop()
+
+
+# ----------------------------------------------------------------------------
+# Port parity.
+
+def test_hardware_station_exports_the_simulated_station_contract():
+    scenario = LoadScenario(text="station: {render_camera: false, "
+                                 "num_obstacle_vectors: 2}")
+    sim = MakeUamStation(scenario)
+    hw = MakeUamStation(scenario, hardware=True)   # no device is opened
+    assert isinstance(hw, HardwareStation)
+    assert hw.contract_ports() == sim.contract_ports()
+    sim_context, hw_context = sim.CreateDefaultContext(), \
+        hw.CreateDefaultContext()
+    for name in hw.contract_ports():
+        if name in ("base_velocity_command", "arm_velocity_command"):
+            a, b = sim.GetInputPort(name), hw.GetInputPort(name)
+        else:
+            a, b = sim.GetOutputPort(name), hw.GetOutputPort(name)
+        assert a.get_data_type() == b.get_data_type(), name
+        assert a.size() == b.size(), name
+    sim_image = sim.GetOutputPort("camera.rgb_image").Eval(sim_context)
+    hw_image = hw.GetOutputPort("camera.rgb_image").Eval(hw_context)
+    assert type(sim_image) is type(hw_image) is ImageRgba8U
+    assert (hw_image.width(), hw_image.height()) == (
+        sim_image.width(), sim_image.height())
+    # The extra port is outside the contract.
+    assert hw.HasOutputPort("hardware.status")
+    assert "hardware.status" not in hw.contract_ports()
+    np.testing.assert_array_equal(hw.parts.arm_lower, sim.parts.arm_lower)
+    np.testing.assert_array_equal(hw.parts.arm_upper, sim.parts.arm_upper)
+    assert hw.parts.X_WB_initial.IsExactlyEqualTo(sim.parts.X_WB_initial)
+
+
+def test_deploy_refuses_ground_truth_features():
+    with pytest.raises(ScenarioError, match="feature_source"):
+        CheckDeployScenario(LoadScenario(
+            text="vision: {feature_source: ground_truth}"))
+    CheckDeployScenario(LoadScenario())
+
+
+# ----------------------------------------------------------------------------
+# Pure functions of the link.
+
+def test_mode_decoding():
+    assert ml.decode_mode("px4", (6 << 16) | (2 << 24)) == (6, 2)
+    assert ml.in_control_mode("px4", CUSTOM | ARMED, PX4_OFFBOARD)
+    assert not ml.in_control_mode("px4", CUSTOM, PX4_POSCTL)
+    assert not ml.in_control_mode("px4", 0, PX4_OFFBOARD)
+    assert ml.decode_mode("ardupilot", 4) == (4, 0)
+    assert ml.in_control_mode("ardupilot", CUSTOM, 4)
+    assert not ml.in_control_mode("ardupilot", CUSTOM, 5)   # LOITER
+    assert ml.set_mode_params("px4") == (1.0, 6.0, 0.0)
+    assert ml.set_mode_params("ardupilot") == (1.0, 4.0, 0.0)
+    assert ml.is_armed(ARMED) and not ml.is_armed(CUSTOM)
+
+
+def _run_machine(config, script, takeoff_altitude=1.0):
+    """Steps link_step through ``script`` [(now, observation kwargs)];
+    returns [(now, phase, actions)]."""
+    state = ml.LinkState()
+    out = []
+    for now, kwargs in script:
+        state, actions = ml.link_step(
+            state, ml.LinkObservation(now=now, **kwargs), config,
+            takeoff_altitude=takeoff_altitude)
+        out.append((now, state.phase, actions))
+    return out, state
+
+
+def test_px4_sequence_streams_before_switching_then_arms():
+    config = link_config(preflight_stream=1.5)
+    fresh = lambda t: dict(heartbeat_time=t, attitude_time=t,
+                           streams_ok=True)
+    script = [(0.0, dict(heartbeat_time=0.0, attitude_time=None)),
+              (0.1, fresh(0.1)), (1.0, fresh(1.0)), (1.59, fresh(1.59)),
+              (1.61, fresh(1.61)), (1.7, fresh(1.7)),
+              (2.62, fresh(2.62)),                              # retried
+              (2.7, dict(fresh(2.7), in_mode=True, custom_mode=PX4_OFFBOARD)),
+              (2.8, dict(fresh(2.8), in_mode=True, armed=True))]
+    out, state = _run_machine(config, script)
+    phases = [p for _, p, _ in out]
+    assert phases[:2] == [ml.CONNECTING, ml.PREFLIGHT]
+    # No mode request before 1.5 s of streaming (preflight began at 0.1 s).
+    assert all(ml.SET_MODE not in a for t, _, a in out if t < 1.6)
+    assert out[4][1] == ml.ENGAGING and out[4][2] == [ml.SET_MODE]
+    assert out[5][2] == []                      # not before COMMAND_RETRY
+    assert out[6][2] == [ml.SET_MODE]
+    assert out[7][2] == [ml.ARM]                # offboard → arm
+    assert state.phase == ml.ENGAGED
+
+
+def test_ardupilot_sequence_guided_arm_takeoff_then_handover():
+    config = link_config(autopilot="ardupilot")
+    f = lambda t, **kw: dict(heartbeat_time=t, attitude_time=t,
+                             streams_ok=True, **kw)
+    script = [(0.0, f(0.0)), (1.1, f(1.1)),
+              (1.2, f(1.2, in_mode=True)),
+              (1.3, f(1.3, in_mode=True, armed=True)),
+              (1.4, f(1.4, in_mode=True, armed=True,
+                      takeoff_result=mavlink.MAV_RESULT_ACCEPTED)),
+              (2.0, f(2.0, in_mode=True, armed=True, takeoff_result=0,
+                      climbed=0.5)),
+              (3.0, f(3.0, in_mode=True, armed=True, takeoff_result=0,
+                      climbed=0.85))]
+    out, state = _run_machine(config, script, takeoff_altitude=1.0)
+    assert out[1][1] == ml.ENGAGING and out[1][2] == [ml.SET_MODE]
+    assert out[2][2] == [ml.ARM]
+    assert out[3][2] == [ml.TAKEOFF]
+    assert out[4][1] == ml.ENGAGING
+    # During the take-off nothing is streamed (zero would cancel it).
+    states = []
+    s = ml.LinkState()
+    for now, kwargs in script:
+        s, _ = ml.link_step(s, ml.LinkObservation(now=now, **kwargs), config)
+        states.append(s)
+    assert states[3].streaming and not states[4].streaming
+    assert not states[5].streaming
+    assert states[6].phase == ml.ENGAGED and states[6].streaming
+    assert state.phase == ml.ENGAGED
+
+
+def test_mode_taken_away_disengages_for_good():
+    config = link_config()
+    f = lambda t, **kw: dict(heartbeat_time=t, attitude_time=t,
+                             streams_ok=True, **kw)
+    state = ml.LinkState(phase=ml.ENGAGED, established=True)
+    state, actions = ml.link_step(state, ml.LinkObservation(
+        now=1.0, **f(1.0, armed=True, in_mode=False,
+                      custom_mode=PX4_POSCTL)), config)
+    assert state.phase == ml.DISENGAGED and "main 3" in state.reason
+    for t in np.arange(1.1, 20.0, 0.5):   # back in offboard: no re-engage
+        state, actions = ml.link_step(state, ml.LinkObservation(
+            now=t, **f(t, armed=True, in_mode=True)), config)
+        assert state.phase == ml.DISENGAGED
+        assert not {ml.SET_MODE, ml.ARM, ml.TAKEOFF} & set(actions)
+
+
+def test_health_loss_fails_the_link_for_good():
+    config = link_config()
+    state = ml.LinkState(phase=ml.ENGAGED, established=True)
+    ok = dict(armed=True, in_mode=True, streams_ok=True)
+    state, _ = ml.link_step(state, ml.LinkObservation(
+        now=10.0, heartbeat_time=7.1, attitude_time=10.0, **ok), config)
+    assert state.phase == ml.ENGAGED
+    state, _ = ml.link_step(state, ml.LinkObservation(
+        now=10.0, heartbeat_time=6.9, attitude_time=10.0, **ok), config)
+    assert state.phase == ml.FAILED and "heartbeat" in state.reason
+    state, actions = ml.link_step(state, ml.LinkObservation(
+        now=11.0, heartbeat_time=11.0, attitude_time=11.0, **ok), config)
+    assert state.phase == ml.FAILED and actions == []
+    state, _ = ml.link_step(ml.LinkState(phase=ml.ENGAGED, established=True),
+                            ml.LinkObservation(now=5.0, heartbeat_time=5.0,
+                                               attitude_time=4.7, **ok),
+                            config)
+    assert state.phase == ml.FAILED and "ATTITUDE" in state.reason
+
+
+def test_setpoint_is_velocity_and_yaw_rate_in_the_heading_frame():
+    assert ml.TYPE_MASK_VELOCITY_YAW_RATE == 1479 == (
+        0b111 | 0b111 << 6 | 1 << 10)
+    assert ml.FRAME == 8
+    # Level, heading 30° (NED yaw): body FLU (1, 0.5, 0.2), ω_z 0.3 →
+    # heading-frame FRD (1, −0.5, −0.2), yaw rate −0.3 (NED yaw is
+    # clockwise).
+    frame, mask, vx, vy, vz, r = ml.setpoint([1.0, 0.5, 0.2, 0.3],
+                                             (0.0, 0.0, np.deg2rad(30)))
+    assert (frame, mask) == (8, 1479)
+    np.testing.assert_allclose([vx, vy, vz, r], [1.0, -0.5, -0.2, -0.3],
+                               atol=1e-12)
+    # Pitched nose-down by 10° (NED pitch −10°): a forward body command
+    # gains a downward heading-frame component: v_H = (cos θ, 0, −sin θ)
+    # in FRD with θ = −10° → (0.985, 0, 0.174).
+    theta = np.deg2rad(-10.0)
+    _, _, vx, vy, vz, _ = ml.setpoint([1.0, 0.0, 0.0, 0.0], (0.0, theta, 1.0))
+    np.testing.assert_allclose([vx, vy, vz],
+                               [np.cos(theta), 0.0, -np.sin(theta)],
+                               atol=1e-12)
+    # Rolled right by 20° (NED roll +20°, right side down): the body's up
+    # axis (its thrust) leans right, heading-frame FRD (0, sin φ, −cos φ);
+    # the yaw rate is ω_z cos φ / cos θ, negated for NED.
+    phi = np.deg2rad(20.0)
+    _, _, vx, vy, vz, r = ml.setpoint([0.0, 0.0, 1.0, 0.5], (phi, 0.0, 0.0))
+    np.testing.assert_allclose([vx, vy, vz, r],
+                               [0.0, np.sin(phi), -np.cos(phi),
+                                -0.5 * np.cos(phi)], atol=1e-12)
+
+
+def test_choose_setpoint_gates_on_phase_watchdog_and_finiteness():
+    rpy = (0.0, 0.0, 0.0)
+    c = [0.5, 0.0, 0.0, 0.0]
+    assert ml.choose_setpoint(ml.PREFLIGHT, c, 0.0, rpy, 0.1, 0.3)[1] == \
+        "not engaged"
+    sp, why = ml.choose_setpoint(ml.ENGAGED, c, 0.0, rpy, 0.29, 0.3)
+    assert why == "" and sp[2] == pytest.approx(0.5)
+    assert ml.choose_setpoint(ml.ENGAGED, c, 0.0, rpy, 0.31, 0.3) == (
+        ml.ZERO_SETPOINT, "watchdog")
+    assert ml.choose_setpoint(ml.ENGAGED, [np.nan, 0, 0, 0], 0.0, rpy, 0.1,
+                              0.3)[1] == "non-finite command"
+    assert ml.choose_setpoint(ml.FAILED, c, 0.0, rpy, 0.1, 0.3)[0] == \
+        ml.ZERO_SETPOINT
+
+
+def test_connection_strings():
+    assert ParseConnection("udpin:0.0.0.0:14540", 1) == (
+        "udpin", ("0.0.0.0", 14540))
+    assert ParseConnection("udp:127.0.0.1:14550", 1)[0] == "udpin"
+    assert ParseConnection("udpout:10.0.0.2:14557", 1) == (
+        "udpout", ("10.0.0.2", 14557))
+    assert ParseConnection("tcp:127.0.0.1:5760", 1)[0] == "tcp"
+    assert ParseConnection("/dev/ttyAMA0", 921600) == (
+        "serial", ("/dev/ttyAMA0", 921600))
+    assert ParseConnection("/dev/ttyACM0,57600", 921600) == (
+        "serial", ("/dev/ttyACM0", 57600))
+    with pytest.raises(ValueError, match="HOST:PORT"):
+        ParseConnection("udpin:14540", 1)
+
+
+# ----------------------------------------------------------------------------
+# The threaded link against the fake autopilot.
+
+def test_px4_link_engages_and_streams_converted_setpoints(px4):
+    link, fake = px4
+    snap = link.latest()
+    assert snap.healthy and snap.engaged and snap.armed and snap.in_mode
+    # Heartbeats as an onboard controller, ~1 Hz.
+    beats = fake.link_heartbeats
+    assert beats and all(m.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+                         for _, m in beats)
+    # Stream intervals asked for.
+    assert fake.intervals[mavlink.MAVLINK_MSG_ID_ATTITUDE] == \
+        pytest.approx(1e4)
+    assert fake.intervals[mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED] == \
+        pytest.approx(2e4)
+    # The mode request came > 1 s after the first set-point.
+    first_sp = fake.setpoints[0][0]
+    modes = [t for t, c, _ in fake.commands
+             if c == mavlink.MAV_CMD_DO_SET_MODE]
+    assert modes and modes[0] - first_sp > 1.0
+    # A command goes out rotated into the heading frame.
+    fake.rpy = (0.0, 0.0, np.deg2rad(90.0))
+    time.sleep(0.1)
+    n = len(fake.setpoints)
+    t_command = time.monotonic()
+    link.command([0.4, 0.1, 0.2, 0.3])
+    assert wait_for(lambda: any(m.vx != 0.0 for _, m in fake.setpoints[n:]),
+                    1.0)
+    t_out, m = next((t, m) for t, m in fake.setpoints[n:] if m.vx != 0.0)
+    assert (m.coordinate_frame, m.type_mask) == (8, 1479)
+    np.testing.assert_allclose([m.vx, m.vy, m.vz, m.yaw_rate],
+                               [0.4, -0.1, -0.2, -0.3], atol=1e-6)
+    # A new command goes out at once (not at the next stream tick).
+    assert t_out - t_command < 0.5 / link.config.setpoint_rate
+    # The snapshot in the project's frames.
+    snap = link.latest()
+    np.testing.assert_allclose(snap.attitude_W, [0, 0, -np.pi / 2],
+                               atol=1e-6)
+    np.testing.assert_allclose(snap.angular_velocity_B, [0.01, 0.02, -0.03],
+                               atol=1e-6)
+    np.testing.assert_allclose(snap.v_WB, [0.1, -0.2, 0.3], atol=1e-6)
+    assert snap.attitude_rate > 50.0       # asked for 100 Hz
+    assert 15.0 < snap.setpoint_rate < 25.0
+    # Watchdog: no update → zero within 0.3 s (+ one send period).
+    last_update = time.monotonic()
+    link.command([0.4, 0.0, 0.0, 0.0])
+    assert wait_for(lambda: fake.setpoints[-1][0] > last_update + 0.45, 1.5)
+    late = [(t, m) for t, m in fake.setpoints if t > last_update]
+    nonzero = [t - last_update for t, m in late if m.vx != 0.0]
+    zero_after = [t - last_update for t, m in late if m.vx == 0.0]
+    assert nonzero and max(nonzero) <= 0.3 + 0.01
+    assert zero_after and min(zero_after) <= 0.3 + 0.02
+    assert link.latest().zero_reason == "watchdog"
+
+
+def test_pilot_taking_the_mode_away_disengages(px4):
+    link, fake = px4
+    link.command([0.3, 0.0, 0.0, 0.0])
+    fake.custom_mode = PX4_POSCTL
+    fake.heartbeat()
+    assert wait_for(lambda: link.latest().phase == ml.DISENGAGED, 1.0)
+    t0 = time.monotonic()
+    fake.custom_mode = PX4_OFFBOARD   # back: still no re-engage
+    time.sleep(0.6)
+    assert link.latest().phase == ml.DISENGAGED
+    late = [m for t, m in fake.setpoints if t > t0 + 0.1]
+    assert late and all(m.vx == 0.0 for m in late)
+    assert not [c for t, c, _ in fake.commands if t > t0 - 0.05
+                and c in (mavlink.MAV_CMD_DO_SET_MODE,
+                          mavlink.MAV_CMD_COMPONENT_ARM_DISARM)]
+
+
+def test_heartbeat_loss_is_unhealthy_within_3_5_s(px4):
+    link, fake = px4
+    link.command([0.3, 0.0, 0.0, 0.0])
+    fake.heartbeat_on = False
+    t0 = time.monotonic()
+    assert wait_for(lambda: not link.latest().healthy, 4.0)
+    lost = time.monotonic() - t0
+    assert 2.0 < lost < 3.5
+    assert wait_for(lambda: link.latest().phase == ml.FAILED, 0.2)
+    fake.heartbeat_on = True
+    time.sleep(0.5)
+    snap = link.latest()
+    assert snap.phase == ml.FAILED and not snap.healthy   # latched
+    assert fake.setpoints[-1][1].vx == 0.0
+
+
+def test_stale_attitude_is_unhealthy(px4):
+    link, fake = px4
+    fake.attitude_on = False
+    t0 = time.monotonic()
+    assert wait_for(lambda: not link.latest().healthy, 1.0)
+    assert time.monotonic() - t0 < 0.25 + 0.1
+    assert wait_for(lambda: link.latest().phase == ml.FAILED, 0.2)
+    assert "ATTITUDE" in link.latest().reason
+
+
+def test_ardupilot_link_takes_off_then_hands_over():
+    link = ml.AutopilotLink(link_config(autopilot="ardupilot"),
+                            takeoff_altitude=1.0)
+    link.start()
+    try:
+        with FakeAutopilot(link.transport.local_address[1],
+                           "ardupilot") as fake:
+            assert wait_for(lambda: link.latest().engaged, 8.0), link.events
+            commands = [c for _, c, _ in fake.commands
+                        if c != mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+            assert commands[:3] == [mavlink.MAV_CMD_DO_SET_MODE,
+                                    mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                    mavlink.MAV_CMD_NAV_TAKEOFF]
+            takeoff = next((t, p) for t, c, p in fake.commands
+                           if c == mavlink.MAV_CMD_NAV_TAKEOFF)
+            assert takeoff[1][6] == pytest.approx(1.0)
+            assert fake.custom_mode == 4 and fake.base_mode & ARMED
+            # No set-point during the climb.
+            engaged_at = time.monotonic()
+            during = [t for t, _ in fake.setpoints
+                      if takeoff[0] + 0.05 < t < engaged_at - 0.1]
+            assert during == []
+            assert wait_for(lambda: fake.setpoints[-1][0] > engaged_at, 1.0)
+    finally:
+        link.stop()
+
+
+def _fuzz_datagrams(rng, n: int, sysid: int, compid: int) -> list:
+    """Garbage for the link: random bytes, random bytes after a MAVLink 2
+    marker, truncated and bit-flipped copies of messages claiming a mode
+    change or an attitude (any copy that still decodes as a valid message
+    — a flip undone, a CRC collision — is drawn again: it is no longer
+    garbage), and well-formed heartbeats from another system."""
+    own = mavlink.MAVLink(None, sysid, compid)
+    other = mavlink.MAVLink(None, sysid + 1, compid)
+    posctl = bytes(own.heartbeat_encode(2, 12, CUSTOM, PX4_POSCTL, 4
+                                        ).pack(own))
+    att = bytes(own.attitude_encode(0, 1.0, 1.0, 1.0, 0, 0, 0).pack(own))
+    ack = bytes(own.command_ack_encode(176, 0).pack(own))
+    foreign = bytes(other.heartbeat_encode(2, 12, CUSTOM | ARMED, PX4_POSCTL,
+                                           4).pack(other))
+
+    def valid(data) -> bool:
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        try:
+            messages = parser.parse_buffer(data) or []
+        except Exception:
+            return False
+        return any(m.get_type() != "BAD_DATA"
+                   and not m.get_type().startswith("UNKNOWN")
+                   for m in messages)
+
+    out = []
+    i = 0
+    while len(out) < n:
+        kind = i % 5
+        i += 1
+        if kind == 0:
+            d = rng.bytes(int(rng.integers(0, 300)))
+        elif kind == 1:
+            body = [posctl, att, ack][i % 3]
+            d = body[:int(rng.integers(1, len(body)))]          # truncated
+        elif kind == 2:
+            body = bytearray([posctl, att][i % 2])
+            for k in rng.choice(len(body), int(rng.integers(1, 4)),
+                                replace=False):
+                body[k] ^= 1 << int(rng.integers(0, 8))
+            d = bytes(body)
+        elif kind == 3:
+            d = bytes([0xFD]) + rng.bytes(int(rng.integers(0, 40)))
+        else:
+            out.append(foreign)
+            continue
+        if not valid(d):
+            out.append(d)
+    return out
+
+
+def test_fuzzed_datagrams_change_nothing(px4):
+    link, fake = px4
+    rng = np.random.default_rng(8)
+    datagrams = _fuzz_datagrams(rng, 10_000, 1, 1)
+    before = link.latest()
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    target = ("127.0.0.1", link.transport.local_address[1])
+    worst = []
+    try:
+        for i in range(0, len(datagrams), 50):
+            for d in datagrams[i:i + 50]:
+                attacker.sendto(d, target)
+            time.sleep(0.002)
+            if i % 1000 == 0:
+                s = link.latest()
+                worst.append(s.healthy and s.engaged)
+    finally:
+        attacker.close()
+    time.sleep(0.3)
+    after = link.latest()
+    assert all(worst)
+    assert after.healthy and after.engaged and after.phase == ml.ENGAGED
+    assert after.custom_mode == PX4_OFFBOARD and after.in_mode
+    assert after.rejected - before.rejected > 9000   # (loopback may drop)
+    # Our replies still go to the autopilot alone, and keep coming.
+    assert link.transport.peer == fake.socket.getsockname()
+    n = len(fake.setpoints)
+    assert wait_for(lambda: len(fake.setpoints) > n + 3, 1.0)
+    assert not link.errors
+
+
+# ----------------------------------------------------------------------------
+# The arm bus against the SITL's Dynamixel emulator.
+
+LOWER = np.array([-1.178, 0.0, 0.0, -1.484, -0.524, -1.920])
+UPPER = np.array([1.178, 2.356, 2.007, 1.484, 0.524, 1.920])
+
+
+def test_limit_check_zeroes_what_would_pass_a_limit():
+    q = np.array([0.0, 2.33, 0.01, 0.0, 0.0, 0.0])
+    qdot = np.array([0.5, 0.8, -0.5, 3.0, 0.0, 0.0])
+    safe, blocked = limit_joint_velocities(q, qdot, LOWER, UPPER, 0.05, 1.0)
+    np.testing.assert_allclose(safe, [0.5, 0.0, 0.0, 1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(blocked, [0, 1, 1, 0, 0, 0])
+    # Away from a limit, even from outside it: allowed.
+    safe, blocked = limit_joint_velocities(
+        [0.0, 2.5, 0, 0, 0, 0], [0, -0.5, 0, 0, 0, 0], LOWER, UPPER, 0.05,
+        1.0)
+    assert safe[1] == -0.5 and not blocked.any()
+    safe, blocked = limit_joint_velocities(np.full(6, np.nan), np.ones(6),
+                                           LOWER, UPPER, 0.05, 1.0)
+    assert not safe.any() and blocked.all()
+    goal = integrate_position_goal(np.zeros(6), np.zeros(6), np.full(6, 10.0),
+                                   0.01, LOWER, UPPER)
+    np.testing.assert_allclose(goal, np.minimum(0.1, UPPER))
+
+
+sitl = pytest.importorskip("uam_drake.sitl.dynamixel_server")
+
+
+@pytest.mark.parametrize("mode", ["velocity", "position"])
+def test_arm_bus_tracks_and_zeroes_a_command_past_a_limit(mode):
+    directions = [1, -1, 1, 1, -1, 1]
+    zero = [2048, 1000, 3000, 2048, 2048, 2100]
+    server = sitl.DynamixelBusServer([11, 12, 13, 14, 15, 16], zero,
+                                     directions, kinematic=True)
+    server.start()
+    try:
+        q0 = np.array([0.0, 2.30, 1.0, 0.0, 0.0, 0.0])
+        server.set_present(q0)
+        config = ArmBusConfig(device=server.device_path,
+                              ids=[11, 12, 13, 14, 15, 16],
+                              directions=directions, zero_ticks=zero,
+                              mode=mode)
+        bus = DynamixelArmBus(config, LOWER, UPPER, max_velocity=1.0,
+                              horizon=0.1)
+        bus.start()
+        try:
+            snap = bus.latest()
+            np.testing.assert_allclose(snap.q, q0, atol=2e-3)
+            torque, modes, _, _ = server.goals()
+            assert torque.all() and (modes == (1 if mode == "velocity"
+                                               else 3)).all()
+            t0 = time.monotonic()
+            # Joint 2 is 0.056 rad from its upper limit: +1 rad/s would
+            # pass it within the 0.1 s horizon → zeroed; the others move.
+            command = np.array([0.5, 1.0, -0.4, 0.0, 0.3, 0.0])
+            while time.monotonic() - t0 < 0.5:
+                bus.command(command)
+                time.sleep(0.02)
+            snap = bus.latest()
+            assert snap.blocked == 1
+            assert snap.q[1] <= UPPER[1] + 1e-3
+            assert snap.q[1] == pytest.approx(q0[1], abs=5e-3)
+            # The others move as commanded (ratios: the pace depends on
+            # the machine's load).
+            moved = snap.q - q0
+            assert 0.05 < moved[0] < 0.3
+            assert moved[2] / moved[0] == pytest.approx(-0.8, abs=0.15)
+            assert moved[4] / moved[0] == pytest.approx(0.6, abs=0.15)
+            assert moved[3] == moved[5] == 0.0
+            assert snap.rate > 30.0             # 100 Hz asked
+            if mode == "velocity":
+                _, _, goal_velocity, _ = server.goals()
+                np.testing.assert_allclose(goal_velocity,
+                                           [0.5, 0, -0.4, 0, 0.3, 0],
+                                           atol=0.03)
+            # No more commands: the watchdog zeroes within 0.3 s.
+            time.sleep(0.4)
+            q1 = bus.latest().q
+            time.sleep(0.2)
+            np.testing.assert_allclose(bus.latest().q, q1, atol=3e-3)
+            bus.hold()
+            bus.command(command)
+            time.sleep(0.2)
+            np.testing.assert_allclose(bus.latest().q, q1, atol=3e-3)
+        finally:
+            bus.stop()
+        torque, _, goal_velocity, _ = server.goals()
+        assert torque.all()                       # holding, not limp
+        if mode == "velocity":
+            assert not goal_velocity.any()
+    finally:
+        server.stop()
+
+
+def test_arm_bus_names_missing_servos():
+    server = sitl.DynamixelBusServer([1, 2, 3, 4, 5], kinematic=True)
+    server.start()
+    try:
+        bus = DynamixelArmBus(ArmBusConfig(device=server.device_path),
+                              LOWER, UPPER)
+        with pytest.raises(RuntimeError, match=r"ids \[6\]"):
+            bus.start()
+    finally:
+        server.stop()
+
+
+# ----------------------------------------------------------------------------
+# The frame grabber.
+
+def _frames(n, w=64, h=48):
+    return [np.full((h, w, 3), (10 * i) % 256, np.uint8) for i in range(n)]
+
+
+def test_grabber_replays_a_video_file_paced_newest_only(tmp_path):
+    path = str(tmp_path / "replay.avi")
+    writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 20.0,
+                             (64, 48))
+    for f in _frames(20):
+        writer.write(f)
+    writer.release()
+    grabber = FrameGrabber(CameraCaptureConfig(source=path), 64, 48)
+    assert grabber.kind == "file"
+    t0 = time.monotonic()
+    grabber.start()
+    try:
+        assert grabber.fps == pytest.approx(20.0)
+        first = grabber.latest()
+        assert first.index == 1 and first.rgba.shape == (48, 64, 4)
+        assert first.rgba[0, 0, 3] == 255
+        time.sleep(0.5)
+        mid = grabber.latest()
+        # Paced at 20 fps: ~10 more frames in 0.5 s, not all 20.
+        assert 7 <= mid.index <= 13
+        assert mid.age < 0.1 and not mid.eof
+        # Newest only: its grey level is the index'th frame's.
+        assert abs(int(mid.rgba[0, 0, 0]) - 10 * (mid.index - 1)) <= 3
+        assert wait_for(lambda: grabber.latest().eof, 1.5)
+        end = grabber.latest()
+        assert end.index == 20
+        assert time.monotonic() - t0 >= 0.95
+    finally:
+        grabber.stop()
+
+
+def test_grabber_image_sequence_loops_at_the_camera_rate(tmp_path):
+    for i, f in enumerate(_frames(5)):
+        cv2.imwrite(str(tmp_path / f"f_{i:03d}.png"), f)
+    grabber = FrameGrabber(CameraCaptureConfig(
+        source=str(tmp_path / "f_%03d.png"), loop=True), 64, 48,
+        default_fps=40.0)
+    assert grabber.kind == "sequence"
+    grabber.start()
+    try:
+        assert grabber.fps == 40.0
+        time.sleep(0.4)
+        snap = grabber.latest()
+        assert 12 <= snap.index <= 19 and not snap.eof   # looped past 5
+        assert snap.healthy
+    finally:
+        grabber.stop()
+
+
+def test_grabber_on_a_live_mjpeg_stream_keeps_the_newest_frame():
+    camera_stream = pytest.importorskip("uam_drake.sitl.camera_stream")
+    server = camera_stream.MjpegServer().start()
+    stop = threading.Event()
+    published = [0]
+
+    def publish():
+        while not stop.is_set():
+            published[0] += 1
+            server.publish(np.full((48, 64, 3), (4 * published[0]) % 256,
+                                   np.uint8))
+            time.sleep(0.02)               # 50 Hz
+    publisher = threading.Thread(target=publish)
+    publisher.start()
+    grabber = FrameGrabber(CameraCaptureConfig(source=server.url), 64, 48)
+    assert grabber.kind == "stream"
+    try:
+        grabber.start()
+        assert grabber.fps == 0.0           # live: not paced
+        lags = []
+        for _ in range(5):
+            time.sleep(0.15)
+            snap = grabber.latest()
+            newest = (4 * published[0]) % 256
+            lags.append(((newest - int(snap.rgba[0, 0, 0])) % 256) / 4)
+        assert snap.healthy and snap.age < 0.1
+        assert snap.rate > 25.0
+        assert np.median(lags) <= 3        # frames behind the publisher
+    finally:
+        grabber.stop()
+        stop.set()
+        publisher.join(2.0)
+        server.stop()
+
+
+def test_grabber_size_mismatch_is_a_clear_error(tmp_path):
+    cv2.imwrite(str(tmp_path / "f_000.png"), _frames(1)[0])
+    grabber = FrameGrabber(CameraCaptureConfig(
+        source=str(tmp_path / "f_%03d.png")), 640, 480)
+    with pytest.raises(ValueError, match=r"64×48.*640×480"):
+        grabber.start()
+
+
+# ----------------------------------------------------------------------------
+# Obstacles, with the simulated station's convention.
+
+def test_obstacle_vectors_match_the_simulated_sensor():
+    scenario = LoadScenario(text="""
+station:
+  start: hovering
+  render_camera: false
+  num_obstacle_vectors: 2
+  obstacle_range: 3.0
+  obstacles:
+    - {shape: cylinder, size: [0.05, 2.0],
+       pose: {translation: [0.0, 1.0, 1.0]}}
+    - {shape: box, size: [0.4, 0.2, 0.6],
+       pose: {translation: [1.0, -0.5, 1.2], rpy_deg: [0, 0, 30]}}
+    - {shape: sphere, size: [0.15], pose: {translation: [-0.8, 0.0, 1.5]}}
+""")
+    station = MakeUamStation(scenario)
+    plant = station.parts.plant
+    context = station.CreateDefaultContext()
+    plant_context = plant.GetMyContextFromRoot(context)
+    base = plant.GetBodyByName("base_link", station.parts.uam)
+    rng = np.random.default_rng(3)
+    for _ in range(6):
+        X_WB = RigidTransform(RollPitchYaw(rng.uniform(-0.3, 0.3, 3)),
+                              rng.uniform([-0.5, -0.5, 0.5],
+                                          [0.5, 0.5, 1.5]))
+        plant.SetFreeBodyPose(plant_context, base, X_WB)
+        sim = station.GetOutputPort("obstacle_vectors").Eval(context)
+        hw = obstacle_vectors(X_WB.translation(), X_WB.rotation().matrix(),
+                              scenario.station.obstacles, 2, 3.0)
+        np.testing.assert_allclose(hw, sim, atol=1e-6)
+    none = obstacle_vectors([np.nan] * 3, np.eye(3), [], 2, 3.0)
+    np.testing.assert_array_equal(none, [3, 0, 0, 3, 0, 0])
+    assert np.isnan(obstacle_vectors([np.nan] * 3, np.eye(3),
+                                     scenario.station.obstacles, 2,
+                                     3.0)).all()
+
+
+# ----------------------------------------------------------------------------
+# The station's latching, with fake devices.
+
+class FakeDevice:
+    def __init__(self, snapshot):
+        self.snapshot = snapshot
+        self.commands = []
+        self.held = False
+        self.started = self.stopped = False
+
+    def start(self):
+        self.started = True
+
+    def stop(self):
+        self.stopped = True
+
+    def latest(self):
+        return self.snapshot
+
+    def command(self, value):
+        self.commands.append(np.array(value))
+
+    def hold(self):
+        self.held = True
+
+
+def _fake_station(link_phase=ml.ENGAGED):
+    scenario = LoadScenario(text="camera: {width: 64, height: 48}")
+    link = FakeDevice(ml.LinkSnapshot(
+        phase=link_phase, healthy=link_phase == ml.ENGAGED,
+        engaged=link_phase == ml.ENGAGED, attitude_W=np.array([0.1, 0.2,
+                                                              0.3]),
+        angular_velocity_B=np.array([0.01, 0.02, 0.03]),
+        p_WB=np.array([1.0, 2.0, 3.0]), heartbeat_age=0.2,
+        attitude_age=0.01, position_age=0.02))
+    rgba = np.zeros((48, 64, 4), np.uint8)
+    rgba[..., 0] = 200
+    rgba[..., 3] = 255
+    arm = FakeDevice(ArmSnapshot(q=np.arange(6) * 0.1, qdot=np.zeros(6),
+                                 age=0.01, healthy=True))
+    camera = FakeDevice(FrameSnapshot(rgba=rgba, index=1, age=0.01,
+                                      healthy=True))
+    station = HardwareStation(scenario, link=link, arm_bus=arm, camera=camera)
+    return station, link, arm, camera
+
+
+def test_station_latches_once_per_period_and_sends_after_the_supervisor():
+    station, link, arm, camera = _fake_station()
+    simulator = Simulator(station)
+    context = simulator.get_mutable_context()
+    station.GetInputPort("base_velocity_command").FixValue(
+        context, [0.1, 0.2, 0.3, 0.4])
+    station.GetInputPort("arm_velocity_command").FixValue(context,
+                                                          np.full(6, 0.05))
+    out = lambda name: station.GetOutputPort(name).Eval(context)
+    assert np.isnan(out("base_attitude")).all()       # nothing latched yet
+    simulator.AdvanceTo(0.001)
+    np.testing.assert_allclose(out("base_attitude"), [0.1, 0.2, 0.3])
+    np.testing.assert_allclose(out("base_angular_velocity"),
+                               [0.01, 0.02, 0.03])
+    np.testing.assert_allclose(out("base_position"), [1, 2, 3])
+    np.testing.assert_allclose(out("arm_position"), np.arange(6) * 0.1)
+    np.testing.assert_array_equal(out("obstacle_vectors"), [5.0, 0.0, 0.0])
+    image = out("camera.rgb_image")
+    assert image.data[0, 0, 0] == 200 and image.data.shape == (48, 64, 4)
+    status = out("hardware.status")
+    assert status[STATUS["healthy"]] == 1.0
+    assert status[STATUS["link_phase"]] == ml.ENGAGED
+    assert status[STATUS["frame_index"]] == 1
+    assert not link.commands and not arm.commands
+    # Newer device data is not seen until the next period's latch.
+    link.snapshot.p_WB = np.array([4.0, 5.0, 6.0])
+    simulator.AdvanceTo(0.0049)
+    np.testing.assert_allclose(out("base_position"), [1, 2, 3])
+    assert not link.commands
+    simulator.AdvanceTo(0.0051)        # the send at 5 ms
+    np.testing.assert_allclose(link.commands[-1], [0.1, 0.2, 0.3, 0.4])
+    np.testing.assert_allclose(arm.commands[-1], np.full(6, 0.05))
+    simulator.AdvanceTo(0.049)
+    np.testing.assert_allclose(out("base_position"), [1, 2, 3])
+    simulator.AdvanceTo(0.051)
+    np.testing.assert_allclose(out("base_position"), [4, 5, 6])
+    assert len(link.commands) == 1
+    # Stale is NaN.
+    link.snapshot.attitude_age = 0.3
+    arm.snapshot.age = 1.0
+    simulator.AdvanceTo(0.101)
+    assert np.isnan(out("base_attitude")).all()
+    assert np.isnan(out("arm_position")).all()
+
+
+@pytest.mark.parametrize("phase", [ml.PREFLIGHT, ml.FAILED, ml.DISENGAGED])
+def test_station_holds_the_arm_unless_engaged(phase):
+    station, link, arm, _ = _fake_station(phase)
+    simulator = Simulator(station)
+    context = simulator.get_mutable_context()
+    station.GetInputPort("base_velocity_command").FixValue(context,
+                                                           np.ones(4))
+    station.GetInputPort("arm_velocity_command").FixValue(context,
+                                                          np.ones(6))
+    simulator.AdvanceTo(0.006)
+    assert station.GetOutputPort("hardware.status").Eval(context)[
+        STATUS["healthy"]] == 0.0
+    if phase == ml.PREFLIGHT:
+        np.testing.assert_array_equal(arm.commands[-1], np.zeros(6))
+        assert not arm.held
+    else:
+        assert arm.held and not arm.commands
+
+
+# ----------------------------------------------------------------------------
+# The real-time loop.
+
+class _Recorder(LeafSystem):
+    """Records the wall time of its periodic events; sleeps once."""
+
+    def __init__(self, period, stall_at, stall):
+        super().__init__()
+        self.times = []
+        self._stall_at, self._stall = stall_at, stall
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._tick)
+
+    def _tick(self, context):
+        self.times.append(time.monotonic())
+        if abs(context.get_time() - self._stall_at) < 1e-9:
+            time.sleep(self._stall)
+
+
+@pytest.mark.parametrize("rebaseline", [True, False])
+def test_overrun_rebaselines_without_a_burst(rebaseline):
+    period = 0.02
+    recorder = _Recorder(period, stall_at=0.1, stall=0.15)
+    simulator = Simulator(recorder)
+    simulator.Initialize()
+    loop = RealtimeLoop(simulator, period, rebaseline=rebaseline)
+    stats = loop.run(lambda k, s: k >= 25)
+    gaps = np.diff(recorder.times)
+    stall_index = 5                      # the tick at t = 0.1
+    after = gaps[stall_index + 1:]
+    back_to_back = int((after < 0.3 * period).sum())
+    if rebaseline:
+        assert stats.overruns >= 1
+        # At most the one immediate tick after the stall, then paced.
+        assert back_to_back <= 1, after
+        assert stats.wall_time - stats.sim_time > 0.1   # time was let go
+    else:
+        # Drake catches up: several back-to-back ticks.
+        assert back_to_back >= 4, after
+    timing = TimingSummary(recorder.times, [], period)
+    assert timing["latch_period_ms"]["p50"] == pytest.approx(20.0, abs=3.0)
+
+
+# ----------------------------------------------------------------------------
+# A short deploy against the fake autopilot, the Dynamixel emulator and a
+# replayed video.
+
+def _fuzz_when_engaged(station, datagrams, report):
+    """Sends ``datagrams`` at the link's port once it is engaged (50 per
+    2 ms), recording the link's health and mode along the way."""
+    if not wait_for(lambda: station.link.latest().engaged, 6.0):
+        return
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    target = ("127.0.0.1", station.link.transport.local_address[1])
+    try:
+        for i in range(0, len(datagrams), 50):
+            for d in datagrams[i:i + 50]:
+                attacker.sendto(d, target)
+            time.sleep(0.002)
+            s = station.link.latest()
+            report.append((s.healthy, s.engaged, s.custom_mode))
+    finally:
+        attacker.close()
+
+
+class DeployRig:
+    """A deploy against the fake PX4 (started with the link, so it sends
+    to the link's ephemeral port), the Dynamixel emulator and a replayed
+    640×480 video."""
+
+    def __init__(self, tmp_path, **fake_options):
+        video = str(tmp_path / "camera.avi")
+        writer = cv2.VideoWriter(video, cv2.VideoWriter_fourcc(*"MJPG"),
+                                 20.0, (640, 480))
+        for f in _frames(10, 640, 480):
+            writer.write(f)
+        writer.release()
+        self.server = sitl.DynamixelBusServer([1, 2, 3, 4, 5, 6],
+                                              kinematic=True)
+        self.server.start()
+        self.server.set_present([0.0, 1.17, 1.0, 0.0, 0.0, 0.0])
+        data = yaml.safe_load(
+            (ScenarioDirectory() / "default.yaml").read_text())
+        data["hardware"] = dict(
+            mavlink=dict(connection="udpin:127.0.0.1:0",
+                         preflight_stream=1.0),
+            arm_bus=dict(device=self.server.device_path),
+            camera=dict(source=video, loop=True))
+        self.scenario = LoadScenario(text=yaml.safe_dump(data))
+        assert self.scenario.vision.feature_source == "rendered"
+        self.station = HardwareStation(self.scenario)
+        self.fake = None
+        original_start = self.station.link.start
+        options = dict(attitude_rate=50.0, position_rate=20.0)
+        options.update(fake_options)
+
+        def start_with_fake():
+            original_start()
+            fake = FakeAutopilot(
+                self.station.link.transport.local_address[1], "px4",
+                **options)
+            fake.p_NED = [0.0, 0.0, -0.21]      # B 0.21 m up on its feet
+            self.fake = fake.__enter__()
+        self.station.link.start = start_with_fake
+
+    def run(self, **kwargs):
+        try:
+            summary = RunDeploy(self.scenario, station=self.station,
+                                **kwargs)
+            self.goals = self.server.goals()
+            return summary
+        finally:
+            if self.fake is not None:
+                self.fake.__exit__()
+            self.server.stop()
+
+
+def test_deploy_engages_takes_off_and_survives_fuzzing(tmp_path):
+    """The deploy side end to end: engage, the supervisor's take-off on
+    the wire, 10 000 garbage datagrams on the link's port meanwhile (no
+    crash, no mode change, healthy throughout), a summary JSON."""
+    rig = DeployRig(tmp_path)
+    datagrams = _fuzz_datagrams(np.random.default_rng(80), 10_000, 1, 1)
+    report = []
+    fuzzer = threading.Thread(target=_fuzz_when_engaged,
+                              args=(rig.station, datagrams, report))
+    lines = []
+    fuzzer.start()
+    try:
+        summary = rig.run(duration=5.0, status=lines.append,
+                          out=tmp_path / "out", status_period=0.5)
+    finally:
+        fuzzer.join(10.0)
+    assert summary["exit_code"] == 0, summary
+    assert summary["exit_reason"] == "duration"
+    # The fuzz ran while engaged and changed nothing.
+    assert len(report) == 200
+    assert all(healthy and engaged and mode == PX4_OFFBOARD
+               for healthy, engaged, mode in report)
+    assert summary["link"]["rejected"] >= 9000
+    assert summary["link"]["final_phase"] == "engaged"
+    assert summary["link"]["healthy"] and not summary["failed"]
+    assert not [e for e in summary["health_events"]
+                if "disengaged" in e[1] or "failed" in e[1]]
+    assert summary["phase_reached"] == "takeoff" and not summary[
+        "servo_reached"]
+    assert 0.9 < summary["realtime_rate"] < 1.05
+    timing = summary["timing"]
+    assert timing["latch_period_ms"]["p50"] == pytest.approx(50.0, abs=10.0)
+    written = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert written["phase_reached"] == "takeoff"
+    assert (tmp_path / "out" / "log.npz").is_file()
+    assert lines and "phase=takeoff" in lines[-1] and "link=engaged" in \
+        lines[-1]
+    # The supervisor's take-off command (up in B) reached the autopilot as
+    # an upward (NED −z) velocity once engaged.
+    fake = rig.fake
+    assert any(m.vz < -0.05 for _, m in fake.setpoints)
+    # Shut down: a final zero, the arm holding with torque on.
+    assert fake.setpoints[-1][1].vz == 0.0
+    torque, _, goal_velocity, _ = rig.goals
+    assert torque.all() and not goal_velocity.any()
+
+
+def test_deploy_failsafe_on_stale_attitude(tmp_path):
+    """Attitude lost while engaged: zero velocity, arm held, an unhealthy
+    flag, no re-engage when it returns, exit code 1."""
+    rig = DeployRig(tmp_path)
+    seen = {}
+
+    def lose_attitude():
+        link = rig.station.link
+        if wait_for(lambda: link.latest().engaged, 6.0):
+            time.sleep(0.3)
+            rig.fake.attitude_on = False
+            wait_for(lambda: link.latest().phase == ml.FAILED, 1.0)
+            time.sleep(0.2)
+            seen["held"] = rig.station.arm_bus.latest().held
+            rig.fake.attitude_on = True
+            time.sleep(0.3)
+            seen["phase_after_return"] = link.latest().phase
+    saboteur = threading.Thread(target=lose_attitude)
+    saboteur.start()
+    try:
+        summary = rig.run(duration=8.0, status=None, failsafe_exit=1.0,
+                          out=tmp_path / "out")
+    finally:
+        saboteur.join(10.0)
+    assert summary["exit_code"] == 1 and summary["failed"]
+    assert summary["exit_reason"] == "link failed"
+    assert summary["link"]["final_phase"] == "failed"
+    assert "ATTITUDE stale" in summary["link"]["reason"]
+    assert not summary["healthy_final"]
+    assert seen["held"] and seen["phase_after_return"] == ml.FAILED
+    # The unhealthy flag on the status port, logged each period.
+    log = np.load(tmp_path / "out" / "log.npz")
+    healthy = log["status"][:, STATUS["healthy"]]
+    engaged = log["status"][:, STATUS["engaged"]]
+    assert healthy.max() == 1.0 and healthy[-1] == 0.0
+    assert engaged[-1] == 0.0 and log["status"][-1, STATUS["arm_held"]] == 1
+    # After the failure: zero set-points only, and no mode/arm command.
+    fake = rig.fake
+    fail_time = next(t for t, text in rig.station.link.events
+                     if "→ failed" in text)
+    after = [m for t, m in fake.setpoints if t > fail_time + 0.06]
+    assert after and all((m.vx, m.vy, m.vz, m.yaw_rate) == (0, 0, 0, 0)
+                         for m in after)
+    assert not [c for t, c, _ in fake.commands if t > fail_time
+                and c != mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+    torque, _, goal_velocity, _ = rig.goals
+    assert torque.all() and not goal_velocity.any()
+
+
+def test_cli_deploy_reports_a_failed_start(tmp_path, capsys):
+    from uam_drake.cli import main
+    path = tmp_path / "hardware.yaml"
+    data = yaml.safe_load((ScenarioDirectory() / "default.yaml").read_text())
+    data["hardware"] = dict(
+        mavlink=dict(connection="udpin:127.0.0.1:0"),
+        arm_bus=dict(device=str(tmp_path / "no-such-tty")))
+    path.write_text(yaml.safe_dump(data))
+    code = main(["deploy", str(path), "--duration", "1", "--out",
+                 str(tmp_path / "out"), "--quiet"])
+    assert code == 2
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert "no-such-tty" in summary["start_error"]
+    assert summary["exit_code"] == 2

@@ -1,0 +1,739 @@
+"""The autopilot link: MAVLink 2 (pymavlink's codec) between the companion
+computer and a PX4 or ArduPilot autopilot.
+
+We are an onboard controller (``MAV_TYPE_ONBOARD_CONTROLLER``, heartbeat at
+1 Hz). On the autopilot's first heartbeat we ask for ``ATTITUDE`` and
+``LOCAL_POSITION_NED`` at the configured rates
+(``MAV_CMD_SET_MESSAGE_INTERVAL``, repeated while the measured rate is
+under half the asked one, at most :data:`MAX_INTERVAL_REQUESTS` times).
+Velocity set-points go out at once on each new command (the controller
+paces them) and otherwise at ``setpoint_rate`` (at least), as
+``SET_POSITION_TARGET_LOCAL_NED`` in ``MAV_FRAME_BODY_NED`` (8) with
+``type_mask`` 1479 (vx, vy, vz and yaw rate), the tilted-body command
+rotated into the heading frame first
+(:func:`uam_drake.hardware.frames.body_command_to_heading_ned`).
+
+Phases (:func:`link_step`, a pure function of the state and an
+observation; the threads only feed it):
+
+- ``connecting``: no heartbeat and fresh attitude yet; heartbeats only.
+- ``preflight``: zero set-points streamed for ``preflight_stream`` [s]
+  (PX4 refuses offboard without a stream older than 1 s).
+- ``engaging`` (``engage: true``): PX4 — ``MAV_CMD_DO_SET_MODE`` with the
+  custom-mode flag and main mode 6 (offboard), then arm; ArduPilot — mode
+  GUIDED (4), arm, ``MAV_CMD_NAV_TAKEOFF`` to the mission's take-off
+  altitude, set-points held back (zero is not sent: it would cancel the
+  take-off) until 80 % of it is climbed. Commands are repeated every
+  second until the heartbeat shows the result; :data:`ENGAGE_TIMEOUT`
+  without success fails the link. With ``engage: false`` the link waits
+  in ``preflight`` for the pilot to arm and select the mode.
+- ``engaged``: the controller's commands go out (zero after
+  ``setpoint_watchdog`` [s] without an update).
+- ``disengaged``: the pilot (or the autopilot's own failsafe) took the
+  mode away, or the vehicle disarmed. Terminal: zero set-points keep
+  streaming (harmless outside offboard/GUIDED; a hover if the pilot
+  switches back), no mode or arm command is ever sent again.
+- ``failed``: the autopilot heartbeat is older than ``heartbeat_timeout``
+  or ``ATTITUDE`` older than ``attitude_timeout`` after the link was up.
+  Terminal (no automatic re-engage): zero set-points, ``healthy`` false.
+
+Only messages from ``target_system``/``target_component`` are used; UDP
+replies go to the address of the last such message
+(:mod:`uam_drake.hardware.mavlink_transport`). A datagram is parsed on its
+own; whatever the codec raises on garbage is caught and counted. NED/FRD
+are converted to the project's frames by :mod:`uam_drake.hardware.frames`
+when a snapshot is taken (:meth:`AutopilotLink.latest`).
+"""
+
+import collections
+import math
+import threading
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from uam_drake.hardware import frames
+from uam_drake.hardware.mavlink_transport import OpenTransport
+from uam_drake.scenario import MavlinkConfig
+
+CONNECTING, PREFLIGHT, ENGAGING, ENGAGED, DISENGAGED, FAILED = range(6)
+LINK_PHASE_NAMES = ("connecting", "preflight", "engaging", "engaged",
+                    "disengaged", "failed")
+
+PX4_MAIN_MODE_OFFBOARD = 6
+ARDUPILOT_MODE_GUIDED = 4
+# SET_POSITION_TARGET_LOCAL_NED: ignore position (bits 0-2), acceleration
+# (6-8) and yaw (10); use velocity and yaw rate.
+TYPE_MASK_VELOCITY_YAW_RATE = 1479
+FRAME = mavlink.MAV_FRAME_BODY_NED   # 8
+
+HEARTBEAT_PERIOD = 1.0      # [s]
+COMMAND_RETRY = 1.0         # [s] between repeats of a mode/arm command
+ENGAGE_TIMEOUT = 15.0       # [s] of `engaging` before the link fails
+INTERVAL_RETRY = 2.0        # [s] between SET_MESSAGE_INTERVAL requests
+MAX_INTERVAL_REQUESTS = 5
+POSITION_TIMEOUT = 0.5      # [s] odometry older than this is "lost" (NaN)
+ARDUPILOT_TAKEOFF_FRACTION = 0.8
+ARDUPILOT_TAKEOFF_TIMEOUT = 20.0  # [s] after the take-off was accepted
+RATE_WINDOW = 1.0           # [s] of the measured message rates
+# Commands faster than this fraction of the set-point period are merged.
+MIN_SETPOINT_SPACING = 0.25
+# After a command's set-point the periodic one waits this many periods.
+COMMAND_HOLDOFF = 1.5
+
+# Actions of link_step.
+REQUEST_INTERVALS, SET_MODE, ARM, TAKEOFF = ("request_intervals", "set_mode",
+                                             "arm", "takeoff")
+
+
+# ----------------------------------------------------------------------------
+# Pure functions.
+
+def decode_mode(autopilot: str, custom_mode: int) -> tuple:
+    """(main, sub) mode of a HEARTBEAT's ``custom_mode``: PX4 packs
+    main = bits 16-23, sub = bits 24-31; ArduPilot's is the mode number
+    (sub 0)."""
+    custom_mode = int(custom_mode) & 0xFFFFFFFF
+    if autopilot == "px4":
+        return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    return custom_mode, 0
+
+
+def in_control_mode(autopilot: str, base_mode: int, custom_mode: int
+                    ) -> bool:
+    """Whether a HEARTBEAT shows the mode our set-points fly in (PX4
+    offboard, ArduPilot GUIDED)."""
+    if not int(base_mode) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return False
+    main, _ = decode_mode(autopilot, custom_mode)
+    return main == (PX4_MAIN_MODE_OFFBOARD if autopilot == "px4"
+                    else ARDUPILOT_MODE_GUIDED)
+
+
+def is_armed(base_mode: int) -> bool:
+    return bool(int(base_mode) & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+def set_mode_params(autopilot: str) -> tuple:
+    """(param1, param2, param3) of MAV_CMD_DO_SET_MODE: the custom-mode
+    flag and the main (PX4: 6, sub 0) or mode number (ArduPilot: 4)."""
+    flag = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    if autopilot == "px4":
+        return flag, float(PX4_MAIN_MODE_OFFBOARD), 0.0
+    return flag, float(ARDUPILOT_MODE_GUIDED), 0.0
+
+
+def setpoint(command_B, rpy_NED) -> tuple:
+    """(frame, type_mask, vx, vy, vz, yaw_rate) of the station command
+    (ν_x, ν_y, ν_z [m/s] in the tilted body B (FLU), ω_z [rad/s]) at the
+    autopilot's attitude (ATTITUDE roll, pitch, yaw)."""
+    vx, vy, vz, yaw_rate = frames.body_command_to_heading_ned(command_B,
+                                                              rpy_NED)
+    return FRAME, TYPE_MASK_VELOCITY_YAW_RATE, vx, vy, vz, yaw_rate
+
+
+ZERO_SETPOINT = (FRAME, TYPE_MASK_VELOCITY_YAW_RATE, 0.0, 0.0, 0.0, 0.0)
+
+
+def choose_setpoint(phase: int, command, command_time, rpy_NED, now: float,
+                    watchdog: float) -> tuple:
+    """(setpoint tuple, reason it is zero or "") for one send tick: the
+    command only when engaged, fresh (``watchdog``), finite and with an
+    attitude to rotate it by."""
+    if phase != ENGAGED:
+        return ZERO_SETPOINT, "not engaged"
+    if command is None or command_time is None:
+        return ZERO_SETPOINT, "no command yet"
+    if now - command_time > watchdog:
+        return ZERO_SETPOINT, "watchdog"
+    if rpy_NED is None:
+        return ZERO_SETPOINT, "no attitude"
+    command = np.asarray(command, float)
+    if command.shape != (4,) or not np.all(np.isfinite(command)):
+        return ZERO_SETPOINT, "non-finite command"
+    return setpoint(command, rpy_NED), ""
+
+
+def health_reason(now: float, heartbeat_time, attitude_time,
+                  config: MavlinkConfig) -> str:
+    """"" when the autopilot heartbeat and ATTITUDE are fresh, else why
+    not."""
+    if heartbeat_time is None:
+        return "no autopilot heartbeat"
+    if now - heartbeat_time > config.heartbeat_timeout:
+        return (f"autopilot heartbeat lost ({now - heartbeat_time:.1f} s > "
+                f"{config.heartbeat_timeout:g} s)")
+    if attitude_time is None:
+        return "no ATTITUDE"
+    if now - attitude_time > config.attitude_timeout:
+        return (f"ATTITUDE stale ({1e3 * (now - attitude_time):.0f} ms > "
+                f"{1e3 * config.attitude_timeout:.0f} ms)")
+    return ""
+
+
+@dataclass(frozen=True)
+class LinkObservation:
+    """What the state machine sees at one tick (times: the link's clock)."""
+
+    now: float
+    heartbeat_time: float = None
+    attitude_time: float = None
+    armed: bool = False
+    in_mode: bool = False
+    custom_mode: int = 0
+    # Measured ATTITUDE / LOCAL_POSITION_NED rates are at least half the
+    # asked ones.
+    streams_ok: bool = False
+    # Result of the last MAV_CMD_NAV_TAKEOFF acknowledgement (None: none).
+    takeoff_result: int = None
+    # Height climbed since the take-off request [m] (ArduPilot).
+    climbed: float = 0.0
+
+
+@dataclass(frozen=True)
+class LinkState:
+    """The link's phase and bookkeeping (see the module docstring)."""
+
+    phase: int = CONNECTING
+    phase_time: float = 0.0
+    established: bool = False
+    reason: str = ""
+    last_mode_request: float = -math.inf
+    last_arm_request: float = -math.inf
+    last_takeoff_request: float = -math.inf
+    takeoff_accepted_time: float = None
+    last_interval_request: float = -math.inf
+    interval_requests: int = 0
+
+    @property
+    def streaming(self) -> bool:
+        """Whether set-points go out in this state (not while connecting,
+        nor during an ArduPilot take-off)."""
+        return self.phase != CONNECTING and self.takeoff_accepted_time is None
+
+
+def _to(state: LinkState, phase: int, now: float, reason: str) -> LinkState:
+    return replace(state, phase=phase, phase_time=now, reason=reason,
+                   takeoff_accepted_time=None)
+
+
+def link_step(state: LinkState, obs: LinkObservation, config: MavlinkConfig,
+              *, takeoff_altitude: float = 1.0) -> tuple:
+    """One tick of the link's state machine: (new state, actions), the
+    actions among REQUEST_INTERVALS, SET_MODE, ARM, TAKEOFF."""
+    now = obs.now
+    actions = []
+    s = state
+    if s.phase == FAILED:
+        return s, actions
+    reason = health_reason(now, obs.heartbeat_time, obs.attitude_time, config)
+    if s.established and reason:
+        return _to(s, FAILED, now, reason), actions
+    if (obs.heartbeat_time is not None and not obs.streams_ok
+            and s.interval_requests < MAX_INTERVAL_REQUESTS
+            and now - s.last_interval_request >= INTERVAL_RETRY):
+        actions.append(REQUEST_INTERVALS)
+        s = replace(s, last_interval_request=now,
+                    interval_requests=s.interval_requests + 1)
+    if s.phase == CONNECTING:
+        if not reason:
+            s = replace(_to(s, PREFLIGHT, now, "autopilot heartbeat and "
+                            "attitude received"), established=True)
+        return s, actions
+    if s.phase == PREFLIGHT:
+        if not config.engage:
+            if obs.armed and obs.in_mode:
+                s = _to(s, ENGAGED, now, "the pilot armed and selected the "
+                        "mode")
+        elif now - s.phase_time >= config.preflight_stream:
+            s = _to(s, ENGAGING, now, f"set-points streamed for "
+                    f"{now - s.phase_time:.1f} s")
+        else:
+            return s, actions
+    if s.phase == ENGAGING:
+        return _engage(s, obs, config, takeoff_altitude, actions)
+    if s.phase == ENGAGED:
+        if not obs.in_mode:
+            main, sub = decode_mode(config.autopilot, obs.custom_mode)
+            s = _to(s, DISENGAGED, now, f"the mode was taken away (custom "
+                    f"mode {obs.custom_mode:#x}: main {main}, sub {sub})")
+        elif not obs.armed:
+            s = _to(s, DISENGAGED, now, "disarmed")
+    return s, actions
+
+
+def _engage(s: LinkState, obs: LinkObservation, config: MavlinkConfig,
+            takeoff_altitude: float, actions: list) -> tuple:
+    now = obs.now
+    if now - s.phase_time > ENGAGE_TIMEOUT:
+        what = ("the mode" if not obs.in_mode else "arming" if not obs.armed
+                else "the take-off")
+        return _to(s, FAILED, now, f"engage timed out after "
+                   f"{ENGAGE_TIMEOUT:g} s waiting for {what}"), actions
+    if not obs.in_mode:
+        if now - s.last_mode_request >= COMMAND_RETRY:
+            actions.append(SET_MODE)
+            s = replace(s, last_mode_request=now)
+        return s, actions
+    if not obs.armed:
+        if now - s.last_arm_request >= COMMAND_RETRY:
+            actions.append(ARM)
+            s = replace(s, last_arm_request=now)
+        return s, actions
+    if config.autopilot == "px4":
+        return _to(s, ENGAGED, now, "offboard and armed"), actions
+    # ArduPilot: GUIDED and armed; take off, then hand over.
+    if s.takeoff_accepted_time is None:
+        if obs.takeoff_result in (mavlink.MAV_RESULT_ACCEPTED,
+                                  mavlink.MAV_RESULT_IN_PROGRESS):
+            return replace(s, takeoff_accepted_time=now), actions
+        if obs.takeoff_result is not None:
+            # Refused (already flying, typically): fly on our set-points.
+            return _to(s, ENGAGED, now, f"GUIDED and armed (take-off "
+                       f"refused, result {obs.takeoff_result})"), actions
+        if now - s.last_takeoff_request >= COMMAND_RETRY:
+            actions.append(TAKEOFF)
+            s = replace(s, last_takeoff_request=now)
+        return s, actions
+    if (obs.climbed >= ARDUPILOT_TAKEOFF_FRACTION * takeoff_altitude
+            or now - s.takeoff_accepted_time > ARDUPILOT_TAKEOFF_TIMEOUT):
+        return _to(s, ENGAGED, now, f"GUIDED, armed, climbed "
+                   f"{obs.climbed:.2f} m"), actions
+    return s, actions
+
+
+# ----------------------------------------------------------------------------
+# The threaded link.
+
+@dataclass
+class LinkSnapshot:
+    """The link's newest data in the project's frames (ages in s, ``inf``
+    before the first message; NaN values before the first message, and
+    ``p_WB``/``v_WB`` NaN when odometry is older than POSITION_TIMEOUT)."""
+
+    phase: int = CONNECTING
+    healthy: bool = False
+    engaged: bool = False
+    armed: bool = False
+    in_mode: bool = False
+    custom_mode: int = 0
+    attitude_W: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    angular_velocity_B: np.ndarray = field(
+        default_factory=lambda: np.full(3, np.nan))
+    p_WB: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    v_WB: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    heartbeat_age: float = math.inf
+    attitude_age: float = math.inf
+    position_age: float = math.inf
+    attitude_rate: float = 0.0      # measured [Hz]
+    position_rate: float = 0.0
+    setpoint_rate: float = 0.0
+    received: int = 0               # messages used
+    rejected: int = 0               # bad datagrams/frames, other senders
+    setpoints_sent: int = 0
+    zero_reason: str = ""           # why the last set-point was zero
+    reason: str = ""                # of the last phase change
+
+    @property
+    def phase_name(self) -> str:
+        return LINK_PHASE_NAMES[self.phase]
+
+
+class _Rate:
+    """Messages per second over the last RATE_WINDOW."""
+
+    def __init__(self):
+        self._times = collections.deque(maxlen=2000)
+
+    def add(self, t: float):
+        self._times.append(t)
+
+    def rate(self, now: float) -> float:
+        while self._times and self._times[0] < now - RATE_WINDOW:
+            self._times.popleft()
+        return len(self._times) / RATE_WINDOW
+
+
+class AutopilotLink:
+    """The threaded MAVLink link (see the module docstring).
+
+    ``start()`` opens the connection and starts a receive and a send
+    thread; ``command(c)`` hands over the station's base command
+    (ν_x, ν_y, ν_z, ω_z in B); ``latest()`` returns a thread-safe
+    :class:`LinkSnapshot`; ``stop()`` sends zero, stops the threads and
+    closes the connection. ``events`` lists (clock time [s], text) of
+    phase changes, refused commands and stream warnings.
+
+    Args:
+        config: the scenario's ``hardware.mavlink``.
+        takeoff_altitude: ArduPilot's NAV_TAKEOFF altitude [m] (the
+            mission's ``takeoff_altitude``).
+        transport: an open transport (tests); default from
+            ``config.connection``.
+    """
+
+    def __init__(self, config: MavlinkConfig, *, takeoff_altitude: float = 1.0,
+                 transport=None, clock=time.monotonic):
+        self.config = config
+        self._takeoff_altitude = float(takeoff_altitude)
+        self._transport = transport
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._wake = threading.Event()      # a new command: send it now
+        self._threads = []
+        self._start_time = clock()
+        self._encoder = mavlink.MAVLink(None, config.source_system,
+                                        config.source_component)
+        self._stream_parser = None
+        self._state = LinkState(phase_time=self._start_time)
+        self._command = None
+        self._command_time = None
+        self._heartbeat = None          # (time, base_mode, custom_mode)
+        self._attitude = None           # (time, rpy_NED, rates_FRD)
+        self._position = None           # (time, p_NED, v_NED)
+        self._takeoff_result = None
+        self._takeoff_z = None          # NED z at the take-off request
+        self._attitude_rate = _Rate()
+        self._position_rate = _Rate()
+        self._setpoint_rate = _Rate()
+        self._received = 0
+        self._rejected = 0
+        self._sent = 0
+        self._zero_reason = "not engaged"
+        self.events = []
+        self.errors = []                # exceptions in the threads
+
+    # --- lifecycle -----------------------------------------------------
+
+    def start(self):
+        """Opens the connection (if not given) and starts the threads."""
+        if self._threads:
+            return
+        if self._transport is None:
+            self._transport = OpenTransport(self.config.connection,
+                                            self.config.baudrate)
+        self._start_time = self._clock()
+        with self._lock:
+            self._state = LinkState(phase_time=self._start_time)
+        self._stop.clear()
+        self._threads = [
+            threading.Thread(target=self._guarded, args=(self._receive_loop,),
+                             name="mavlink-rx", daemon=True),
+            threading.Thread(target=self._guarded, args=(self._send_loop,),
+                             name="mavlink-tx", daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    def stop(self, timeout: float = 2.0):
+        """Zero set-point, threads joined, connection closed."""
+        with self._lock:
+            self._command = None
+        self._stop.set()
+        self._wake.set()
+        for t in self._threads:
+            t.join(timeout)
+        if self._transport is not None:
+            if self._state.streaming:
+                self._send_setpoint(ZERO_SETPOINT)
+            self._transport.close()
+        self._threads = []
+
+    @property
+    def transport(self):
+        return self._transport
+
+    def _guarded(self, loop):
+        try:
+            loop()
+        except Exception as e:  # keep the reason; the link goes unhealthy
+            self.errors.append(repr(e))
+            with self._lock:
+                self._state = _to(self._state, FAILED, self._clock(),
+                                  f"link thread crashed: {e!r}")
+            self._event(f"link thread crashed: {e!r}")
+
+    def _event(self, text: str):
+        self.events.append((self._clock(), text))
+
+    # --- the controller's side ----------------------------------------
+
+    def command(self, command_B):
+        """The newest base command (4: ν_x, ν_y, ν_z [m/s] in B, ω_z)."""
+        c = np.array(command_B, dtype=float).reshape(4)
+        with self._lock:
+            self._command = c
+            self._command_time = self._clock()
+        self._wake.set()
+
+    def latest(self) -> LinkSnapshot:
+        now = self._clock()
+        with self._lock:
+            s = self._state
+            heartbeat, attitude, position = (self._heartbeat, self._attitude,
+                                             self._position)
+            snap = LinkSnapshot(
+                phase=s.phase, reason=s.reason, received=self._received,
+                rejected=self._rejected, setpoints_sent=self._sent,
+                zero_reason=self._zero_reason,
+                attitude_rate=self._attitude_rate.rate(now),
+                position_rate=self._position_rate.rate(now),
+                setpoint_rate=self._setpoint_rate.rate(now))
+        X_WL = self.config.local_frame.ToRigidTransform()
+        if heartbeat is not None:
+            t, base_mode, custom_mode = heartbeat
+            snap.heartbeat_age = now - t
+            snap.armed = is_armed(base_mode)
+            snap.in_mode = in_control_mode(self.config.autopilot, base_mode,
+                                           custom_mode)
+            snap.custom_mode = int(custom_mode)
+        if attitude is not None:
+            t, rpy_NED, rates_FRD = attitude
+            snap.attitude_age = now - t
+            snap.attitude_W = frames.ned_to_world_attitude(rpy_NED, X_WL)
+            snap.angular_velocity_B = frames.frd_to_flu(rates_FRD)
+        if position is not None:
+            t, p_NED, v_NED = position
+            snap.position_age = now - t
+            if snap.position_age <= POSITION_TIMEOUT:
+                snap.p_WB = frames.ned_to_world_position(p_NED, X_WL)
+                snap.v_WB = frames.ned_to_world_velocity(v_NED, X_WL)
+        reason = health_reason(now, None if heartbeat is None else
+                               heartbeat[0], None if attitude is None else
+                               attitude[0], self.config)
+        snap.healthy = bool(s.established and s.phase != FAILED
+                            and not reason)
+        snap.engaged = s.phase == ENGAGED
+        return snap
+
+    # --- receiving -------------------------------------------------------
+
+    def _parse(self, data: bytes, datagram: bool) -> tuple:
+        """(valid messages, count of bad frames) of one datagram (parsed
+        with a parser of its own) or stream chunk; never raises."""
+        parser = None if datagram else self._stream_parser
+        if parser is None:
+            parser = mavlink.MAVLink(None)
+            parser.robust_parsing = True
+            if not datagram:
+                self._stream_parser = parser
+        try:
+            messages = parser.parse_buffer(data) or []
+        except Exception:
+            self._stream_parser = None
+            return [], 1
+        good = [m for m in messages if m.get_type() != "BAD_DATA"
+                and not m.get_type().startswith("UNKNOWN")]
+        return good, len(messages) - len(good)
+
+    def _receive_loop(self):
+        """Counts as rejected: a datagram that gives no message of the
+        autopilot, and (streams) each bad frame or foreign message."""
+        transport = self._transport
+        while not self._stop.is_set():
+            for data, sender in transport.receive(0.05):
+                if not transport.accepts(sender):
+                    with self._lock:
+                        self._rejected += 1
+                    continue
+                messages, bad = self._parse(data, transport.datagrams)
+                used = 0
+                for m in messages:
+                    try:
+                        if (m.get_srcSystem() != self.config.target_system
+                                or m.get_srcComponent()
+                                != self.config.target_component):
+                            bad += 1
+                            continue
+                        transport.pin(sender)
+                        self._handle(m, self._clock())
+                        used += 1
+                    except Exception:   # a malformed field
+                        bad += 1
+                if transport.datagrams:
+                    bad = 0 if used else 1
+                if bad:
+                    with self._lock:
+                        self._rejected += bad
+
+    def _handle(self, m, now: float):
+        kind = m.get_type()
+        with self._lock:
+            if kind == "HEARTBEAT":
+                self._heartbeat = (now, int(m.base_mode), int(m.custom_mode))
+            elif kind == "ATTITUDE":
+                rpy = (float(m.roll), float(m.pitch), float(m.yaw))
+                rates = (float(m.rollspeed), float(m.pitchspeed),
+                         float(m.yawspeed))
+                if not all(map(math.isfinite, rpy + rates)):
+                    self._rejected += 1
+                    return
+                self._attitude = (now, rpy, rates)
+                self._attitude_rate.add(now)
+            elif kind == "LOCAL_POSITION_NED":
+                p = (float(m.x), float(m.y), float(m.z))
+                v = (float(m.vx), float(m.vy), float(m.vz))
+                if not all(map(math.isfinite, p + v)):
+                    self._rejected += 1
+                    return
+                self._position = (now, p, v)
+                self._position_rate.add(now)
+            elif kind == "COMMAND_ACK":
+                command, result = int(m.command), int(m.result)
+                if command == mavlink.MAV_CMD_NAV_TAKEOFF:
+                    self._takeoff_result = result
+                if result not in (mavlink.MAV_RESULT_ACCEPTED,
+                                  mavlink.MAV_RESULT_IN_PROGRESS):
+                    self._event(f"COMMAND_ACK: command {command} refused "
+                                f"(result {result})")
+            else:
+                return
+            self._received += 1
+
+    # --- sending ---------------------------------------------------------
+
+    def _send(self, message) -> bool:
+        try:
+            data = message.pack(self._encoder)
+        except Exception as e:
+            self.errors.append(repr(e))
+            return False
+        return self._transport.send(bytes(data))
+
+    def _time_boot_ms(self) -> int:
+        return int(1e3 * (self._clock() - self._start_time)) & 0xFFFFFFFF
+
+    def _send_heartbeat(self):
+        self._send(self._encoder.heartbeat_encode(
+            mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
+            0, 0, mavlink.MAV_STATE_ACTIVE))
+
+    def _send_command(self, command: int, *params):
+        p = list(params) + [0.0] * (7 - len(params))
+        self._send(self._encoder.command_long_encode(
+            self.config.target_system, self.config.target_component,
+            command, 0, *p))
+
+    def _send_setpoint(self, sp: tuple):
+        frame, mask, vx, vy, vz, yaw_rate = sp
+        if self._send(self._encoder.set_position_target_local_ned_encode(
+                self._time_boot_ms(), self.config.target_system,
+                self.config.target_component, frame, mask, 0.0, 0.0, 0.0,
+                vx, vy, vz, 0.0, 0.0, 0.0, 0.0, yaw_rate)):
+            self._sent += 1
+            self._setpoint_rate.add(self._clock())
+
+    def _observation(self, now: float) -> LinkObservation:
+        config = self.config
+        heartbeat, attitude, position = (self._heartbeat, self._attitude,
+                                         self._position)
+        armed = in_mode = False
+        custom_mode = 0
+        if heartbeat is not None:
+            armed = is_armed(heartbeat[1])
+            in_mode = in_control_mode(config.autopilot, heartbeat[1],
+                                      heartbeat[2])
+            custom_mode = heartbeat[2]
+        streams_ok = (
+            self._attitude_rate.rate(now) >= 0.5 * config.attitude_rate and
+            self._position_rate.rate(now) >= 0.5 * config.position_rate)
+        climbed = 0.0
+        if self._takeoff_z is not None and position is not None:
+            climbed = self._takeoff_z - position[1][2]
+        return LinkObservation(
+            now=now,
+            heartbeat_time=None if heartbeat is None else heartbeat[0],
+            attitude_time=None if attitude is None else attitude[0],
+            armed=armed, in_mode=in_mode, custom_mode=custom_mode,
+            streams_ok=streams_ok, takeoff_result=self._takeoff_result,
+            climbed=climbed)
+
+    def _act(self, action: str):
+        config = self.config
+        if action == REQUEST_INTERVALS:
+            for message_id, rate in (
+                    (mavlink.MAVLINK_MSG_ID_ATTITUDE, config.attitude_rate),
+                    (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                     config.position_rate)):
+                self._send_command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                   float(message_id), 1e6 / rate)
+        elif action == SET_MODE:
+            self._send_command(mavlink.MAV_CMD_DO_SET_MODE,
+                               *set_mode_params(config.autopilot))
+        elif action == ARM:
+            self._send_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        elif action == TAKEOFF:
+            with self._lock:
+                self._takeoff_result = None
+                if self._position is not None:
+                    self._takeoff_z = self._position[1][2]
+            self._send_command(mavlink.MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 0.0,
+                               math.nan, math.nan, math.nan,
+                               self._takeoff_altitude)
+
+    def _send_loop(self):
+        period = 1.0 / self.config.setpoint_rate
+        next_tick = self._clock()
+        next_heartbeat = next_tick
+        commanded = False
+        while not self._stop.is_set():
+            now = self._clock()
+            with self._lock:
+                old = self._state
+                state, actions = link_step(
+                    old, self._observation(now), self.config,
+                    takeoff_altitude=self._takeoff_altitude)
+                self._state = state
+                rpy = None if self._attitude is None else self._attitude[1]
+                sp, why = choose_setpoint(
+                    state.phase, self._command, self._command_time, rpy, now,
+                    self.config.setpoint_watchdog)
+                self._zero_reason = why
+            if state.phase != old.phase:
+                self._event(f"{LINK_PHASE_NAMES[old.phase]} → "
+                            f"{LINK_PHASE_NAMES[state.phase]}: "
+                            f"{state.reason}")
+            if (state.interval_requests == MAX_INTERVAL_REQUESTS
+                    and old.interval_requests < MAX_INTERVAL_REQUESTS):
+                self._event(
+                    f"ATTITUDE at {self._attitude_rate.rate(now):.0f} Hz and "
+                    f"LOCAL_POSITION_NED at "
+                    f"{self._position_rate.rate(now):.0f} Hz after "
+                    f"{MAX_INTERVAL_REQUESTS} requests (asked: "
+                    f"{self.config.attitude_rate:g}, "
+                    f"{self.config.position_rate:g} Hz)")
+            for action in actions:
+                self._act(action)
+            if now >= next_heartbeat:
+                self._send_heartbeat()
+                next_heartbeat = max(next_heartbeat + HEARTBEAT_PERIOD,
+                                     now + 0.5 * HEARTBEAT_PERIOD)
+            if state.streaming and self._transport.peer is not None:
+                self._send_setpoint(sp)
+            if commanded:
+                # The command stream paces the set-points; the periodic
+                # stream is the fallback (held off past the next command's
+                # jitter, so one command goes out once).
+                next_tick = now + COMMAND_HOLDOFF * period
+                commanded = False
+            else:
+                next_tick += period
+            if not why:
+                # A tick right when the watchdog expires (zero on time).
+                with self._lock:
+                    expiry = (self._command_time
+                              + self.config.setpoint_watchdog + 1e-3)
+                if now < expiry < next_tick:
+                    next_tick = expiry
+            delay = next_tick - self._clock()
+            if delay < -period:
+                next_tick = self._clock()   # overrun: no burst
+                delay = 0.0
+            # Sleep until the next tick or a new command (sent at once).
+            if self._wake.wait(max(0.0, delay)):
+                self._wake.clear()
+                commanded = True
+                self._stop.wait(max(0.0, now + MIN_SETPOINT_SPACING * period
+                                    - self._clock()))

@@ -1,0 +1,251 @@
+"""Byte transports of the autopilot link: UDP (datagram-bounded parsing,
+the peer pinned to the autopilot), TCP and serial (byte streams).
+
+pymavlink's ``mavutil`` connections parse UDP as a byte stream and send to
+every address a datagram ever came from; a garbage datagram then both
+swallows the start of the next real message (a truncated frame waits for
+its missing bytes) and adds its sender to the destinations. Here a UDP
+datagram is parsed on its own and the replies go only to the address of
+the last valid message from the autopilot (``pin``).
+
+Connection strings (pymavlink's spelling):
+
+- ``udpin:HOST:PORT`` (alias ``udp:``): listen; the peer is learnt from the
+  autopilot's messages;
+- ``udpout:HOST:PORT``: send to HOST:PORT (from an ephemeral port), accept
+  replies only from that address;
+- ``tcp:HOST:PORT``: a TCP client, reconnecting when the connection drops;
+- anything else: a serial device, ``DEVICE`` or ``DEVICE,BAUD``.
+"""
+
+import select
+import socket
+import threading
+import time
+
+UDP_MAX = 65535
+
+
+def ParseConnection(connection: str, baudrate: int) -> tuple:
+    """(kind, address) of a connection string: ("udpin", (host, port)),
+    ("udpout", (host, port)), ("tcp", (host, port)) or ("serial",
+    (device, baud)). Raises ValueError with the expected forms."""
+    for prefix, kind in (("udpin:", "udpin"), ("udp:", "udpin"),
+                         ("udpout:", "udpout"), ("tcp:", "tcp")):
+        if connection.startswith(prefix):
+            rest = connection[len(prefix):]
+            host, sep, port = rest.rpartition(":")
+            if not sep or not host or not port.isdigit():
+                raise ValueError(
+                    f"hardware.mavlink.connection '{connection}': expected "
+                    f"'{prefix}HOST:PORT'")
+            return kind, (host, int(port))
+    if not connection:
+        raise ValueError("hardware.mavlink.connection is empty")
+    device, sep, baud = connection.partition(",")
+    if sep and not baud.isdigit():
+        raise ValueError(f"hardware.mavlink.connection '{connection}': "
+                         "expected 'DEVICE' or 'DEVICE,BAUD'")
+    return "serial", (device, int(baud) if sep else int(baudrate))
+
+
+class UdpTransport:
+    """A UDP socket; ``receive`` returns whole datagrams with their
+    sender."""
+
+    datagrams = True
+
+    def __init__(self, kind: str, address: tuple):
+        self._socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._fixed = kind == "udpout"
+        if self._fixed:
+            self._socket.bind(("0.0.0.0", 0))
+            self._peer = (socket.gethostbyname(address[0]), address[1])
+        else:
+            self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self._socket.bind(address)
+            self._peer = None
+        self._socket.setblocking(False)
+        self._lock = threading.Lock()
+
+    @property
+    def local_address(self) -> tuple:
+        return self._socket.getsockname()
+
+    @property
+    def peer(self):
+        return self._peer
+
+    def accepts(self, sender) -> bool:
+        """A udpout link takes only its destination's datagrams."""
+        return not self._fixed or sender == self._peer
+
+    def pin(self, sender):
+        """Sends from now on go to ``sender`` (udpin only)."""
+        if not self._fixed:
+            self._peer = sender
+
+    def receive(self, timeout: float) -> list:
+        """[(bytes, sender)] of the datagrams waiting, after waiting up to
+        ``timeout`` [s] for the first."""
+        try:
+            ready, _, _ = select.select([self._socket], [], [], timeout)
+        except (OSError, ValueError):
+            return []
+        out = []
+        while ready and len(out) < 256:
+            try:
+                data, sender = self._socket.recvfrom(UDP_MAX)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:   # ECONNREFUSED after an ICMP error, etc.
+                break
+            out.append((data, sender))
+        return out
+
+    def send(self, data: bytes) -> bool:
+        peer = self._peer
+        if peer is None:
+            return False
+        try:
+            with self._lock:
+                self._socket.sendto(data, peer)
+            return True
+        except OSError:
+            return False
+
+    def close(self):
+        self._socket.close()
+
+
+class TcpTransport:
+    """A TCP client that reconnects (at most once a second) when the
+    connection drops."""
+
+    datagrams = False
+
+    def __init__(self, address: tuple):
+        self._address = address
+        self._socket = None
+        self._lock = threading.Lock()
+        self._next_attempt = 0.0
+        self.peer = address
+
+    def accepts(self, sender) -> bool:
+        return True
+
+    def pin(self, sender):
+        pass
+
+    def _connected(self):
+        if self._socket is not None:
+            return self._socket
+        now = time.monotonic()
+        if now < self._next_attempt:
+            return None
+        self._next_attempt = now + 1.0
+        try:
+            s = socket.create_connection(self._address, timeout=0.5)
+            s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            s.setblocking(False)
+            self._socket = s
+        except OSError:
+            self._socket = None
+        return self._socket
+
+    def _drop(self):
+        if self._socket is not None:
+            try:
+                self._socket.close()
+            except OSError:
+                pass
+        self._socket = None
+
+    def receive(self, timeout: float) -> list:
+        s = self._connected()
+        if s is None:
+            time.sleep(min(timeout, 0.1))
+            return []
+        try:
+            ready, _, _ = select.select([s], [], [], timeout)
+            if not ready:
+                return []
+            data = s.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return []
+        except OSError:
+            data = b""
+        if not data:
+            with self._lock:
+                self._drop()
+            return []
+        return [(data, self._address)]
+
+    def send(self, data: bytes) -> bool:
+        with self._lock:
+            s = self._socket
+            if s is None:
+                return False
+            try:
+                s.sendall(data)
+                return True
+            except OSError:
+                self._drop()
+                return False
+
+    def close(self):
+        with self._lock:
+            self._drop()
+
+
+class SerialTransport:
+    """A serial port (pyserial)."""
+
+    datagrams = False
+
+    def __init__(self, address: tuple):
+        import serial
+        device, baud = address
+        self.peer = device
+        self._serial = serial.Serial(device, baud, timeout=0.05,
+                                     write_timeout=0.1)
+        self._lock = threading.Lock()
+
+    def accepts(self, sender) -> bool:
+        return True
+
+    def pin(self, sender):
+        pass
+
+    def receive(self, timeout: float) -> list:
+        try:
+            self._serial.timeout = timeout
+            data = self._serial.read(max(1, self._serial.in_waiting))
+        except Exception:   # pyserial raises SerialException, OSError
+            time.sleep(min(timeout, 0.1))
+            return []
+        return [(data, self.peer)] if data else []
+
+    def send(self, data: bytes) -> bool:
+        try:
+            with self._lock:
+                self._serial.write(data)
+            return True
+        except Exception:
+            return False
+
+    def close(self):
+        try:
+            self._serial.close()
+        except Exception:
+            pass
+
+
+def OpenTransport(connection: str, baudrate: int):
+    """The transport of a connection string (see the module docstring)."""
+    kind, address = ParseConnection(connection, baudrate)
+    if kind in ("udpin", "udpout"):
+        return UdpTransport(kind, address)
+    if kind == "tcp":
+        return TcpTransport(address)
+    return SerialTransport(address)

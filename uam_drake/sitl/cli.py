@@ -1,0 +1,138 @@
+"""``uam-drake sitl``: the SITL vehicle on the command line.
+
+    uam-drake sitl [SCENARIO.yaml] [--mavlink udpout:127.0.0.1:14540]
+                   [--camera-port 0] [--write-hardware FILE]
+                   [--duration 0] [--no-render]
+
+Runs :class:`uam_drake.sitl.vehicle.SitlVehicle` in real time and prints
+one status line when every endpoint is up. ``--write-hardware FILE``
+writes, at that moment (atomically, so a script may wait for the file),
+the scenario with a ``hardware:`` section pointing at this SITL — MAVLink
+``udpin`` on the ``udpout`` target, the arm bus's pseudo-terminal, the
+camera stream's URL, the local frame X_WL — for ``uam-drake deploy FILE``.
+SIGINT and SIGTERM stop it cleanly.
+"""
+
+import argparse
+import os
+import signal
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+
+def AddSitlArguments(parser: argparse.ArgumentParser):
+    """Adds the ``sitl`` options to ``parser``."""
+    parser.add_argument("scenario", nargs="?", default=None,
+                        help="scenario YAML (a path or a shipped name); "
+                             "default: the shipped default.yaml")
+    parser.add_argument("--mavlink", default="udpout:127.0.0.1:14540",
+                        metavar="udpout:HOST:PORT",
+                        help="where the vehicle sends MAVLink (it replies "
+                             "to whoever talks to it, as PX4 SITL); "
+                             "udpin:HOST:PORT listens instead "
+                             "(default: %(default)s)")
+    parser.add_argument("--mavlink-local-port", type=int, default=0,
+                        metavar="PORT",
+                        help="local UDP port the vehicle sends from "
+                             "(default: a free one)")
+    parser.add_argument("--camera-port", type=int, default=0,
+                        help="TCP port of the MJPEG camera stream on "
+                             "127.0.0.1 (default 0: a free one)")
+    parser.add_argument("--write-hardware", default=None, metavar="FILE",
+                        help="write the scenario plus a hardware: section "
+                             "for `uam-drake deploy FILE` once every "
+                             "endpoint is up")
+    parser.add_argument("--duration", type=float, default=0.0,
+                        help="stop after this long [s, wall clock]; 0 runs "
+                             "until interrupted (default)")
+    parser.add_argument("--no-render", action="store_true",
+                        help="stream a blank image instead of rendering "
+                             "the camera (station.render_camera: false)")
+    parser.add_argument("--step", type=float, default=0.005,
+                        help="simulation step between command and state "
+                             "exchanges [s] (default: %(default)s)")
+
+
+def HardwareScenarioYaml(scenario, hardware: dict) -> str:
+    """The YAML of ``scenario`` with its ``hardware`` section updated by
+    ``hardware`` (nested dict), loadable by ``LoadScenario``."""
+    import yaml
+    from pydrake.common.yaml import yaml_dump_typed
+
+    data = yaml.safe_load(yaml_dump_typed(scenario))
+    section = data.setdefault("hardware", {})
+    for key, values in hardware.items():
+        section.setdefault(key, {}).update(values)
+    header = ("# Written by `uam-drake sitl`: the scenario with the hardware "
+              "endpoints of the\n# running SITL vehicle. Use it with "
+              "`uam-drake deploy` while the SITL runs.\n")
+    return header + yaml.safe_dump(data, sort_keys=False,
+                                   default_flow_style=None)
+
+
+def _write_atomically(path: Path, text: str):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def RunSitl(args) -> int:
+    """Runs the SITL vehicle of ``args`` (see :func:`AddSitlArguments`);
+    returns the exit code."""
+    from uam_drake.scenario import LoadScenario
+    from uam_drake.sitl.vehicle import SitlVehicle
+
+    scenario = LoadScenario(args.scenario)
+    sitl_scenario = LoadScenario(args.scenario)
+    if args.no_render:
+        sitl_scenario.station.render_camera = False
+    vehicle = SitlVehicle(sitl_scenario, args.mavlink,
+                          camera_port=args.camera_port, step=args.step,
+                          mavlink_bind_port=args.mavlink_local_port)
+    stop = threading.Event()
+    stats = vehicle.stats
+
+    def _stop(signum, frame):
+        stop.set()
+
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, _stop)
+    try:
+        vehicle.start()
+        endpoints = vehicle.endpoints()
+        if args.write_hardware:
+            _write_atomically(Path(args.write_hardware), HardwareScenarioYaml(
+                scenario, endpoints))
+        host, port = vehicle.mavlink.local_address
+        p = vehicle.X_WL.translation()
+        print(f"sitl: mavlink {args.mavlink} (from {host}:{port}) | arm bus "
+              f"{vehicle.arm_bus.device_path} | camera {vehicle.camera.url}"
+              f"{'' if sitl_scenario.station.render_camera else ' (blank)'}"
+              f" | X_WL p=[{p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}]"
+              + (f" | wrote {args.write_hardware}" if args.write_hardware
+                 else ""), flush=True)
+        stats = vehicle.run(duration=args.duration, stop_event=stop)
+    finally:
+        vehicle.stop()
+    print(f"sitl: stopped after {stats['wall_time']:.1f} s, simulated "
+          f"{stats['sim_time']:.1f} s (real-time factor "
+          f"{stats['realtime_factor']:.2f}), {stats['frames']} frames, "
+          f"mode {vehicle.commander.mode_name}, "
+          f"{'armed' if vehicle.commander.armed else 'disarmed'}",
+          flush=True)
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="uam-drake sitl")
+    AddSitlArguments(parser)
+    return RunSitl(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
