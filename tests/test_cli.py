@@ -84,3 +84,7 @@ def test_analyze_writes_the_stability_report(tmp_path):
         assert key in summary
     assert summary["nullspace_dims"][:3] == [10, 4, 3]
     assert "Hurwitz" in (tmp_path / "report.md").read_text()
+    # The linearized closed loop with the plant (servo task alone).
+    linearization = summary["linearization"]
+    assert linearization["hurwitz"] is True
+    assert linearization["transversal_max_real_eigenvalue"] < 0.0

@@ -489,8 +489,9 @@ def test_px4_link_engages_and_streams_converted_setpoints(px4):
     late = [(t, m) for t, m in fake.setpoints if t > last_update]
     nonzero = [t - last_update for t, m in late if m.vx != 0.0]
     zero_after = [t - last_update for t, m in late if m.vx == 0.0]
-    assert nonzero and max(nonzero) <= 0.3 + 0.01
-    assert zero_after and min(zero_after) <= 0.3 + 0.02
+    watchdog = link.config.setpoint_watchdog
+    assert nonzero and max(nonzero) <= watchdog + 0.01
+    assert zero_after and min(zero_after) <= min(watchdog + 0.02, 0.3)
     assert link.latest().zero_reason == "watchdog"
 
 

@@ -403,8 +403,10 @@ class MavlinkConfig:
     position_rate: float = 50.0
     # Velocity set-point stream rate [Hz] (PX4 needs > 2 Hz).
     setpoint_rate: float = 20.0
-    # Zero velocity after this long without a controller update [s].
-    setpoint_watchdog: float = 0.3
+    # Zero velocity after this long without a controller update [s] (0.25:
+    # the zero reaches the vehicle within 0.3 s of the last update, with
+    # the stream period and transport included).
+    setpoint_watchdog: float = 0.25
     # Unhealthy when the autopilot heartbeat is older than this [s].
     heartbeat_timeout: float = 3.0
     # Unhealthy when ATTITUDE is older than this [s].

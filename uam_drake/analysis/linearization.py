@@ -94,7 +94,7 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 from uam_drake.plant.arm_servo import JointPd
 from uam_drake.plant.attitude_loop_math import (
-    GRAVITY, AttitudeLoopGains, mixer_matrix)
+    GRAVITY, AttitudeLoopGains, attitude_loop_gains, mixer_matrix)
 from uam_drake.plant.uam_plant import (
     ARM_JOINTS, ROTOR_MOMENT_RATIO, ROTOR_SPIN, ROTORS)
 from uam_drake.package_map import ConfigureParser
@@ -204,20 +204,6 @@ def continuous_attitude_loop(R, w_W, v_W, command, integrals, mass: float,
         else:
             rates.append(error)
     return f, rates
-
-
-def attitude_loop_gains(config) -> AttitudeLoopGains:
-    """AttitudeLoopGains from the scenario's ``station.attitude_loop``
-    (as the station's AttitudeLoop builds them)."""
-    return AttitudeLoopGains(
-        velocity_kp=tuple(config.velocity_kp),
-        velocity_ki=tuple(config.velocity_ki),
-        attitude_kp=config.attitude_kp, attitude_kd=config.attitude_kd,
-        attitude_ki=config.attitude_ki, yaw_rate_kp=config.yaw_rate_kp,
-        max_tilt=np.deg2rad(config.max_tilt_deg),
-        min_thrust=config.min_thrust,
-        max_rotor_thrust=config.max_rotor_thrust,
-        integral_limit=config.integral_limit)
 
 
 @dataclass(frozen=True)
@@ -373,8 +359,7 @@ class ServoLawMath:
 
     def command(self, x, tasks=None) -> np.ndarray:
         """q̇ = [ν_B (3), ω_z, q̇_a (6)] commanded at UAM state x."""
-        from uam_drake.control.hierarchy import solve_hierarchy
-        from uam_drake.control.task_priority import velocity_scale
+        from uam_drake.control.task_priority import solve_stack, velocity_scale
         from uam_drake.control.tasks import (
             cog_task, joint_limit_task, motion_gamma, motion_weight,
             servo_task)
@@ -406,21 +391,7 @@ class ServoLawMath:
                 stack.append(joint_limit_task(
                     q_a, self.kin.lower, self.kin.upper,
                     config.joint_limits.gain))
-        jacobians = [t.jacobian for t in stack]
-        weights = [t.weight for t in stack]
-        if config.compensation == "additive":
-            rates = [t.compensated_rate(varpi) if t.name == "S" else t.rate
-                     for t in stack]
-            result = solve_hierarchy(
-                jacobians, rates, weights, damping=self.damping,
-                rank_tolerance=config.rank_tolerance, check=False)
-        else:
-            result = solve_hierarchy(
-                jacobians, [t.rate for t in stack], weights,
-                bar_jacobians=[t.bar_jacobian for t in stack], varpi=varpi,
-                compensation="recursive", damping=self.damping,
-                rank_tolerance=config.rank_tolerance, check=False)
-        qdot = result.velocity
+        qdot = solve_stack(stack, config, varpi, self.damping).velocity
         lim = config.limits
         return qdot * velocity_scale(qdot, lim.max_linear_speed,
                                      lim.max_yaw_rate, lim.max_joint_speed)

@@ -110,6 +110,26 @@ def limit_command(desired, previous, limits, dt):
 
 # ----------------------------------------------------------------------------
 
+def solve_stack(stack, config: TaskPriorityConfig, varpi,
+                damping: Damping = None):
+    """The hierarchy (Eq. 24) of ``stack`` (Tasks, highest priority first)
+    with the configured ϖ compensation: "additive" folds −J̄_i ϖ into the
+    rates (Eq. 15; only S has a J̄), "recursive" is Eq. 25."""
+    jacobians = [t.jacobian for t in stack]
+    weights = [t.weight for t in stack]
+    if config.compensation == "additive":
+        rates = [t.compensated_rate(varpi) if t.name == "S" else t.rate
+                 for t in stack]
+        return solve_hierarchy(
+            jacobians, rates, weights, damping=damping,
+            rank_tolerance=config.rank_tolerance, check=False)
+    return solve_hierarchy(
+        jacobians, [t.rate for t in stack], weights,
+        bar_jacobians=[t.bar_jacobian for t in stack], varpi=varpi,
+        compensation="recursive", damping=damping,
+        rank_tolerance=config.rank_tolerance, check=False)
+
+
 @dataclass
 class _Inputs:
     twist: np.ndarray
@@ -528,19 +548,4 @@ class TaskPriorityController(LeafSystem):
                     np.zeros((1, 2)),
                     np.array([sum(wk * t.rate[0]
                                   for wk, t in zip(weights, subtasks))])))
-        jacobians = [t.jacobian for t in stack]
-        weights = [t.weight for t in stack]
-        if config.compensation == "additive":
-            # Fold −J̄_i ϖ into the rates (Eq. 15); only S has a J̄.
-            rates = [t.compensated_rate(varpi) if t.name == "S" else t.rate
-                     for t in stack]
-            result = solve_hierarchy(
-                jacobians, rates, weights, damping=self._damping,
-                rank_tolerance=config.rank_tolerance, check=False)
-        else:
-            result = solve_hierarchy(
-                jacobians, [t.rate for t in stack], weights,
-                bar_jacobians=[t.bar_jacobian for t in stack], varpi=varpi,
-                compensation="recursive", damping=self._damping,
-                rank_tolerance=config.rank_tolerance, check=False)
-        return result, stack
+        return solve_stack(stack, config, varpi, self._damping), stack

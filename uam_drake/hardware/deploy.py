@@ -241,6 +241,8 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
                    health_events=[])
     events = summary["health_events"]
     wall0 = time.monotonic()
+    # The origin of the event times (time.monotonic of this process).
+    summary["monotonic_start"] = wall0
 
     def event(text):
         events.append([round(time.monotonic() - wall0, 3), text])

@@ -7,7 +7,7 @@ reads the plant state, keeps the integrators and writes rotor thrusts.
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from uam_drake.plant.attitude_loop_math import AttitudeLoopGains, attitude_step
+from uam_drake.plant.attitude_loop_math import attitude_loop_gains, attitude_step
 from uam_drake.scenario import AttitudeLoopConfig
 
 
@@ -46,15 +46,7 @@ class AttitudeLoop(LeafSystem):
         super().__init__()
         self.set_name("AttitudeLoop")
         self._period = config.period
-        self._gains = AttitudeLoopGains(
-            velocity_kp=tuple(config.velocity_kp),
-            velocity_ki=tuple(config.velocity_ki),
-            attitude_kp=config.attitude_kp, attitude_kd=config.attitude_kd,
-            attitude_ki=config.attitude_ki, yaw_rate_kp=config.yaw_rate_kp,
-            max_tilt=np.deg2rad(config.max_tilt_deg),
-            min_thrust=config.min_thrust,
-            max_rotor_thrust=config.max_rotor_thrust,
-            integral_limit=config.integral_limit)
+        self._gains = attitude_loop_gains(config)
         self._mass = float(mass)
         self._inertia = np.asarray(inertia, dtype=float).tolist()
         self._mixer_inverse = np.linalg.inv(mixer).tolist()

@@ -68,6 +68,20 @@ def mixer_matrix(rotor_positions_B, spin_directions, moment_ratio):
                       s * moment_ratio))
 
 
+def attitude_loop_gains(config) -> AttitudeLoopGains:
+    """AttitudeLoopGains from the scenario's ``station.attitude_loop``
+    (as the station's AttitudeLoop builds them)."""
+    return AttitudeLoopGains(
+        velocity_kp=tuple(config.velocity_kp),
+        velocity_ki=tuple(config.velocity_ki),
+        attitude_kp=config.attitude_kp, attitude_kd=config.attitude_kd,
+        attitude_ki=config.attitude_ki, yaw_rate_kp=config.yaw_rate_kp,
+        max_tilt=np.deg2rad(config.max_tilt_deg),
+        min_thrust=config.min_thrust,
+        max_rotor_thrust=config.max_rotor_thrust,
+        integral_limit=config.integral_limit)
+
+
 def attitude_step(x, nq: int, command, integrals, mass: float, inertia,
                   mixer_inverse, gains: AttitudeLoopGains, dt: float):
     """One step of the cascaded loop.

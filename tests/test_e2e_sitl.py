@@ -1,0 +1,367 @@
+"""End to end over MAVLink, loopback only: ``uam-drake sitl`` (the simulated
+station as a PX4-like vehicle, the arm on a Dynamixel pseudo-terminal, the
+camera as an MJPEG stream) and ``uam-drake deploy`` (the unchanged
+controller half against the hardware station).
+
+- the mission completes its servo phase, directly and through a MAVProxy
+  router;
+- a hung controller → the vehicle receives zero set-points within 0.3 s of
+  the controller's last update;
+- the vehicle's heartbeats stop → deploy reports unhealthy within 3.5 s and
+  commands no motion afterwards.
+
+Every process and wait is bounded; ports are free ones on 127.0.0.1. The
+failsafe tests put a recording UDP relay (``MavlinkTap``) between the two
+sides.
+"""
+
+import json
+import select
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from uam_drake.scenario import LoadScenario
+
+SITL_START_TIMEOUT = 60.0   # [s] until the SITL has written its hardware file
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def cli(*args) -> list:
+    return [sys.executable, "-m", "uam_drake.cli", *map(str, args)]
+
+
+def stop(process: subprocess.Popen, timeout: float = 15.0):
+    """SIGINT (clean shutdown), then kill after ``timeout``."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(5.0)
+
+
+class Sitl:
+    """``uam-drake sitl`` in a subprocess, sending MAVLink to ``port``."""
+
+    def __init__(self, folder: Path, port: int, *, render: bool,
+                 duration: float):
+        self.hardware_file = folder / "hardware.yaml"
+        self.log = open(folder / "sitl.log", "w")
+        args = ["sitl", "--mavlink", f"udpout:127.0.0.1:{port}",
+                "--write-hardware", self.hardware_file,
+                "--duration", duration]
+        if not render:
+            args.append("--no-render")
+        self.process = subprocess.Popen(cli(*args), stdout=self.log,
+                                        stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + SITL_START_TIMEOUT
+        while not self.hardware_file.exists():
+            if self.process.poll() is not None:
+                raise RuntimeError("uam-drake sitl exited: " + (
+                    folder / "sitl.log").read_text()[-2000:])
+            if time.monotonic() > deadline:
+                stop(self.process)
+                raise TimeoutError("uam-drake sitl did not come up")
+            time.sleep(0.1)
+
+    def close(self):
+        stop(self.process)
+        self.log.close()
+
+
+@pytest.fixture
+def sitl_factory(tmp_path):
+    started = []
+
+    def make(port, render=True, duration=120.0):
+        sitl = Sitl(tmp_path, port, render=render, duration=duration)
+        started.append(sitl)
+        return sitl
+    yield make
+    for sitl in started:
+        sitl.close()
+
+
+def run_deploy(hardware_file: Path, out: Path, duration: float,
+               timeout: float) -> dict:
+    result = subprocess.run(
+        cli("deploy", hardware_file, "--duration", duration, "--out", out,
+            "--quiet"), capture_output=True, text=True, timeout=timeout)
+    assert (out / "summary.json").exists(), result.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    summary["returncode"] = result.returncode
+    return summary
+
+
+def assert_servo_completed(summary: dict):
+    assert summary["returncode"] == 0, summary
+    assert summary["servo_reached"] and summary["servo_success"], summary
+    assert not summary["aborted"]
+    assert summary["link"]["engaged_ever"] and summary["healthy_final"]
+    assert summary["link"]["rejected"] == 0
+
+
+# ----------------------------------------------------------------------------
+# The mission over MAVLink.
+
+def test_sitl_and_deploy_complete_the_servo(sitl_factory, tmp_path):
+    port = free_udp_port()
+    sitl = sitl_factory(port)
+    summary = run_deploy(sitl.hardware_file, tmp_path / "deploy", 60.0,
+                         timeout=120.0)
+    assert_servo_completed(summary)
+    assert summary["phase_reached"] == "landed"
+
+
+def mavproxy_command():
+    script = Path(sys.executable).with_name("mavproxy.py")
+    if script.exists():
+        return [sys.executable, str(script)]
+    found = shutil.which("mavproxy.py")
+    return [found] if found else None
+
+
+def test_sitl_and_deploy_through_a_mavproxy_router(sitl_factory, tmp_path):
+    """vehicle → udpout → MAVProxy (master udpin) → udpout → deploy
+    (udpin); deploy's replies go back the same way."""
+    command = mavproxy_command()
+    if command is None:
+        pytest.skip("MAVProxy is not installed (README: pip install "
+                    "--no-deps MAVProxy)")
+    vehicle_port, companion_port = free_udp_port(), free_udp_port()
+    router_log = open(tmp_path / "mavproxy.log", "w")
+    router = subprocess.Popen(
+        command + [f"--master=udpin:127.0.0.1:{vehicle_port}",
+                   f"--out=udpout:127.0.0.1:{companion_port}", "--daemon",
+                   "--non-interactive", "--default-modules=",
+                   f"--state-basedir={tmp_path}"],
+        stdout=router_log, stderr=subprocess.STDOUT, cwd=tmp_path)
+    try:
+        sitl = sitl_factory(vehicle_port)
+        scenario_text = sitl.hardware_file.read_text().replace(
+            f"udpin:127.0.0.1:{vehicle_port}",
+            f"udpin:127.0.0.1:{companion_port}")
+        assert f"udpin:127.0.0.1:{companion_port}" in scenario_text
+        routed = tmp_path / "routed.yaml"
+        routed.write_text(scenario_text)
+        summary = run_deploy(routed, tmp_path / "deploy", 60.0,
+                             timeout=120.0)
+    finally:
+        stop(router)
+        router_log.close()
+    assert_servo_completed(summary)
+
+
+# ----------------------------------------------------------------------------
+# Failsafes, with a recording relay between the vehicle and deploy.
+
+class MavlinkTap:
+    """A UDP relay between the vehicle (it sends to ``vehicle_port``) and the
+    companion (listening on ``companion_port``), recording every message
+    with its arrival time (time.monotonic) and dropping the vehicle's
+    heartbeats while ``drop_heartbeats`` is set."""
+
+    def __init__(self, companion_port: int):
+        self._vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._vehicle.bind(("127.0.0.1", 0))
+        self.vehicle_port = self._vehicle.getsockname()[1]
+        self._companion = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._companion.bind(("127.0.0.1", 0))
+        self._companion_address = ("127.0.0.1", companion_port)
+        self._vehicle_address = None
+        self.drop_heartbeats = threading.Event()
+        self.setpoints = []        # (t, SET_POSITION_TARGET_LOCAL_NED)
+        self.heartbeats = []       # (t, HEARTBEAT) forwarded from the vehicle
+        self._lock = threading.Lock()
+        self._running = True
+        self._parsers = {"up": mavlink.MAVLink(None),
+                         "down": mavlink.MAVLink(None)}
+        for parser in self._parsers.values():
+            parser.robust_parsing = True
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def _parse(self, direction, data):
+        try:
+            return self._parsers[direction].parse_buffer(data) or []
+        except Exception:
+            return []
+
+    def _loop(self):
+        while self._running:
+            ready, _, _ = select.select([self._vehicle, self._companion], [],
+                                        [], 0.1)
+            now = time.monotonic()
+            for sock in ready:
+                data, address = sock.recvfrom(65535)
+                if sock is self._vehicle:
+                    self._vehicle_address = address
+                    messages = self._parse("down", data)
+                    beats = [m for m in messages
+                             if m.get_type() == "HEARTBEAT"]
+                    if beats and self.drop_heartbeats.is_set() and \
+                            len(beats) == len(messages):
+                        continue
+                    with self._lock:
+                        self.heartbeats += [(now, m) for m in beats]
+                    self._companion.sendto(data, self._companion_address)
+                else:
+                    with self._lock:
+                        self.setpoints += [
+                            (now, m) for m in self._parse("up", data)
+                            if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+                    if self._vehicle_address is not None:
+                        self._vehicle.sendto(data, self._vehicle_address)
+
+    def setpoints_after(self, t: float) -> list:
+        with self._lock:
+            return [(s, m) for s, m in self.setpoints if s > t]
+
+    def close(self):
+        self._running = False
+        self._thread.join(2.0)
+        self._vehicle.close()
+        self._companion.close()
+
+
+def is_zero(setpoint) -> bool:
+    return (setpoint.vx, setpoint.vy, setpoint.vz, setpoint.yaw_rate) == \
+        (0.0, 0.0, 0.0, 0.0)
+
+
+class DeployThread:
+    """RunDeploy in a thread of this process (so a test can hang its
+    controller), against ``hardware_file`` with the MAVLink connection
+    moved to ``companion_port``."""
+
+    def __init__(self, hardware_file: Path, companion_port: int, out: Path,
+                 duration: float):
+        from uam_drake.hardware.deploy import RunDeploy
+        scenario = LoadScenario(hardware_file)
+        scenario.hardware.mavlink.connection = \
+            f"udpin:127.0.0.1:{companion_port}"
+        self.stop_event = threading.Event()
+        self.summary = None
+        self.started = time.monotonic()
+
+        def run():
+            self.summary = RunDeploy(scenario, duration=duration, status=None,
+                                     out=out, stop_event=self.stop_event)
+        self.thread = threading.Thread(target=run, daemon=True)
+        self.thread.start()
+
+    def join(self, timeout: float):
+        self.stop_event.set()
+        self.thread.join(timeout)
+        assert not self.thread.is_alive(), "deploy did not stop"
+
+
+def wait_for(condition, timeout: float, step: float = 0.02) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(step)
+    return condition()
+
+
+def climbing(tap, since) -> bool:
+    """Engaged and climbing: a set-point with vz < 0 (NED up) after
+    ``since``."""
+    return any(m.vz < -0.05 for _, m in tap.setpoints_after(since))
+
+
+def test_hung_controller_zero_setpoints_reach_the_vehicle_within_0_3_s(
+        sitl_factory, tmp_path, monkeypatch):
+    """The controller half hangs mid-climb (its supervisor blocks inside a
+    discrete update, so the Drake loop stops) while the link's threads go
+    on: the set-point watchdog's zero reaches the vehicle within 0.3 s of
+    the last controller update."""
+    from uam_drake.control import mission
+    original = mission.MissionSupervisor._update
+    hang, release = threading.Event(), threading.Event()
+    last_update = [0.0]
+
+    def update(self, context, discrete_state):
+        if hang.is_set():
+            release.wait(30.0)
+        original(self, context, discrete_state)
+        last_update[0] = time.monotonic()
+    monkeypatch.setattr(mission.MissionSupervisor, "_update", update)
+
+    companion_port = free_udp_port()
+    tap = MavlinkTap(companion_port)
+    deploy = None
+    try:
+        sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0)
+        deploy = DeployThread(sitl.hardware_file, companion_port,
+                              tmp_path / "deploy", duration=40.0)
+        assert wait_for(lambda: climbing(tap, deploy.started), 25.0), \
+            "the vehicle never got a climb set-point"
+        hang.set()
+        time.sleep(0.05)            # the supervisor is now stuck
+        t_last = last_update[0]
+        assert wait_for(lambda: any(is_zero(m) for _, m in
+                                    tap.setpoints_after(t_last)), 1.0)
+        first_zero = next(t for t, m in tap.setpoints_after(t_last)
+                          if is_zero(m))
+        print(f"zero set-point {first_zero - t_last:.3f} s after the last update")
+        assert first_zero - t_last <= 0.3
+        # And it stays zero while the controller is hung.
+        time.sleep(0.3)
+        assert all(is_zero(m) for _, m in tap.setpoints_after(first_zero))
+    finally:
+        release.set()
+        if deploy is not None:
+            deploy.join(20.0)
+        tap.close()
+
+
+def test_lost_vehicle_heartbeat_is_unhealthy_within_3_5_s_and_stops_motion(
+        sitl_factory, tmp_path):
+    companion_port = free_udp_port()
+    tap = MavlinkTap(companion_port)
+    deploy = None
+    try:
+        sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0)
+        deploy = DeployThread(sitl.hardware_file, companion_port,
+                              tmp_path / "deploy", duration=40.0)
+        assert wait_for(lambda: climbing(tap, deploy.started), 25.0)
+        with tap._lock:
+            t_drop = tap.heartbeats[-1][0]   # the last one that got through
+        tap.drop_heartbeats.set()
+        # No motion is commanded 3.5 s after the last heartbeat.
+        time.sleep(max(0.0, t_drop + 3.6 - time.monotonic()))
+        late = tap.setpoints_after(t_drop + 3.5)
+        time.sleep(0.5)
+        late = tap.setpoints_after(t_drop + 3.5)
+        assert late and all(is_zero(m) for _, m in late)
+    finally:
+        if deploy is not None:
+            deploy.join(20.0)
+        tap.close()
+    summary = deploy.summary
+    assert summary["failed"] and not summary["healthy_final"]
+    failures = [t for t, text in summary["health_events"]
+                if "failed" in text and "heartbeat lost" in text]
+    assert failures, summary["health_events"]
+    # Event times count from summary["monotonic_start"] (this process).
+    delay = failures[0] + summary["monotonic_start"] - t_drop
+    print(f"unhealthy {delay:.3f} s after the last heartbeat")
+    assert delay <= 3.5
+    assert summary["link"]["final_phase"] == "failed"
