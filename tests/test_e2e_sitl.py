@@ -6,7 +6,8 @@ controller half against the hardware station).
 - the mission completes its servo phase, directly and through a MAVProxy
   router;
 - a hung controller → the vehicle receives zero set-points within 0.3 s of
-  the controller's last update;
+  the controller's last update; a killed deploy process → the vehicle's own
+  offboard-loss failsafe (AUTO.LOITER, hold) 1 s after the last set-point;
 - the vehicle's heartbeats stop → deploy reports unhealthy within 3.5 s and
   commands no motion afterwards.
 
@@ -187,6 +188,7 @@ class MavlinkTap:
         self.drop_heartbeats = threading.Event()
         self.setpoints = []        # (t, SET_POSITION_TARGET_LOCAL_NED)
         self.heartbeats = []       # (t, HEARTBEAT) forwarded from the vehicle
+        self.positions = []        # (t, LOCAL_POSITION_NED) from the vehicle
         self._lock = threading.Lock()
         self._running = True
         self._parsers = {"up": mavlink.MAVLink(None),
@@ -219,6 +221,9 @@ class MavlinkTap:
                         continue
                     with self._lock:
                         self.heartbeats += [(now, m) for m in beats]
+                        self.positions += [
+                            (now, m) for m in messages
+                            if m.get_type() == "LOCAL_POSITION_NED"]
                     self._companion.sendto(data, self._companion_address)
                 else:
                     with self._lock:
@@ -365,3 +370,55 @@ def test_lost_vehicle_heartbeat_is_unhealthy_within_3_5_s_and_stops_motion(
     print(f"unhealthy {delay:.3f} s after the last heartbeat")
     assert delay <= 3.5
     assert summary["link"]["final_phase"] == "failed"
+
+
+def px4_mode(heartbeat) -> tuple:
+    """(main, sub) of a PX4 heartbeat's custom_mode (main << 16 | sub << 24,
+    PX4's px4_custom_mode union)."""
+    return ((heartbeat.custom_mode >> 16) & 0xFF,
+            (heartbeat.custom_mode >> 24) & 0xFF)
+
+
+def test_killed_deploy_leaves_the_vehicle_in_its_offboard_loss_hold(
+        sitl_factory, tmp_path):
+    """SIGKILL of the whole deploy process mid-climb: nothing can send a
+    last zero, so the vehicle's own PX4 rule takes over — AUTO.LOITER
+    (main 4, sub 3) 1 s after the last set-point, and it holds still."""
+    companion_port = free_udp_port()
+    tap = MavlinkTap(companion_port)
+    deploy = None
+    try:
+        sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0)
+        routed = tmp_path / "routed.yaml"
+        routed.write_text(sitl.hardware_file.read_text().replace(
+            f"udpin:127.0.0.1:{tap.vehicle_port}",
+            f"udpin:127.0.0.1:{companion_port}"))
+        started = time.monotonic()
+        deploy = subprocess.Popen(
+            cli("deploy", routed, "--duration", 40, "--out",
+                tmp_path / "deploy", "--quiet"),
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        assert wait_for(lambda: climbing(tap, started), 30.0)
+        with tap._lock:
+            assert px4_mode(tap.heartbeats[-1][1]) == (6, 0)   # OFFBOARD
+        deploy.kill()
+        deploy.wait(5.0)
+        t_last = tap.setpoints[-1][0]
+
+        def loiter_since():
+            with tap._lock:
+                return next((t for t, m in tap.heartbeats
+                             if t > t_last and px4_mode(m) == (4, 3)), None)
+        assert wait_for(lambda: loiter_since() is not None, 3.0)
+        assert 0.9 <= loiter_since() - t_last <= 1.5
+        # Holding: the vehicle's speed settles (it brakes, then holds).
+        time.sleep(3.0)
+        with tap._lock:
+            recent = [m for t, m in tap.positions if t > time.monotonic() - 0.5]
+        assert recent
+        assert max(abs(m.vx) + abs(m.vy) + abs(m.vz) for m in recent) < 0.1
+    finally:
+        if deploy is not None and deploy.poll() is None:
+            deploy.kill()
+            deploy.wait(5.0)
+        tap.close()
