@@ -110,11 +110,14 @@ def run_deploy(hardware_file: Path, out: Path, duration: float,
 
 
 def assert_servo_completed(summary: dict):
-    assert summary["returncode"] == 0, summary
-    assert summary["servo_reached"] and summary["servo_success"], summary
-    assert not summary["aborted"]
-    assert summary["link"]["engaged_ever"] and summary["healthy_final"]
-    assert summary["link"]["rejected"] == 0
+    why = json.dumps({k: summary.get(k) for k in (
+        "returncode", "exit_reason", "phases_visited", "health_events",
+        "arm_outages", "overruns", "max_lag_ms")}, default=str)
+    assert summary["returncode"] == 0, why
+    assert summary["servo_reached"] and summary["servo_success"], why
+    assert not summary["aborted"], why
+    assert summary["link"]["engaged_ever"] and summary["healthy_final"], why
+    assert summary["link"]["rejected"] == 0, why
 
 
 # ----------------------------------------------------------------------------

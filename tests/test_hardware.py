@@ -358,6 +358,53 @@ def test_mode_taken_away_disengages_for_good():
         assert not {ml.SET_MODE, ml.ARM, ml.TAKEOFF} & set(actions)
 
 
+def test_pilot_overriding_while_engaging_disengages_without_fighting():
+    """ArduPilot: GUIDED and armed seen, take-off accepted; the pilot
+    switches mode (then disarms): the link disengages at once and never
+    re-requests the mode or arming."""
+    config = link_config(autopilot="ardupilot")
+    f = lambda t, **kw: dict(heartbeat_time=t, attitude_time=t,
+                             streams_ok=True, **kw)
+    accepted = dict(takeoff_result=mavlink.MAV_RESULT_ACCEPTED)
+    script = [(0.0, f(0.0)), (1.1, f(1.1)),
+              (1.2, f(1.2, in_mode=True)),
+              (1.3, f(1.3, in_mode=True, armed=True)),
+              (1.4, f(1.4, in_mode=True, armed=True, **accepted)),
+              (4.0, f(4.0, in_mode=False, armed=True, **accepted)),
+              (5.1, f(5.1, in_mode=False, armed=True, **accepted)),
+              (6.2, f(6.2, in_mode=False, armed=False, **accepted))]
+    out, state = _run_machine(config, script, takeoff_altitude=1.0)
+    assert out[4][1] == ml.ENGAGING
+    assert out[5][1] == ml.DISENGAGED and "while engaging" in state.reason
+    assert all(not {ml.SET_MODE, ml.ARM, ml.TAKEOFF} & set(a)
+               for _, _, a in out[5:])
+    # Disarmed after arming was seen (mode still ours): disengaged too.
+    script = [(0.0, f(0.0)), (1.1, f(1.1)),
+              (1.2, f(1.2, in_mode=True)),
+              (1.3, f(1.3, in_mode=True, armed=True)),
+              (1.4, f(1.4, in_mode=True, armed=False))]
+    out, state = _run_machine(config, script, takeoff_altitude=1.0)
+    assert state.phase == ml.DISENGAGED and "disarmed" in state.reason
+    assert ml.ARM not in out[-1][2]
+
+
+def test_slow_ardupilot_takeoff_is_timed_from_its_acceptance():
+    config = link_config(autopilot="ardupilot")
+    f = lambda t, **kw: dict(heartbeat_time=t, attitude_time=t,
+                             streams_ok=True, **kw)
+    flying = dict(in_mode=True, armed=True,
+                  takeoff_result=mavlink.MAV_RESULT_ACCEPTED)
+    script = [(0.0, f(0.0)), (1.1, f(1.1)), (1.2, f(1.2, in_mode=True)),
+              (1.3, f(1.3, in_mode=True, armed=True)),
+              (1.4, f(1.4, **flying)),
+              (17.5, f(17.5, climbed=0.5, **flying))]
+    out, state = _run_machine(config, script, takeoff_altitude=1.0)
+    # Past ENGAGE_TIMEOUT from the start of engaging, but within the
+    # take-off's own timeout: still climbing, not failed.
+    assert 17.5 - out[1][0] > ml.ENGAGE_TIMEOUT
+    assert state.phase == ml.ENGAGING and state.takeoff_accepted_time == 1.4
+
+
 def test_health_loss_fails_the_link_for_good():
     config = link_config()
     state = ml.LinkState(phase=ml.ENGAGED, established=True)
@@ -423,6 +470,25 @@ def test_choose_setpoint_gates_on_phase_watchdog_and_finiteness():
         ml.ZERO_SETPOINT
 
 
+def test_command_acks_for_someone_else_are_ignored():
+    """A ground station's NAV_TAKEOFF ack (addressed to it) is not ours;
+    one addressed to us, or with the target fields left out (0: all), is."""
+    config = link_config()
+    link = ml.AutopilotLink(config)
+    ack = lambda system, component: mavlink.MAVLink_command_ack_message(
+        mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_RESULT_ACCEPTED, 0, 0,
+        system, component)
+    link._handle(ack(255, 190), 0.0)
+    assert link._takeoff_result is None
+    link._handle(ack(config.source_system, 190), 0.0)
+    assert link._takeoff_result is None     # our system, another component
+    link._handle(ack(config.source_system, config.source_component), 0.0)
+    assert link._takeoff_result == mavlink.MAV_RESULT_ACCEPTED
+    link._takeoff_result = None
+    link._handle(ack(0, 0), 0.0)
+    assert link._takeoff_result == mavlink.MAV_RESULT_ACCEPTED
+
+
 def test_connection_strings():
     assert ParseConnection("udpin:0.0.0.0:14540", 1) == (
         "udpin", ("0.0.0.0", 14540))
@@ -481,6 +547,10 @@ def test_px4_link_engages_and_streams_converted_setpoints(px4):
                                atol=1e-6)
     np.testing.assert_allclose(snap.v_WB, [0.1, -0.2, 0.3], atol=1e-6)
     assert snap.attitude_rate > 50.0       # asked for 100 Hz
+    # The sequence number advances message by message (pack() alone would
+    # leave it at 0, which autopilots count as lost packets).
+    seqs = [m.get_seq() for _, m in fake.setpoints[-8:]]
+    assert len(set(seqs)) == len(seqs)
     assert 15.0 < snap.setpoint_rate < 25.0
     # Watchdog: no update → zero within 0.3 s (+ one send period).
     last_update = time.monotonic()
@@ -743,6 +813,37 @@ def test_arm_bus_tracks_and_zeroes_a_command_past_a_limit(mode):
         server.stop()
 
 
+def test_arm_bus_stops_commanding_on_stale_joint_angles(monkeypatch):
+    """Sync reads failing (a servo stopped answering): the limit check
+    would run on stale angles, so after STALE_READS bus periods the goal
+    velocities go to zero although commands keep coming."""
+    from uam_drake.hardware import arm_bus as ab
+    server = sitl.DynamixelBusServer([1, 2, 3, 4, 5, 6], kinematic=True)
+    server.start()
+    try:
+        bus = DynamixelArmBus(ArmBusConfig(device=server.device_path),
+                              LOWER, UPPER, max_velocity=1.0, horizon=0.1)
+        bus.start()
+        try:
+            command = np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 0.2:
+                bus.command(command)
+                time.sleep(0.02)
+            assert server.goals()[2][0] == pytest.approx(0.3, abs=0.03)
+            monkeypatch.setattr(bus, "_read", lambda: None)   # reads fail
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 0.3:
+                bus.command(command)
+                time.sleep(0.02)
+            assert not server.goals()[2].any()
+            assert not bus.latest().healthy
+        finally:
+            bus.stop()
+    finally:
+        server.stop()
+
+
 def test_arm_bus_names_missing_servos():
     server = sitl.DynamixelBusServer([1, 2, 3, 4, 5], kinematic=True)
     server.start()
@@ -982,6 +1083,30 @@ def test_station_latches_once_per_period_and_sends_after_the_supervisor():
     simulator.AdvanceTo(0.101)
     assert np.isnan(out("base_attitude")).all()
     assert np.isnan(out("arm_position")).all()
+
+
+def test_frozen_camera_gives_a_blank_image():
+    """No new frame for more than CAMERA_STALE_PERIODS periods (a hung
+    device, an ended replay): the latched image goes blank, so the detector
+    finds nothing and the supervisor holds; a new frame comes through."""
+    from uam_drake.hardware.station import CAMERA_STALE_PERIODS
+    station, link, arm, camera = _fake_station()
+    simulator = Simulator(station)
+    context = simulator.get_mutable_context()
+    station.GetInputPort("base_velocity_command").FixValue(context,
+                                                           np.zeros(4))
+    station.GetInputPort("arm_velocity_command").FixValue(context,
+                                                          np.zeros(6))
+    image = lambda: station.GetOutputPort("camera.rgb_image").Eval(context)
+    simulator.AdvanceTo(0.001)
+    assert image().data[0, 0, 0] == 200
+    camera.snapshot.age = (CAMERA_STALE_PERIODS + 0.5) * station.period
+    simulator.AdvanceTo(0.051)
+    assert not image().data.any()
+    camera.snapshot.age = 0.01
+    camera.snapshot.index = 2
+    simulator.AdvanceTo(0.101)
+    assert image().data[0, 0, 0] == 200
 
 
 @pytest.mark.parametrize("phase", [ml.PREFLIGHT, ml.FAILED, ml.DISENGAGED])

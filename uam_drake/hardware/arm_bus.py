@@ -35,7 +35,10 @@ ADDR_BUS_WATCHDOG = 98
 BUS_WATCHDOG = 0.2          # [s] the servos' own watchdog (velocity mode)
 READ_START = dt.ADDR_PRESENT_VELOCITY        # 128: velocity, then position
 READ_LENGTH = dt.LEN_PRESENT_VELOCITY + dt.LEN_PRESENT_POSITION
-HEALTH_TIMEOUT = 0.5        # [s] without a good read → unhealthy
+HEALTH_TIMEOUT = 0.15       # [s] without a good read → unhealthy
+# Bus periods without a good read after which the goals go to zero (the
+# limit check would run on stale angles).
+STALE_READS = 3
 MAX_POSITION_LEAD = 0.2     # [rad] goal position ahead of the present one
 PING_ATTEMPTS = 3
 
@@ -342,8 +345,13 @@ class DynamixelArmBus:
                 command, t_command, held = (self._command, self._command_time,
                                             self._held)
                 q = self._snapshot.q.copy()
+                read_ok = (self._read_time is not None and now
+                           - self._read_time <= STALE_READS * self.period)
+            # A command moves the arm only on fresh angles (the limit check
+            # needs them).
             fresh = (command is not None and t_command is not None
-                     and now - t_command <= self.watchdog and not held)
+                     and now - t_command <= self.watchdog and not held
+                     and read_ok)
             qdot = command if fresh else np.zeros(n)
             safe, blocked = limit_joint_velocities(
                 q, qdot, self.lower, self.upper, self.horizon,

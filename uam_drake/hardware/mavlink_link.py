@@ -206,6 +206,10 @@ class LinkState:
     takeoff_accepted_time: float = None
     last_interval_request: float = -math.inf
     interval_requests: int = 0
+    # Seen in the requested mode / armed while engaging (losing either
+    # afterwards is the pilot's doing: disengage, never re-request).
+    mode_seen: bool = False
+    armed_seen: bool = False
 
     @property
     def streaming(self) -> bool:
@@ -267,7 +271,18 @@ def link_step(state: LinkState, obs: LinkObservation, config: MavlinkConfig,
 def _engage(s: LinkState, obs: LinkObservation, config: MavlinkConfig,
             takeoff_altitude: float, actions: list) -> tuple:
     now = obs.now
-    if now - s.phase_time > ENGAGE_TIMEOUT:
+    if s.mode_seen and not obs.in_mode:
+        main, sub = decode_mode(config.autopilot, obs.custom_mode)
+        return _to(s, DISENGAGED, now, "the mode was taken away while "
+                   f"engaging (custom mode {obs.custom_mode:#x}: main {main}, "
+                   f"sub {sub})"), actions
+    if s.armed_seen and not obs.armed:
+        return _to(s, DISENGAGED, now, "disarmed while engaging"), actions
+    s = replace(s, mode_seen=s.mode_seen or obs.in_mode,
+                armed_seen=s.armed_seen or obs.armed)
+    # The engage timeout covers the mode and arming requests; an accepted
+    # ArduPilot take-off has its own (ARDUPILOT_TAKEOFF_TIMEOUT, below).
+    if now - s.phase_time > ENGAGE_TIMEOUT and s.takeoff_accepted_time is None:
         what = ("the mode" if not obs.in_mode else "arming" if not obs.armed
                 else "the take-off")
         return _to(s, FAILED, now, f"engage timed out after "
@@ -385,6 +400,7 @@ class AutopilotLink:
         self._wake = threading.Event()      # a new command: send it now
         self._threads = []
         self._start_time = clock()
+        self._send_lock = threading.Lock()
         self._encoder = mavlink.MAVLink(None, config.source_system,
                                         config.source_component)
         self._stream_parser = None
@@ -581,6 +597,13 @@ class AutopilotLink:
                 self._position = (now, p, v)
                 self._position_rate.add(now)
             elif kind == "COMMAND_ACK":
+                # Only the acks addressed to us (0: the sender left the
+                # MAVLink 2 target fields out).
+                if (getattr(m, "target_system", 0) not in
+                        (0, self.config.source_system)
+                        or getattr(m, "target_component", 0) not in
+                        (0, self.config.source_component)):
+                    return
                 command, result = int(m.command), int(m.result)
                 if command == mavlink.MAV_CMD_NAV_TAKEOFF:
                     self._takeoff_result = result
@@ -595,11 +618,15 @@ class AutopilotLink:
     # --- sending ---------------------------------------------------------
 
     def _send(self, message) -> bool:
-        try:
-            data = message.pack(self._encoder)
-        except Exception as e:
-            self.errors.append(repr(e))
-            return False
+        # pack() does not advance the sequence number (pymavlink's send()
+        # does); both threads send, so pack and advance under one lock.
+        with self._send_lock:
+            try:
+                data = message.pack(self._encoder)
+            except Exception as e:
+                self.errors.append(repr(e))
+                return False
+            self._encoder.seq = (self._encoder.seq + 1) % 256
         return self._transport.send(bytes(data))
 
     def _time_boot_ms(self) -> int:
@@ -697,10 +724,13 @@ class AutopilotLink:
                             f"{state.reason}")
             if (state.interval_requests == MAX_INTERVAL_REQUESTS
                     and old.interval_requests < MAX_INTERVAL_REQUESTS):
+                with self._lock:
+                    rates = (self._attitude_rate.rate(now),
+                             self._position_rate.rate(now))
                 self._event(
-                    f"ATTITUDE at {self._attitude_rate.rate(now):.0f} Hz and "
+                    f"ATTITUDE at {rates[0]:.0f} Hz and "
                     f"LOCAL_POSITION_NED at "
-                    f"{self._position_rate.rate(now):.0f} Hz after "
+                    f"{rates[1]:.0f} Hz after "
                     f"{MAX_INTERVAL_REQUESTS} requests (asked: "
                     f"{self.config.attitude_rate:g}, "
                     f"{self.config.position_rate:g} Hz)")

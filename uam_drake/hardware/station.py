@@ -42,6 +42,9 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from uam_drake.diagram import SUPERVISOR_OFFSET
 from uam_drake.hardware.arm_bus import HEALTH_TIMEOUT as ARM_TIMEOUT
+
+# Camera periods without a new frame after which the image goes blank.
+CAMERA_STALE_PERIODS = 5
 from uam_drake.hardware.arm_bus import DynamixelArmBus
 from uam_drake.hardware.camera_capture import FrameGrabber
 from uam_drake.hardware.mavlink_link import (
@@ -268,11 +271,19 @@ class HardwareStation(LeafSystem):
                               self._obstacle_vectors(p_WB, rpy))):
             state.get_mutable_discrete_state(index).SetFromVector(value)
         old = context.get_discrete_state(self._status).value()
-        if frame.rgba is not None and frame.index != old[
-                STATUS["frame_index"]]:
-            image = ImageRgba8U(self._width, self._height)
-            image.mutable_data[:] = frame.rgba
-            state.get_mutable_abstract_state(self._image).set_value(image)
+        if frame.rgba is not None and frame.age <= CAMERA_STALE_PERIODS \
+                * self.period:
+            if frame.index != old[STATUS["frame_index"]]:
+                image = ImageRgba8U(self._width, self._height)
+                image.mutable_data[:] = frame.rgba
+                state.get_mutable_abstract_state(self._image).set_value(
+                    image)
+        elif frame.rgba is not None:
+            # A frozen camera (hung device, ended replay): a blank image,
+            # so the detector reports no features and the supervisor holds,
+            # rather than servoing on the last frame without feedback.
+            state.get_mutable_abstract_state(self._image).set_value(
+                ImageRgba8U(self._width, self._height))
         n = len(self.latch_times)
         recent = [t for t in (self.latch_times[i]
                               for i in range(max(0, n - 21), n))
