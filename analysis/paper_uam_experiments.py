@@ -352,7 +352,10 @@ def main():
               "obstacle 0.3 or 0.4 m from the path fail the same way; a "
               "projected-inverse law N_I (J_S N_I)^# realizes the twist "
               "exactly (with ~1 rad/s of arm per 0.2 m/s) but did not "
-              "rescue the mission either in a trial, so it was not kept. "
+              "rescue the mission in two trials (on every level, or on the "
+              "servo level only, where B then came to 0.42 m of the "
+              "obstacle: the fast arm motion drags the base in), so it "
+              "was not kept. "
               "Take-off, approach and hold pass the same safety task (the "
               "supervisor's safety filter)."
               if not f3["success"] else
