@@ -94,7 +94,8 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 from uam_drake.plant.arm_servo import JointPd
 from uam_drake.plant.attitude_loop_math import (
-    GRAVITY, AttitudeLoopGains, attitude_loop_gains, mixer_matrix)
+    AttitudeLoopGains, attitude_law, attitude_loop_gains,
+    mixer_matrix)
 from uam_drake.plant.uam_plant import (
     ARM_JOINTS, ROTOR_MOMENT_RATIO, ROTOR_SPIN, ROTORS)
 from uam_drake.package_map import ConfigureParser
@@ -109,15 +110,12 @@ COMMAND_SIZE = 10
 # ----------------------------------------------------------------------------
 # The attitude loop in continuous time, for any scalar type.
 
-def _clip(x, lo, hi):
-    return lo if x < lo else (hi if x > hi else x)
-
-
 def continuous_attitude_loop(R, w_W, v_W, command, integrals, mass: float,
                              inertia, mixer_inverse,
                              gains: AttitudeLoopGains):
-    """The station's cascaded loop (``attitude_step``) in continuous time,
-    on float or AutoDiffXd scalars.
+    """The station's cascaded loop in continuous time, on float or
+    AutoDiffXd scalars: the station's own law (``attitude_law``, the one
+    behind ``attitude_step``) with its integrators as states.
 
     Args:
         R: 3×3 R_WB; w_W, v_W: ω_WB and v_WB expressed in W;
@@ -130,74 +128,14 @@ def continuous_attitude_loop(R, w_W, v_W, command, integrals, mass: float,
         and for an integral at its bound pushing outward (its
         anti-windup).
     """
-    sqrt, atan2 = dmath.sqrt, dmath.atan2
     g = gains
     r = [[R[i][j] for j in range(3)] for i in range(3)]
-    wx, wy, wz = w_W
-    # Gyro ω_B = Rᵀ ω_W.
-    bx = r[0][0] * wx + r[1][0] * wy + r[2][0] * wz
-    by = r[0][1] * wx + r[1][1] * wy + r[2][1] * wz
-    bz = r[0][2] * wx + r[1][2] * wy + r[2][2] * wz
-    cx, cy, cz, cw = command
-    dx = r[0][0] * cx + r[0][1] * cy + r[0][2] * cz
-    dy = r[1][0] * cx + r[1][1] * cy + r[1][2] * cz
-    dz = r[2][0] * cx + r[2][1] * cy + r[2][2] * cz
-    ex, ey, ez = dx - v_W[0], dy - v_W[1], dz - v_W[2]
-    ix, iy, iz, iR0, iR1 = integrals
-    kp, ki = g.velocity_kp, g.velocity_ki
-    fx = mass * (kp[0] * ex + ki[0] * ix)
-    fy = mass * (kp[1] * ey + ki[1] * iy)
-    fz = mass * (kp[2] * ez + ki[2] * iz + GRAVITY)
-    max_thrust = 4.0 * g.max_rotor_thrust
-    fz = _clip(fz, g.min_thrust, max_thrust)
-    # Tilt limit; compared squared (the hypot's derivative is undefined at
-    # hover, where the horizontal force is zero).
-    limit = fz * math.tan(g.max_tilt)
-    horizontal2 = fx * fx + fy * fy
-    if horizontal2 > limit * limit:
-        scale = limit / sqrt(horizontal2)
-        fx, fy = fx * scale, fy * scale
-    fn = sqrt(fx * fx + fy * fy + fz * fz)
-    zx, zy, zz = fx / fn, fy / fn, fz / fn
-    yaw = atan2(r[1][0], r[0][0])
-    hx, hy = dmath.cos(yaw), dmath.sin(yaw)
-    yx, yy, yz = -zz * hy, zz * hx, zx * hy - zy * hx
-    yn = sqrt(yx * yx + yy * yy + yz * yz)
-    yx, yy, yz = yx / yn, yy / yn, yz / yn
-    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx
-    m21 = zx * r[0][1] + zy * r[1][1] + zz * r[2][1]
-    m12 = yx * r[0][2] + yy * r[1][2] + yz * r[2][2]
-    m02 = xx * r[0][2] + xy * r[1][2] + xz * r[2][2]
-    m20 = zx * r[0][0] + zy * r[1][0] + zz * r[2][0]
-    eR0 = 0.5 * (m21 - m12)
-    eR1 = 0.5 * (m02 - m20)
-    J = inertia
-    jx = J[0][0] * bx + J[0][1] * by + J[0][2] * bz
-    jy = J[1][0] * bx + J[1][1] * by + J[1][2] * bz
-    jz = J[2][0] * bx + J[2][1] * by + J[2][2] * bz
-    tx = (-g.attitude_kp * eR0 - g.attitude_kd * bx - g.attitude_ki * iR0
-          + (by * jz - bz * jy))
-    ty = (-g.attitude_kp * eR1 - g.attitude_kd * by - g.attitude_ki * iR1
-          + (bz * jx - bx * jz))
-    tz = -g.yaw_rate_kp * (bz - cw) + (bx * jy - by * jx)
-    thrust = fx * r[0][2] + fy * r[1][2] + fz * r[2][2]
-    thrust = _clip(thrust, g.min_thrust, max_thrust)
-    u = (thrust, tx, ty, tz)
-    f = []
-    saturated = False
-    for row in mixer_inverse:
-        fi = row[0] * u[0] + row[1] * u[1] + row[2] * u[2] + row[3] * u[3]
-        if fi <= 0.0:
-            fi, saturated = 0.0 * fi, True
-        elif fi >= g.max_rotor_thrust:
-            fi, saturated = 0.0 * fi + g.max_rotor_thrust, True
-        f.append(fi)
+    f, errors, saturated = attitude_law(
+        r, w_W, v_W, command, integrals, mass, inertia, mixer_inverse, g,
+        ops=dmath)
     rates = []
-    for value, error, lim in ((ix, ex, g.integral_limit),
-                              (iy, ey, g.integral_limit),
-                              (iz, ez, g.integral_limit),
-                              (iR0, eR0, g.attitude_integral_limit),
-                              (iR1, eR1, g.attitude_integral_limit)):
+    limits = (g.integral_limit,) * 3 + (g.attitude_integral_limit,) * 2
+    for value, error, lim in zip(integrals, errors, limits):
         if saturated or (value >= lim and error > 0.0) or \
                 (value <= -lim and error < 0.0):
             rates.append(0.0 * error)

@@ -82,21 +82,27 @@ def attitude_loop_gains(config) -> AttitudeLoopGains:
         integral_limit=config.integral_limit)
 
 
-def attitude_step(x, nq: int, command, integrals, mass: float, inertia,
-                  mixer_inverse, gains: AttitudeLoopGains, dt: float):
-    """One step of the cascaded loop.
+def _clip(x, lo, hi):
+    return lo if x < lo else (hi if x > hi else x)
+
+
+def attitude_law(r, w_W, v_W, command, integrals, mass: float, inertia,
+                 mixer_inverse, gains: AttitudeLoopGains, ops=math):
+    """The cascaded loop's control law, on float (``ops`` = math) or
+    AutoDiffXd (``ops`` = pydrake.math) scalars: the one implementation
+    behind the station's :func:`attitude_step` and the linearization's
+    continuous-time loop.
 
     Args:
-        x: the UAM state [quaternion wxyz, p_WB, q_arm, ω_WB (in W),
-            v_WB (in W), v_arm] (MultibodyPlant's floating-base layout).
-        nq: number of positions (7 + arm joints).
-        command: [ν_x, ν_y, ν_z] in B [m/s] and ω_z [rad/s]; non-finite
-            entries count as zero.
+        r: 3×3 nested R_WB; w_W, v_W: ω_WB and v_WB expressed in W.
+        command: [ν_x, ν_y, ν_z] in B [m/s] and ω_z [rad/s] (finite).
         integrals: [∫e_v (3, world), ∫e_R (2, roll/pitch)].
         mass: total mass [kg]; inertia: 3×3 nested sequence [kg m²].
         mixer_inverse: 4×4 nested sequence, A⁻¹ of :func:`mixer_matrix`.
+        ops: the module with sqrt, atan2, cos, sin for the scalar type.
     Returns:
-        (rotor thrusts [4], new integrals [5]).
+        (rotor thrusts [4], errors [e_v (3), e_R (2)] that the integrators
+        integrate, whether a rotor saturated).
 
     Velocity loop: a = K_p e_v + K_i ∫e_v + g e_z, f_W = m a with the total
     thrust clipped to [min_thrust, 4 max_rotor_thrust] and the horizontal
@@ -104,32 +110,20 @@ def attitude_step(x, nq: int, command, integrals, mass: float, inertia,
     f_W, heading kept. Torques: τ_xy = −K_R e_R − K_ω ω − K_I ∫e_R with the
     geometric error e_R = ½ vee(R_dᵀR − RᵀR_d), τ_z = −K_ψ (ω_z − ω_z*),
     plus ω × Jω. Thrust T = f_W·z_B. Rotor thrusts A⁻¹[T; τ] clipped to
-    [0, max_rotor_thrust]; the integrators hold while a rotor saturates.
+    [0, max_rotor_thrust].
     """
-    qw, qx, qy, qz = x[0], x[1], x[2], x[3]
-    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
-    r00 = 1 - 2 * (qy * qy + qz * qz)
-    r01 = 2 * (qx * qy - qw * qz)
-    r02 = 2 * (qx * qz + qw * qy)
-    r10 = 2 * (qx * qy + qw * qz)
-    r11 = 1 - 2 * (qx * qx + qz * qz)
-    r12 = 2 * (qy * qz - qw * qx)
-    r20 = 2 * (qx * qz - qw * qy)
-    r21 = 2 * (qy * qz + qw * qx)
-    r22 = 1 - 2 * (qx * qx + qy * qy)
-    wx, wy, wz = x[nq], x[nq + 1], x[nq + 2]
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r
+    wx, wy, wz = w_W
     # Gyro: ω_B = R_WBᵀ ω_W.
     bx = r00 * wx + r10 * wy + r20 * wz
     by = r01 * wx + r11 * wy + r21 * wz
     bz = r02 * wx + r12 * wy + r22 * wz
-    vx, vy, vz = x[nq + 3], x[nq + 4], x[nq + 5]
-    cx, cy, cz, cw = (c if math.isfinite(c) else 0.0 for c in command)
+    cx, cy, cz, cw = command
     # Desired velocity in W: R_WB ν_B.
     dx = r00 * cx + r01 * cy + r02 * cz
     dy = r10 * cx + r11 * cy + r12 * cz
     dz = r20 * cx + r21 * cy + r22 * cz
-    ex, ey, ez = dx - vx, dy - vy, dz - vz
+    ex, ey, ez = dx - v_W[0], dy - v_W[1], dz - v_W[2]
     ix, iy, iz, iR0, iR1 = integrals
     g = gains
     kp, ki = g.velocity_kp, g.velocity_ki
@@ -137,20 +131,22 @@ def attitude_step(x, nq: int, command, integrals, mass: float, inertia,
     fy = mass * (kp[1] * ey + ki[1] * iy)
     fz = mass * (kp[2] * ez + ki[2] * iz + GRAVITY)
     max_thrust = 4.0 * g.max_rotor_thrust
-    fz = min(max(fz, g.min_thrust), max_thrust)
-    horizontal = math.hypot(fx, fy)
+    fz = _clip(fz, g.min_thrust, max_thrust)
+    # Tilt limit, compared squared (the hypot's derivative is undefined at
+    # hover, where the horizontal force is zero).
     limit = fz * math.tan(g.max_tilt)
-    if horizontal > limit:
-        scale = limit / horizontal
+    horizontal2 = fx * fx + fy * fy
+    if horizontal2 > limit * limit:
+        scale = limit / ops.sqrt(horizontal2)
         fx, fy = fx * scale, fy * scale
     # Desired attitude: z_d along f, heading kept.
-    fn = math.sqrt(fx * fx + fy * fy + fz * fz)
+    fn = ops.sqrt(fx * fx + fy * fy + fz * fz)
     zx, zy, zz = fx / fn, fy / fn, fz / fn
-    yaw = math.atan2(r10, r00)
-    hx, hy = math.cos(yaw), math.sin(yaw)
+    yaw = ops.atan2(r10, r00)
+    hx, hy = ops.cos(yaw), ops.sin(yaw)
     # y_d = z_d × (hx, hy, 0), x_d = y_d × z_d.
     yx, yy, yz = -zz * hy, zz * hx, zx * hy - zy * hx
-    yn = math.sqrt(yx * yx + yy * yy + yz * yz)
+    yn = ops.sqrt(yx * yx + yy * yy + yz * yz)
     yx, yy, yz = yx / yn, yy / yn, yz / yn
     xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx
     # e_R = ½ vee(R_dᵀR − RᵀR_d); with M = R_dᵀR, vee(M − Mᵀ) =
@@ -171,18 +167,53 @@ def attitude_step(x, nq: int, command, integrals, mass: float, inertia,
           + (bz * jx - bx * jz))
     tz = -g.yaw_rate_kp * (bz - cw) + (bx * jy - by * jx)
     thrust = fx * r02 + fy * r12 + fz * r22
-    thrust = min(max(thrust, g.min_thrust), max_thrust)
+    thrust = _clip(thrust, g.min_thrust, max_thrust)
     u = (thrust, tx, ty, tz)
     f = []
     saturated = False
     for row in mixer_inverse:
         fi = row[0] * u[0] + row[1] * u[1] + row[2] * u[2] + row[3] * u[3]
+        # (0·f keeps the scalar type, and its derivative zero, when clipped)
         if fi <= 0.0:
-            fi, saturated = 0.0, True
+            fi, saturated = 0.0 * fi, True
         elif fi >= g.max_rotor_thrust:
-            fi, saturated = g.max_rotor_thrust, True
+            fi, saturated = 0.0 * fi + g.max_rotor_thrust, True
         f.append(fi)
+    return f, (ex, ey, ez, eR0, eR1), saturated
+
+
+def attitude_step(x, nq: int, command, integrals, mass: float, inertia,
+                  mixer_inverse, gains: AttitudeLoopGains, dt: float):
+    """One step of the cascaded loop (:func:`attitude_law`) with its
+    integrators (held while a rotor saturates, clamped to their limits).
+
+    Args:
+        x: the UAM state [quaternion wxyz, p_WB, q_arm, ω_WB (in W),
+            v_WB (in W), v_arm] (MultibodyPlant's floating-base layout).
+        nq: number of positions (7 + arm joints).
+        command: [ν_x, ν_y, ν_z] in B [m/s] and ω_z [rad/s]; non-finite
+            entries count as zero.
+        integrals: [∫e_v (3, world), ∫e_R (2, roll/pitch)].
+        mass, inertia, mixer_inverse, gains: as :func:`attitude_law`.
+    Returns:
+        (rotor thrusts [4], new integrals [5]).
+    """
+    qw, qx, qy, qz = x[0], x[1], x[2], x[3]
+    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
+    r = ((1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz),
+          2 * (qx * qz + qw * qy)),
+         (2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz),
+          2 * (qy * qz - qw * qx)),
+         (2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx),
+          1 - 2 * (qx * qx + qy * qy)))
+    command = tuple(c if math.isfinite(c) else 0.0 for c in command)
+    f, (ex, ey, ez, eR0, eR1), saturated = attitude_law(
+        r, (x[nq], x[nq + 1], x[nq + 2]), (x[nq + 3], x[nq + 4], x[nq + 5]),
+        command, integrals, mass, inertia, mixer_inverse, gains)
+    ix, iy, iz, iR0, iR1 = integrals
     if not saturated:
+        g = gains
         lim, rlim = g.integral_limit, g.attitude_integral_limit
         ix = min(max(ix + ex * dt, -lim), lim)
         iy = min(max(iy + ey * dt, -lim), lim)
