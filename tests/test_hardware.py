@@ -815,9 +815,8 @@ def test_arm_bus_tracks_and_zeroes_a_command_past_a_limit(mode):
 
 def test_arm_bus_stops_commanding_on_stale_joint_angles(monkeypatch):
     """Sync reads failing (a servo stopped answering): the limit check
-    would run on stale angles, so after STALE_READS bus periods the goal
-    velocities go to zero although commands keep coming."""
-    from uam_drake.hardware import arm_bus as ab
+    would run on stale angles, so after HEALTH_TIMEOUT the goal velocities
+    go to zero although commands keep coming."""
     server = sitl.DynamixelBusServer([1, 2, 3, 4, 5, 6], kinematic=True)
     server.start()
     try:

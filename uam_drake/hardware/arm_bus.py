@@ -35,10 +35,8 @@ ADDR_BUS_WATCHDOG = 98
 BUS_WATCHDOG = 0.2          # [s] the servos' own watchdog (velocity mode)
 READ_START = dt.ADDR_PRESENT_VELOCITY        # 128: velocity, then position
 READ_LENGTH = dt.LEN_PRESENT_VELOCITY + dt.LEN_PRESENT_POSITION
-HEALTH_TIMEOUT = 0.15       # [s] without a good read → unhealthy
-# Bus periods without a good read after which the goals go to zero (the
-# limit check would run on stale angles).
-STALE_READS = 3
+HEALTH_TIMEOUT = 0.15       # [s] without a good read → unhealthy, and
+                            # the goals go to zero (stale angles)
 MAX_POSITION_LEAD = 0.2     # [rad] goal position ahead of the present one
 PING_ATTEMPTS = 3
 
@@ -345,16 +343,18 @@ class DynamixelArmBus:
                 command, t_command, held = (self._command, self._command_time,
                                             self._held)
                 q = self._snapshot.q.copy()
-                read_ok = (self._read_time is not None and now
-                           - self._read_time <= STALE_READS * self.period)
-            # A command moves the arm only on fresh angles (the limit check
-            # needs them).
+                read_age = (math.inf if self._read_time is None
+                            else now - self._read_time)
+            # A command moves the arm only on recent angles; the limit check
+            # looks ahead over the control period plus the angles' age (the
+            # arm may have moved that long since they were read).
             fresh = (command is not None and t_command is not None
                      and now - t_command <= self.watchdog and not held
-                     and read_ok)
+                     and read_age <= HEALTH_TIMEOUT)
             qdot = command if fresh else np.zeros(n)
             safe, blocked = limit_joint_velocities(
-                q, qdot, self.lower, self.upper, self.horizon,
+                q, qdot, self.lower, self.upper,
+                self.horizon + (read_age if fresh else 0.0),
                 self.max_velocity)
             if not fresh:
                 blocked[:] = False
