@@ -17,6 +17,7 @@ sides.
 """
 
 import json
+import re
 import select
 import shutil
 import signal
@@ -98,6 +99,17 @@ def sitl_factory(tmp_path):
         sitl.close()
 
 
+def reroute(hardware_file: Path, companion_port: int, path: Path) -> Path:
+    """A copy of the SITL's hardware file whose MAVLink connection listens
+    on ``companion_port`` (for a relay or router in between)."""
+    text, count = re.subn(r"udpin:127\.0\.0\.1:\d+",
+                          f"udpin:127.0.0.1:{companion_port}",
+                          hardware_file.read_text(), count=1)
+    assert count == 1, "no MAVLink connection in the hardware file"
+    path.write_text(text)
+    return path
+
+
 def run_deploy(hardware_file: Path, out: Path, duration: float,
                timeout: float) -> dict:
     result = subprocess.run(
@@ -157,12 +169,8 @@ def test_sitl_and_deploy_through_a_mavproxy_router(sitl_factory, tmp_path):
         stdout=router_log, stderr=subprocess.STDOUT, cwd=tmp_path)
     try:
         sitl = sitl_factory(vehicle_port)
-        scenario_text = sitl.hardware_file.read_text().replace(
-            f"udpin:127.0.0.1:{vehicle_port}",
-            f"udpin:127.0.0.1:{companion_port}")
-        assert f"udpin:127.0.0.1:{companion_port}" in scenario_text
-        routed = tmp_path / "routed.yaml"
-        routed.write_text(scenario_text)
+        routed = reroute(sitl.hardware_file, companion_port,
+                         tmp_path / "routed.yaml")
         summary = run_deploy(routed, tmp_path / "deploy", 60.0,
                              timeout=120.0)
     finally:
@@ -354,9 +362,7 @@ def test_lost_vehicle_heartbeat_is_unhealthy_within_3_5_s_and_stops_motion(
             t_drop = tap.heartbeats[-1][0]   # the last one that got through
         tap.drop_heartbeats.set()
         # No motion is commanded 3.5 s after the last heartbeat.
-        time.sleep(max(0.0, t_drop + 3.6 - time.monotonic()))
-        late = tap.setpoints_after(t_drop + 3.5)
-        time.sleep(0.5)
+        time.sleep(max(0.0, t_drop + 4.1 - time.monotonic()))
         late = tap.setpoints_after(t_drop + 3.5)
         assert late and all(is_zero(m) for _, m in late)
     finally:
@@ -392,10 +398,8 @@ def test_killed_deploy_leaves_the_vehicle_in_its_offboard_loss_hold(
     deploy = None
     try:
         sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0)
-        routed = tmp_path / "routed.yaml"
-        routed.write_text(sitl.hardware_file.read_text().replace(
-            f"udpin:127.0.0.1:{tap.vehicle_port}",
-            f"udpin:127.0.0.1:{companion_port}"))
+        routed = reroute(sitl.hardware_file, companion_port,
+                         tmp_path / "routed.yaml")
         started = time.monotonic()
         deploy = subprocess.Popen(
             cli("deploy", routed, "--duration", 40, "--out",
