@@ -49,9 +49,28 @@ def test_bad_keys_and_values_name_the_key(text, key):
         LoadScenario(text=text)
 
 
-def test_missing_file():
-    with pytest.raises(FileNotFoundError):
+def test_missing_file_names_it():
+    with pytest.raises(ScenarioError, match="/nonexistent/scenario.yaml: "
+                       "no such scenario file"):
         LoadScenario("/nonexistent/scenario.yaml")
+
+
+def test_file_errors_name_the_file_and_key(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("servo: {gain: -1}\n")
+    with pytest.raises(ScenarioError, match=r"bad\.yaml: 'servo\.gain'"):
+        LoadScenario(bad)
+    bad.write_text("servo: {gain: 0.5\n  x: [\n")
+    with pytest.raises(ScenarioError, match=r"bad\.yaml: line \d+, column "
+                       r"\d+: not valid YAML"):
+        LoadScenario(bad)
+    with pytest.raises(ScenarioError, match="is a folder"):
+        LoadScenario(tmp_path)
+
+
+def test_feature_source_takes_both_spellings():
+    assert LoadScenario(text="vision: {feature_source: ground-truth}"
+                        ).vision.feature_source == "ground_truth"
 
 
 @pytest.mark.parametrize("path", ShippedScenarios(), ids=lambda p: p.name)

@@ -1,49 +1,164 @@
 """The ``uam-drake`` command line.
 
-    uam-drake simulate [SCENARIO.yaml] [--out DIR] [--features rendered|ground-truth]
+    uam-drake simulate [SCENARIO.yaml] [--out DIR] [--features SOURCE] [--meshcat]
     uam-drake sweep [SCENARIO.yaml] [--runs N] [--jobs J] [--dask ADDRESS]
-    uam-drake analyze [--scenario F] [--out DIR]
+    uam-drake analyze [SCENARIO.yaml] [--out DIR] [--skip-linearization]
     uam-drake free-camera [SCENARIO.yaml] [--out DIR] [--no-replay]
     uam-drake fig2 [--out DIR] [--seeds N] [--jobs J]
     uam-drake benchmark [--out FILE]
     uam-drake deploy HARDWARE.yaml [--duration S] [--out DIR]
     uam-drake sitl [SCENARIO.yaml] [--mavlink udpout:127.0.0.1:PORT] [--write-hardware FILE]
+    uam-drake --version
 
-``uam-drake SUBCOMMAND --help`` documents each.
+``uam-drake VERB --help`` documents each. Conventions shared by every verb:
+
+- stdout carries only the verb's result, one JSON document (the summary),
+  so ``uam-drake simulate | jq .success`` works; messages and progress
+  bars go to stderr through :mod:`logging` (``--log-level``).
+- Exit codes: 0 done and successful; 1 the mission or servo failed, a
+  sweep run crashed, or (deploy) the link or arm failed; 2 a user error —
+  a missing or unreadable file, bad YAML, an unknown key or bad value, a
+  bad flag or flag combination, a deploy that could not start — reported
+  as one line ``uam-drake: error: …`` naming the file and key (``--debug``
+  adds the traceback); 3 an internal error (a bug: the traceback is
+  printed).
+- The scenario is the positional argument of every verb that takes one;
+  the feature source is spelled ``ground-truth`` or ``ground_truth`` alike.
+- No Meshcat server is started for batch runs; ``--meshcat`` opens a live
+  viewer (``simulate``, ``analyze``). The HTML replay records through a
+  server bound to the loopback interface.
 """
 
 import argparse
+import importlib.util
 import json
+import logging
 import os
 import sys
+import traceback
 from pathlib import Path
+
+from uam_drake import __version__
+from uam_drake.errors import ScenarioError, UsageError
+
+PROG = "uam-drake"
+# Exit codes of every verb.
+EXIT_OK = 0           # done; the mission or servo succeeded
+EXIT_FAILED = 1       # ran, but the mission/servo failed or a run crashed
+EXIT_USAGE = 2        # a user error: nothing (or nothing useful) was run
+EXIT_INTERNAL = 3     # a bug: the traceback is printed
+LOG_LEVELS = ("debug", "info", "warning", "error")
+
+_log = logging.getLogger("uam_drake.cli")    # also when run as __main__
+_handler = None
+
+
+class _Formatter(logging.Formatter):
+    def format(self, record):
+        message = record.getMessage()
+        if record.levelno >= logging.WARNING:
+            message = f"{record.levelname.lower()}: {message}"
+        if record.exc_info:
+            message += "\n" + self.formatException(record.exc_info)
+        return f"{PROG}: {message}"
+
+
+def ConfigureLogging(level: str = "info"):
+    """Routes the package's loggers (and Drake's) to stderr at ``level``;
+    stdout stays free for the result JSON. Idempotent."""
+    global _handler
+    root = logging.getLogger("uam_drake")
+    if _handler is not None:
+        root.removeHandler(_handler)
+    _handler = logging.StreamHandler(sys.stderr)
+    _handler.setFormatter(_Formatter())
+    root.addHandler(_handler)
+    root.setLevel(level.upper())
+    root.propagate = False
+    logging.getLogger("drake").setLevel(
+        max(logging.getLevelName(level.upper()), logging.INFO))
+
+
+def _print_result(data: dict):
+    """The verb's result on stdout, as JSON (nothing else goes there)."""
+    sys.stdout.write(json.dumps(data, indent=2, default=_json_default)
+                     + "\n")
+    sys.stdout.flush()
+
+
+def _json_default(value):
+    import numpy as np
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)
+
+
+def _out_dir(path) -> Path:
+    """``--out`` as a folder, made if needed (UsageError if it cannot)."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {path}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"--out {path}: cannot make the folder: "
+                         f"{e.strerror or e}") from None
+    return out
+
+
+def _out_file(path) -> Path:
+    """``--out`` as a file whose folder is made if needed."""
+    out = Path(path)
+    if out.is_dir():
+        raise UsageError(f"--out {path}: is a folder; give a file name")
+    _out_dir(out.parent if str(out.parent) else ".")
+    return out
+
+
+def _load(name, features=None, *, meshcat=False):
+    from uam_drake.scenario import LoadScenario, WithFeatureSource
+
+    scenario = WithFeatureSource(LoadScenario(name), features)
+    if meshcat:
+        scenario.station.meshcat = True
+    return scenario
 
 
 def _simulate(args) -> int:
     from uam_drake.analysis.mission_outputs import WriteMissionOutputs
     from uam_drake.diagram import RunMission
-    from uam_drake.scenario import LoadScenario, WithFeatureSource
 
-    scenario = WithFeatureSource(LoadScenario(args.scenario), args.features)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    result = RunMission(scenario, duration=args.duration, progress=True,
+    scenario = _load(args.scenario, args.features, meshcat=args.meshcat)
+    out = _out_dir(args.out)
+    result = RunMission(scenario, duration=args.duration,
+                        progress=not args.no_progress,
                         replay_path=None if args.no_replay
                         else out / "replay.html")
     summary = WriteMissionOutputs(result, scenario, out)
-    print(json.dumps(summary, indent=2))
-    print(f"wrote {out}/: summary.json, log.npz, pose_error.png, "
-          "actuator_velocities.png, task_velocities.png, focal_length.png, "
-          "image_trajectories.png" + ("" if args.no_replay
-                                      else ", replay.html"))
-    return 0 if summary["success"] else 1
+    _log.info("wrote %s/: summary.json, log.npz, pose_error.png, "
+              "actuator_velocities.png, task_velocities.png, "
+              "focal_length.png, image_trajectories.png%s", out,
+              "" if args.no_replay else ", replay.html")
+    _print_result(summary)
+    return EXIT_OK if summary["success"] else EXIT_FAILED
 
 
 def _sweep(args) -> int:
     from uam_drake.analysis.sweep import RunSweep, SweepCase, WriteSweep
-    from uam_drake.scenario import LoadScenario, WithFeatureSource
 
-    scenario = WithFeatureSource(LoadScenario(args.scenario), args.features)
+    if args.dask is not None and importlib.util.find_spec(
+            "distributed") is None:
+        raise UsageError("--dask needs Dask's distributed scheduler, which "
+                         "is an optional extra: pip install "
+                         "'uam-drake[cluster]'")
+    scenario = _load(args.scenario, args.features)
+    if scenario.station.meshcat:
+        _log.info("sweep: station.meshcat ignored (a batch run starts no "
+                  "Meshcat server)")
+        scenario.station.meshcat = False
+    out = _out_dir(args.out)
     variants = {"default": {}}
     if args.tasks:
         variants = {stack: {"controller": {"tasks": list(stack.split("+"))}}
@@ -56,11 +171,19 @@ def _sweep(args) -> int:
              for name, patch in variants.items()
              for seed in range(args.first_seed, args.first_seed + args.runs)]
     rows = RunSweep(scenario, cases, jobs=args.jobs,
-                    dask_address=args.dask)
-    WriteSweep(rows, args.out)
-    print(Path(args.out, "table.md").read_text())
-    print(f"wrote {args.out}/: results.csv, summary.json, table.md")
-    return 0
+                    dask_address=args.dask, progress=not args.no_progress)
+    summary = WriteSweep(rows, out)
+    _log.info("wrote %s/: results.csv, summary.json, table.md\n%s", out,
+              (out / "table.md").read_text().rstrip())
+    crashed = [r for r in rows if r["status"] != "ok"]
+    for row in crashed:
+        _log.error("crashed: variant %s, seed %s: %s", row["variant"],
+                   row["seed"], row["status"])
+    if crashed:
+        _log.error("%d of %d runs crashed (seeds %s)", len(crashed),
+                   len(rows), " ".join(str(r["seed"]) for r in crashed))
+    _print_result(summary)
+    return EXIT_FAILED if crashed else EXIT_OK
 
 
 def _analyze(args) -> int:
@@ -69,84 +192,98 @@ def _analyze(args) -> int:
     from uam_drake.analysis.stability import (
         AnalyzeMission, WriteStabilityReport)
     from uam_drake.diagram import RunMission
-    from uam_drake.scenario import LoadScenario, WithFeatureSource
 
+    if (args.scenario is not None and args.scenario_flag is not None
+            and args.scenario != args.scenario_flag):
+        raise UsageError(f"two scenarios given ({args.scenario} and "
+                         f"--scenario {args.scenario_flag}); give one")
     started = time.perf_counter()
-    scenario = WithFeatureSource(LoadScenario(args.scenario), args.features)
-    result = RunMission(scenario, progress=True)
+    scenario = _load(args.scenario or args.scenario_flag, args.features,
+                     meshcat=args.meshcat)
+    out = _out_dir(args.out)
+    result = RunMission(scenario, progress=not args.no_progress)
     timing = dict(mission_s=round(time.perf_counter() - started, 3))
     analysis = AnalyzeMission(result, scenario)
     timing["mission_analysis_s"] = round(
         time.perf_counter() - started - timing["mission_s"], 3)
     linearization = None
-    if not getattr(args, "skip_linearization", False):
+    if not args.skip_linearization:
         from uam_drake.analysis.linearization import AnalyzeLinearization
         lap = time.perf_counter()
-        linearization = AnalyzeLinearization(
-            scenario, rays=getattr(args, "roa_rays", 100))
+        linearization = AnalyzeLinearization(scenario, rays=args.roa_rays)
         timing["linearization_s"] = round(time.perf_counter() - lap, 3)
-    summary = WriteStabilityReport(analysis, args.out,
+    summary = WriteStabilityReport(analysis, out,
                                    linearization=linearization,
                                    timing=timing, started=started)
-    print(json.dumps({k: v for k, v in summary.items()
-                      if k != "linearization"}, indent=2))
     if linearization is not None:
         lin = summary["linearization"]
-        print(f"linearized closed loop: {lin['zero_eigenvalues']} zero "
-              "eigenvalues (self-motion), transversal max Re λ = "
-              f"{lin['transversal_max_real_eigenvalue']:.4g} "
-              f"({'Hurwitz' if lin['hurwitz'] else 'not Hurwitz'}); "
-              "details in stability.json 'linearization'")
-    print(f"wrote {args.out}/: stability.json, report.md, eigenvalues.png, "
-          "coupling.png, lyapunov.png" + (
+        _log.info("linearized closed loop: %s zero eigenvalues "
+                  "(self-motion), transversal max Re λ = %.4g (%s)",
+                  lin["zero_eigenvalues"],
+                  lin["transversal_max_real_eigenvalue"],
+                  "Hurwitz" if lin["hurwitz"] else "not Hurwitz")
+    _log.info("wrote %s/: stability.json, report.md, eigenvalues.png, "
+              "coupling.png, lyapunov.png%s", out,
               "" if linearization is None
-              else ", linearization_eigenvalues.png"))
-    return 0
+              else ", linearization_eigenvalues.png")
+    _print_result(summary)
+    return EXIT_OK
 
 
 def _free_camera(args) -> int:
     from uam_drake.analysis.outputs import WriteRunOutputs
     from uam_drake.free_camera import RunFreeCamera
-    from uam_drake.scenario import LoadScenario, WithFeatureSource
 
-    scenario = LoadScenario(args.scenario or "free_camera.yaml")
+    scenario = _load(args.scenario or "free_camera.yaml")
     if args.duration is not None:
         scenario.free_camera.duration = args.duration
+    out = _out_dir(args.out)
     result = RunFreeCamera(scenario)
-    summary = WriteRunOutputs(result, scenario, result.p_T, args.out,
+    summary = WriteRunOutputs(result, scenario, result.p_T, out,
                               replay=not args.no_replay)
-    print(json.dumps(summary, indent=2))
-    print(f"wrote {args.out}/: summary.json, log.npz, pose_error.png, "
-          "camera_twist.png, focal_length.png, image_trajectories.png"
-          + ("" if args.no_replay else ", replay.html"))
-    return 0 if summary["success"] else 1
+    _log.info("wrote %s/: summary.json, log.npz, pose_error.png, "
+              "camera_twist.png, focal_length.png, image_trajectories.png%s",
+              out, "" if args.no_replay else ", replay.html")
+    _print_result(summary)
+    return EXIT_OK if summary["success"] else EXIT_FAILED
 
 
 def _fig2(args) -> int:
     from uam_drake.analysis.free_camera_study import RewriteReport, RunStudy
 
+    out = Path(args.out)
     if args.report_only:
-        print(RewriteReport(args.out).read_text())
-        return 0
-    results = RunStudy(args.out, seeds=args.seeds, jobs=args.jobs,
-                       accuracy_scenes=args.accuracy_scenes)
-    print(Path(args.out, "report.md").read_text())
-    print(f"wrote {args.out}/ in {results['seconds']:.0f} s")
-    return 0
+        if not (out / "results.json").is_file():
+            raise UsageError(f"--report-only: no results.json in {out}/ "
+                             "(run without --report-only first)")
+        _log.info("rewrote %s", RewriteReport(out))
+        _print_result(json.loads((out / "results.json").read_text()))
+        return EXIT_OK
+    results = RunStudy(_out_dir(out), seeds=args.seeds, jobs=args.jobs,
+                       accuracy_scenes=args.accuracy_scenes,
+                       progress=not args.no_progress)
+    _log.info("wrote %s/ in %.0f s (report.md, results.json, "
+              "monte_carlo.csv, plots)", out, results["seconds"])
+    _print_result(results)
+    return EXIT_OK
 
 
 def _benchmark(args) -> int:
     from uam_drake.analysis.benchmark import Benchmark, WriteBenchmark
 
-    WriteBenchmark(Benchmark(args.repeats), args.out)
-    return 0
+    out = _out_file(args.out)
+    results = Benchmark(args.repeats)
+    WriteBenchmark(results, out)
+    _print_result(results)
+    return EXIT_OK
 
 
 def _deploy(args) -> int:
-    from uam_drake.hardware.deploy import RunDeploy
-    from uam_drake.scenario import LoadScenario
+    from uam_drake.hardware.deploy import CheckDeployScenario, RunDeploy
 
-    scenario = LoadScenario(args.scenario)
+    scenario = _load(args.scenario)
+    CheckDeployScenario(scenario)
+    out = _out_dir(args.out)
     tty = sys.stderr.isatty()
 
     def status(line):
@@ -157,24 +294,94 @@ def _deploy(args) -> int:
         sys.stderr.flush()
 
     summary = RunDeploy(scenario, duration=args.duration,
-                        status=None if args.quiet else status, out=args.out,
+                        status=None if args.quiet else status, out=out,
                         failsafe_exit=args.exit_after_failsafe,
                         status_period=0.5 if tty else 1.0)
     if tty and not args.quiet:
         sys.stderr.write("\n")
-    print(json.dumps(summary, indent=2, default=str))
-    print(f"wrote {args.out}/: summary.json, log.npz")
+    if summary.get("start_error"):
+        _log.error("deploy: the start failed: %s", summary["start_error"])
+    _log.info("wrote %s/: summary.json, log.npz", out)
+    _print_result(summary)
     return summary["exit_code"]
 
 
-def MakeParser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="uam-drake",
-        description="Uncalibrated image-based visual servoing of an "
-                    "unmanned aerial manipulator, as a Drake diagram.")
-    sub = parser.add_subparsers(dest="command", required=True)
+def _sitl(args) -> int:
+    from uam_drake.sitl.cli import RunSitl
+    return RunSitl(args)
 
-    p = sub.add_parser(
+
+def _positive_int(text):
+    return _number(text, int, lambda v: v >= 1, "an integer ≥ 1")
+
+
+def _count(text):
+    return _number(text, int, lambda v: v >= 0, "an integer ≥ 0")
+
+
+def _positive_float(text):
+    return _number(text, float, lambda v: v > 0, "a number > 0")
+
+
+def _nonnegative_float(text):
+    return _number(text, float, lambda v: v >= 0, "a number ≥ 0")
+
+
+def _number(text, kind, ok, what):
+    import math
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected {what}, got '{text}'") from None
+    if not (math.isfinite(value) and ok(value)):
+        raise argparse.ArgumentTypeError(f"expected {what}, got '{text}'")
+    return value
+
+
+def _feature_source(text):
+    return text.replace("-", "_")
+
+
+FEATURE_SOURCES = ["rendered", "ground_truth", "planar_marker"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the package's error convention: one line
+    ``uam-drake: error: …`` on stderr and exit code 2 (via UsageError)."""
+
+    def error(self, message):
+        command = self.prog.split(" ", 1)[1] if " " in self.prog else None
+        raise UsageError(f"{command}: {message}" if command else message)
+
+
+def MakeParser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--log-level", choices=LOG_LEVELS,
+                        default=argparse.SUPPRESS,
+                        help="messages on stderr from this level on "
+                             "(default: info)")
+    common.add_argument("--debug", action="store_true",
+                        default=argparse.SUPPRESS,
+                        help="show the traceback of a user error")
+    parser = _Parser(
+        prog=PROG, parents=[common],
+        description="Uncalibrated image-based visual servoing of an "
+                    "unmanned aerial manipulator, as a Drake diagram. "
+                    "Every verb prints its result as JSON on stdout "
+                    "(messages and progress go to stderr) and exits 0 on "
+                    "success, 1 when the mission/servo failed or a run "
+                    "crashed, 2 on a user error (one line on stderr), 3 on "
+                    "an internal error.")
+    parser.add_argument("--version", action="version",
+                        version=f"{PROG} {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True,
+                                metavar="VERB")
+
+    def verb(name, **kwargs):
+        return sub.add_parser(name, parents=[common], **kwargs)
+
+    p = verb(
         "simulate", help="run the whole UAM mission (the main job)",
         description="Simulates the mission of the scenario — take-off, "
                     "approach, uncalibrated visual servo through the "
@@ -186,17 +393,17 @@ def MakeParser() -> argparse.ArgumentParser:
                         "the shipped default.yaml")
     p.add_argument("--out", default="out/mission",
                    help="output folder (default: %(default)s)")
-    p.add_argument("--features", choices=["rendered", "ground-truth",
-                                          "planar-marker"], default=None,
-                   help="override vision.feature_source")
-    p.add_argument("--duration", type=float, default=None,
+    _features(p)
+    p.add_argument("--duration", type=_positive_float, default=None,
                    help="stop after this simulated time [s] (default: when "
                         "landed, or the servo timeout)")
     p.add_argument("--no-replay", action="store_true",
                    help="skip the Meshcat HTML replay")
+    _meshcat(p)
+    _no_progress(p)
     p.set_defaults(run=_simulate)
 
-    p = sub.add_parser(
+    p = verb(
         "sweep", help="Monte Carlo over seeded random missions",
         description="Runs missions with seeded random start, approach "
                     "waypoint and desired camera pose, on a local process "
@@ -208,17 +415,16 @@ def MakeParser() -> argparse.ArgumentParser:
                    help="base scenario (default: the shipped default.yaml)")
     p.add_argument("--out", default="out/sweep",
                    help="output folder (default: %(default)s)")
-    p.add_argument("--runs", type=int, default=20,
+    p.add_argument("--runs", type=_positive_int, default=20,
                    help="seeds per variant (default: %(default)s)")
-    p.add_argument("--first-seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+    p.add_argument("--first-seed", type=_count, default=0)
+    p.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
                    help="local worker processes (default: the core count)")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="run on this Dask distributed scheduler instead, "
                         "e.g. tcp://127.0.0.1:8786")
-    p.add_argument("--features", choices=["rendered", "ground-truth"],
-                   default="ground-truth",
-                   help="feature source (default: %(default)s, fast)")
+    _features(p, default="ground_truth",
+              help="feature source (default: ground-truth, fast)")
     p.add_argument("--tasks", nargs="*", default=None, metavar="STACK",
                    help="task stacks to compare, e.g. S S+G S+G+L I+S+G+L")
     p.add_argument("--law", nargs="*", default=None,
@@ -227,9 +433,10 @@ def MakeParser() -> argparse.ArgumentParser:
     p.add_argument("--obstacle", action="store_true",
                    help="put a random pole beside each run's approach route "
                         "(the safety task deflects it)")
+    _no_progress(p)
     p.set_defaults(run=_sweep)
 
-    p = sub.add_parser(
+    p = verb(
         "analyze", help="stability along a mission (corrected Eq. 29)",
         description="Runs the scenario's mission and evaluates, at every "
                     "servo step, the closed-loop matrix of the task errors "
@@ -241,21 +448,26 @@ def MakeParser() -> argparse.ArgumentParser:
                     "eigenvalues, Lyapunov equation, an SDP certificate, a "
                     "sampled region of attraction, the 20 Hz sampled loop. "
                     "Writes stability.json, PNG plots and report.md.")
-    p.add_argument("--scenario", default=None,
-                   help="scenario YAML (default: the shipped default.yaml)")
+    p.add_argument("scenario", nargs="?", default=None,
+                   help="scenario YAML (a path or a shipped name); default: "
+                        "the shipped default.yaml")
+    p.add_argument("--scenario", dest="scenario_flag", default=None,
+                   metavar="SCENARIO", help="the same as the positional "
+                                            "SCENARIO (kept for old scripts)")
     p.add_argument("--out", default="out/stability",
                    help="output folder (default: %(default)s)")
-    p.add_argument("--features", choices=["rendered", "ground-truth"],
-                   default=None, help="override vision.feature_source")
+    _features(p)
     p.add_argument("--skip-linearization", action="store_true",
                    help="skip the linearized closed loop with the plant "
                         "(Lyapunov, SDP, region of attraction; ~20 s)")
-    p.add_argument("--roa-rays", type=int, default=100,
+    p.add_argument("--roa-rays", type=_count, default=100,
                    help="random rays of the region-of-attraction estimate "
                         "(0 skips it; default: %(default)s)")
+    _meshcat(p)
+    _no_progress(p)
     p.set_defaults(run=_analyze)
 
-    p = sub.add_parser(
+    p = verb(
         "free-camera",
         help="run the free-camera uncalibrated servo (paper Sec. V-A)",
         description="Simulates the free-flying camera servoed by the "
@@ -267,13 +479,13 @@ def MakeParser() -> argparse.ArgumentParser:
                         "scenario); default: the shipped free_camera.yaml")
     p.add_argument("--out", default="out/free_camera",
                    help="output folder (default: %(default)s)")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=_positive_float, default=None,
                    help="override free_camera.duration [s]")
     p.add_argument("--no-replay", action="store_true",
                    help="skip the Meshcat HTML replay")
     p.set_defaults(run=_free_camera)
 
-    p = sub.add_parser(
+    p = verb(
         "fig2",
         help="the free-camera study: Fig. 2 and a Monte Carlo past it",
         description="Reproduces the paper's Fig. 2 (focal-noise velocities, "
@@ -284,20 +496,21 @@ def MakeParser() -> argparse.ArgumentParser:
                     "results.json, monte_carlo.csv and report.md.")
     p.add_argument("--out", default="out/fig2",
                    help="output folder (default: %(default)s)")
-    p.add_argument("--seeds", type=int, default=20,
+    p.add_argument("--seeds", type=_positive_int, default=20,
                    help="random scenarios in the Monte Carlo "
                         "(default: %(default)s)")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+    p.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
                    help="worker processes (default: the core count)")
-    p.add_argument("--accuracy-scenes", type=int, default=200,
+    p.add_argument("--accuracy-scenes", type=_positive_int, default=200,
                    help="scenes in the focal-accuracy part "
                         "(default: %(default)s)")
     p.add_argument("--report-only", action="store_true",
                    help="rewrite report.md from the results.json and "
                         "monte_carlo.csv already in --out (no simulation)")
+    _no_progress(p)
     p.set_defaults(run=_fig2)
 
-    p = sub.add_parser(
+    p = verb(
         "benchmark",
         help="time UPnP, the image Jacobian and one estimator step",
         description="Times solve_upnp, refine_upnp, image_jacobian and one "
@@ -305,11 +518,11 @@ def MakeParser() -> argparse.ArgumentParser:
                     "(median and p95 in µs) and writes JSON.")
     p.add_argument("--out", default="out/benchmark_vision.json",
                    help="output JSON (default: %(default)s)")
-    p.add_argument("--repeats", type=int, default=2000,
+    p.add_argument("--repeats", type=_positive_int, default=2000,
                    help="timed calls per entry (default: %(default)s)")
     p.set_defaults(run=_benchmark)
 
-    p = sub.add_parser(
+    p = verb(
         "deploy", help="fly the controller half on the hardware station",
         description="Runs the controller half (the same as in simulate) "
                     "against the hardware station of HARDWARE.yaml "
@@ -323,12 +536,13 @@ def MakeParser() -> argparse.ArgumentParser:
     p.add_argument("scenario", metavar="HARDWARE.yaml",
                    help="scenario YAML with the hardware section (a path or "
                         "a shipped name)")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=_nonnegative_float, default=None,
                    help="stop after this wall-clock time [s] (default: "
                         "hardware.duration; 0: until landed or Ctrl-C)")
     p.add_argument("--out", default="out/deploy",
                    help="output folder (default: %(default)s)")
-    p.add_argument("--exit-after-failsafe", type=float, default=None,
+    p.add_argument("--exit-after-failsafe", type=_nonnegative_float,
+                   default=None,
                    metavar="S",
                    help="stop S seconds after the link failed or was "
                         "disengaged (default: stay in the failsafe — zero "
@@ -337,8 +551,8 @@ def MakeParser() -> argparse.ArgumentParser:
                    help="no status line")
     p.set_defaults(run=_deploy)
 
-    from uam_drake.sitl.cli import AddSitlArguments, RunSitl
-    p = sub.add_parser(
+    from uam_drake.sitl.cli import AddSitlArguments
+    p = verb(
         "sitl", help="the simulated vehicle behind PX4-like MAVLink, a "
                      "Dynamixel pty and an MJPEG camera stream",
         description="Runs the simulated station in real time as a PX4-like "
@@ -347,13 +561,55 @@ def MakeParser() -> argparse.ArgumentParser:
                     "pseudo-terminal and the camera as MJPEG over HTTP, for "
                     "`uam-drake deploy` (see uam_drake/sitl/vehicle.py).")
     AddSitlArguments(p)
-    p.set_defaults(run=RunSitl)
+    p.set_defaults(run=_sitl)
     return parser
 
 
+def _features(parser, default=None, help="override vision.feature_source"):
+    parser.add_argument("--features", type=_feature_source,
+                        choices=FEATURE_SOURCES, default=default,
+                        metavar="{rendered,ground-truth,planar-marker}",
+                        help=help + " (- or _ both work)")
+
+
+def _meshcat(parser):
+    parser.add_argument("--meshcat", action="store_true",
+                        help="watch live in Meshcat (its URL is printed on "
+                             "stderr; default: no live viewer)")
+
+
+def _no_progress(parser):
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress bar on stderr")
+
+
 def main(argv=None) -> int:
-    args = MakeParser().parse_args(argv)
-    return args.run(args)
+    """Runs the command line ``argv`` (default ``sys.argv[1:]``) and
+    returns its exit code (see the module docstring)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    debug = "--debug" in argv
+    ConfigureLogging("info")
+    try:
+        args = MakeParser().parse_args(argv)
+        # (no set_defaults: the parent's actions are shared with the verbs)
+        args.log_level = getattr(args, "log_level", "info")
+        args.debug = getattr(args, "debug", False)
+        ConfigureLogging(args.log_level)
+        return args.run(args)
+    except (ScenarioError, UsageError) as e:
+        if debug:
+            traceback.print_exc()
+        message = " ".join(str(e).split())
+        sys.stderr.write(f"{PROG}: error: {message}\n")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        sys.stderr.write(f"{PROG}: interrupted\n")
+        return 130
+    except Exception:
+        traceback.print_exc()
+        sys.stderr.write(f"{PROG}: internal error (a bug; please report it "
+                         "with the traceback above)\n")
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

@@ -268,8 +268,8 @@ def RunMission(scenario: Scenario, *, duration: float = None,
     from uam_drake.free_camera import vector_to_pose
 
     if replay_path is not None and meshcat is None:
-        from pydrake.geometry import Meshcat
-        meshcat = Meshcat()
+        from uam_drake.meshcat_server import StartMeshcat
+        meshcat = StartMeshcat()
     built = MakeMissionDiagram(scenario, meshcat=meshcat)
     simulator = Simulator(built.diagram)
     context = simulator.get_mutable_context()

@@ -670,6 +670,9 @@ def _validate_mission(m: MissionConfig):
 
 def _validate_vision(s: Scenario):
     v = s.vision
+    # Both spellings, as on the command line: "ground-truth" is
+    # "ground_truth".
+    v.feature_source = v.feature_source.replace("-", "_")
     _require(v.feature_source in ("ground_truth", "rendered",
                                   "planar_marker"), "vision.feature_source",
              "must be 'ground_truth', 'rendered' or 'planar_marker', got "
@@ -794,35 +797,65 @@ def ScenarioDirectory() -> Path:
 
 def LoadScenario(filename=None, *, text: str = None) -> Scenario:
     """Loads a scenario from ``filename`` or from YAML ``text``; with
-    neither, the shipped default. Keys not given keep their defaults.
+    neither, the shipped default. Keys not given keep their defaults. A
+    bare file name that is not in the working folder is looked up among
+    the shipped scenarios.
 
     Raises:
-        ScenarioError: an unknown key or a bad value, naming the key.
-        FileNotFoundError: ``filename`` does not exist.
+        ScenarioError: the file is missing or unreadable, is not YAML, or
+            has an unknown key or a bad value; the message names the file
+            (when there is one) and the key.
     """
     if filename is not None and text is not None:
         raise ValueError("give filename or text, not both")
     if filename is None and text is None:
         filename = ScenarioDirectory() / DEFAULT_SCENARIO
+    source = None
     if filename is not None:
         path = Path(filename)
         if not path.is_file():
-            # A bare name is looked up among the shipped scenarios too.
             shipped = ScenarioDirectory() / path.name
             if path.parent == Path(".") and shipped.is_file():
                 path = shipped
+            elif path.is_dir():
+                raise ScenarioError(f"{filename}: is a folder, not a "
+                                    "scenario file")
             else:
-                raise FileNotFoundError(f"no scenario file '{filename}'")
-        text = path.read_text()
+                names = ", ".join(p.name for p in ShippedScenarios())
+                raise ScenarioError(f"{filename}: no such scenario file "
+                                    f"(shipped: {names})")
+        source = str(filename)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as e:
+            reason = getattr(e, "strerror", None) or str(e)
+            raise ScenarioError(f"{filename}: cannot read: {reason}"
+                                ) from None
+    try:
+        return _ParseScenario(text)
+    except ScenarioError as e:
+        if source is None:
+            raise
+        raise ScenarioError(f"{source}: {e}") from None
+
+
+def _ParseScenario(text: str) -> Scenario:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise ScenarioError(f"scenario is not valid YAML: {e}") from None
+        mark = getattr(e, "problem_mark", None)
+        where = (f"line {mark.line + 1}, column {mark.column + 1}: "
+                 if mark is not None else "")
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise ScenarioError(f"{where}not valid YAML: {problem}") from None
     if data is None:
         data = {}
     _check_types(Scenario, data, "")
-    scenario = yaml_load_typed(schema=Scenario, data=text or "{}",
-                               defaults=Scenario())
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=text or "{}",
+                                   defaults=Scenario())
+    except RuntimeError as e:      # what _check_types did not foresee
+        raise ScenarioError(" ".join(str(e).split())) from None
     return ValidateScenario(scenario)
 
 

@@ -30,6 +30,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource
 from pydrake.systems.sensors import ImageRgba8U
 
+from uam_drake.meshcat_server import StartMeshcat
 from uam_drake.plant.arm_servo import ArmServo, JointPd
 from uam_drake.plant.attitude_loop import AttitudeLoop
 from uam_drake.plant.attitude_loop_math import mixer_matrix
@@ -200,7 +201,7 @@ class UamStation(Diagram):
         self.meshcat = meshcat
         self.visualizer = None
         if meshcat is None and config.meshcat:
-            self.meshcat = Meshcat()
+            self.meshcat = StartMeshcat(live=True)
         if self.meshcat is not None:
             self.visualizer = MeshcatVisualizer.AddToBuilder(
                 builder, parts.scene_graph, self.meshcat,

@@ -7,6 +7,7 @@ filter), for N = 10, 20, 50 points; median and p95 in µs. Run it with
 """
 
 import json
+import logging
 import platform
 import time
 from pathlib import Path
@@ -21,6 +22,8 @@ from uam_drake.vision.image_jacobian import image_jacobian, project
 from uam_drake.vision.upnp import prepare_target, refine_upnp, solve_upnp
 
 PP = np.array([319.5, 239.5])
+
+_log = logging.getLogger(__name__)
 
 
 def _time(function, repeats):
@@ -91,7 +94,7 @@ def WriteBenchmark(results: dict, path) -> Path:
     out.write_text(json.dumps(results, indent=2) + "\n")
     for n, rows in results["results"].items():
         for name, r in rows.items():
-            print(f"N={n:>3} {name:34s} median {r['median_us']:8.1f} µs  "
-                  f"p95 {r['p95_us']:8.1f} µs")
-    print(f"wrote {out}")
+            _log.info("N=%3s %-34s median %8.1f µs  p95 %8.1f µs", n, name,
+                      r["median_us"], r["p95_us"])
+    _log.info("wrote %s", out)
     return out

@@ -4,8 +4,9 @@
                    [--camera-port 0] [--write-hardware FILE]
                    [--duration 0] [--no-render]
 
-Runs :class:`uam_drake.sitl.vehicle.SitlVehicle` in real time and prints
-one status line when every endpoint is up. ``--write-hardware FILE``
+Runs :class:`uam_drake.sitl.vehicle.SitlVehicle` in real time, logs one
+line on stderr when every endpoint is up, and prints its statistics as JSON
+on stdout when it stops. ``--write-hardware FILE``
 writes, at that moment (atomically, so a script may wait for the file),
 the scenario with a ``hardware:`` section pointing at this SITL — MAVLink
 ``udpin`` on the ``udpout`` target, the arm bus's pseudo-terminal, the
@@ -14,12 +15,17 @@ SIGINT and SIGTERM stop it cleanly.
 """
 
 import argparse
+import json
+import logging
 import os
 import signal
 import sys
 import tempfile
 import threading
 from pathlib import Path
+
+
+_log = logging.getLogger(__name__)
 
 
 def AddSitlArguments(parser: argparse.ArgumentParser):
@@ -110,28 +116,31 @@ def RunSitl(args) -> int:
                 scenario, endpoints))
         host, port = vehicle.mavlink.local_address
         p = vehicle.X_WL.translation()
-        print(f"sitl: mavlink {args.mavlink} (from {host}:{port}) | arm bus "
-              f"{vehicle.arm_bus.device_path} | camera {vehicle.camera.url}"
-              f"{'' if sitl_scenario.station.render_camera else ' (blank)'}"
-              f" | X_WL p=[{p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}]"
-              + (f" | wrote {args.write_hardware}" if args.write_hardware
-                 else ""), flush=True)
+        _log.info(
+            "sitl: mavlink %s (from %s:%s) | arm bus %s | camera %s%s | "
+            "X_WL p=[%.3f, %.3f, %.3f]%s", args.mavlink, host, port,
+            vehicle.arm_bus.device_path, vehicle.camera.url,
+            "" if sitl_scenario.station.render_camera else " (blank)",
+            p[0], p[1], p[2],
+            f" | wrote {args.write_hardware}" if args.write_hardware else "")
         stats = vehicle.run(duration=args.duration, stop_event=stop)
     finally:
         vehicle.stop()
-    print(f"sitl: stopped after {stats['wall_time']:.1f} s, simulated "
-          f"{stats['sim_time']:.1f} s (real-time factor "
-          f"{stats['realtime_factor']:.2f}), {stats['frames']} frames, "
-          f"mode {vehicle.commander.mode_name}, "
-          f"{'armed' if vehicle.commander.armed else 'disarmed'}",
-          flush=True)
+    _log.info("sitl: stopped after %.1f s, simulated %.1f s (real-time "
+              "factor %.2f), %s frames, mode %s, %s", stats["wall_time"],
+              stats["sim_time"], stats["realtime_factor"], stats["frames"],
+              vehicle.commander.mode_name,
+              "armed" if vehicle.commander.armed else "disarmed")
+    sys.stdout.write(json.dumps(dict(
+        stats, mode=vehicle.commander.mode_name,
+        armed=bool(vehicle.commander.armed)), indent=2, default=str) + "\n")
+    sys.stdout.flush()
     return 0
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="uam-drake sitl")
-    AddSitlArguments(parser)
-    return RunSitl(parser.parse_args(argv))
+    from uam_drake.cli import main as cli_main
+    return cli_main(["sitl", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

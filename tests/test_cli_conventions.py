@@ -1,0 +1,193 @@
+"""Command-line conventions: every user error is one line on stderr naming
+the file and key, exit code 2, no traceback; stdout carries only the result
+JSON; ``--version``; both spellings of the feature source; the scenario as a
+positional argument of ``analyze``; ``sweep`` exits 1 when a run crashed."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+
+import pytest
+
+from uam_drake import __version__
+from uam_drake import cli
+from uam_drake.cli import main
+
+
+def _files(tmp_path):
+    """The bad inputs of the error table, written into ``tmp_path``."""
+    files = {
+        "syntax.yaml": "servo: {gain: 0.5\n  x: [\n",
+        "unknown.yaml": "servo: {gian: 1}\n",
+        "value.yaml": "servo: {gain: -1}\n",
+        "type.yaml": "station: {time_step: fast}\n",
+        "pose.yaml": "servo: {desired_camera_pose: {translation: [0, 1]}}\n",
+        "hardware.yaml": "target: {kind: rig}\n"
+                         "vision: {feature_source: rendered}\n"
+                         "hardware: {mavlink: {autopilot: inav}}\n",
+        "ground_truth.yaml": "vision: {feature_source: ground_truth}\n",
+        "source.yaml": "vision: {feature_source: lidar}\n",
+    }
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    (tmp_path / "binary.yaml").write_bytes(b"\xff\xfe\x00servo")
+    (tmp_path / "a_file").write_text("not a folder\n")
+    (tmp_path / "empty").mkdir()
+    return tmp_path
+
+
+# (case, argv with {d} for the folder, what the one line must name)
+ERROR_CASES = [
+    ("missing file", ["simulate", "{d}/nope.yaml"], "nope.yaml"),
+    ("folder as scenario", ["free-camera", "{d}/empty"], "is a folder"),
+    ("unreadable file", ["free-camera", "{d}/binary.yaml"], "binary.yaml"),
+    ("YAML syntax", ["free-camera", "{d}/syntax.yaml"], "syntax.yaml: line"),
+    ("unknown key", ["free-camera", "{d}/unknown.yaml"], "'servo.gian'"),
+    ("bad value", ["simulate", "{d}/value.yaml"], "'servo.gain'"),
+    ("wrong type", ["analyze", "{d}/type.yaml"], "'station.time_step'"),
+    ("bad pose", ["free-camera", "{d}/pose.yaml"],
+     "servo.desired_camera_pose.translation"),
+    ("bad feature source in YAML", ["simulate", "{d}/source.yaml"],
+     "'vision.feature_source'"),
+    ("bad hardware section", ["deploy", "{d}/hardware.yaml"],
+     "'hardware.mavlink.autopilot'"),
+    ("deploy on ground truth", ["deploy", "{d}/ground_truth.yaml"],
+     "'vision.feature_source'"),
+    ("bad flag value", ["sweep", "--runs", "0"], "--runs"),
+    ("bad number", ["simulate", "--duration", "soon"], "--duration"),
+    ("bad choice", ["simulate", "--features", "lidar"], "--features"),
+    ("unknown flag", ["free-camera", "--gain", "2"], "--gain"),
+    ("unknown verb", ["fly"], "'fly'"),
+    ("two scenarios", ["analyze", "default.yaml", "--scenario",
+                       "free_camera.yaml"], "two scenarios"),
+    ("output is a file", ["free-camera", "--out", "{d}/a_file"], "--out"),
+    ("report of nothing", ["fig2", "--report-only", "--out", "{d}/empty"],
+     "results.json"),
+    ("benchmark into a folder", ["benchmark", "--out", "{d}/empty"], "--out"),
+]
+
+
+@pytest.mark.parametrize("case, argv, named", ERROR_CASES,
+                         ids=[c[0] for c in ERROR_CASES])
+def test_user_errors_are_one_line_and_exit_2(case, argv, named, tmp_path,
+                                             capsys):
+    folder = _files(tmp_path)
+    code = main([a.format(d=folder) for a in argv])
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert code == 2, captured.err
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith("uam-drake: error: ")
+    assert named in lines[0]
+    assert "Traceback" not in captured.err
+    assert captured.out == ""
+
+
+def test_user_error_in_a_real_process_has_no_traceback(tmp_path):
+    folder = _files(tmp_path)
+    result = subprocess.run(
+        [sys.executable, "-m", "uam_drake.cli", "simulate",
+         str(folder / "value.yaml")], capture_output=True, text=True,
+        timeout=120)
+    assert result.returncode == 2
+    assert result.stdout == ""
+    assert result.stderr.strip().splitlines() == [
+        f"uam-drake: error: {folder}/value.yaml: 'servo.gain': must be "
+        "positive, got -1.0"]
+
+
+def test_debug_shows_the_traceback(tmp_path, capsys):
+    folder = _files(tmp_path)
+    assert main(["free-camera", str(folder / "unknown.yaml"),
+                 "--debug"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" in err and err.rstrip().splitlines()[-1].startswith(
+        "uam-drake: error: ")
+
+
+def test_dask_without_the_cluster_extra_names_the_extra(monkeypatch,
+                                                        capsys):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: (
+        None if name == "distributed" else real(name, *a)))
+    assert main(["sweep", "--dask", "tcp://127.0.0.1:1", "--runs", "1"]) == 2
+    assert "uam-drake[cluster]" in capsys.readouterr().err
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"uam-drake {__version__}"
+
+
+def test_stdout_is_only_the_summary_json(tmp_path):
+    """The main job's stdout parses as JSON (pipes into jq); messages went
+    to stderr."""
+    result = subprocess.run(
+        [sys.executable, "-m", "uam_drake.cli", "free-camera", "--out",
+         str(tmp_path), "--duration", "5", "--no-replay"],
+        capture_output=True, text=True, timeout=300)
+    assert result.returncode in (0, 1), result.stderr
+    summary = json.loads(result.stdout)
+    assert summary == json.loads((tmp_path / "summary.json").read_text())
+    assert "wrote" in result.stderr
+
+
+@pytest.mark.parametrize("spelling", ["ground-truth", "ground_truth"])
+def test_feature_source_spellings(spelling):
+    args = cli.MakeParser().parse_args(["simulate", "--features", spelling])
+    assert args.features == "ground_truth"
+
+
+def test_analyze_takes_the_scenario_positionally_or_by_flag():
+    parser = cli.MakeParser()
+    assert parser.parse_args(["analyze", "x.yaml"]).scenario == "x.yaml"
+    assert parser.parse_args(["analyze", "--scenario", "x.yaml"]
+                             ).scenario_flag == "x.yaml"
+
+
+def test_log_level_is_accepted_before_and_after_the_verb():
+    parser = cli.MakeParser()
+    assert parser.parse_args(["--log-level", "debug", "benchmark"]
+                             ).log_level == "debug"
+    assert parser.parse_args(["benchmark", "--log-level", "error"]
+                             ).log_level == "error"
+    assert not hasattr(parser.parse_args(["benchmark"]), "log_level")
+
+
+def test_sweep_exits_1_and_lists_crashed_seeds(monkeypatch, tmp_path,
+                                               capsys):
+    """A sweep whose runs crash exits 1 and names the seeds on stderr,
+    while stdout still holds the summary JSON."""
+    from uam_drake.analysis import sweep
+
+    def fake_run_sweep(base, cases, **kwargs):
+        rows = []
+        for case in cases:
+            row = dict(seed=case.seed, variant=case.variant)
+            if case.seed == 4:
+                row.update(status="crashed: RuntimeError: boom")
+            else:
+                row.update(status="ok", success=True, time_to_target=9.0,
+                           final_position_error=0.02,
+                           final_orientation_error=0.01,
+                           min_obstacle_distance=1.0,
+                           max_joint_limit_violation=0.0)
+            rows.append(row)
+        return rows
+
+    monkeypatch.setattr(sweep, "RunSweep", fake_run_sweep)
+    code = main(["sweep", "--runs", "3", "--first-seed", "3", "--out",
+                 str(tmp_path), "--jobs", "1"])
+    captured = capsys.readouterr()
+    assert code == 1
+    summary = json.loads(captured.out)
+    assert summary["default"]["crashed"] == 1
+    assert "seeds 4" in captured.err and "boom" in captured.err
+    # All runs fine: exit 0.
+    monkeypatch.setattr(sweep, "RunSweep", lambda base, cases, **kw: [
+        r for r in fake_run_sweep(base, cases) if r["seed"] != 4])
+    assert main(["sweep", "--runs", "2", "--out", str(tmp_path),
+                 "--jobs", "1"]) == 0
