@@ -4,12 +4,24 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from uam_drake.cli import MakeParser, main
 
 SUBCOMMANDS = ["simulate", "sweep", "analyze", "free-camera", "fig2",
                "benchmark", "deploy", "sitl"]
+
+
+def assert_log_has_columns(path):
+    """Every array of a log.npz carries its column names (numpy alone)."""
+    with np.load(path, allow_pickle=False) as log:
+        data = [k for k in log.files
+                if not k.endswith((".columns", ".axes")) and k != "format"]
+        assert "time" in data
+        for name in data:
+            width = 1 if log[name].ndim == 1 else log[name].shape[1]
+            assert len(log[name + ".columns"]) == width, name
 
 
 def test_subcommands_are_the_documented_ones():
@@ -35,6 +47,7 @@ def test_free_camera_writes_outputs(tmp_path):
     for name in ("log.npz", "pose_error.png", "camera_twist.png",
                  "focal_length.png", "image_trajectories.png"):
         assert (out / name).stat().st_size > 0
+    assert_log_has_columns(out / "log.npz")
     html = (out / "replay.html").read_text()
     assert "<html" in html.lower() and len(html) > 10_000
 
@@ -72,6 +85,7 @@ def test_simulate_writes_the_mission_outputs(tmp_path):
                  "task_velocities.png", "focal_length.png",
                  "image_trajectories.png"):
         assert (tmp_path / name).stat().st_size > 0
+    assert_log_has_columns(tmp_path / "log.npz")
     assert "<html" in (tmp_path / "replay.html").read_text().lower()
 
 

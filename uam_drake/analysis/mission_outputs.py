@@ -1,5 +1,6 @@
-"""Writing one mission to a folder: ``summary.json``, ``log.npz`` and PNG
-plots (the replay is written by RunMission while it records)."""
+"""Writing one mission to a folder: ``summary.json``, ``log.npz`` (a
+self-describing log, :mod:`uam_drake.logfile`) and PNG plots (the replay is
+written by RunMission while it records)."""
 
 import json
 from pathlib import Path
@@ -9,33 +10,235 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
 
-from uam_drake.control.mission import PHASE_NAMES, SERVO  # noqa: E402
+from uam_drake import log_columns as C  # noqa: E402
+from uam_drake.control.estimator import STATUS_OK  # noqa: E402
+from uam_drake.control.mission import HOLD, PHASE_NAMES, SERVO  # noqa: E402
 from uam_drake.diagram import MissionResult  # noqa: E402
+from uam_drake.logfile import SaveLog  # noqa: E402
 from uam_drake.scenario import Scenario  # noqa: E402
+
+#: gid and legend label of the grey servo-phase band.
+BAND_GID = "servo-phase-band"
+BAND_LABEL = "servo phase (grey band)"
+BAND_COLOR = "0.9"
 
 
 def _phase_bands(ax, result: MissionResult):
-    """Shades the servo phase."""
+    """Shades the servo phase; the first band carries the legend label
+    :data:`BAND_LABEL` (so a legend drawn afterwards explains it)."""
     servo = result.phase == SERVO
     if servo.any():
         t = result.time
         starts = np.flatnonzero(servo & ~np.r_[False, servo[:-1]])
         ends = np.flatnonzero(servo & ~np.r_[servo[1:], False])
-        for s, e in zip(starts, ends):
-            ax.axvspan(t[s], t[e], color="0.9", zorder=0)
+        for k, (s, e) in enumerate(zip(starts, ends)):
+            ax.axvspan(t[s], t[e], color=BAND_COLOR, zorder=0, gid=BAND_GID,
+                       label=BAND_LABEL if k == 0 else None)
+
+
+def _legend(ax, **kwargs):
+    """``ax.legend`` with the servo-phase band's entry last (one row when
+    ``ncol`` is the number of entries)."""
+    handles, labels = ax.get_legend_handles_labels()
+    order = sorted(range(len(labels)), key=lambda i: labels[i] == BAND_LABEL)
+    if kwargs.pop("one_row", False):
+        kwargs["ncol"] = len(order)
+    return ax.legend([handles[i] for i in order], [labels[i] for i in order],
+                     **kwargs)
 
 
 def _save(fig, path):
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    # "tight": legends outside the axes are never cut off.
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
 
 
-def PlotMission(result: MissionResult, scenario: Scenario, folder: Path):
+def TargetPoints(scenario: Scenario) -> np.ndarray:
+    """(N, 3) the points in T the mission's features belong to (as
+    AddControllerHalf picks them: the planar-marker mode's virtual points,
+    else the scenario's target)."""
+    vision = scenario.vision
+    if vision.feature_source == "planar_marker":
+        from uam_drake.vision.planar_marker import virtual_points_T
+        return virtual_points_T(vision.planar_marker_id)
+    return scenario.target.Points(scenario.seed)
+
+
+def FeaturePointNames(scenario: Scenario) -> list[str]:
+    """Names of the feature points (``m<id>.<corner>`` for the rig)."""
+    vision = scenario.vision
+    return C.TargetPointNames(
+        TargetPoints(scenario),
+        vision.planar_marker_id if vision.feature_source == "planar_marker"
+        else None)
+
+
+def _project_all(points_T, X_WC_list, X_WT, focal, pp):
+    """(T, k, 2) the true image of ``points_T`` from each camera pose
+    (NaN for points behind the camera)."""
+    from uam_drake.vision.image_jacobian import project
+    out = np.full((len(X_WC_list), len(points_T), 2), np.nan)
+    for i, X_WC in enumerate(X_WC_list):
+        p_C = X_WC.inverse().multiply(X_WT).multiply(points_T.T).T
+        front = p_C[:, 2] > 1e-6
+        if front.any():
+            out[i, front] = project(p_C[front], focal, pp)
+    return out
+
+
+def ControlPointPixels(result: MissionResult, scenario: Scenario):
+    """(T, 4, 2) the true image of the four UPnP control points c_j (the
+    points the UIBVS law servos, MATH.md) from the logged camera pose with
+    the true α, and (4, 2) their image at the desired pose."""
+    from uam_drake.free_camera import vector_to_pose
+    from uam_drake.vision.upnp import prepare_target
+    c_T = prepare_target(TargetPoints(scenario)).control_points_T
+    X_WT = scenario.station.target_pose.ToRigidTransform()
+    X_TCd = scenario.servo.desired_camera_pose.ToRigidTransform()
+    camera = scenario.camera
+    poses = [vector_to_pose(x) for x in result.camera_pose]
+    pixels = _project_all(c_T, poses, X_WT, camera.focal_length,
+                          camera.principal_point)
+    goal = _project_all(c_T, [X_WT.multiply(X_TCd)], X_WT,
+                        camera.focal_length, camera.principal_point)[0]
+    return pixels, goal
+
+
+def DesiredFeaturePixels(scenario: Scenario) -> np.ndarray:
+    """(N, 2) the true image of the feature points at the desired pose."""
+    X_WT = scenario.station.target_pose.ToRigidTransform()
+    X_TCd = scenario.servo.desired_camera_pose.ToRigidTransform()
+    return _project_all(TargetPoints(scenario), [X_WT.multiply(X_TCd)],
+                        X_WT, scenario.camera.focal_length,
+                        scenario.camera.principal_point)[0]
+
+
+START_STYLE = dict(marker="o", ls="none", ms=6, mfc="none", mew=1.4)
+GOAL_STYLE = dict(marker="x", ls="none", ms=8, mew=1.8)
+
+
+def _start_goal_handles():
+    return [Line2D([], [], color="k", **START_STYLE,
+                   label="start (first frame used)"),
+            Line2D([], [], color="k", **GOAL_STYLE,
+                   label="goal (desired pose)")]
+
+
+def _image_axes(ax, scenario: Scenario, title: str, points=()):
+    """Image axes (v down) showing the image frame and ``points`` (the
+    control points may leave the image: they are virtual)."""
+    width, height = scenario.camera.width, scenario.camera.height
+    ax.add_patch(Rectangle((0, 0), width, height, fill=False, lw=0.8,
+                           ls=":", color="0.4", zorder=0))
+    lo, hi = np.array([0.0, 0.0]), np.array([width, height], dtype=float)
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    points = points[np.isfinite(points).all(axis=1)]
+    if len(points):
+        lo = np.minimum(lo, points.min(axis=0))
+        hi = np.maximum(hi, points.max(axis=0))
+    margin = 0.03 * (hi - lo).max()
+    ax.set_xlim(lo[0] - margin, hi[0] + margin)
+    ax.set_ylim(hi[1] + margin, lo[1] - margin)
+    ax.set_aspect("equal")
+    ax.set_xlabel("u [px]")
+    ax.set_ylabel("v [px]")
+    ax.set_title(title, fontsize=9)
+
+
+def _outside_legend(ax, handles, ncol=1):
+    ax.legend(handles=handles, fontsize=8, ncol=ncol, loc="upper center",
+              bbox_to_anchor=(0.5, -0.13), frameon=False)
+
+
+def ImageTrajectoryFigure(result: MissionResult, scenario: Scenario):
+    """The image trajectories of what the estimator used during the servo
+    (phases servo and hold), as a Figure: left, the four UPnP control
+    points c_1…c_4 (their true image, over the frames with a valid
+    estimate); right, the detected features (the estimator's input), one
+    colour per marker. Start o, goal x."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.6))
+    servo = (result.phase == SERVO) | (result.phase == HOLD)
+    used = servo & (result.status == STATUS_OK)
+    pixels, goal = ControlPointPixels(result, scenario)
+    ax = axes[0]
+    for j in range(pixels.shape[1]):
+        track = np.where(used[:, None], pixels[:, j], np.nan)
+        line, = ax.plot(track[:, 0], track[:, 1], lw=1.4,
+                        label=f"c_{j + 1}")
+        first = np.flatnonzero(used & np.isfinite(pixels[:, j, 0]))
+        if first.size:
+            ax.plot(*pixels[first[0], j], color=line.get_color(),
+                    **START_STYLE)
+        ax.plot(*goal[j], color=line.get_color(), **GOAL_STYLE)
+    _image_axes(ax, scenario, "the 4 UPnP control points c_j the servo law "
+                "drives\n(true image, frames with a valid estimate; dotted: "
+                "the image border)",
+                np.concatenate((pixels[used].reshape(-1, 2), goal)))
+    _outside_legend(ax, ax.get_legend_handles_labels()[0]
+                    + _start_goal_handles(), ncol=3)
+
+    ax = axes[1]
+    names = FeaturePointNames(scenario)
+    uv = result.features.reshape(len(result.time), -1, 2)
+    seen = servo[:, None] & (result.visibility > 0.5)
+    desired = DesiredFeaturePixels(scenario)
+    groups = {}
+    for j, name in enumerate(names):
+        groups.setdefault(name.split(".")[0] if "." in name else "points",
+                          []).append(j)
+    colors = plt.get_cmap("tab10" if len(groups) <= 10 else "tab20")
+    handles = []
+    for g, (group, members) in enumerate(groups.items()):
+        color = colors(g % colors.N)
+        ever = False
+        for j in members:
+            if not seen[:, j].any():
+                continue
+            ever = True
+            pts = np.where(seen[:, j, None], uv[:, j], np.nan)
+            ax.plot(pts[:, 0], pts[:, 1], lw=0.8, color=color)
+            first = np.flatnonzero(seen[:, j])[0]
+            ax.plot(*uv[first, j], color=color, **START_STYLE)
+            ax.plot(*desired[j], color=color, **GOAL_STYLE)
+        if ever:
+            label = (f"marker {group[1:]}" if group.startswith("m")
+                     and group[1:].isdigit() else group)
+            handles.append(Line2D([], [], color=color, lw=1.5, label=label))
+    source = dict(rendered="the detected ArUco corners",
+                  ground_truth="the ground-truth features (true image + "
+                  "noise)", planar_marker="the planar-marker virtual points"
+                  ).get(scenario.vision.feature_source, "the features")
+    _image_axes(ax, scenario, f"{source}, the estimator's input,\n"
+                "while seen (one colour per marker)")
+    handles += _start_goal_handles()
+    _outside_legend(ax, handles, ncol=4)
+    title = ("image trajectories during the servo: o start, x goal (the "
+             "image at the desired camera pose)")
+    if servo.any():
+        end = np.flatnonzero(servo)[-1]
+        title += (f"\nthe tracks end where the servo stopped: "
+                  f"{100 * result.position_error[end]:.1f} cm, "
+                  f"{result.orientation_error[end]:.3f} rad from the goal "
+                  f"(thresholds "
+                  f"{100 * scenario.success.position_tolerance:g} cm, "
+                  f"{scenario.success.orientation_tolerance:g} rad)")
+    fig.suptitle(title, fontsize=11)
+    return fig
+
+
+def MissionFigures(result: MissionResult, scenario: Scenario) -> dict:
+    """The mission's figures, file name → matplotlib Figure (open; the
+    caller saves and closes them)."""
+    figures = {}
     t = result.time
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
+    for ax in axes:
+        _phase_bands(ax, result)
     axes[0].semilogy(t, np.maximum(result.position_error, 1e-4),
                      label="true")
     estimate = result.error_estimate[:, 0]
@@ -43,9 +246,9 @@ def PlotMission(result: MissionResult, scenario: Scenario, folder: Path):
     axes[0].semilogy(t[ok], np.maximum(estimate[ok], 1e-4), ".", ms=2,
                      label="estimated (control points)")
     axes[0].axhline(scenario.success.position_tolerance, color="k", lw=0.7,
-                    ls="--")
+                    ls="--", label="threshold")
     axes[0].set_ylabel("camera position error [m]")
-    axes[0].legend(fontsize=8)
+    _legend(axes[0], fontsize=8)
     axes[1].semilogy(t, np.maximum(result.orientation_error, 1e-4))
     ok = result.error_estimate[:, 1] >= 0
     axes[1].semilogy(t[ok], np.maximum(result.error_estimate[ok, 1], 1e-4),
@@ -55,35 +258,35 @@ def PlotMission(result: MissionResult, scenario: Scenario, folder: Path):
     axes[1].set_ylabel("orientation error [rad]")
     axes[2].plot(t, result.phase, drawstyle="steps-post")
     axes[2].set_yticks(range(len(PHASE_NAMES)), PHASE_NAMES, fontsize=7)
+    axes[2].set_ylabel("mission phase")
     axes[2].set_xlabel("time [s]")
-    for ax in axes:
-        _phase_bands(ax, result)
-    fig.suptitle("camera pose error (grey: servo phase)")
-    _save(fig, folder / "pose_error.png")
+    fig.suptitle("camera pose error (grey band: servo phase)")
+    figures["pose_error.png"] = fig
 
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    for ax in axes:
+        _phase_bands(ax, result)
     for i, name in enumerate(("ν_x", "ν_y", "ν_z", "ω_z")):
         axes[0].plot(t, result.base_command[:, i], label=name)
     for i in range(6):
         axes[1].plot(t, result.arm_command[:, i], label=f"q̇_{i + 1}")
-    axes[0].set_ylabel("base command [m/s, rad/s]")
+    axes[0].set_ylabel("base command (in B)\n[m/s, rad/s]")
     axes[1].set_ylabel("arm command [rad/s]")
     axes[1].set_xlabel("time [s]")
     for ax in axes:
-        ax.legend(ncol=6, fontsize=7)
-        _phase_bands(ax, result)
-    fig.suptitle("actuator velocity commands")
-    _save(fig, folder / "actuator_velocities.png")
+        _legend(ax, one_row=True, fontsize=7, loc="upper right")
+    fig.suptitle("actuator velocity commands (grey band: servo phase)")
+    figures["actuator_velocities.png"] = fig
 
     from uam_drake.control.task_priority import TASK_VELOCITY_SLOTS
     present = [i for i, name in enumerate(TASK_VELOCITY_SLOTS)
                if np.any(result.task_velocities[:, i] != 0.0)]
     if present:
-        titles = dict(I="safety", S="visual servo", G="CoG alignment",
-                      L="joint limits", Σ="weighted sum of G and L")
         fig, axes = plt.subplots(len(present), 2, sharex=True, squeeze=False,
                                  figsize=(11, 2.2 * len(present) + 0.8))
         for row, i in enumerate(present):
+            for ax in axes[row]:
+                _phase_bands(ax, result)
             terms = result.task_velocities[:, i]
             for k, name in enumerate(("ν_x", "ν_y", "ν_z", "ω_z")):
                 axes[row, 0].plot(t, terms[:, k], label=name, lw=1)
@@ -91,42 +294,77 @@ def PlotMission(result: MissionResult, scenario: Scenario, folder: Path):
                 axes[row, 1].plot(t, terms[:, 4 + k], label=f"q̇_{k + 1}",
                                   lw=1)
             name = TASK_VELOCITY_SLOTS[i]
-            axes[row, 0].set_ylabel(f"{titles[name]}\n[m/s, rad/s]",
+            axes[row, 0].set_ylabel(f"{C.TASK_TITLES[name]}\n[m/s, rad/s]",
                                     fontsize=8)
             axes[row, 1].set_ylabel("[rad/s]", fontsize=8)
-            for ax in axes[row]:
-                _phase_bands(ax, result)
-        axes[0, 0].legend(ncol=4, fontsize=7)
-        axes[0, 1].legend(ncol=6, fontsize=7)
+        for ax in axes[0]:
+            _legend(ax, one_row=True, fontsize=7, loc="lower center",
+                    bbox_to_anchor=(0.5, 1.0), frameon=False,
+                    columnspacing=1.0, handlelength=1.5)
         axes[-1, 0].set_xlabel("time [s]")
         axes[-1, 1].set_xlabel("time [s]")
         fig.suptitle("actuator velocities by task (Fig. 9): base (left), "
-                     "arm (right)")
-        _save(fig, folder / "task_velocities.png")
+                     "arm (right); grey band: servo phase")
+        figures["task_velocities.png"] = fig
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
-    ax.plot(t, result.focal_length, label="α̂")
+    _phase_bands(ax, result)
+    ax.plot(t, result.focal_length, label="α̂ (estimate)")
     ax.axhline(result.focal_length_true, color="k", ls="--", lw=0.8,
                label="true α")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("focal length [px]")
-    ax.legend()
-    _phase_bands(ax, result)
-    _save(fig, folder / "focal_length.png")
+    _legend(ax, fontsize=8)
+    ax.set_title("focal length estimate", fontsize=10)
+    figures["focal_length.png"] = fig
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.8))
-    uv = result.features.reshape(len(t), -1, 2)
-    seen = result.visibility > 0.5
-    for j in range(uv.shape[1]):
-        pts = np.where(seen[:, j, None], uv[:, j], np.nan)
-        ax.plot(pts[:, 0], pts[:, 1], lw=0.6)
-    ax.set_xlim(0, scenario.camera.width)
-    ax.set_ylim(scenario.camera.height, 0)
-    ax.set_aspect("equal")
-    ax.set_xlabel("u [px]")
-    ax.set_ylabel("v [px]")
-    ax.set_title("rig corners in the image")
-    _save(fig, folder / "image_trajectories.png")
+    figures["image_trajectories.png"] = ImageTrajectoryFigure(result,
+                                                              scenario)
+    return figures
+
+
+def PlotMission(result: MissionResult, scenario: Scenario, folder: Path):
+    """Writes the mission's PNG plots to ``folder``; returns their paths."""
+    return [_save(fig, Path(folder) / name)
+            for name, fig in MissionFigures(result, scenario).items()]
+
+
+def MissionLog(result: MissionResult, scenario: Scenario):
+    """(arrays, columns, axes) of the mission's ``log.npz``."""
+    features, visibility = C.FeatureNames(FeaturePointNames(scenario))
+    pixels, goal = ControlPointPixels(result, scenario)
+    arrays = dict(
+        time=result.time, phase=result.phase, camera_pose=result.camera_pose,
+        position_error=result.position_error,
+        orientation_error=result.orientation_error,
+        error_estimate=result.error_estimate, state=result.state,
+        base_command=result.base_command, arm_command=result.arm_command,
+        focal_length=result.focal_length, status=result.status,
+        features=result.features, visibility=result.visibility,
+        obstacle_distance=result.obstacle_distance,
+        joint_limit_violation=result.joint_limit_violation,
+        mission_state=result.mission_state,
+        diagnostics=result.diagnostics,
+        task_velocities=result.task_velocities, fault=result.fault,
+        control_point_pixels=pixels, desired_control_point_pixels=goal)
+    columns = dict(
+        time=C.TIME, phase=C.PHASE, camera_pose=C.Pose("WC"),
+        position_error=C.POSITION_ERROR,
+        orientation_error=C.ORIENTATION_ERROR,
+        error_estimate=C.ERROR_ESTIMATE, state=C.UAM_STATE,
+        base_command=C.BASE_COMMAND, arm_command=C.ARM_COMMAND,
+        focal_length=C.FOCAL_LENGTH_ESTIMATE, status=C.ESTIMATOR_STATUS,
+        features=features, visibility=visibility,
+        obstacle_distance=C.OBSTACLE_DISTANCE,
+        joint_limit_violation=C.JOINT_LIMIT_VIOLATION,
+        mission_state=C.MISSION_STATE, diagnostics=C.DIAGNOSTICS,
+        task_velocities=C.TASK_SLOTS, fault=C.CONTROLLER_FAULT,
+        control_point_pixels=C.CONTROL_POINTS,
+        desired_control_point_pixels=C.PIXEL_UV)
+    axes = dict(
+        task_velocities=C.TASK_VELOCITIES_AXES,
+        control_point_pixels=C.CONTROL_POINT_PIXELS_AXES)
+    return arrays, columns, axes
 
 
 def WriteMissionOutputs(result: MissionResult, scenario: Scenario,
@@ -142,17 +380,6 @@ def WriteMissionOutputs(result: MissionResult, scenario: Scenario,
                        scenario.success.orientation_tolerance))
     (folder / "summary.json").write_text(json.dumps(summary, indent=2)
                                          + "\n")
-    np.savez_compressed(
-        folder / "log.npz", time=result.time, phase=result.phase,
-        camera_pose=result.camera_pose, position_error=result.position_error,
-        orientation_error=result.orientation_error,
-        error_estimate=result.error_estimate, state=result.state,
-        base_command=result.base_command, arm_command=result.arm_command,
-        focal_length=result.focal_length, status=result.status,
-        features=result.features, visibility=result.visibility,
-        obstacle_distance=result.obstacle_distance,
-        joint_limit_violation=result.joint_limit_violation,
-        diagnostics=result.diagnostics,
-        task_velocities=result.task_velocities, fault=result.fault)
+    SaveLog(folder / "log.npz", *MissionLog(result, scenario))
     PlotMission(result, scenario, folder)
     return summary

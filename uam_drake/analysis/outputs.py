@@ -1,5 +1,6 @@
-"""Writing one free-camera run to a folder: ``summary.json``, ``log.npz``,
-PNG plots and a self-contained Meshcat HTML replay."""
+"""Writing one free-camera run to a folder: ``summary.json``, ``log.npz``
+(a self-describing log, :mod:`uam_drake.logfile`), PNG plots and a
+self-contained Meshcat HTML replay."""
 
 import json
 from pathlib import Path
@@ -9,8 +10,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 
+from uam_drake import log_columns as C  # noqa: E402
 from uam_drake.free_camera import FreeCameraResult  # noqa: E402
+from uam_drake.logfile import SaveLog  # noqa: E402
 from uam_drake.scenario import Scenario  # noqa: E402
 
 
@@ -28,14 +32,33 @@ def WriteSummary(result: FreeCameraResult, scenario: Scenario, path: Path):
     return summary
 
 
-def WriteLog(result: FreeCameraResult, path: Path):
-    np.savez_compressed(
-        path, time=result.time, position_error=result.position_error,
+def RunLog(result: FreeCameraResult):
+    """(arrays, columns, axes) of the free-camera ``log.npz``."""
+    arrays = dict(
+        time=result.time, position_error=result.position_error,
         orientation_error=result.orientation_error, twist=result.twist,
         focal_length=result.focal_length,
         focal_length_true=result.focal_length_true, status=result.status,
         control_point_pixels=result.control_point_pixels,
-        pose=result.pose)
+        desired_control_point_pixels=result.desired_control_point_pixels,
+        pose=result.pose, detection_error=result.detection_error)
+    columns = dict(
+        time=C.TIME,
+        position_error=["true camera position error |p_TC - p_TCd| [m]"],
+        orientation_error=C.ORIENTATION_ERROR, twist=C.CAMERA_TWIST,
+        focal_length=["alpha_hat, the estimator's focal length (alpha_0 "
+                      "for classical IBVS) [px]"],
+        focal_length_true=C.FOCAL_LENGTH_TRUE, status=C.ESTIMATOR_STATUS,
+        control_point_pixels=C.CONTROL_POINTS,
+        desired_control_point_pixels=C.PIXEL_UV, pose=C.Pose("TC"),
+        detection_error=["median feature error against the true image, "
+                         "over the points seen (NaN none) [px]"])
+    axes = dict(control_point_pixels=C.CONTROL_POINT_PIXELS_AXES)
+    return arrays, columns, axes
+
+
+def WriteLog(result: FreeCameraResult, path: Path):
+    return SaveLog(path, *RunLog(result))
 
 
 def PlotRun(result: FreeCameraResult, scenario: Scenario, folder: Path,
@@ -81,26 +104,39 @@ def PlotRun(result: FreeCameraResult, scenario: Scenario, folder: Path,
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
     PlotImageTrajectories(ax, result, scenario)
-    fig.suptitle(title or "control points in the image")
+    fig.suptitle(title or "the UPnP control points in the image (true "
+                 "image): o start, x goal")
     paths.append(_save(fig, folder / "image_trajectories.png"))
     return paths
 
 
+START_STYLE = dict(marker="o", ls="none", ms=6, mfc="none", mew=1.4)
+GOAL_STYLE = dict(marker="x", ls="none", ms=9, mew=1.8)
+
+
 def PlotImageTrajectories(ax, result: FreeCameraResult, scenario: Scenario,
                           label_prefix: str = ""):
+    """The four control points' true image tracks c_1…c_4, o at the start,
+    x at the goal (the image at the desired pose), with a legend."""
     pixels = result.control_point_pixels
     goal = result.desired_control_point_pixels
     for j in range(pixels.shape[1]):
         line, = ax.plot(pixels[:, j, 0], pixels[:, j, 1], lw=1.2,
-                        label=f"{label_prefix}c{j + 1}")
-        ax.plot(pixels[0, j, 0], pixels[0, j, 1], "o", color=line.get_color())
-        ax.plot(goal[j, 0], goal[j, 1], "x", ms=9, color=line.get_color())
+                        label=f"{label_prefix}c_{j + 1}")
+        ax.plot(pixels[0, j, 0], pixels[0, j, 1], color=line.get_color(),
+                **START_STYLE)
+        ax.plot(goal[j, 0], goal[j, 1], color=line.get_color(),
+                **GOAL_STYLE)
     ax.set_xlim(0, scenario.camera.width)
     ax.set_ylim(scenario.camera.height, 0)
     ax.set_aspect("equal")
     ax.set_xlabel("u [px]")
     ax.set_ylabel("v [px]")
-    ax.legend(fontsize=7, ncol=2)
+    handles = ax.get_legend_handles_labels()[0] + [
+        Line2D([], [], color="k", label="start", **START_STYLE),
+        Line2D([], [], color="k", label="goal (desired pose)",
+               **GOAL_STYLE)]
+    ax.legend(handles=handles, fontsize=7, ncol=2)
 
 
 def _save(fig, path: Path) -> Path:
@@ -114,12 +150,13 @@ def WriteReplay(result: FreeCameraResult, p_T: np.ndarray, path: Path):
     """A self-contained Meshcat HTML page replaying the camera motion about
     the target points (Meshcat.StaticHtml)."""
     from pydrake.geometry import (
-        Box, Meshcat, MeshcatAnimation, Rgba, Sphere)
+        Box, MeshcatAnimation, Rgba, Sphere)
     from pydrake.math import RigidTransform
 
     from uam_drake.free_camera import vector_to_pose
+    from uam_drake.meshcat_server import StartMeshcat
 
-    meshcat = Meshcat()
+    meshcat = StartMeshcat()
     for i, p in enumerate(p_T):
         meshcat.SetObject(f"target/point_{i}", Sphere(0.006),
                           Rgba(0.9, 0.2, 0.1, 1.0))
