@@ -16,12 +16,21 @@ Connection strings (pymavlink's spelling):
   replies only from that address;
 - ``tcp:HOST:PORT``: a TCP client, reconnecting when the connection drops;
 - anything else: a serial device, ``DEVICE`` or ``DEVICE,BAUD``.
+
+:class:`TelemetryLog` records the link's messages, both directions, as a
+standard telemetry log (``flight.tlog``, what MAVProxy and QGroundControl
+write): per message an 8-byte big-endian timestamp [µs since the Unix
+epoch, ``time.time()``] then the message's raw bytes.
 """
 
+import os
 import select
 import socket
+import struct
 import threading
 import time
+
+TLOG_FLUSH_PERIOD = 0.25    # [s] between writes of the telemetry log
 
 UDP_MAX = 65535
 
@@ -249,3 +258,119 @@ def OpenTransport(connection: str, baudrate: int):
     if kind == "tcp":
         return TcpTransport(address)
     return SerialTransport(address)
+
+
+class TelemetryLog:
+    """``flight.tlog``: every MAVLink message sent and received, in the
+    standard telemetry-log format (8-byte big-endian µs timestamp, then the
+    raw message; ``pymavlink.mavutil.mavlink_connection(path)``,
+    MAVExplorer and QGroundControl read it).
+
+    :meth:`record` (any thread, ~1 µs) appends to a memory buffer; a
+    thread writes the buffer with one ``os.write`` every ``flush_period``
+    [s] and fsyncs it, so a SIGKILL or a crash loses at most the last
+    ``flush_period`` and the file holds whole records only (short of a
+    full disk or a power cut in the middle of a write). Without
+    ``background`` the caller flushes (:meth:`flush`; tests).
+
+    :meth:`counts` is consistent with the file: ``flushed_bytes`` are on
+    disk and hold exactly ``flushed_sent`` + ``flushed_received``
+    messages; ``sent``/``received`` also count the buffered ones. A
+    failed write (a full disk) drops its records (``dropped``, ``errors``)
+    and never raises into the link.
+    """
+
+    def __init__(self, path, *, flush_period: float = TLOG_FLUSH_PERIOD,
+                 clock=time.time, background: bool = True,
+                 fsync: bool = True):
+        if not flush_period > 0:
+            raise ValueError(f"flush_period must be positive, got "
+                             f"{flush_period!r}")
+        self.path = str(path)
+        self.flush_period = float(flush_period)
+        self._clock = clock
+        self._fsync = fsync
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC
+                           | os.O_APPEND, 0o644)
+        self._lock = threading.Lock()
+        self._flush_lock = threading.Lock()
+        self._buffer = bytearray()
+        self._pending = [0, 0]          # buffered (sent, received)
+        self._counts = dict(sent=0, received=0, flushed_sent=0,
+                            flushed_received=0, flushed_bytes=0, flushes=0,
+                            dropped=0, errors=0)
+        self._record_seconds = 0.0
+        self.errors = []
+        self._stop = threading.Event()
+        self._thread = None
+        if background:
+            self._thread = threading.Thread(target=self._run,
+                                            name="tlog-writer", daemon=True)
+            self._thread.start()
+
+    def record(self, data, *, sent: bool):
+        """Appends one message (its raw bytes) stamped now."""
+        start = time.perf_counter()
+        with self._lock:     # stamped under the lock: in order in the file
+            if self._fd is None:
+                return
+            self._buffer += struct.pack(">Q", int(self._clock() * 1e6))
+            self._buffer += data
+            self._pending[0 if sent else 1] += 1
+            self._counts["sent" if sent else "received"] += 1
+            self._record_seconds += time.perf_counter() - start
+
+    def flush(self):
+        """Writes (and fsyncs) the buffered records."""
+        with self._flush_lock:
+            with self._lock:
+                if self._fd is None or not self._buffer:
+                    return
+                blob = bytes(self._buffer)
+                self._buffer.clear()
+                sent, received = self._pending
+                self._pending = [0, 0]
+                fd = self._fd
+            try:
+                view = memoryview(blob)
+                while view:
+                    view = view[os.write(fd, view):]
+                if self._fsync:
+                    os.fsync(fd)
+            except OSError as e:
+                with self._lock:
+                    self._counts["dropped"] += sent + received
+                    self._counts["errors"] += 1
+                    self.errors.append(repr(e))
+                return
+            with self._lock:
+                c = self._counts
+                c["flushed_sent"] += sent
+                c["flushed_received"] += received
+                c["flushed_bytes"] += len(blob)
+                c["flushes"] += 1
+
+    def counts(self) -> dict:
+        """The counters (see the class docstring) and ``record_us``, the
+        mean cost of :meth:`record` [µs]."""
+        with self._lock:
+            out = dict(self._counts)
+            n = out["sent"] + out["received"]
+            out["record_us"] = 1e6 * self._record_seconds / n if n else 0.0
+        return out
+
+    def close(self):
+        """Writes what is buffered and closes the file."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        self.flush()
+        with self._flush_lock, self._lock:
+            if self._fd is not None:
+                os.close(self._fd)
+                self._fd = None
+
+    def _run(self):
+        while not self._stop.wait(self.flush_period):
+            self.flush()
