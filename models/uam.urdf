@@ -2,12 +2,12 @@
 <!--
   uam.urdf - the unmanned aerial manipulator (UAM) of uam_drake:
   an AscTec-Pelican-like quadrotor (link base_link, frame B) carrying the
-  light-weight 6-DoF arm of the paper (Table I, MATH.md section 8) with a
+  light-weight 6-DoF arm of the paper (Table I, docs/equations.md §8) with a
   camera on its end effector. Load it as package://uam_drake/uam.urdf with a
   Parser configured by uam_drake.package_map.ConfigureParser. Nothing is
   welded: MultibodyPlant gives base_link a free (quaternion) floating joint.
 
-  FRAMES (Drake conventions, DESIGN.md)
+  FRAMES (Drake conventions, docs/design.md §5)
     B  base_link : x forward, y left, z up; origin = quadrotor CoM.
     0  arm_base  : arm base, 10 mm below B along -z_B (rotation: see below).
     i  arm_link_i: the MODIFIED (Craig) DH frame i of Table I, joint i
@@ -48,10 +48,10 @@
     the lower limits of joints 2 and 3 (theta_2 in [-90, 45] deg,
     theta_3 in [-90, 25] deg, theta_5 in [60, 120] deg). The mid-range pose
     q* = (0, 67.5, 57.5, 0, 0, 0) deg (the joint-limit task's target,
-    MATH.md Eq. 45) is a folded arm.
+    Eq. 45, docs/equations.md §7.4) is a folded arm.
 
-  ARM BASE ORIENTATION - DOCUMENTED DEVIATION FROM MATH.md. The paper gives
-    only "10 mm below the body frame along z" and MATH.md assumes
+  ARM BASE ORIENTATION - A CHOICE (docs/equations.md §8). The paper gives
+    only "10 mm below the body frame along z"; the obvious reading is
     R_B0 = identity. With identity, q = 0 puts the camera at
     (0.065, 0.150, -0.010) m in B looking along +y_B (sideways), and at the
     mid-range pose q* the optical axis is (0.78, 0.54, +0.32) in B: forward,

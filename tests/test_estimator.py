@@ -176,3 +176,24 @@ def test_filter_state_moves_toward_measurement():
     out = _step(UibvsEstimator(p_T, PP, config), uv.reshape(-1))
     # Prior 960 ± 480, measurement 800 ± 24: the estimate lands near 800.
     assert 800.0 < out["focal_length"][0] < 802.0
+
+
+def test_uibvs_twist_does_not_depend_on_the_focal_length(rng):
+    """docs/equations.md §3: with s* re-projected with the same α̂ as the
+    features, e = α̂ (x_n − x*_n) and J = α̂ L_n, so σ_S = J⁺e and the twist
+    are the same for every α̂."""
+    from uam_drake.control.uibvs import uibvs_step
+    c_C = np.column_stack((rng.uniform(-0.1, 0.1, (4, 2)),
+                           rng.uniform(0.5, 0.9, 4)))
+    c_Cd = np.column_stack((rng.uniform(-0.1, 0.1, (4, 2)),
+                            rng.uniform(0.4, 0.6, 4)))
+    steps = [uibvs_step(c_C, alpha, PP, c_Cd, gain=0.3)
+             for alpha in (400.0, 800.0, 1600.0)]
+    for step in steps[1:]:
+        np.testing.assert_allclose(step.sigma, steps[0].sigma, rtol=1e-9,
+                                   atol=1e-12)
+        np.testing.assert_allclose(step.twist, steps[0].twist, rtol=1e-9,
+                                   atol=1e-12)
+    # The image error itself scales with α̂ (it is not the invariant).
+    np.testing.assert_allclose(steps[2].error, 4.0 * steps[0].error,
+                               rtol=1e-9)

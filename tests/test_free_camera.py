@@ -129,7 +129,7 @@ servo: {{refine: {str(refine).lower()}, focal_filter: {str(focal_filter).lower()
 
 
 def test_classical_with_wrong_focal_settles_at_scaled_distance():
-    """MATH.md, note on s*: with s* from a wrong α0 the camera settles at
+    """docs/equations.md §3: with s* from a wrong α0 the camera settles at
     roughly distance × α/α0 — classical IBVS misses the 5 cm criterion."""
     scenario = LoadScenario(text="""
 noise: {pixel_std: 0.0}

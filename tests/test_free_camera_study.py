@@ -29,7 +29,7 @@ def test_monte_carlo_cell_and_summary():
     assert len(rows) == 4
     summary = study.SummarizeMonteCarlo(rows)
     # With s* from the assumed camera, a 20 % focal error defeats classical
-    # IBVS and not UIBVS (MATH.md, note on s*).
+    # IBVS and not UIBVS (docs/equations.md §3).
     assert summary["overall"]["uibvs_refined_filtered"]["success_rate"] == 1.0
     assert summary["overall"]["classical"]["success_rate"] == 0.0
 

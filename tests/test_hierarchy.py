@@ -229,7 +229,7 @@ def test_orthogonal_tasks_are_all_met(seed, sizes):
 
 def test_nullspace_dimensions_of_the_papers_stack(rng):
     # Sec. VI: dim N_I = 10, N_I|S = 4, N_I|S|G = 3 with safety inactive;
-    # MATH.md §7.1: 9, 3, 2 with one clamped axis (and with two).
+    # docs/equations.md §7.1: 9, 3, 2 with one clamped axis (and with two).
     for axes, expected in ((None, [10, 4, 3, 2]), ((1,), [9, 3, 2, 1]),
                            ((0, 2), [9, 3, 2, 1])):
         jacobians, rates = paper_stack(rng, axes)
@@ -295,8 +295,8 @@ def test_additive_compensation_equals_folding_into_the_rates(rng):
 
 
 def test_recursive_compensation_is_eq25(rng):
-    """Eq. 25 differs from Eq. 23 by −N_0 J_1⁺ J_1 J_0⁺ J̄_0 (MATH.md §5,
-    note 3)."""
+    """Eq. 25 differs from Eq. 23 by −N_0 J_1⁺ J_1 J_0⁺ J̄_0
+    (docs/equations.md §5, correction 3)."""
     (J0, J1), rates = random_stack(rng, [3, 2])
     Jb0, Jb1 = rng.normal(size=(3, 2)), rng.normal(size=(2, 2))
     kwargs = dict(bar_jacobians=[Jb0, Jb1], varpi=np.ones(2))
@@ -313,8 +313,8 @@ def test_recursive_compensation_is_eq25(rng):
 
 
 def test_compensations_agree_on_the_servo_task_with_inactive_safety(rng):
-    """MATH.md §7.1: both forms give J_S q̇ + J̄_S ϖ = −Λσ_S exactly when
-    the safety task is inactive (J̄_I = J̄_G = J̄_L = 0)."""
+    """docs/equations.md §7.1: both forms give J_S q̇ + J̄_S ϖ = −Λσ_S
+    exactly when the safety task is inactive (J̄_I = J̄_G = J̄_L = 0)."""
     jacobians, rates = paper_stack(rng, None)
     bars = [None, rng.normal(size=(6, 2)), None, None]
     varpi = rng.normal(size=2)
@@ -405,3 +405,28 @@ def test_augmented_jacobian_stacks_rows(rng):
     a, b = rng.normal(size=(1, N_DOF)), rng.normal(size=(6, N_DOF))
     np.testing.assert_array_equal(augmented_jacobian([a, b]),
                                   np.vstack([a, b]))
+
+
+def test_level_term_realizes_a_lower_task_only_in_the_projected_form(rng):
+    """docs/equations.md §6 (Eq. 24 under an active safety task): the servo
+    level's term N_I J_S^# ξ (what solve_hierarchy computes, as printed)
+    gives J_S q̇ = ξ only if J_S N_I J_S^# = I, i.e. for tasks orthogonal to
+    the clamp; the projected form N_I (J_S N_I)⁺ ξ realizes ξ whenever
+    J_S N_I has full row rank."""
+    jacobians, rates = paper_stack(rng, (1,))
+    J_IH, J_S = jacobians[:2]
+    xi = rates[1]
+    w = rng.uniform(0.1, 1.0, N_DOF)
+    result = solve_hierarchy(jacobians[:2], rates[:2], [None, w])
+    N_I = literal_projector([J_IH])
+    term = result.levels[1].contribution
+    np.testing.assert_allclose(term, N_I @ weighted_pinv(J_S, w) @ xi,
+                               atol=1e-12)
+    assert np.linalg.norm(J_S @ term - xi) > 1e-3 * np.linalg.norm(xi)
+    projected = N_I @ np.linalg.pinv(J_S @ N_I) @ xi
+    np.testing.assert_allclose(J_S @ projected, xi, atol=1e-10)
+    # With the clamp orthogonal to J_S (J_S J_Iᵀ = 0) the printed term is
+    # exact.
+    J_S_orth = J_S @ N_I
+    term = N_I @ weighted_pinv(J_S_orth, w) @ xi
+    np.testing.assert_allclose(J_S_orth @ term, xi, atol=1e-10)

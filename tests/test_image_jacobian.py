@@ -75,3 +75,27 @@ def test_bad_points_raise(bad):
 def test_bad_focal_raises():
     with pytest.raises(ValueError, match="focal_length"):
         image_jacobian(np.array([[0.0, 0.0, 1.0]]), -1.0)
+
+
+def test_printed_eq7b_has_the_wrong_rotation_signs(rng):
+    """docs/equations.md §2: the printed numerator of Eq. 7b,
+    −t_y − αβ v_z ω_x + β v_x ω_z, has both rotational signs wrong; with
+    −t_y + αβ v_z ω_x − β v_x ω_z it equals the v row of Eq. 8 (and 7a
+    the u row)."""
+    alpha, beta = 650.0, 0.42
+    for _ in range(10):
+        vx, vy, vz = rng.normal(size=3)
+        vz = abs(vz) + 0.5
+        c = beta * np.array([[vx, vy, alpha * vz]])
+        tx, ty, tz, wx, wy, wz = twist = rng.normal(size=6)
+        u_dot, v_dot = image_jacobian(c, alpha) @ twist
+        along_z = -tz - beta * vy * wx + beta * vx * wy
+        eq7a = ((-tx - alpha * beta * vz * wy + beta * vy * wz) / (beta * vz)
+                - vx * along_z / (alpha * beta * vz**2))
+        eq7b_fixed = ((-ty + alpha * beta * vz * wx - beta * vx * wz)
+                      / (beta * vz) - vy * along_z / (alpha * beta * vz**2))
+        eq7b_printed = ((-ty - alpha * beta * vz * wx + beta * vx * wz)
+                        / (beta * vz) - vy * along_z / (alpha * beta * vz**2))
+        assert eq7a == pytest.approx(u_dot, rel=1e-10)
+        assert eq7b_fixed == pytest.approx(v_dot, rel=1e-10)
+        assert abs(eq7b_printed - v_dot) > 1e-3 * abs(v_dot)

@@ -6,7 +6,7 @@ Conventions checked here and relied on elsewhere:
 
 - MultibodyPlant is the kinematics: the camera pose and Jacobian it gives are
   compared with a hand-written modified (Craig) DH forward kinematics of
-  Table I (MATH.md §8) and with finite differences.
+  Table I (docs/equations.md §8) and with finite differences.
 - Drake's RgbdSensor: sensor body frame B = color camera frame C by default
   (``ColorRenderCamera.core().sensor_pose_in_camera_body()`` is identity),
   and C looks along +z_C with +x_C right and +y_C down in the image (the
@@ -62,8 +62,8 @@ Q_LOWER = np.radians(LIMITS_DEG[:, 0])
 Q_UPPER = np.radians(LIMITS_DEG[:, 1])
 Q_MID = 0.5 * (Q_LOWER + Q_UPPER)
 
-# Table I (MATH.md §8), modified (Craig) DH, row i = (alpha_{i-1}, a_{i-1},
-# theta offset_i, d_i); theta_i = q_i + offset_i.
+# Table I (docs/equations.md §8), modified (Craig) DH, row i =
+# (alpha_{i-1}, a_{i-1}, theta offset_i, d_i); theta_i = q_i + offset_i.
 DH_TABLE = np.array([
     (0.0, 0.0, 0.0, 0.0),
     (-np.pi / 2, 0.0, -np.pi / 2, 0.0),
@@ -75,7 +75,8 @@ DH_TABLE = np.array([
 P_B0 = np.array([0.0, 0.0, -0.010])   # arm base 10 mm below B
 D_TC = 0.020                          # camera 20 mm along z_6
 # The arm-base orientation chosen in uam.urdf (see its header): x_0 = -z_B,
-# y_0 = +x_B, z_0 = -y_B. MATH.md assumes identity; see test_zero_pose.
+# y_0 = +x_B, z_0 = -y_B. docs/equations.md §8 compares it with
+# the identity mount; see test_zero_pose.
 R_B0 = np.array([[0.0, 1.0, 0.0],
                  [0.0, 0.0, -1.0],
                  [-1.0, 0.0, 0.0]])
@@ -328,7 +329,7 @@ def test_camera_jacobian(uam):
 
 
 def test_zero_pose(uam):
-    """q = 0. With MATH.md's identity arm base the hand FK gives its
+    """q = 0. With an identity arm base the hand FK gives
     (0.065, 0.150, -0.010) m looking along +y_B; the model's mount
     (R_B0, see uam.urdf) turns that into the arm stretched straight ahead:
     camera at (0.150, 0, -0.075) m looking along +x_B."""

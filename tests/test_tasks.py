@@ -186,7 +186,7 @@ def test_servo_jacobian_has_full_row_rank_everywhere(kin, rng):
 
 def test_gamma_endpoints_and_clamp():
     gmin, near, far = 0.2, 0.5, 1.5
-    eps = 0.5 * (1 - gmin) * (1 - np.tanh(np.pi))   # MATH.md §4.4
+    eps = 0.5 * (1 - gmin) * (1 - np.tanh(np.pi))   # docs/equations.md §4.4
     assert motion_gamma(near, gmin, near, far) == pytest.approx(gmin + eps)
     assert motion_gamma(far, gmin, near, far) == pytest.approx(1 - eps)
     assert motion_gamma(0.5 * (near + far), gmin, near, far) == \
@@ -337,8 +337,8 @@ def test_joint_limit_task_value_gradient_and_sign(kin, rng):
         np.testing.assert_allclose(task.jacobian[0, NUM_BASE:], J_fd,
                                    atol=1e-9)
         assert not task.jacobian[0, :NUM_BASE].any()
-    # +2 (MATH.md): integrating q̇ = J_L⁺ σ̃_L converges to q* (with −2 it
-    # diverges).
+    # +2 (docs/equations.md §7.4): integrating q̇ = J_L⁺ σ̃_L converges to q*
+    # (with −2 it diverges).
     q = lower + 0.1 * (upper - lower)
     for _ in range(200):
         task = joint_limit_task(q, lower, upper)

@@ -44,7 +44,7 @@ def vector_to_pose(x) -> RigidTransform:
 
 class FreeCamera(LeafSystem):
     """A kinematic camera that integrates its commanded twist:
-    X_WC ← X_WC Exp(v_c Δt) every period (MATH.md §0).
+    X_WC ← X_WC Exp(v_c Δt) every period (docs/equations.md §0).
 
     .. pydrake_system::
 

@@ -1,5 +1,5 @@
 """The UAM station: the plant half of the diagram, with the port contract of
-DESIGN.md shared by simulation and hardware.
+docs/design.md §2 shared by simulation and hardware.
 
 Contract ports (both implementations):
 

@@ -464,7 +464,7 @@ def WriteReport(folder: Path, results: dict, num_runs: int) -> Path:
              "(teach-by-showing), classical IBVS with a wrong focal length "
              "**does converge** — the paper's claim that it \"is unable to "
              "reach the desired configuration\" holds only under the first "
-             "assumption (see the teach rows below and MATH.md, note on s*)."
+             "assumption (see the teach rows below and docs/equations.md §3)."
              " UIBVS re-projects s* with its own α̂ every cycle, so it "
              "converges in both cases.", "",
              *_findings(summary, noise_rows),

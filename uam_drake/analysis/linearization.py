@@ -31,8 +31,8 @@ convertible to AutoDiffXd):
 - the servo and the task-priority law, :class:`ServoLaw`: an *ideal*
   estimator (the control points c_C = X_CT c_T exactly, i.e. noise-free
   features, an exact UPnP and the true focal length — with an exact α̂
-  the UIBVS twist does not depend on α, MATH.md §3) feeding the project's
-  own ``uibvs_step`` (Eqs. 8–9, speed limits included), and the
+  the UIBVS twist does not depend on α, docs/equations.md §3) feeding the
+  project's own ``uibvs_step`` (Eqs. 8–9, speed limits included), and the
   controller's own task functions and ``solve_hierarchy`` (Eqs. 13–19, 30
   with the additive or recursive ϖ compensation, W(d), damped inverses,
   the velocity bound that scales the whole q̇), treated as continuous

@@ -93,8 +93,8 @@ def _project_all(points_T, X_WC_list, X_WT, focal, pp):
 
 def ControlPointPixels(result: MissionResult, scenario: Scenario):
     """(T, 4, 2) the true image of the four UPnP control points c_j (the
-    points the UIBVS law servos, MATH.md) from the logged camera pose with
-    the true α, and (4, 2) their image at the desired pose."""
+    points the UIBVS law servos, docs/equations.md §3) from the logged
+    camera pose with the true α, and (4, 2) their image at the desired pose."""
     from uam_drake.free_camera import vector_to_pose
     from uam_drake.vision.upnp import prepare_target
     c_T = prepare_target(TargetPoints(scenario)).control_points_T

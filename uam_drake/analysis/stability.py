@@ -1,7 +1,7 @@
-"""Stability of the task hierarchy (MATH.md §6, corrected Eq. 29), in plain
-numpy: the closed-loop matrix of the stacked task errors, its eigenvalues,
-and the independence and orthogonality conditions between levels. (The
-closed loop with the plant, linearized, is
+"""Stability of the task hierarchy (docs/equations.md §6, corrected Eq. 29),
+in plain numpy: the closed-loop matrix of the stacked task errors, its
+eigenvalues, and the independence and orthogonality conditions between
+levels. (The closed loop with the plant, linearized, is
 :mod:`uam_drake.analysis.linearization`; its report section is written
 here.)
 
@@ -71,7 +71,8 @@ def level_terms(jacobians, top_weight=None):
 def analyze_hierarchy(jacobians, gains, *, bar_jacobians=None,
                       top_weight=None) -> HierarchyStability:
     """The closed-loop matrix A of the stack (highest priority first) with
-    the gains Λ_k (scalars or matrices), and the conditions of §6."""
+    the gains Λ_k (scalars or matrices), and the conditions of
+    docs/equations.md §6."""
     jacobians = [np.atleast_2d(np.asarray(J, dtype=float))
                  for J in jacobians]
     sizes = [J.shape[0] for J in jacobians]
@@ -251,7 +252,8 @@ def WriteStabilityReport(analysis: dict, folder, *, linearization=None,
         f"{' > '.join(names)} (safety "
         f"{'active at times' if s['safety_ever_active'] else 'never active'}"
         "). A is the closed-loop matrix of the stacked task errors, "
-        "A_ik = −J_i N_{0..k−1} J_k^# Λ_k (MATH.md §6, corrected Eq. 29).",
+        "A_ik = −J_i N_{0..k−1} J_k^# Λ_k (docs/equations.md §6, "
+        "corrected Eq. 29).",
         "", "| claim of the paper | here | verdict |", "|---|---|---|",
         f"| the closed loop of the errors is Hurwitz | max Re λ = "
         f"{s['max_real_eigenvalue']:.3g} over the trajectory | "

@@ -51,7 +51,7 @@ class SafetyTaskConfig:
     # the paper's rule (engage at r_I).
     engage_margin: float = 0.15
     # Axis threshold ε [m]: body axis k is clamped (h_k = 1) when the task is
-    # engaged and |d_o,k| > ε (MATH.md §7.2 reading of Eq. 34).
+    # engaged and |d_o,k| > ε (docs/equations.md §7.2 reading of Eq. 34).
     axis_threshold: float = 0.01
 
 
@@ -69,7 +69,8 @@ class ServoTaskConfig:
     near_distance: float = 0.6
     # Δ_W [m] > δ_W: at d ≥ Δ_W, γ ≅ 1 (the base moves).
     far_distance: float = 1.5
-    # ε [-] of the clamp γ ≤ 1 − ε that keeps W invertible (MATH.md §4.4).
+    # ε [-] of the clamp γ ≤ 1 − ε that keeps W invertible
+    # (docs/equations.md §4.4).
     gamma_margin: float = 1e-3
     # Distance d [m] used while no control points are available (‖c_1‖ = 0
     # before the first valid estimate).
@@ -88,7 +89,8 @@ class CogTaskConfig:
 
 @dataclass
 class JointLimitTaskConfig:
-    """The joint-limit avoidance task L (Eqs. 42–45, sign per MATH.md)."""
+    """The joint-limit avoidance task L (Eqs. 42–45, sign per
+    docs/equations.md §7.4)."""
 
     # Gain λ_L [1/s] on σ_L = λ_L (q_a − q*)ᵀ Λ_L (q_a − q*); J_L is the
     # gradient of the unscaled quadratic, so λ_L is the closed-loop rate
@@ -159,7 +161,7 @@ class TaskPriorityConfig:
     tasks: list[str] = field(default_factory=lambda: ["I", "S", "G", "L"])
     # Compensation of the uncontrolled ϖ = (ω_x, ω_y): "additive" (the
     # reduced result N_I J_S^# J̄_S of Sec. IV-C, Eq. 23 form) or
-    # "recursive" (Eq. 25 applied literally); MATH.md §7.1.
+    # "recursive" (Eq. 25 applied literally); docs/equations.md §7.1.
     compensation: str = "additive"
     # Numerical rank: singular values of a projected Jacobian above
     # rank_tolerance × ‖J_i‖_F count [-].

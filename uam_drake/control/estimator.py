@@ -169,7 +169,7 @@ class UibvsEstimator(_ServoEstimatorBase):
     optionally refined by Gauss–Newton and filtered (beyond the paper), the
     calibration-free Jacobian (Eq. 8) of the four control points, and the
     law v_c = −Λ J⁺ e (Eq. 9) with s* re-projected every cycle from the
-    desired camera pose with α̂ (MATH.md, note on s*) or taught.
+    desired camera pose with α̂ (docs/equations.md §3) or taught.
 
     Ports as :class:`_ServoEstimatorBase`; ``image_error`` has 8 entries.
 

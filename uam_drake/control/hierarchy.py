@@ -8,7 +8,7 @@ Pseudo-inverses:
 - :func:`weighted_pinv`: J^# = W^{-1/2}(J W^{-1/2})⁺ = W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹
   (Eqs. 17–18);
 - :func:`activated_pinv`: the safety task's J_I^# = (J_I H)⁺ (Eq. 34 as
-  MATH.md §7.2 reads it: H is singular, so H⁻¹ does not exist);
+  docs/equations.md §7.2 reads it: H is singular, so H⁻¹ does not exist);
 - :func:`damped_pinv`: a singularity-robust inverse (beyond the paper).
   Singular values σ ≥ ε are inverted exactly; below ε each is inverted as
   σ/(σ² + λ(σ)²) with λ(σ)² = λ_max²(1 − (σ/ε)²)², a damping that rises
@@ -163,8 +163,9 @@ def weighted_pinv(J, weight, damping: Damping | None = None,
 
 def activated_pinv(J, activation, damping: Damping | None = None
                    ) -> np.ndarray:
-    """J^# = (J H)⁺ with H = diag(activation) (Eq. 34 per MATH.md §7.2).
-    For a binary H this equals H Jᵀ(J H Jᵀ)⁺; all-zero H gives 0."""
+    """J^# = (J H)⁺ with H = diag(activation) (Eq. 34 per
+    docs/equations.md §7.2). For a binary H this equals H Jᵀ(J H Jᵀ)⁺;
+    all-zero H gives 0."""
     J = _as_matrix(J)
     h = np.asarray(activation, dtype=float)
     if h.shape != (J.shape[1],):
@@ -308,8 +309,8 @@ def solve_hierarchy(jacobians, rates, weights=None, *,
     N_{0|…|i} the projector onto the null space of the augmented Jacobian
     (Eqs. 26–27) and J_i^# the plain (or ``weights[i]``-weighted, Eq. 18;
     damped with ``damping``) pseudo-inverse. For the safety task pass the
-    activated row J_I H (MATH.md §7.1: then J_I^# = (J_I H)⁺ and every
-    projector uses J_I H).
+    activated row J_I H (docs/equations.md §7.1: then J_I^# = (J_I H)⁺ and
+    every projector uses J_I H).
 
     Args:
         jacobians: list of (r_i, n) task Jacobians on the controlled DoF,

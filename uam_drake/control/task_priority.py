@@ -190,7 +190,7 @@ class TaskPriorityController(LeafSystem):
     for absent tasks — the actuator velocities split by task (Fig. 9).
     Nothing non-finite ever leaves the system.
 
-    The law (Eq. 30 with MATH.md §7.1): q̇ = J_I^# σ̃_I + N_I J_S^# ξ
+    The law (Eq. 30 with docs/equations.md §7.1): q̇ = J_I^# σ̃_I + N_I J_S^# ξ
     + N_{I|S} J_G⁺ σ̃_G + N_{I|S|G} J_L⁺ σ̃_L with ξ = −Λ_S σ_S − J̄_S ϖ
     (Eq. 15, additive compensation) or the Eq. 25 recursion, in the order
     and subset of ``config.tasks``; J_S^# weighted by W(d) (Eqs. 17–19);

@@ -3,16 +3,18 @@ Jacobians on the 10 controlled DoF and, where they have them, the columns on
 the uncontrolled ϖ; and the controller's own MultibodyPlant of the UAM
 model (:class:`UamKinematics`), the only source of the robot kinematics.
 
-Controlled DoF (MATH.md §4.3): q̇ = [ν_x, ν_y, ν_z, ω_z, q̇_1…q̇_6], the base
-part in the body frame B; uncontrolled ϖ = [ω_x, ω_y] (gyro, in B). Robot
-Jacobian columns (MATH.md §4.2): v_qa = [ν_B (3), ω_B (3), q̇_a (m)], all
-base components in B. Camera twist v_c = [t; Ω] in the camera frame C.
+Controlled DoF (docs/equations.md §4.3): q̇ = [ν_x, ν_y, ν_z, ω_z,
+q̇_1…q̇_6], the base part in the body frame B; uncontrolled ϖ = [ω_x, ω_y]
+(gyro, in B). Robot Jacobian columns (docs/equations.md §4.2):
+v_qa = [ν_B (3), ω_B (3), q̇_a (m)], all base components in B. Camera twist
+v_c = [t; Ω] in the camera frame C.
 
 Conventions of every task (``Task``): ``error`` is the paper's task variable
-σ_i (gain inside), ``jacobian`` the Jacobian the paper uses (with MATH.md's
-fixes), ``rate`` the desired task rate σ̃_i fed to the hierarchy WITHOUT the
-ϖ term, ``bar_jacobian`` J̄_i (zero but for the servo task); the hierarchy
-subtracts J̄_i ϖ (:meth:`Task.compensated_rate` gives Eq. 15's ξ).
+σ_i (gain inside), ``jacobian`` the Jacobian the paper uses (with the
+fixes of docs/equations.md), ``rate`` the desired task rate σ̃_i fed to the
+hierarchy WITHOUT the ϖ term, ``bar_jacobian`` J̄_i (zero but for the servo
+task); the hierarchy subtracts J̄_i ϖ (:meth:`Task.compensated_rate` gives
+Eq. 15's ξ).
 """
 
 import math
@@ -227,16 +229,17 @@ def split_servo_jacobian(J_qa):
 
 def motion_gamma(d: float, gamma_min: float, near: float, far: float,
                  margin: float = 1e-3) -> float:
-    """γ(d) of Eq. 19, clamped to [γ̲, 1 − margin] (MATH.md §4.4: tanh rounds
-    to 1 far away and W would be singular). γ(δ_W) ≅ γ̲, γ(Δ_W) ≅ 1."""
+    """γ(d) of Eq. 19, clamped to [γ̲, 1 − margin] (docs/equations.md §4.4:
+    tanh rounds to 1 far away and W would be singular). γ(δ_W) ≅ γ̲,
+    γ(Δ_W) ≅ 1."""
     g = (0.5 * (1.0 + gamma_min) + 0.5 * (1.0 - gamma_min)
          * math.tanh(2.0 * math.pi * (d - near) / (far - near) - math.pi))
     return float(min(max(g, gamma_min), 1.0 - margin))
 
 
 def motion_weight(gamma: float, num_arm_joints: int = 6) -> np.ndarray:
-    """The diagonal of W(d) = diag((1 − γ) I_4, γ I_m) (Eq. 19 with MATH.md's
-    I_m)."""
+    """The diagonal of W(d) = diag((1 − γ) I_4, γ I_m) (Eq. 19 with
+    I_m, docs/equations.md §4.4)."""
     return np.array([1.0 - gamma] * NUM_BASE + [gamma] * num_arm_joints)
 
 
@@ -268,7 +271,7 @@ class SafetyState:
 def obstacle_offset(obstacle_vectors) -> np.ndarray:
     """d_o (3,) in B from the station's ``obstacle_vectors`` (3k: B's origin
     to the k nearest obstacle points): d_o points from the obstacle to the
-    vehicle (MATH.md §7.2), d_o = −(the shortest vector)."""
+    vehicle (docs/equations.md §7.2), d_o = −(the shortest vector)."""
     v = np.asarray(obstacle_vectors, dtype=float).reshape(-1, 3)
     if v.shape[0] == 0:
         raise ValueError("obstacle_vectors is empty")
@@ -278,8 +281,8 @@ def obstacle_offset(obstacle_vectors) -> np.ndarray:
 
 
 def safety_axes(d_o, threshold: float) -> np.ndarray:
-    """(h_x, h_y, h_z): h_k = 1 iff |d_o,k| > ε (MATH.md §7.2 reading of
-    Eq. 34; the distance condition is the engagement of
+    """(h_x, h_y, h_z): h_k = 1 iff |d_o,k| > ε (docs/equations.md §7.2
+    reading of Eq. 34; the distance condition is the engagement of
     :func:`update_safety`)."""
     return (np.abs(np.asarray(d_o, dtype=float)) > threshold).astype(float)
 
@@ -333,7 +336,7 @@ def safety_task(d_o, active: bool, radius: float, gain: float,
     rate vanishes; b = 0 is Eq. 32) and H = diag(h_x, h_y, h_z, 0) with the
     axes of :func:`safety_axes`; otherwise H = 0 and r = r_I.
     J_I = [−2 d_oᵀ, 0_{1×(m+1)}] (Eq. 33). The returned Task's ``jacobian``
-    is the ACTIVATED row J_I H (MATH.md §7.1: every use of J_I, in
+    is the ACTIVATED row J_I H (docs/equations.md §7.1: every use of J_I, in
     J_I^# = (J_I H)⁺ and in the projectors, is J_I H). Its rate is
     σ̃_I = −σ_I while σ_I > 0 and 0 otherwise (unilateral: the task never
     pulls toward the obstacle, e.g. while its activation ramps out), and 0
@@ -415,8 +418,8 @@ def _limit_terms(lower, upper):
 def joint_limit_task(q_a, lower, upper, gain: float = 1.0) -> Task:
     """σ_L = λ_L (q_a − q*)ᵀ Λ_L (q_a − q*) with Λ_L = diag((q̄ − q̲)⁻²) and
     q* = ½(q̄ + q̲) (Eqs. 43–44); J_L = [0_{1×4}, +2 (Λ_L (q_a − q*))ᵀ]
-    (Eq. 45 with MATH.md's sign, the gradient of the unscaled quadratic);
-    σ̃_L = −σ_L."""
+    (Eq. 45 with the sign of docs/equations.md §7.4, the gradient of the
+    unscaled quadratic); σ̃_L = −σ_L."""
     q_a = np.asarray(q_a, dtype=float)
     Lambda, mid = _limit_terms(lower, upper)
     delta = q_a - mid

@@ -12,7 +12,8 @@ import numpy as np
 from uam_drake.vision.image_jacobian import image_jacobian, project
 
 # Smallest singular value of the image Jacobian relative to its largest below
-# which the servo refuses to act (a classical IBVS singularity, MATH.md §2).
+# which the servo refuses to act (a classical IBVS singularity,
+# docs/equations.md §2).
 SINGULAR_TOLERANCE = 1e-6
 
 
@@ -101,7 +102,7 @@ def uibvs_step(control_points_C, focal_length: float, principal_point,
         principal_point: (u0, v0) [px].
         desired_control_points_C: (4, 3) control points in the desired camera
             frame Cd; s* is their projection with α̂, re-computed every call
-            (MATH.md, note on s*).
+            (docs/equations.md §3, the desired features s*).
         desired_features: (8,) fixed s* instead (teach-by-showing: the
             control-point image the real camera saw at the desired pose).
     Exactly one of the two desired arguments must be given.

@@ -140,8 +140,8 @@ class HardwareStation(LeafSystem):
         - obstacle_vectors
         - hardware.status
 
-    The contract ports as in DESIGN.md (``base_velocity_command`` (4) in
-    B, ``arm_velocity_command`` (6); ``camera.rgb_image`` ImageRgba8U of
+    The contract ports as in docs/design.md §2 (``base_velocity_command``
+    (4) in B, ``arm_velocity_command`` (6); ``camera.rgb_image`` ImageRgba8U of
     ``camera.width``×``camera.height``, ``base_attitude`` (3) rpy of B in
     W, ``base_angular_velocity`` (3) in B, ``base_position`` (3) p_WB,
     ``arm_position`` (6), ``obstacle_vectors`` (3k) from the configured

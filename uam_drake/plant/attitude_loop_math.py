@@ -1,11 +1,11 @@
 """The quadrotor's cascaded velocity/attitude loop.
 
 Frames: W world (z up), B body (x forward, y left, z up). The command is the
-body-frame velocity ν_B and yaw rate ω_z of the paper (DESIGN.md, station
-ports); the loop turns it into a thrust vector (velocity PI with tilt and
-thrust saturation), a desired attitude (z_B along the thrust, heading kept),
-body torques (geometric attitude PID on roll/pitch, yaw-rate P), and rotor
-thrusts through the mixer.
+body-frame velocity ν_B and yaw rate ω_z of the paper (docs/design.md §2,
+station ports); the loop turns it into a thrust vector (velocity PI with tilt
+and thrust saturation), a desired attitude (z_B along the thrust, heading
+kept), body torques (geometric attitude PID on roll/pitch, yaw-rate P), and
+rotor thrusts through the mixer.
 
 This loop runs at 1 kHz inside the simulation, where numpy's per-call
 overhead on 3-vectors costs more than the arithmetic; :func:`attitude_step`

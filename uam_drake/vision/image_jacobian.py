@@ -1,4 +1,5 @@
-"""Pinhole projection and the calibration-free image Jacobian (MATH.md §2).
+"""Pinhole projection and the calibration-free image Jacobian
+(docs/equations.md §2).
 
 Camera frame C: z out of the lens, x right, y down (Drake's and OpenCV's
 convention). Square pixels, zero skew, known principal point (u0, v0), focal

@@ -2,10 +2,11 @@
 features placed off its plane, projected through the detected marker pose.
 
 **What it needs, and what that costs.** A single planar marker gives only
-coplanar points, which uncalibrated PnP cannot use (MATH.md §1.1). The
-paper therefore estimates the marker's pose — and that needs intrinsics —
-and projects virtual points above the marker into the image. Here the pose
-comes from ``cv2.solvePnP`` (IPPE_SQUARE) with an *intrinsic guess*
+coplanar points, which uncalibrated PnP cannot use
+(docs/equations.md §1.1). The paper therefore estimates the marker's pose
+— and that needs intrinsics — and projects virtual points above the marker
+into the image. Here the pose comes from ``cv2.solvePnP`` (IPPE_SQUARE)
+with an *intrinsic guess*
 (focal α0 and the principal point). The virtual image is then the image of
 a camera with focal α0 by construction, so UPnP on it returns α ≈ α0
 whatever the true focal length: this mode cannot see a focal-length error.

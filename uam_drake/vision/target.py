@@ -39,7 +39,7 @@ of 8 modules (one module of white quiet zone around it) that lies on the
 nominal cube face; the white cube itself is 1 mm smaller per face so the
 quads are never z-fighting with it. The point set spans three orthogonal
 planes, so it is well non-planar (ratio of smallest to largest principal
-standard deviation 0.52), as UPnP needs (MATH.md §1.1).
+standard deviation 0.52), as UPnP needs (docs/equations.md §1.1).
 
 This module is plain numpy; ``cv2`` is imported only to draw the textures
 (:func:`WriteRigModel`) and by :func:`ArucoDictionary`.

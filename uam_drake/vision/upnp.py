@@ -1,5 +1,6 @@
-"""Uncalibrated perspective-n-point (MATH.md §1, Eqs. 1–4), with an optional
-Gauss–Newton refinement and an in-loop focal-length filter (beyond the paper).
+"""Uncalibrated perspective-n-point (docs/equations.md §1, Eqs. 1–4), with
+an optional Gauss–Newton refinement and an in-loop focal-length filter
+(beyond the paper).
 
 Frames: T target (the 3-D points are given there), C camera optical frame.
 """
@@ -58,7 +59,8 @@ class UpnpSolution:
 @dataclass(frozen=True)
 class UpnpTarget:
     """The target-only part of UPnP, computed once per point set: the points,
-    their EPnP control points and barycentric coordinates (§1.1).
+    their EPnP control points and barycentric coordinates
+    (docs/equations.md §1.1).
 
     Build it with :func:`prepare_target`; pass it to :func:`solve_upnp` in
     place of ``p_T`` to skip that work in a loop."""
@@ -141,8 +143,8 @@ def _validate(p_T, uv, principal_point):
 
 def control_points(p_T: np.ndarray) -> np.ndarray:
     """EPnP control points: the centroid plus the principal axes scaled by
-    their standard deviations (MATH.md §1.1). Raises ValueError for planar or
-    collinear sets."""
+    their standard deviations (docs/equations.md §1.1). Raises ValueError
+    for planar or collinear sets."""
     centroid = p_T.mean(axis=0)
     centered = p_T - centroid
     eigenvalues, eigenvectors = np.linalg.eigh(centered.T @ centered)
@@ -164,7 +166,8 @@ def control_points(p_T: np.ndarray) -> np.ndarray:
 
 
 def barycentric_coordinates(p_T: np.ndarray, c_T: np.ndarray) -> np.ndarray:
-    """Solves [c1 c2 c3 c4; 1 1 1 1] a_i = [p_i; 1] for every point (§1.1)."""
+    """Solves [c1 c2 c3 c4; 1 1 1 1] a_i = [p_i; 1] for every point
+    (docs/equations.md §1.1)."""
     C = np.vstack((c_T.T, np.ones((1, 4))))
     P = np.vstack((p_T.T, np.ones((1, p_T.shape[0]))))
     return np.linalg.solve(C, P).T
@@ -249,7 +252,7 @@ def solve_upnp(p_T, uv, principal_point) -> UpnpSolution:
             f"(L b = d gave b = [{b1}, {b2}]); the target is too far or "
             "too flat")
     alpha = math.sqrt(abs(b2) / abs(b1))
-    # Sign rule of MATH.md §1.4: points in front of the camera.
+    # Sign rule of docs/equations.md §1.4: points in front of the camera.
     depth_sum = float(np.sum(a @ V[:, 2]))
     if depth_sum == 0.0:
         raise ValueError("points behind the camera: the solution's depths "
