@@ -9,6 +9,7 @@ bounded."""
 
 import json
 import math
+import os
 import socket
 import threading
 import time
@@ -85,6 +86,9 @@ class FakeAutopilot:
         self.climb_to = None
         self.setpoints = []          # (time, message)
         self.link_heartbeats = []    # (time, message)
+        # Boot time (time.monotonic) of the time_boot_ms sent; set it to
+        # now to imitate a reboot.
+        self.t0 = time.monotonic()
         self.commands = []           # (time, command, params)
         self.intervals = {}
         self._stream_start = None
@@ -179,9 +183,9 @@ class FakeAutopilot:
 
     def _run(self):
         due = dict(heartbeat=0.0, attitude=0.0, position=0.0)
-        t0 = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
+            t0 = self.t0
             if self.climb_to is not None and self.p_NED[2] > self.climb_to:
                 self.p_NED[2] = max(self.climb_to, self.p_NED[2] - 0.05)
             for name, on, rate, send in (
@@ -685,6 +689,68 @@ def _fuzz_datagrams(rng, n: int, sysid: int, compid: int) -> list:
         if not valid(d):
             out.append(d)
     return out
+
+
+def test_link_records_every_message_in_a_tlog_and_the_autopilot_clock(
+        tmp_path):
+    """Every message sent and received goes to flight.tlog (mavutil reads
+    back exactly the link's counts, ours and the autopilot's apart, the
+    final zero set-point last of ours); the autopilot's time_boot_ms gives
+    the epoch time of its boot, re-estimated after a reboot."""
+    from pymavlink import mavutil
+
+    from uam_drake.hardware.mavlink_transport import TelemetryLog
+    path = tmp_path / "flight.tlog"
+    tlog = TelemetryLog(path)
+    link = ml.AutopilotLink(link_config())
+    link.set_telemetry_log(tlog)
+    link.start()
+    try:
+        with FakeAutopilot(link.transport.local_address[1], "px4") as fake:
+            assert wait_for(lambda: link.latest().engaged, 6.0)
+            link.command([0.3, 0.0, 0.0, 0.0])
+            time.sleep(0.3)
+            snap = link.latest()
+            boot_unix = time.time() - (time.monotonic() - fake.t0)
+            # arrival − time_boot_ms: the boot plus the (loopback) latency.
+            assert boot_unix - 0.002 <= snap.boot_unix_time <= \
+                boot_unix + 0.05
+            assert snap.attitude_time_boot_ms > 0 and \
+                snap.position_time_boot_ms > 0
+            assert snap.time_boot_received <= time.time()
+            fake.t0 = time.monotonic()           # the autopilot reboots
+            assert wait_for(lambda: any("rebooted" in text for _, text in
+                                        link.events), 2.0), link.events
+            time.sleep(0.1)
+            reboot_unix = time.time() - (time.monotonic() - fake.t0)
+            assert abs(link.latest().boot_unix_time - reboot_unix) < 0.05
+    finally:
+        link.stop()
+        tlog.close()
+    snap = link.latest()
+    counts = tlog.counts()
+    assert (counts["sent"], counts["received"]) == (snap.messages_sent,
+                                                   snap.messages_received)
+    assert counts["flushed_bytes"] == path.stat().st_size
+    log = mavutil.mavlink_connection(str(path))
+    ours, theirs, stamps = [], [], []
+    while (m := log.recv_match()) is not None:
+        assert m.get_type() != "BAD_DATA"
+        stamps.append(m._timestamp)
+        (ours if m.get_srcComponent() == link.config.source_component
+         else theirs).append(m)
+    assert (len(ours), len(theirs)) == (snap.messages_sent,
+                                        snap.messages_received)
+    assert snap.messages_received >= snap.received > 50
+    assert np.all(np.diff(stamps) >= 0)       # in order, epoch seconds
+    assert abs(stamps[-1] - time.time()) < 5.0
+    assert {m.get_type() for m in theirs} >= {"HEARTBEAT", "ATTITUDE",
+                                               "LOCAL_POSITION_NED"}
+    setpoints = [m for m in ours
+                 if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert any(m.vx != 0.0 for m in setpoints)
+    assert (setpoints[-1].vx, setpoints[-1].vy, setpoints[-1].vz) == \
+        (0.0, 0.0, 0.0)                      # the stop's zero
 
 
 def test_fuzzed_datagrams_change_nothing(px4):
@@ -1277,7 +1343,26 @@ def test_deploy_engages_takes_off_and_survives_fuzzing(tmp_path):
     assert timing["latch_period_ms"]["p50"] == pytest.approx(50.0, abs=10.0)
     written = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert written["phase_reached"] == "takeoff"
-    assert (tmp_path / "out" / "log.npz").is_file()
+    # The log: one sample per period, every array named column by column
+    # (the controller half's outputs among them), the chunks consolidated.
+    from uam_drake.logfile import LoadLog
+    arrays, columns = LoadLog(tmp_path / "out" / "log.npz")
+    assert not (tmp_path / "out" / "log.chunks").exists()
+    assert written["log"]["samples"] == summary["periods"] == \
+        len(arrays["time"])
+    assert written["log"]["chunks"] >= 5          # 5 s, one per 0.5 s
+    for name, value in arrays.items():
+        assert len(columns[name]) == (1 if value.ndim == 1
+                                      else value.shape[1]), name
+    for name in ("features", "visibility", "focal_length", "status",
+                 "diagnostics", "task_velocities", "base_command",
+                 "hardware_status", "autopilot_clock", "event_text"):
+        assert name in arrays, name
+    assert arrays["features"].shape[1] == 2 * arrays["visibility"].shape[1]
+    assert np.isfinite(arrays["focal_length"]).all()
+    assert written["tlog"]["messages_received"] >= summary["link"]["received"]
+    assert written["tlog"]["messages_sent"] == \
+        summary["link"]["messages_sent"] > 0
     assert lines and "phase=takeoff" in lines[-1] and "link=engaged" in \
         lines[-1]
     # The supervisor's take-off command (up in B) reached the autopilot as
@@ -1288,6 +1373,29 @@ def test_deploy_engages_takes_off_and_survives_fuzzing(tmp_path):
     assert fake.setpoints[-1][1].vz == 0.0
     torque, _, goal_velocity, _ = rig.goals
     assert torque.all() and not goal_velocity.any()
+
+
+def test_a_previous_run_in_the_output_folder_is_moved_aside(tmp_path):
+    from uam_drake.hardware.deploy import SetAsidePreviousRun
+    out = tmp_path / "out"
+    out.mkdir()
+    assert SetAsidePreviousRun(out) is None
+    (out / "summary.json").write_text("{}")
+    (out / "log.chunks").mkdir()
+    (out / "log.chunks" / "chunk_000000.npz").write_bytes(b"x")
+    (out / "notes.txt").write_text("mine")
+    first = SetAsidePreviousRun(out)
+    assert first.parent == out and first.name.startswith("previous-")
+    assert (first / "summary.json").is_file()
+    assert (first / "log.chunks" / "chunk_000000.npz").is_file()
+    assert not (out / "summary.json").exists()
+    assert (out / "notes.txt").is_file()        # not a run file: left alone
+    (out / "flight.tlog").write_bytes(b"")
+    same = (first / "summary.json").stat().st_mtime
+    os.utime(out / "flight.tlog", (same, same))
+    second = SetAsidePreviousRun(out)       # the same time: a new name
+    assert second.name == first.name + "-2"
+    assert (second / "flight.tlog").is_file()
 
 
 def test_deploy_failsafe_on_stale_attitude(tmp_path):
@@ -1322,10 +1430,11 @@ def test_deploy_failsafe_on_stale_attitude(tmp_path):
     assert seen["held"] and seen["phase_after_return"] == ml.FAILED
     # The unhealthy flag on the status port, logged each period.
     log = np.load(tmp_path / "out" / "log.npz")
-    healthy = log["status"][:, STATUS["healthy"]]
-    engaged = log["status"][:, STATUS["engaged"]]
+    status = log["hardware_status"]
+    healthy = status[:, STATUS["healthy"]]
+    engaged = status[:, STATUS["engaged"]]
     assert healthy.max() == 1.0 and healthy[-1] == 0.0
-    assert engaged[-1] == 0.0 and log["status"][-1, STATUS["arm_held"]] == 1
+    assert engaged[-1] == 0.0 and status[-1, STATUS["arm_held"]] == 1
     # After the failure: zero set-points only, and no mode/arm command.
     fake = rig.fake
     fail_time = next(t for t, text in rig.station.link.events

@@ -13,12 +13,13 @@ again (a burst of stale catch-up commands would be worse than the lost
 time). Smaller lags are absorbed by the idle time of the next periods.
 
 Stops: the duration (``--duration`` or ``hardware.duration``; wall time),
-the mission landed (plus 1 s), Ctrl-C (SIGINT, once: clean; twice:
-abort), or ``failsafe_exit`` seconds after the link failed or was
-disengaged. After a failure the loop stays alive until one of those:
-the link streams zero velocity and heartbeats, the arm is held, nothing
-re-engages. The shutdown sends zero, holds the arm (torque stays on) and
-joins the device threads.
+the mission landed (plus 1 s), Ctrl-C or SIGTERM (SIGINT or SIGTERM
+once: clean; twice: abort), or ``failsafe_exit`` seconds after the link
+failed or was disengaged. After a failure the loop stays alive until one
+of those: the link streams zero velocity and heartbeats, the arm is held,
+nothing re-engages. The shutdown sends zero, holds the arm (torque stays
+on), joins the device threads and closes the logs (a further SIGINT or
+SIGTERM does not interrupt it).
 
 HARDWARE.yaml is a scenario (the mission, as for ``simulate``, with
 ``vision.feature_source: rendered``) plus its ``hardware`` section, e.g.::
@@ -35,6 +36,33 @@ supervisor expects the start (``station.initial_base_position``, z =
 0.21 m when landed): a start more than ``START_POSE_TOLERANCE`` away is
 reported as a health event.
 
+Logs (with ``out``), written as the flight goes so that a SIGKILL, a
+crash or a power cut loses at most the last second:
+
+- ``log.chunks/`` while flying, ``log.npz`` after a clean end
+  (:mod:`uam_drake.logfile`: every array with its column names; read
+  either with :func:`uam_drake.logfile.ReadLog`): one row per control
+  period of the controller half's outputs as ``simulate`` logs them
+  (``time``, ``phase``, ``features``, ``visibility``, ``focal_length``
+  α̂, ``status`` of the estimator, ``error_estimate``, ``mission_state``,
+  ``diagnostics``, ``task_velocities``, ``fault``, ``base_command``,
+  ``arm_command``), the station's measurements (``base_position``,
+  ``base_attitude``, ``base_angular_velocity``, ``arm_position``,
+  ``obstacle_distance``) and ``hardware_status``, the clocks (``wall``
+  since the start on time.monotonic, ``unix_time``), the autopilot's
+  clock (``autopilot_clock``: time_boot_ms of its newest message, of the
+  newest ATTITUDE and LOCAL_POSITION_NED, the arrival time of the newest
+  and the estimated epoch time of its boot: ``unix = boot_unix_time +
+  time_boot_ms / 1000`` maps its log onto ours), the telemetry log's
+  counters (``tlog``), and the health events as they happen
+  (``event_time``, ``event_text``; their own row count);
+- ``flight.tlog``: every MAVLink message sent and received
+  (:class:`~uam_drake.hardware.mavlink_transport.TelemetryLog`);
+- ``summary.json`` at the end (not after a SIGKILL).
+
+A previous run's files in ``out`` are moved to ``out/previous-<time>/``
+first, never overwritten.
+
 Exit codes (:func:`ExitCode`): 0 — ended without a health failure; 1 —
 the link failed, or the arm bus was lost for more than
 ``ARM_OUTAGE_FAILURE`` (shorter outages are counted in ``arm_outages``:
@@ -44,6 +72,7 @@ supervisor holds); 2 — the start failed (a device or the configuration).
 
 import json
 import math
+import os
 import signal
 import threading
 import time
@@ -54,6 +83,13 @@ import numpy as np
 
 from uam_drake.errors import ScenarioError
 from uam_drake.scenario import Scenario
+
+# The files of one run in its output folder.
+LOG_FILE = "log.npz"
+CHUNK_DIR = "log.chunks"
+TLOG_FILE = "flight.tlog"
+SUMMARY_FILE = "summary.json"
+RUN_FILES = (SUMMARY_FILE, LOG_FILE, CHUNK_DIR, TLOG_FILE)
 
 LANDED_GRACE = 1.0        # [s] of loop after the mission landed
 STATUS_PERIOD = 0.5       # [s] between console status lines
@@ -201,21 +237,113 @@ def StatusLine(t: float, phase: str, snap, status, loop: LoopStats,
             f"overruns={loop.overruns}")
 
 
+_STATUS_UNITS = dict(
+    healthy="[0/1]", engaged="[0/1]", armed="[0/1]", link_healthy="[0/1]",
+    heartbeat_age="[s]", attitude_age="[s]", position_age="[s]",
+    attitude_rate="[Hz]", setpoint_rate="[Hz]", rejected="[-]",
+    arm_healthy="[0/1]", arm_age="[s]", arm_held="[0/1]",
+    arm_blocked="[-]", camera_healthy="[0/1]", camera_age="[s]",
+    frame_index="[-]", loop_rate="[Hz]")
+
+AUTOPILOT_CLOCK = [
+    "time_boot_ms of the autopilot's newest message [ms]",
+    "arrival of that message [unix s]",
+    "time_boot_ms of the newest ATTITUDE [ms]",
+    "time_boot_ms of the newest LOCAL_POSITION_NED [ms]",
+    "autopilot boot, estimated: min(arrival - time_boot_ms) [unix s]"]
+TLOG_COUNTS = [
+    "messages sent [-]", "messages received [-]",
+    "flight.tlog bytes on disk [-]", "sent messages on disk [-]",
+    "received messages on disk [-]"]
+LINK_COUNTS = [
+    "messages sent [-]", "messages received (any sender) [-]",
+    "messages used (the autopilot's) [-]", "rejected [-]",
+    "set-points sent [-]"]
+
+
+def DeployLogColumns(scenario: Scenario, p_T) -> tuple:
+    """(columns, axes) of the deploy log (see the module docstring); the
+    controller half's arrays are named and described as in ``simulate``'s
+    log (:mod:`uam_drake.log_columns`)."""
+    from uam_drake import log_columns as C
+    from uam_drake.hardware.mavlink_link import LINK_PHASE_NAMES
+    from uam_drake.hardware.station import STATUS_FIELDS
+
+    vision = scenario.vision
+    features, visibility = C.FeatureNames(C.TargetPointNames(
+        p_T, vision.planar_marker_id
+        if vision.feature_source == "planar_marker" else None))
+    link_phase = "link_phase (" + ", ".join(
+        f"{i} {n}" for i, n in enumerate(LINK_PHASE_NAMES)) + ")"
+    status = [link_phase if name == "link_phase" else
+              f"{name} {_STATUS_UNITS.get(name, '[-]')}"
+              for name in STATUS_FIELDS]
+    columns = dict(
+        time=C.TIME,
+        wall=["wall time since the start, time.monotonic [s]"],
+        unix_time=["wall-clock time, time.time [unix s]"],
+        phase=C.PHASE,
+        base_command=C.BASE_COMMAND, arm_command=C.ARM_COMMAND,
+        base_position=C.BASE_POSITION, base_attitude=C.BASE_ATTITUDE,
+        base_angular_velocity=[f"w_WB_B.{a} [rad/s]" for a in C.XYZ],
+        arm_position=C.ARM_POSITION,
+        obstacle_distance=C.OBSTACLE_DISTANCE,
+        error_estimate=C.ERROR_ESTIMATE, mission_state=C.MISSION_STATE,
+        focal_length=C.FOCAL_LENGTH_ESTIMATE, status=C.ESTIMATOR_STATUS,
+        features=features, features_valid=["features valid [0/1]"],
+        visibility=visibility, diagnostics=C.DIAGNOSTICS,
+        task_velocities=C.TASK_SLOTS, fault=C.CONTROLLER_FAULT,
+        hardware_status=status, autopilot_clock=AUTOPILOT_CLOCK,
+        link_counts=LINK_COUNTS, tlog=TLOG_COUNTS,
+        event_time=["wall time since the start, time.monotonic [s]",
+                    "wall-clock time [unix s]"],
+        event_text=["health event"])
+    axes = dict(task_velocities=C.TASK_VELOCITIES_AXES)
+    return columns, axes
+
+
+def SetAsidePreviousRun(out) -> Path:
+    """Moves a previous run's files (summary, logs, chunks, tlog) in
+    ``out`` to ``out/previous-<their time>/``; returns that folder (None
+    when there was nothing)."""
+    out = Path(out)
+    found = [out / name for name in RUN_FILES if (out / name).exists()]
+    if not found:
+        return None
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(
+        max(f.stat().st_mtime for f in found)))
+    dest = out / f"previous-{stamp}"
+    n = 1
+    while dest.exists():
+        n += 1
+        dest = out / f"previous-{stamp}-{n}"
+    dest.mkdir()
+    for f in found:
+        os.replace(f, dest / f.name)
+    return dest
+
+
 def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
               out=None, station=None, failsafe_exit: float = None,
               stop_event: threading.Event = None,
-              status_period: float = STATUS_PERIOD) -> dict:
+              status_period: float = STATUS_PERIOD,
+              log_flush_period: float = None) -> dict:
     """Deploys the controller half on the hardware station and returns the
-    summary (also written to ``out``/summary.json with a log.npz).
+    summary (also written to ``out``/summary.json, with log.npz and
+    flight.tlog written as it flies: see the module docstring).
 
     Args:
         duration: wall-clock limit [s] (default ``hardware.duration``;
             0/None: until landed or interrupted).
         status: called with the status line (None: quiet).
+        out: the output folder (None: no files).
         station: a HardwareStation (tests: with fake devices).
         failsafe_exit: stop this long [s] after the link failed or was
             disengaged (None: stay in the failsafe until a stop).
-        stop_event: set it to stop (SIGINT sets it too, main thread only).
+        stop_event: set it to stop (SIGINT and SIGTERM set it too, main
+            thread only).
+        log_flush_period: [s] between log chunks at most (default
+            :data:`uam_drake.logfile.FLUSH_PERIOD`).
     """
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
@@ -223,7 +351,9 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
     from uam_drake.control.mission import LANDED, PHASE_NAMES, SERVO
     from uam_drake.diagram import AddControllerHalf
     from uam_drake.hardware.mavlink_link import DISENGAGED, FAILED
+    from uam_drake.hardware.mavlink_transport import TelemetryLog
     from uam_drake.hardware.station import STATUS, HardwareStation
+    from uam_drake.logfile import FLUSH_PERIOD, LogWriter
 
     CheckDeployScenario(scenario)
     if duration is None:
@@ -241,11 +371,48 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
                    health_events=[])
     events = summary["health_events"]
     wall0 = time.monotonic()
-    # The origin of the event times (time.monotonic of this process).
+    unix0 = time.time()
+    # The origin of the event times (time.monotonic of this process) and
+    # the same instant on the epoch clock.
     summary["monotonic_start"] = wall0
+    summary["unix_start"] = unix0
 
-    def event(text):
-        events.append([round(time.monotonic() - wall0, 3), text])
+    writer = tlog = None
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        previous = SetAsidePreviousRun(out)
+        columns, axes = DeployLogColumns(scenario, half.p_T)
+        writer = LogWriter(out / CHUNK_DIR, columns, axes,
+                           flush_period=log_flush_period or FLUSH_PERIOD)
+        if hasattr(station.link, "set_telemetry_log"):
+            tlog = TelemetryLog(out / TLOG_FILE)
+            station.link.set_telemetry_log(tlog)
+        summary["log"] = dict(path=str(out / LOG_FILE),
+                              chunks_path=str(out / CHUNK_DIR))
+        if tlog is not None:
+            summary["tlog"] = dict(path=str(out / TLOG_FILE))
+
+    def event(text, t=None):
+        """A health event at monotonic time ``t`` (default now)."""
+        t = time.monotonic() if t is None else float(t)
+        events.append([round(t - wall0, 3), text])
+        if writer is not None:
+            writer.append(event_time=[t - wall0, unix0 + (t - wall0)],
+                          event_text=text)
+
+    if out is not None and previous is not None:
+        event(f"moved the previous run's files to {previous}")
+    sources = [(source, 0) for source in (station.link, station.arm_bus,
+                                          station.camera)]
+
+    def device_events():
+        """Logs the devices' new events (their lists only grow)."""
+        for i, (source, seen) in enumerate(sources):
+            new = list(getattr(source, "events", []))[seen:]
+            for t, text in new:
+                event(f"{type(source).__name__}: {text}", t)
+            sources[i] = (source, seen + len(new))
 
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
@@ -256,41 +423,85 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
     except (Exception, KeyboardInterrupt) as e:
         summary["start_error"] = f"{type(e).__name__}: {e}"
         summary["exit_code"] = ExitCode(summary)
-        _write(summary, None, out)
+        _close_logs(summary, writer, tlog, out)
+        _write(summary, out)
         return summary
-    phase_port = half.supervisor.GetOutputPort("phase")
-    mission_port = half.supervisor.GetOutputPort("mission_state")
-    base_port = half.supervisor.GetOutputPort("base_velocity_command")
-    arm_port = half.supervisor.GetOutputPort("arm_velocity_command")
-    status_port = station.GetOutputPort("hardware.status")
-    position_port = station.GetOutputPort("base_position")
-    supervisor_context = half.supervisor.GetMyContextFromRoot(context)
-    station_context = station.GetMyContextFromRoot(context)
-    log = dict(time=[], wall=[], phase=[], status=[], base_command=[],
-               arm_command=[], base_position=[])
+    ports = dict(
+        phase=half.supervisor.GetOutputPort("phase"),
+        base_command=half.supervisor.GetOutputPort("base_velocity_command"),
+        arm_command=half.supervisor.GetOutputPort("arm_velocity_command"),
+        error_estimate=half.supervisor.GetOutputPort("camera_error_estimate"),
+        mission_state=half.supervisor.GetOutputPort("mission_state"),
+        focal_length=half.estimator.GetOutputPort("focal_length"),
+        status=half.estimator.GetOutputPort("status"),
+        features=half.features.GetOutputPort("features"),
+        features_valid=half.features.GetOutputPort("features_valid"),
+        visibility=half.features.GetOutputPort("visibility"),
+        diagnostics=half.controller.GetOutputPort("diagnostics"),
+        task_velocities=half.controller.GetOutputPort("task_velocities"),
+        fault=half.controller.GetOutputPort("fault"),
+        base_position=station.GetOutputPort("base_position"),
+        base_attitude=station.GetOutputPort("base_attitude"),
+        base_angular_velocity=station.GetOutputPort("base_angular_velocity"),
+        arm_position=station.GetOutputPort("arm_position"),
+        obstacle_vectors=station.GetOutputPort("obstacle_vectors"),
+        hardware_status=station.GetOutputPort("hardware.status"))
+    port_contexts = {name: port.get_system().GetMyContextFromRoot(context)
+                     for name, port in ports.items()}
+    mission_port = ports["mission_state"]
     visited = []
     state = dict(landed_at=None, failsafe_at=None, last_status=-1e9,
                  reason=None, arm_was_healthy=False, arm_lost_at=None,
-                 start_checked=False)
+                 start_checked=False, samples=0, last_status_vector=None,
+                 engaged_ever=False)
     X_WB0 = station.parts.X_WB_initial.translation()
 
     def on_period(k, loop):
         t = context.get_time()
         wall = time.monotonic() - wall0
-        phase = int(round(phase_port.Eval(supervisor_context)[0]))
-        st = status_port.Eval(station_context).copy()
-        p_WB = position_port.Eval(station_context).copy()
-        log["time"].append(t)
-        log["wall"].append(wall)
-        log["phase"].append(phase)
-        log["status"].append(st)
-        log["base_command"].append(base_port.Eval(supervisor_context).copy())
-        log["arm_command"].append(arm_port.Eval(supervisor_context).copy())
-        log["base_position"].append(p_WB)
+        unix = time.time()
+        v = {name: port.Eval(port_contexts[name])
+             for name, port in ports.items()}
+        phase = int(round(v["phase"][0]))
+        st = v["hardware_status"]
+        p_WB = v["base_position"]
+        state["samples"] += 1
+        state["last_status_vector"] = st
+        state["engaged_ever"] |= bool(st[STATUS["engaged"]] > 0.5)
+        snap = station.link.latest()
+        if writer is not None:
+            obstacles = np.asarray(v.pop("obstacle_vectors")).reshape(-1, 3)
+            nearest = (float(np.linalg.norm(obstacles, axis=1).min())
+                       if len(obstacles) else math.inf)
+            tc = tlog.counts() if tlog is not None else {}
+            writer.append(
+                time=t, wall=wall, unix_time=unix, phase=phase,
+                obstacle_distance=nearest,
+                task_velocities=np.asarray(v.pop("task_velocities")).reshape(
+                    -1, 10),
+                **{name: v[name] for name in (
+                    "base_command", "arm_command", "base_position",
+                    "base_attitude", "base_angular_velocity", "arm_position",
+                    "error_estimate", "mission_state", "diagnostics",
+                    "hardware_status")},
+                **{name: v[name][0] for name in (
+                    "focal_length", "status", "features_valid", "fault")},
+                features=v["features"], visibility=v["visibility"],
+                autopilot_clock=[getattr(snap, name, math.nan) for name in (
+                    "time_boot_ms", "time_boot_received",
+                    "attitude_time_boot_ms", "position_time_boot_ms",
+                    "boot_unix_time")],
+                link_counts=[getattr(snap, name, 0) for name in (
+                    "messages_sent", "messages_received", "received",
+                    "rejected", "setpoints_sent")],
+                tlog=[tc.get(name, 0) for name in (
+                    "sent", "received", "flushed_bytes", "flushed_sent",
+                    "flushed_received")])
         if not visited or visited[-1] != phase:
             if phase not in visited:
                 event(f"mission phase {PHASE_NAMES[phase]}")
             visited.append(phase)
+        device_events()
         link_phase = int(st[STATUS["link_phase"]])
         arm_ok = bool(st[STATUS["arm_healthy"]])
         if arm_ok:
@@ -327,10 +538,11 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
             state["landed_at"] = wall
         if status is not None and wall - state["last_status"] >= status_period:
             state["last_status"] = wall
-            status(StatusLine(t, PHASE_NAMES[phase], station.link.latest(),
-                              st, loop, st[STATUS["loop_rate"]] * period))
+            status(StatusLine(t, PHASE_NAMES[phase], snap, st, loop,
+                              st[STATUS["loop_rate"]] * period))
         if stop_event.is_set():
-            state["reason"] = "interrupted"
+            state["reason"] = "interrupted" + (
+                f" ({state['signal']})" if state.get("signal") else "")
         elif duration is not None and wall >= duration:
             state["reason"] = "duration"
         elif (state["landed_at"] is not None
@@ -342,75 +554,124 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
                                else "link disengaged")
         return state["reason"] is not None
 
-    previous = None
+    previous_handlers = {}
     if threading.current_thread() is threading.main_thread():
         def interrupt(signum, frame):
+            # The first SIGINT/SIGTERM stops cleanly (the loop ends at the
+            # period's end: zero set-points, arm held, logs closed); a
+            # second one aborts the loop at once (the same shutdown); the
+            # shutdown itself (bounded by the devices' join timeouts) is
+            # not interrupted, so the logs are always closed.
+            if state.get("stopping"):
+                return
             if stop_event.is_set():
                 raise KeyboardInterrupt
+            state["signal"] = signal.Signals(signum).name
             stop_event.set()
-        previous = signal.signal(signal.SIGINT, interrupt)
-    loop = RealtimeLoop(simulator, period)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous_handlers[sig] = signal.signal(sig, interrupt)
     try:
-        loop.run(on_period)
-    except KeyboardInterrupt:
-        state["reason"] = "aborted"
-    except Exception as e:
-        state["reason"] = f"error: {type(e).__name__}: {e}"
-        summary["failed"] = True
+        loop = RealtimeLoop(simulator, period)
+        snap = None
+        try:
+            loop.run(on_period)
+        except KeyboardInterrupt:
+            state["reason"] = "aborted"
+        except Exception as e:
+            state["reason"] = f"error: {type(e).__name__}: {e}"
+            summary["failed"] = True
+        finally:
+            state["stopping"] = True
+            snap = station.link.latest()
+            station.Stop()
+        if state.get("signal"):
+            summary["signal"] = state["signal"]
+        mission = (mission_port.Eval(port_contexts["mission_state"])
+                   if state["samples"] else None)
+        from uam_drake.control.mission import MissionState
+        final = (MissionState.from_vector(mission) if mission is not None
+                 else None)
+        reached = max(visited, key=_phase_rank) if visited else None
+        status_final = state["last_status_vector"]
+        summary.update(
+            exit_reason=state["reason"],
+            wall_time=loop.stats.wall_time, sim_time=loop.stats.sim_time,
+            realtime_rate=_realtime_rate(station.latch_times, period),
+            periods=loop.stats.periods, overruns=loop.stats.overruns,
+            max_lag_ms=1e3 * loop.stats.max_lag,
+            phases_visited=[PHASE_NAMES[p] for p in visited],
+            phase_reached=(PHASE_NAMES[reached] if reached is not None
+                           else None),
+            final_phase=PHASE_NAMES[visited[-1]] if visited else None,
+            servo_reached=SERVO in visited,
+            servo_success=bool(final.success) if final else False,
+            aborted=bool(final.aborted) if final else False,
+            link=dict(final_phase=snap.phase_name, healthy=snap.healthy,
+                      reason=snap.reason, attitude_rate=snap.attitude_rate,
+                      position_rate=snap.position_rate,
+                      setpoint_rate=snap.setpoint_rate,
+                      received=snap.received, rejected=snap.rejected,
+                      setpoints_sent=snap.setpoints_sent,
+                      engaged_ever=state["engaged_ever"]),
+            healthy_final=bool(status_final[STATUS["healthy"]])
+            if status_final is not None else False,
+            timing=TimingSummary(station.latch_times, station.send_times,
+                                 period))
+        final_link = station.link.latest()      # after the last zero
+        summary["link"].update(
+            messages_sent=getattr(final_link, "messages_sent", 0),
+            messages_received=getattr(final_link, "messages_received", 0))
+        summary["autopilot_clock"] = dict(
+            time_boot_ms=getattr(final_link, "time_boot_ms", math.nan),
+            boot_unix_time=getattr(final_link, "boot_unix_time", math.nan))
+        device_events()
+        summary["exit_code"] = ExitCode(summary)
+        _close_logs(summary, writer, tlog, out)
+        events.sort(key=lambda e: e[0])
+        _write(summary, out)
+        return summary
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
-        snap = station.link.latest()
-        station.Stop()
-    for source in (station.link, station.arm_bus, station.camera):
-        for t, text in getattr(source, "events", []):
-            events.append([round(float(t) - wall0, 3),
-                           f"{type(source).__name__}: {text}"])
-    mission = (mission_port.Eval(supervisor_context) if log["time"]
-               else None)
-    from uam_drake.control.mission import MissionState
-    final = MissionState.from_vector(mission) if mission is not None else None
-    reached = max(visited, key=_phase_rank) if visited else None
-    status_final = log["status"][-1] if log["status"] else None
-    summary.update(
-        exit_reason=state["reason"],
-        wall_time=loop.stats.wall_time, sim_time=loop.stats.sim_time,
-        realtime_rate=_realtime_rate(station.latch_times, period),
-        periods=loop.stats.periods, overruns=loop.stats.overruns,
-        max_lag_ms=1e3 * loop.stats.max_lag,
-        phases_visited=[PHASE_NAMES[p] for p in visited],
-        phase_reached=PHASE_NAMES[reached] if reached is not None else None,
-        final_phase=PHASE_NAMES[visited[-1]] if visited else None,
-        servo_reached=SERVO in visited,
-        servo_success=bool(final.success) if final else False,
-        aborted=bool(final.aborted) if final else False,
-        link=dict(final_phase=snap.phase_name, healthy=snap.healthy,
-                  reason=snap.reason, attitude_rate=snap.attitude_rate,
-                  position_rate=snap.position_rate,
-                  setpoint_rate=snap.setpoint_rate, received=snap.received,
-                  rejected=snap.rejected, setpoints_sent=snap.setpoints_sent,
-                  engaged_ever=bool(log["status"]) and bool(np.any(
-                      np.array(log["status"])[:, STATUS["engaged"]] > 0.5))),
-        healthy_final=bool(status_final[STATUS["healthy"]])
-        if status_final is not None else False,
-        timing=TimingSummary(station.latch_times, station.send_times,
-                             period))
-    events.sort(key=lambda e: e[0])
-    summary["exit_code"] = ExitCode(summary)
-    _write(summary, log, out)
-    return summary
+        for sig, handler in previous_handlers.items():
+            signal.signal(sig, handler)
 
 
-def _write(summary: dict, log, out):
+def _close_logs(summary: dict, writer, tlog, out):
+    """Closes the telemetry log (after the link stopped: its last zero is
+    in it) and the log (consolidated into log.npz), with their counts in
+    the summary."""
+    if tlog is not None:
+        tlog.close()
+        c = tlog.counts()
+        summary["tlog"].update(
+            messages_sent=c["sent"], messages_received=c["received"],
+            messages=c["sent"] + c["received"], bytes=c["flushed_bytes"],
+            flushes=c["flushes"], dropped=c["dropped"],
+            write_errors=c["errors"], record_us_mean=c["record_us"])
+    if writer is not None:
+        path = None
+        try:
+            path = writer.close(consolidate=out / LOG_FILE)
+        except Exception as e:      # the chunks stay: ReadLog reads them
+            summary["log"]["error"] = f"{type(e).__name__}: {e}"
+        stats = writer.stats()
+        summary["log"].update(
+            samples=stats["rows"]["time"], events=stats["rows"]["event_text"],
+            chunks=stats["chunks"], chunk_write_errors=stats["errors"],
+            chunk_bytes=stats["bytes"],
+            chunk_write_ms_mean=stats["write_ms_mean"],
+            consolidated=path is not None,
+            chunks_kept=(out / CHUNK_DIR).exists())
+
+
+def _write(summary: dict, out):
+    """summary.json (through a temporary file: never half written)."""
     if out is None:
         return
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2,
-                                                 default=_json_default))
-    if log and log["time"]:
-        np.savez_compressed(out / "log.npz",
-                            **{k: np.asarray(v) for k, v in log.items()})
+    tmp = out / (SUMMARY_FILE + ".tmp")
+    tmp.write_text(json.dumps(summary, indent=2, default=_json_default))
+    os.replace(tmp, out / SUMMARY_FILE)
 
 
 def _json_default(value):

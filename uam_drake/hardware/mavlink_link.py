@@ -78,6 +78,9 @@ POSITION_TIMEOUT = 0.5      # [s] odometry older than this is "lost" (NaN)
 ARDUPILOT_TAKEOFF_FRACTION = 0.8
 ARDUPILOT_TAKEOFF_TIMEOUT = 20.0  # [s] after the take-off was accepted
 RATE_WINDOW = 1.0           # [s] of the measured message rates
+# time_boot_ms this far back [ms] is a reboot of the autopilot (messages
+# of different streams may arrive slightly out of order).
+REBOOT_BACKSTEP_MS = 1000
 # Commands faster than this fraction of the set-point period are merged.
 MIN_SETPOINT_SPACING = 0.25
 # After a command's set-point the periodic one waits this many periods.
@@ -348,6 +351,22 @@ class LinkSnapshot:
     received: int = 0               # messages used
     rejected: int = 0               # bad datagrams/frames, other senders
     setpoints_sent: int = 0
+    # Every valid message parsed (any sender) and every message sent (what
+    # the telemetry log records).
+    messages_received: int = 0
+    messages_sent: int = 0
+    # The autopilot's clock: time_boot_ms [ms] of its newest message that
+    # has one, of the newest ATTITUDE and LOCAL_POSITION_NED (NaN before
+    # the first), and the wall-clock time [s since the epoch] when the
+    # newest one arrived.
+    time_boot_ms: float = math.nan
+    attitude_time_boot_ms: float = math.nan
+    position_time_boot_ms: float = math.nan
+    time_boot_received: float = math.nan
+    # The epoch time of the autopilot's boot, estimated as the smallest
+    # (arrival − time_boot_ms) since the last reboot (the link latency
+    # only adds) [s]; NaN before the first message.
+    boot_unix_time: float = math.nan
     zero_reason: str = ""           # why the last set-point was zero
     reason: str = ""                # of the last phase change
 
@@ -379,7 +398,10 @@ class AutopilotLink:
     (ν_x, ν_y, ν_z, ω_z in B); ``latest()`` returns a thread-safe
     :class:`LinkSnapshot`; ``stop()`` sends zero, stops the threads and
     closes the connection. ``events`` lists (clock time [s], text) of
-    phase changes, refused commands and stream warnings.
+    phase changes, refused commands, stream warnings and autopilot
+    reboots. With :meth:`set_telemetry_log` every message sent and
+    received goes to a
+    :class:`~uam_drake.hardware.mavlink_transport.TelemetryLog` too.
 
     Args:
         config: the scenario's ``hardware.mavlink``.
@@ -387,11 +409,21 @@ class AutopilotLink:
             mission's ``takeoff_altitude``).
         transport: an open transport (tests); default from
             ``config.connection``.
+        clock: the link's clock (phases, ages, events).
+        wall_clock: the epoch clock of the autopilot-clock estimate.
     """
 
     def __init__(self, config: MavlinkConfig, *, takeoff_altitude: float = 1.0,
-                 transport=None, clock=time.monotonic):
+                 transport=None, clock=time.monotonic, wall_clock=time.time):
         self.config = config
+        self._wall_clock = wall_clock
+        self._tlog = None
+        self._messages_sent = 0
+        self._messages_received = 0
+        self._time_boot = None          # (time_boot_ms, arrival epoch)
+        self._attitude_boot = math.nan
+        self._position_boot = math.nan
+        self._boot_unix = math.nan
         self._takeoff_altitude = float(takeoff_altitude)
         self._transport = transport
         self._clock = clock
@@ -461,6 +493,13 @@ class AutopilotLink:
     def transport(self):
         return self._transport
 
+    def set_telemetry_log(self, tlog):
+        """Records every message sent and received from now on in ``tlog``
+        (``record(data, sent=...)``; None: stop recording). The caller
+        closes it after :meth:`stop` (whose last zero set-point is
+        recorded too)."""
+        self._tlog = tlog
+
     def _guarded(self, loop):
         try:
             loop()
@@ -493,10 +532,17 @@ class AutopilotLink:
             snap = LinkSnapshot(
                 phase=s.phase, reason=s.reason, received=self._received,
                 rejected=self._rejected, setpoints_sent=self._sent,
+                messages_received=self._messages_received,
+                messages_sent=self._messages_sent,
+                attitude_time_boot_ms=self._attitude_boot,
+                position_time_boot_ms=self._position_boot,
+                boot_unix_time=self._boot_unix,
                 zero_reason=self._zero_reason,
                 attitude_rate=self._attitude_rate.rate(now),
                 position_rate=self._position_rate.rate(now),
                 setpoint_rate=self._setpoint_rate.rate(now))
+            if self._time_boot is not None:
+                snap.time_boot_ms, snap.time_boot_received = self._time_boot
         X_WL = self.config.local_frame.ToRigidTransform()
         if heartbeat is not None:
             t, base_mode, custom_mode = heartbeat
@@ -555,6 +601,7 @@ class AutopilotLink:
                         self._rejected += 1
                     continue
                 messages, bad = self._parse(data, transport.datagrams)
+                self._record_received(messages)
                 used = 0
                 for m in messages:
                     try:
@@ -565,6 +612,7 @@ class AutopilotLink:
                             continue
                         transport.pin(sender)
                         self._handle(m, self._clock())
+                        self._note_boot_time(m)
                         used += 1
                     except Exception:   # a malformed field
                         bad += 1
@@ -573,6 +621,45 @@ class AutopilotLink:
                 if bad:
                     with self._lock:
                         self._rejected += bad
+
+    def _record_received(self, messages):
+        """Counts (and records in the telemetry log) every valid message
+        received, whoever sent it."""
+        if not messages:
+            return
+        tlog = self._tlog
+        if tlog is not None:
+            for m in messages:
+                tlog.record(bytes(m.get_msgbuf()), sent=False)
+        with self._lock:
+            self._messages_received += len(messages)
+
+    def _note_boot_time(self, m):
+        """The autopilot's clock from a message of the autopilot's that
+        has ``time_boot_ms``."""
+        boot = getattr(m, "time_boot_ms", None)
+        if boot is None:
+            return
+        boot = int(boot)
+        arrival = self._wall_clock()
+        kind = m.get_type()
+        rebooted = None
+        with self._lock:
+            if (self._time_boot is not None
+                    and boot < self._time_boot[0] - REBOOT_BACKSTEP_MS):
+                rebooted = int(self._time_boot[0])
+                self._boot_unix = math.nan
+            self._time_boot = (float(boot), arrival)
+            offset = arrival - 1e-3 * boot
+            if not offset >= self._boot_unix:     # NaN too
+                self._boot_unix = offset
+            if kind == "ATTITUDE":
+                self._attitude_boot = float(boot)
+            elif kind == "LOCAL_POSITION_NED":
+                self._position_boot = float(boot)
+        if rebooted is not None:
+            self._event(f"autopilot time_boot_ms went back from {rebooted} "
+                        f"to {boot} ms (rebooted?)")
 
     def _handle(self, m, now: float):
         kind = m.get_type()
@@ -627,7 +714,15 @@ class AutopilotLink:
                 self.errors.append(repr(e))
                 return False
             self._encoder.seq = (self._encoder.seq + 1) % 256
-        return self._transport.send(bytes(data))
+        data = bytes(data)
+        if not self._transport.send(data):
+            return False
+        tlog = self._tlog
+        if tlog is not None:
+            tlog.record(data, sent=True)
+        with self._lock:
+            self._messages_sent += 1
+        return True
 
     def _time_boot_ms(self) -> int:
         return int(1e3 * (self._clock() - self._start_time)) & 0xFFFFFFFF
