@@ -28,6 +28,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -429,3 +430,212 @@ def test_killed_deploy_leaves_the_vehicle_in_its_offboard_loss_hold(
             deploy.kill()
             deploy.wait(5.0)
         tap.close()
+
+
+# ----------------------------------------------------------------------------
+# Flight logs that survive (issue 12): a killed deploy leaves its log and
+# its telemetry log readable; SIGTERM ends the flight like Ctrl-C.
+
+def tlog_counts(path: Path, source_component: int) -> dict:
+    """What mavutil reads back from a telemetry log: messages sent by us
+    (our component id) and received (every other sender), the bad records
+    and the last timestamp [unix s]."""
+    from pymavlink import mavutil
+    log = mavutil.mavlink_connection(str(path))
+    out = dict(sent=0, received=0, bad=0, setpoints=0, last_stamp=None)
+    try:
+        while (m := log.recv_match()) is not None:
+            if m.get_type() == "BAD_DATA":
+                out["bad"] += 1
+                continue
+            out["last_stamp"] = m._timestamp
+            if m.get_srcComponent() == source_component:
+                out["sent"] += 1
+                out["setpoints"] += (m.get_type()
+                                     == "SET_POSITION_TARGET_LOCAL_NED")
+            else:
+                out["received"] += 1
+    finally:
+        log.close()
+    return out
+
+
+def assert_columns(path: Path):
+    """Every data array of an npz log carries its column names (as many as
+    its axis 1)."""
+    raw = np.load(path)
+    data = [k for k in raw.files
+            if not k.endswith((".columns", ".axes")) and k != "format"]
+    assert data
+    for name in data:
+        assert name + ".columns" in raw.files, name
+        width = 1 if raw[name].ndim <= 1 else raw[name].shape[1]
+        assert len(raw[name + ".columns"]) == width, name
+
+
+def test_sigkilled_deploy_leaves_its_log_within_1_s_and_a_whole_tlog(
+        sitl_factory, tmp_path):
+    """SIGKILL of deploy mid-flight (past take-off, a few log chunks on
+    disk): the log reads back from its chunks, its last sample no more than
+    1 s before the kill, and flight.tlog parses with mavutil.
+
+    Clocks: the kill time and the log's ``unix_time`` are both
+    ``time.time()`` on this machine (the log's ``wall`` is the deploy
+    process's own monotonic origin, not comparable from here).
+
+    Counts: a SIGKILL leaves no summary; what was counted survives in the
+    log: each sample carries the telemetry log's counters taken under its
+    lock, ``flushed_bytes`` on disk holding exactly ``flushed_sent`` +
+    ``flushed_received`` messages. So mavutil must read exactly those
+    counts, ours (our component id) and the vehicle's apart, in the
+    first ``flushed_bytes`` of the file; the rest of the file (flushed
+    after the last log chunk, < 1 s of traffic) must also be whole
+    records, its last one within 1 s of the kill."""
+    from uam_drake.control.mission import APPROACH
+    from uam_drake.logfile import ReadChunks, ReadLog
+
+    port = free_udp_port()
+    sitl = sitl_factory(port, render=False, duration=60.0)
+    out = tmp_path / "deploy"
+    deploy = subprocess.Popen(
+        cli("deploy", sitl.hardware_file, "--duration", 40, "--out", out,
+            "--quiet"), stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL)
+
+    def mid_flight() -> bool:
+        if deploy.poll() is not None:
+            return True                 # fails below, without waiting
+        try:
+            arrays, _, report = ReadChunks(out / "log.chunks")
+        except FileNotFoundError:
+            return False
+        return (report["chunks"] >= 3 and "phase" in arrays
+                and arrays["phase"].max() >= APPROACH)
+    try:
+        assert wait_for(mid_flight, 30.0, step=0.2), "never past take-off"
+        assert deploy.poll() is None, "deploy ended before the kill"
+        t_kill = time.time()
+        deploy.kill()
+        deploy.wait(5.0)
+    finally:
+        if deploy.poll() is None:
+            deploy.kill()
+            deploy.wait(5.0)
+    assert not (out / "summary.json").exists()
+    assert not (out / "log.npz").exists()
+    arrays, columns = ReadLog(out)
+    assert set(columns) == set(arrays)
+    lost = t_kill - arrays["unix_time"][-1]
+    print(f"log: {len(arrays['time'])} samples, the last {lost:.3f} s "
+          "before the kill")
+    assert 0.0 <= lost <= 1.0
+    assert arrays["phase"][-1] >= APPROACH
+    assert np.all(np.diff(arrays["unix_time"]) > 0)
+    from uam_drake.hardware.station import STATUS
+    assert arrays["hardware_status"][-1, STATUS["engaged"]] == 1.0
+    # The autopilot's clock: its time_boot_ms advances with ours, its
+    # boot (epoch) before the first sample.
+    clock = dict(zip(columns["autopilot_clock"], arrays["autopilot_clock"].T))
+    boot_ms = clock["time_boot_ms of the autopilot's newest message [ms]"]
+    known = np.isfinite(boot_ms)        # NaN before the first message
+    # (the newest of several streams may step back a little)
+    assert known[-1] and np.all(np.diff(boot_ms[known]) >= -100)
+    assert boot_ms[-1] > boot_ms[known][0]
+    boot_unix = clock["autopilot boot, estimated: min(arrival - "
+                      "time_boot_ms) [unix s]"][-1]
+    assert boot_unix <= arrays["unix_time"][known][0]
+    # The telemetry log against the counters the log persisted.
+    source = LoadScenario(sitl.hardware_file).hardware.mavlink \
+        .source_component
+    names = columns["tlog"]
+    last = dict(zip(names, arrays["tlog"][-1]))
+    flushed = int(last["flight.tlog bytes on disk [-]"])
+    data = (out / "flight.tlog").read_bytes()
+    assert len(data) >= flushed > 0
+    prefix = tmp_path / "persisted.tlog"
+    prefix.write_bytes(data[:flushed])
+    persisted = tlog_counts(prefix, source)
+    whole = tlog_counts(out / "flight.tlog", source)
+    print(f"tlog: {persisted['sent']} sent + {persisted['received']} "
+          f"received parsed in the persisted {flushed} bytes (counted "
+          f"{int(last['sent messages on disk [-]'])} + "
+          f"{int(last['received messages on disk [-]'])}); the whole file "
+          f"{whole['sent']} + {whole['received']}, its last message "
+          f"{t_kill - whole['last_stamp']:.3f} s before the kill")
+    assert (persisted["sent"], persisted["received"], persisted["bad"]) == (
+        int(last["sent messages on disk [-]"]),
+        int(last["received messages on disk [-]"]), 0)
+    assert persisted["sent"] > 0 and persisted["received"] > 0
+    assert whole["bad"] == 0
+    assert whole["sent"] >= persisted["sent"]
+    assert whole["received"] >= persisted["received"]
+    assert 0.0 <= t_kill - whole["last_stamp"] <= 1.0
+
+
+def test_sigterm_ends_the_flight_safely_and_closes_the_logs(sitl_factory,
+                                                           tmp_path):
+    """SIGTERM mid-climb: deploy stops like on the first Ctrl-C (zero
+    set-point last, the vehicle leaves offboard on its own rule: hold),
+    exits 0 with summary.json, a consolidated self-describing log.npz (no
+    chunks left) and a flight.tlog holding exactly the messages counted
+    sent and received, every set-point the vehicle got among them."""
+    from uam_drake.logfile import LoadLog
+
+    companion_port = free_udp_port()
+    tap = MavlinkTap(companion_port)
+    out = tmp_path / "deploy"
+    deploy = None
+    try:
+        sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0)
+        routed = reroute(sitl.hardware_file, companion_port,
+                         tmp_path / "routed.yaml")
+        started = time.monotonic()
+        deploy = subprocess.Popen(
+            cli("deploy", routed, "--duration", 40, "--out", out, "--quiet"),
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        assert wait_for(lambda: climbing(tap, started), 30.0)
+        t_term = time.monotonic()
+        deploy.send_signal(signal.SIGTERM)
+        assert deploy.wait(15.0) == 0
+        with tap._lock:
+            t_last, last = tap.setpoints[-1]
+        assert is_zero(last)
+        print(f"last set-point (zero) {t_last - t_term:.3f} s after SIGTERM")
+
+        def loiter_since():
+            with tap._lock:
+                return next((t for t, m in tap.heartbeats
+                             if t > t_last and px4_mode(m) == (4, 3)), None)
+        assert wait_for(lambda: loiter_since() is not None, 3.0)
+        with tap._lock:
+            setpoints_seen = len(tap.setpoints)
+    finally:
+        if deploy is not None and deploy.poll() is None:
+            deploy.kill()
+            deploy.wait(5.0)
+        tap.close()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["signal"] == "SIGTERM"
+    assert summary["exit_reason"] == "interrupted (SIGTERM)"
+    assert summary["exit_code"] == 0 and not summary["failed"]
+    assert not (out / "log.chunks").exists()
+    assert_columns(out / "log.npz")
+    arrays, columns = LoadLog(out / "log.npz")
+    log = summary["log"]
+    assert log["consolidated"] and log["chunks"] > 0
+    assert log["samples"] == len(arrays["time"]) > 0
+    assert log["events"] == len(arrays["event_text"])
+    assert any("engaged" in str(e) for e in arrays["event_text"])
+    source = LoadScenario(routed).hardware.mavlink.source_component
+    parsed = tlog_counts(out / "flight.tlog", source)
+    counted = summary["tlog"]
+    print(f"tlog: parsed {parsed['sent']} sent + {parsed['received']} "
+          f"received, counted {counted['messages_sent']} + "
+          f"{counted['messages_received']}; {setpoints_seen} set-points "
+          "reached the vehicle")
+    assert parsed["bad"] == 0
+    assert (parsed["sent"], parsed["received"]) == (
+        counted["messages_sent"], counted["messages_received"]) == (
+        summary["link"]["messages_sent"],
+        summary["link"]["messages_received"])
+    assert parsed["setpoints"] == setpoints_seen
