@@ -28,7 +28,7 @@ def bounded_velocity_step(q, v, v_command, lower, upper, max_velocity,
     position
     integrates and is held at a limit it reaches (then braked to zero).
     A non-finite command counts as zero. Plain floats in lists (it runs at
-    1 kHz, where numpy's per-call cost on 6-vectors dominates).
+    up to 1 kHz, where numpy's per-call cost on 6-vectors dominates).
     Returns (q, v) as lists.
     """
     a_dt = max_acceleration * dt

@@ -7,7 +7,7 @@ and thrust saturation), a desired attitude (z_B along the thrust, heading
 kept), body torques (geometric attitude PID on roll/pitch, yaw-rate P), and
 rotor thrusts through the mixer.
 
-This loop runs at 1 kHz inside the simulation, where numpy's per-call
+This loop runs at 500 Hz (by default) inside the simulation, where numpy's per-call
 overhead on 3-vectors costs more than the arithmetic; :func:`attitude_step`
 is therefore written on plain Python floats (about 10× faster than the same
 code on 3-element arrays). The helpers for matrices (mixer, rotations) stay

@@ -4,7 +4,7 @@ sampled at the camera rate, with the scenario's true intrinsics.
 The camera renders a *perception mirror*: a second SceneGraph holding copies
 of the plant's perception geometry, whose frame poses are read from the
 plant only when the camera renders. A render engine in the plant's own
-SceneGraph would be updated with every body pose at every 1 ms plant step
+SceneGraph would be updated with every body pose at every plant step (2 ms by default)
 (SceneGraph's full pose update), which halved the station's real-time
 factor; the mirror updates 20 times a second.
 """
