@@ -1,4 +1,5 @@
-"""The quadrotor attitude loop as a discrete LeafSystem (500 Hz by default, ``station.attitude_loop.period``).
+"""The quadrotor attitude loop as a discrete LeafSystem (500 Hz by default,
+``station.attitude_loop.period``).
 
 The math is in :mod:`uam_drake.plant.attitude_loop_math`; this system only
 reads the plant state, keeps the integrators and writes rotor thrusts.
