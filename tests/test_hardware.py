@@ -1375,6 +1375,31 @@ def test_deploy_engages_takes_off_and_survives_fuzzing(tmp_path):
     assert torque.all() and not goal_velocity.any()
 
 
+def test_sigterm_and_sigint_stop_like_ctrl_c_then_the_handlers_return():
+    import signal
+
+    from uam_drake.hardware.deploy import StopOnSignals
+    previous = signal.getsignal(signal.SIGTERM)
+    stop, signals = threading.Event(), dict(name=None, stopping=False)
+    with StopOnSignals(stop, signals):
+        signal.raise_signal(signal.SIGTERM)      # the first: a clean stop
+        assert stop.is_set() and signals["name"] == "SIGTERM"
+        with pytest.raises(KeyboardInterrupt):  # the second: abort
+            signal.raise_signal(signal.SIGINT)
+        signals["stopping"] = True               # the shutdown: ignored
+        signal.raise_signal(signal.SIGTERM)
+        signal.raise_signal(signal.SIGINT)
+    assert signal.getsignal(signal.SIGTERM) is previous
+    # Off the main thread nothing is installed (signals go to the main
+    # thread only).
+    seen = []
+    thread = threading.Thread(target=lambda: seen.append(
+        StopOnSignals(stop, signals).__enter__()._previous))
+    thread.start()
+    thread.join(5.0)
+    assert seen == [{}]
+
+
 def test_a_previous_run_in_the_output_folder_is_moved_aside(tmp_path):
     from uam_drake.hardware.deploy import SetAsidePreviousRun
     out = tmp_path / "out"

@@ -345,6 +345,57 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
         log_flush_period: [s] between log chunks at most (default
             :data:`uam_drake.logfile.FLUSH_PERIOD`).
     """
+    stop_event = stop_event or threading.Event()
+    signals = dict(name=None, stopping=False)
+    with StopOnSignals(stop_event, signals):
+        return _RunDeploy(scenario, duration=duration, status=status,
+                          out=out, station=station,
+                          failsafe_exit=failsafe_exit, stop_event=stop_event,
+                          status_period=status_period,
+                          log_flush_period=log_flush_period, signals=signals)
+
+
+class StopOnSignals:
+    """While in the ``with`` block (main thread only; elsewhere it does
+    nothing): the first SIGINT or SIGTERM sets ``stop_event`` (the loop
+    ends at the period's end: zero set-points, arm held, logs closed) and
+    names the signal in ``signals["name"]``; a second one raises
+    KeyboardInterrupt (the loop aborts at once, the same shutdown);
+    once ``signals["stopping"]`` is set (the shutdown, bounded by the
+    devices' join timeouts) they are ignored, so the logs always get
+    closed. The previous handlers are restored on exit."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, stop_event: threading.Event, signals: dict):
+        self.stop_event = stop_event
+        self.signals = signals
+        self._previous = {}
+
+    def _handle(self, signum, frame):
+        if self.signals.get("stopping"):
+            return
+        if self.stop_event.is_set():
+            raise KeyboardInterrupt
+        self.signals["name"] = signal.Signals(signum).name
+        self.stop_event.set()
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+        return False
+
+
+def _RunDeploy(scenario: Scenario, *, duration, status, out, station,
+               failsafe_exit, stop_event, status_period, log_flush_period,
+               signals) -> dict:
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 
@@ -358,7 +409,6 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
     CheckDeployScenario(scenario)
     if duration is None:
         duration = scenario.hardware.duration or None
-    stop_event = stop_event or threading.Event()
     builder = DiagramBuilder()
     station = builder.AddSystem(station or HardwareStation(scenario))
     half = AddControllerHalf(builder, scenario, station)
@@ -542,7 +592,7 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
                               st[STATUS["loop_rate"]] * period))
         if stop_event.is_set():
             state["reason"] = "interrupted" + (
-                f" ({state['signal']})" if state.get("signal") else "")
+                f" ({signals['name']})" if signals["name"] else "")
         elif duration is not None and wall >= duration:
             state["reason"] = "duration"
         elif (state["landed_at"] is not None
@@ -554,85 +604,65 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
                                else "link disengaged")
         return state["reason"] is not None
 
-    previous_handlers = {}
-    if threading.current_thread() is threading.main_thread():
-        def interrupt(signum, frame):
-            # The first SIGINT/SIGTERM stops cleanly (the loop ends at the
-            # period's end: zero set-points, arm held, logs closed); a
-            # second one aborts the loop at once (the same shutdown); the
-            # shutdown itself (bounded by the devices' join timeouts) is
-            # not interrupted, so the logs are always closed.
-            if state.get("stopping"):
-                return
-            if stop_event.is_set():
-                raise KeyboardInterrupt
-            state["signal"] = signal.Signals(signum).name
-            stop_event.set()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous_handlers[sig] = signal.signal(sig, interrupt)
+    loop = RealtimeLoop(simulator, period)
+    snap = None
     try:
-        loop = RealtimeLoop(simulator, period)
-        snap = None
-        try:
-            loop.run(on_period)
-        except KeyboardInterrupt:
-            state["reason"] = "aborted"
-        except Exception as e:
-            state["reason"] = f"error: {type(e).__name__}: {e}"
-            summary["failed"] = True
-        finally:
-            state["stopping"] = True
-            snap = station.link.latest()
-            station.Stop()
-        if state.get("signal"):
-            summary["signal"] = state["signal"]
-        mission = (mission_port.Eval(port_contexts["mission_state"])
-                   if state["samples"] else None)
-        from uam_drake.control.mission import MissionState
-        final = (MissionState.from_vector(mission) if mission is not None
-                 else None)
-        reached = max(visited, key=_phase_rank) if visited else None
-        status_final = state["last_status_vector"]
-        summary.update(
-            exit_reason=state["reason"],
-            wall_time=loop.stats.wall_time, sim_time=loop.stats.sim_time,
-            realtime_rate=_realtime_rate(station.latch_times, period),
-            periods=loop.stats.periods, overruns=loop.stats.overruns,
-            max_lag_ms=1e3 * loop.stats.max_lag,
-            phases_visited=[PHASE_NAMES[p] for p in visited],
-            phase_reached=(PHASE_NAMES[reached] if reached is not None
-                           else None),
-            final_phase=PHASE_NAMES[visited[-1]] if visited else None,
-            servo_reached=SERVO in visited,
-            servo_success=bool(final.success) if final else False,
-            aborted=bool(final.aborted) if final else False,
-            link=dict(final_phase=snap.phase_name, healthy=snap.healthy,
-                      reason=snap.reason, attitude_rate=snap.attitude_rate,
-                      position_rate=snap.position_rate,
-                      setpoint_rate=snap.setpoint_rate,
-                      received=snap.received, rejected=snap.rejected,
-                      setpoints_sent=snap.setpoints_sent,
-                      engaged_ever=state["engaged_ever"]),
-            healthy_final=bool(status_final[STATUS["healthy"]])
-            if status_final is not None else False,
-            timing=TimingSummary(station.latch_times, station.send_times,
-                                 period))
-        final_link = station.link.latest()      # after the last zero
-        summary["link"].update(
-            messages_sent=getattr(final_link, "messages_sent", 0),
-            messages_received=getattr(final_link, "messages_received", 0))
-        summary["autopilot_clock"] = dict(
-            time_boot_ms=getattr(final_link, "time_boot_ms", math.nan),
-            boot_unix_time=getattr(final_link, "boot_unix_time", math.nan))
-        device_events()
-        summary["exit_code"] = ExitCode(summary)
-        _close_logs(summary, writer, tlog, out)
-        events.sort(key=lambda e: e[0])
-        _write(summary, out)
-        return summary
+        loop.run(on_period)
+    except KeyboardInterrupt:
+        state["reason"] = "aborted"
+    except Exception as e:
+        state["reason"] = f"error: {type(e).__name__}: {e}"
+        summary["failed"] = True
     finally:
-        for sig, handler in previous_handlers.items():
-            signal.signal(sig, handler)
+        signals["stopping"] = True
+        snap = station.link.latest()
+        station.Stop()
+    if signals["name"]:
+        summary["signal"] = signals["name"]
+    mission = (mission_port.Eval(port_contexts["mission_state"])
+               if state["samples"] else None)
+    from uam_drake.control.mission import MissionState
+    final = (MissionState.from_vector(mission) if mission is not None
+             else None)
+    reached = max(visited, key=_phase_rank) if visited else None
+    status_final = state["last_status_vector"]
+    summary.update(
+        exit_reason=state["reason"],
+        wall_time=loop.stats.wall_time, sim_time=loop.stats.sim_time,
+        realtime_rate=_realtime_rate(station.latch_times, period),
+        periods=loop.stats.periods, overruns=loop.stats.overruns,
+        max_lag_ms=1e3 * loop.stats.max_lag,
+        phases_visited=[PHASE_NAMES[p] for p in visited],
+        phase_reached=(PHASE_NAMES[reached] if reached is not None
+                       else None),
+        final_phase=PHASE_NAMES[visited[-1]] if visited else None,
+        servo_reached=SERVO in visited,
+        servo_success=bool(final.success) if final else False,
+        aborted=bool(final.aborted) if final else False,
+        link=dict(final_phase=snap.phase_name, healthy=snap.healthy,
+                  reason=snap.reason, attitude_rate=snap.attitude_rate,
+                  position_rate=snap.position_rate,
+                  setpoint_rate=snap.setpoint_rate,
+                  received=snap.received, rejected=snap.rejected,
+                  setpoints_sent=snap.setpoints_sent,
+                  engaged_ever=state["engaged_ever"]),
+        healthy_final=bool(status_final[STATUS["healthy"]])
+        if status_final is not None else False,
+        timing=TimingSummary(station.latch_times, station.send_times,
+                             period))
+    final_link = station.link.latest()      # after the last zero
+    summary["link"].update(
+        messages_sent=getattr(final_link, "messages_sent", 0),
+        messages_received=getattr(final_link, "messages_received", 0))
+    summary["autopilot_clock"] = dict(
+        time_boot_ms=getattr(final_link, "time_boot_ms", math.nan),
+        boot_unix_time=getattr(final_link, "boot_unix_time", math.nan))
+    device_events()
+    summary["exit_code"] = ExitCode(summary)
+    _close_logs(summary, writer, tlog, out)
+    events.sort(key=lambda e: e[0])
+    _write(summary, out)
+    return summary
 
 
 def _close_logs(summary: dict, writer, tlog, out):
