@@ -301,7 +301,7 @@ def _deploy(args) -> int:
         sys.stderr.write("\n")
     if summary.get("start_error"):
         _log.error("deploy: the start failed: %s", summary["start_error"])
-    _log.info("wrote %s/: summary.json, log.npz", out)
+    _log.info("wrote %s/: summary.json, log.npz, flight.tlog", out)
     _print_result(summary)
     return summary["exit_code"]
 

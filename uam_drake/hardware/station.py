@@ -28,6 +28,7 @@ engaged the arm gets zero rates.
 """
 
 import collections
+import logging
 import math
 import time
 from dataclasses import dataclass
@@ -238,8 +239,8 @@ class HardwareStation(LeafSystem):
             try:
                 device.stop()
             except Exception as e:   # keep stopping the others
-                print(f"hardware station: stopping {type(device).__name__}: "
-                      f"{e!r}")
+                logging.getLogger(__name__).error(
+                    "stopping %s: %r", type(device).__name__, e)
         self._started = []
 
     def contract_ports(self) -> dict:
