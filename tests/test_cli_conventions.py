@@ -53,7 +53,7 @@ ERROR_CASES = [
     ("bad hardware section", ["deploy", "{d}/hardware.yaml"],
      "'hardware.mavlink.autopilot'"),
     ("deploy on ground truth", ["deploy", "{d}/ground_truth.yaml"],
-     "'vision.feature_source'"),
+     "ground_truth.yaml: 'vision.feature_source'"),
     ("bad flag value", ["sweep", "--runs", "0"], "--runs"),
     ("bad number", ["simulate", "--duration", "soon"], "--duration"),
     ("bad choice", ["simulate", "--features", "lidar"], "--features"),

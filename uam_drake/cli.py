@@ -282,7 +282,10 @@ def _deploy(args) -> int:
     from uam_drake.hardware.deploy import CheckDeployScenario, RunDeploy
 
     scenario = _load(args.scenario)
-    CheckDeployScenario(scenario)
+    try:
+        CheckDeployScenario(scenario)
+    except ScenarioError as e:
+        raise ScenarioError(f"{args.scenario}: {e}") from None
     out = _out_dir(args.out)
     tty = sys.stderr.isatty()
 
