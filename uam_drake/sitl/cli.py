@@ -1,8 +1,19 @@
 """``uam-drake sitl``: the SITL vehicle on the command line.
 
-    uam-drake sitl [SCENARIO.yaml] [--mavlink udpout:127.0.0.1:14540]
-                   [--camera-port 0] [--write-hardware FILE]
-                   [--duration 0] [--no-render]
+    uam-drake sitl [SCENARIO.yaml] [--autopilot px4]
+                   [--offboard-port 14540] [--offboard-local-port 14580]
+                   [--gcs-port 14550] [--gcs-local-port 18570]
+                   [--mavlink udpout:HOST:PORT] [--camera-port 0]
+                   [--write-hardware FILE] [--duration 0] [--no-render]
+
+Links, as PX4 SITL (px4-rc.mavlink): the offboard/API link sends from
+local port 14580 to 127.0.0.1:14540 and the ground-station link from 18570
+to 127.0.0.1:14550, each answering the first peer that talks to it. The
+flags move them (local port 0: a free one; ``--gcs-port 0``: no GCS link).
+``--mavlink udpout:HOST:PORT`` (or ``udpin:HOST:PORT``) names the offboard
+link's target instead; its local port is then a free one unless
+``--offboard-local-port`` says otherwise, and there is no GCS link unless
+``--gcs-port`` is given.
 
 Runs :class:`uam_drake.sitl.vehicle.SitlVehicle` in real time, logs one
 line on stderr when every endpoint is up, and prints its statistics as JSON
@@ -33,16 +44,35 @@ def AddSitlArguments(parser: argparse.ArgumentParser):
     parser.add_argument("scenario", nargs="?", default=None,
                         help="scenario YAML (a path or a shipped name); "
                              "default: the shipped default.yaml")
-    parser.add_argument("--mavlink", default="udpout:127.0.0.1:14540",
+    parser.add_argument("--autopilot", choices=("px4", "ardupilot"),
+                        default="px4",
+                        help="the autopilot personality (default: "
+                             "%(default)s)")
+    parser.add_argument("--mavlink", default=None,
                         metavar="udpout:HOST:PORT",
-                        help="where the vehicle sends MAVLink (it replies "
-                             "to whoever talks to it, as PX4 SITL); "
-                             "udpin:HOST:PORT listens instead "
-                             "(default: %(default)s)")
-    parser.add_argument("--mavlink-local-port", type=int, default=0,
+                        help="the offboard link's target (it replies to "
+                             "the first peer that talks to it, as PX4 "
+                             "SITL); udpin:HOST:PORT listens instead; "
+                             "given, the GCS link is off unless "
+                             "--gcs-port is given (default: "
+                             "udpout:127.0.0.1:OFFBOARD_PORT)")
+    parser.add_argument("--offboard-port", type=int, default=None,
                         metavar="PORT",
-                        help="local UDP port the vehicle sends from "
-                             "(default: a free one)")
+                        help="remote port of the offboard/API link on "
+                             "127.0.0.1 (default 14540)")
+    parser.add_argument("--offboard-local-port", "--mavlink-local-port",
+                        type=int, default=None, metavar="PORT",
+                        dest="offboard_local_port",
+                        help="local port of the offboard link (default "
+                             "14580; with --mavlink a free one; 0: free)")
+    parser.add_argument("--gcs-port", type=int, default=None,
+                        metavar="PORT",
+                        help="remote port of the ground-station link on "
+                             "127.0.0.1 (default 14550; 0: no GCS link)")
+    parser.add_argument("--gcs-local-port", type=int, default=None,
+                        metavar="PORT",
+                        help="local port of the ground-station link "
+                             "(default 18570; 0: a free one)")
     parser.add_argument("--camera-port", type=int, default=0,
                         help="TCP port of the MJPEG camera stream on "
                              "127.0.0.1 (default 0: a free one)")
@@ -86,19 +116,57 @@ def _write_atomically(path: Path, text: str):
     os.replace(tmp, path)
 
 
+def SitlLinks(args) -> dict:
+    """The links of ``args``: offboard connection and local port, GCS
+    connection (None: none) and local port (see the module docstring)."""
+    from uam_drake.sitl import vehicle as v
+    if args.mavlink is not None:
+        offboard = args.mavlink
+        offboard_local = (0 if args.offboard_local_port is None
+                          else args.offboard_local_port)
+        gcs_port = args.gcs_port
+    else:
+        remote = (v.PX4_OFFBOARD_REMOTE_PORT if args.offboard_port is None
+                  else args.offboard_port)
+        offboard = f"udpout:127.0.0.1:{remote}"
+        offboard_local = (v.PX4_OFFBOARD_LOCAL_PORT
+                          if args.offboard_local_port is None
+                          else args.offboard_local_port)
+        gcs_port = (v.PX4_GCS_REMOTE_PORT if args.gcs_port is None
+                    else args.gcs_port)
+    gcs = None if not gcs_port else f"udpout:127.0.0.1:{gcs_port}"
+    gcs_local = (v.PX4_GCS_LOCAL_PORT if args.gcs_local_port is None
+                 else args.gcs_local_port)
+    if args.mavlink is not None and args.gcs_local_port is None:
+        gcs_local = 0
+    return dict(mavlink=offboard, mavlink_bind_port=offboard_local,
+                gcs=gcs, gcs_bind_port=gcs_local)
+
+
 def RunSitl(args) -> int:
     """Runs the SITL vehicle of ``args`` (see :func:`AddSitlArguments`);
     returns the exit code."""
     from uam_drake.scenario import LoadScenario
     from uam_drake.sitl.vehicle import SitlVehicle
 
+    if args.autopilot == "ardupilot":
+        try:
+            import uam_drake.sitl.ardupilot  # noqa: F401
+        except ImportError:
+            raise SystemExit("uam-drake sitl: --autopilot ardupilot: the "
+                             "ArduCopter personality (uam_drake/sitl/"
+                             "ardupilot.py) does not exist yet")
     scenario = LoadScenario(args.scenario)
     sitl_scenario = LoadScenario(args.scenario)
     if args.no_render:
         sitl_scenario.station.render_camera = False
-    vehicle = SitlVehicle(sitl_scenario, args.mavlink,
+    links = SitlLinks(args)
+    vehicle = SitlVehicle(sitl_scenario, links["mavlink"],
                           camera_port=args.camera_port, step=args.step,
-                          mavlink_bind_port=args.mavlink_local_port)
+                          mavlink_bind_port=links["mavlink_bind_port"],
+                          gcs=links["gcs"],
+                          gcs_bind_port=links["gcs_bind_port"],
+                          autopilot=args.autopilot)
     stop = threading.Event()
     stats = vehicle.stats
 
@@ -114,11 +182,14 @@ def RunSitl(args) -> int:
         if args.write_hardware:
             _write_atomically(Path(args.write_hardware), HardwareScenarioYaml(
                 scenario, endpoints))
-        host, port = vehicle.mavlink.local_address
+        described = " | ".join(
+            f"{name} {link.connection} (from {link.local_address[0]}:"
+            f"{link.local_address[1]})"
+            for name, link in vehicle.mavlink.links.items())
         p = vehicle.X_WL.translation()
         _log.info(
-            "sitl: mavlink %s (from %s:%s) | arm bus %s | camera %s%s | "
-            "X_WL p=[%.3f, %.3f, %.3f]%s", args.mavlink, host, port,
+            "sitl: %s %s | arm bus %s | camera %s%s | "
+            "X_WL p=[%.3f, %.3f, %.3f]%s", args.autopilot, described,
             vehicle.arm_bus.device_path, vehicle.camera.url,
             "" if sitl_scenario.station.render_camera else " (blank)",
             p[0], p[1], p[2],

@@ -1,37 +1,41 @@
-"""The SITL vehicle: the simulated station behind a PX4-like MAVLink
-endpoint, its arm as an emulated Dynamixel bus on a pseudo-terminal and its
-camera as an MJPEG stream, in real time, so ``uam-drake deploy`` (and
-ground stations, MAVSDK, MAVROS, ``mavutil``) connect to it as to a PX4
-quadrotor with the arm and camera of the hardware.
+"""The SITL vehicle: the simulated station behind a MAVLink endpoint with an
+autopilot's personality (PX4 by default), its arm as an emulated Dynamixel
+bus on a pseudo-terminal and its camera as an MJPEG stream, in real time,
+so ``uam-drake deploy`` (and ground stations, MAVSDK, MAVROS, ``mavutil``)
+connect to it as to a quadrotor with the arm and camera of the hardware.
 
 Two classes:
 
-- :class:`MavlinkVehicle` — the MAVLink 2 endpoint on a UDP socket of its
-  own, in a thread, over a :class:`uam_drake.sitl.px4.Px4Commander` (the
-  flight-mode logic). It sends, as PX4 does, ``HEARTBEAT`` (1 Hz,
-  ``MAV_TYPE_QUADROTOR``, ``MAV_AUTOPILOT_PX4``, the PX4 custom mode,
-  SAFETY_ARMED in ``base_mode`` when armed), ``SYS_STATUS`` (1 Hz),
-  ``EXTENDED_SYS_STATE`` (2 Hz, the landed state), ``ATTITUDE`` (50 Hz),
-  ``LOCAL_POSITION_NED`` (30 Hz) and ``GLOBAL_POSITION_INT`` (5 Hz, around
-  PX4 SITL's default home 47.397742° N, 8.545594° E, 488 m), each rate
-  changeable with ``MAV_CMD_SET_MESSAGE_INTERVAL`` (``ATTITUDE_QUATERNION``
-  and ``HOME_POSITION`` too, off by default), and ``STATUSTEXT`` for mode
-  changes and refusals. Beyond PX4, a mode, arming or system-status change
-  sends a HEARTBEAT at once (clients see a failsafe without waiting up to
-  a second). It answers ``COMMAND_LONG`` and ``COMMAND_INT``
-  (arm/disarm 400, set mode 176, take-off 22, land 21, RTL 20, loiter 17,
-  set/get message interval 511/510, request message 512, autopilot
-  capabilities 520; anything else ``MAV_RESULT_UNSUPPORTED``) with
-  ``COMMAND_ACK``, ``SET_MODE``, ``SET_POSITION_TARGET_LOCAL_NED``,
-  ``TIMESYNC`` and the parameter protocol over the commander's PX4
-  parameters (``COM_OF_LOSS_T``, ``COM_DISARM_LAND``, …; ``PARAM_SET``
-  changes them). Messages for another system or component are ignored.
+- :class:`MavlinkVehicle` — the MAVLink 2 endpoint, in a thread, over a
+  *commander* (the personality: :class:`uam_drake.sitl.px4.Px4Commander`,
+  or an ArduCopter one with the same interface). It has one or more UDP
+  *links*, as PX4 SITL has: the offboard/API link (PX4: local 14580 →
+  remote 14540) and the ground-station link (local 18570 → remote 14550).
+  Each link has its own socket, its own peer, its own stream rates
+  (``MAV_CMD_SET_MESSAGE_INTERVAL`` acts on the link it came on) and its
+  own sequence numbers; replies to a message go out on the link it came
+  on; STATUSTEXTs go out on every link; command ACKs of the commander go
+  out on every link when the commander says so (PX4 does).
 
-  Addressing, as PX4 SITL: ``udpout:HOST:PORT`` sends to HOST:PORT from a
-  socket of its own (bound to a free port unless ``bind_port`` is given)
-  until someone talks to it; from then on replies go to the address of
-  the last datagram that held a valid MAVLink message. ``udpin:HOST:PORT``
-  listens at HOST:PORT and sends nothing until someone talks.
+  Generic (any personality): the streams (``HEARTBEAT``, ``SYS_STATUS``,
+  ``EXTENDED_SYS_STATE``, ``ATTITUDE``, ``ATTITUDE_QUATERNION``,
+  ``LOCAL_POSITION_NED``, ``GLOBAL_POSITION_INT`` around PX4 SITL's
+  default home 47.397742° N, 8.545594° E, 488 m, ``HOME_POSITION``) at the
+  commander's default rates, ``MAV_CMD_SET_MESSAGE_INTERVAL`` (511),
+  ``GET_MESSAGE_INTERVAL`` (510), ``REQUEST_MESSAGE`` (512),
+  ``REQUEST_AUTOPILOT_CAPABILITIES`` (520), ``TIMESYNC``, the parameter
+  protocol's framing, STATUSTEXT chunking (50 characters a chunk, ``id``
+  and ``chunk_seq``). A mode, arming or system-status change sends a
+  HEARTBEAT at once (beyond PX4, whose heartbeat is a constant 1 Hz; so
+  clients see a failsafe without waiting up to a second).
+
+  Addressing: ``udpout:HOST:PORT`` sends to HOST:PORT from a socket of its
+  own (bound to ``bind_port``, 0: a free one) until a datagram arrives;
+  then, with the commander's ``udp_peer_policy`` "first" (PX4's
+  ``MavlinkReceiver::run``), replies go to the sender of the first
+  datagram received, for good; with "last", to the sender of the last
+  valid MAVLink message. ``udpin:HOST:PORT`` listens at HOST:PORT and
+  sends nothing until someone talks.
 
   Robustness: every datagram is parsed on its own (the parser is reset, so
   a truncated message cannot swallow the next datagram); whatever the
@@ -46,6 +50,53 @@ Two classes:
   through :mod:`uam_drake.hardware.frames`), the servos and, at the camera
   rate, the MJPEG stream.
 
+The commander interface (what MavlinkVehicle uses; everything autopilot-
+specific lives behind it). MavlinkVehicle sets ``commander.system_id`` and
+``commander.component_id`` (its MAVLink ids) before starting. Times are the
+vehicle's clock (``time.monotonic`` by default) [s].
+
+- ``mav_type``, ``mav_autopilot``, ``base_mode``, ``custom_mode``,
+  ``system_status``: the HEARTBEAT fields (read each heartbeat);
+  ``landed_state``: EXTENDED_SYS_STATE's; ``armed``, ``mode_name``,
+  ``state`` (the :class:`uam_drake.sitl.px4.VehicleState` the telemetry
+  reports), ``desired``.
+- ``default_streams(link) -> {message name: interval [s] or None}``, link
+  "offboard" or "gcs"; names among the generic streams above.
+- ``sys_status() -> dict`` (keyword arguments of pymavlink's
+  ``sys_status_encode``); ``autopilot_version() -> dict`` (of
+  ``autopilot_version_encode``).
+- ``udp_peer_policy``: "first" or "last" (above);
+  ``statustext_needs_heartbeat``: STATUSTEXT only on a link that heard a
+  GCS or onboard-controller HEARTBEAT within ``heartbeat_timeout`` [s]
+  (PX4's STATUSTEXT stream), and none older than ``statustext_max_age``;
+  ``acks_on_all_links``.
+- ``note_heartbeat(now, mav_type, source)`` on every peer HEARTBEAT
+  (source = (system, component)).
+- ``command_target_ok(command, target_system, target_component) -> bool``:
+  False → the vehicle answers MAV_RESULT_FAILED (PX4's
+  ``evaluate_target_ok``).
+- ``handle_command(now, command, params, source) -> MAV_RESULT | None |
+  NO_ACK``: COMMAND_LONG / COMMAND_INT (params 5-7 are x, y, z of a
+  COMMAND_INT) not handled by the vehicle itself; None → UNSUPPORTED;
+  :data:`NO_ACK` → no COMMAND_ACK at all.
+- ``handle_set_mode(now, base_mode, custom_mode, source) -> MAV_RESULT``:
+  the SET_MODE message (acknowledged as command 176).
+- ``handle_setpoint(now, message) -> bool``: a
+  SET_POSITION_TARGET_LOCAL_NED (pymavlink message: its fields, its
+  target); True when it counted as a set-point.
+- Parameters: ``param_ids() -> [name]`` (the wire order: index = position),
+  ``param_get(name) -> (wire float, MAV_PARAM_TYPE) | None`` (the float
+  field as sent: an INT32 is byte-copied into it),
+  ``param_set(name, wire float, MAV_PARAM_TYPE) -> "set" | "unknown" |
+  "rejected"`` ("set" is echoed with PARAM_VALUE; "unknown" gets a
+  PARAM_ERROR when ``param_error_on_unknown``; "rejected" no reply),
+  ``param_hash() -> uint32 | None`` (not None: PARAM_REQUEST_LIST starts
+  with ``_HASH_CHECK``, type UINT32, index -1 — PX4),
+  ``param_target_ok(target_system, target_component) -> bool``.
+- ``pop_messages() -> [(severity, text)]``: STATUSTEXTs to send.
+- ``update(state, now) -> base_velocity_command``: the control step (from
+  :class:`SitlVehicle`).
+
 Frames: the local NED origin is where the vehicle starts, on the ground:
 ``X_WL`` = the initial base position (landed), identity rotation (L's x
 north = W's x, y west = W's y; NED y east = −W y).
@@ -55,6 +106,7 @@ import copy
 import math
 import select
 import socket
+import struct
 import threading
 import time
 
@@ -64,27 +116,29 @@ from pymavlink.dialects.v20 import common as mavlink
 from uam_drake.hardware import dynamixel_table as dt
 from uam_drake.hardware import frames
 from uam_drake.sitl import px4
-from uam_drake.sitl.px4 import Px4Commander, VehicleState
+from uam_drake.sitl.px4 import NO_ACK, Px4Commander, VehicleState
 
-DEFAULT_CONNECTION = "udpout:127.0.0.1:14540"
+# PX4 SITL's links (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink).
+PX4_OFFBOARD_LOCAL_PORT, PX4_OFFBOARD_REMOTE_PORT = 14580, 14540
+PX4_GCS_LOCAL_PORT, PX4_GCS_REMOTE_PORT = 18570, 14550
+DEFAULT_CONNECTION = f"udpout:127.0.0.1:{PX4_OFFBOARD_REMOTE_PORT}"
+DEFAULT_GCS_CONNECTION = f"udpout:127.0.0.1:{PX4_GCS_REMOTE_PORT}"
 # PX4 SITL's default home (Zurich) for GLOBAL_POSITION_INT.
-HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 47.397742, 8.545594, 488.0
+HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = px4.HOME_LAT_DEG, px4.HOME_LON_DEG, \
+    px4.HOME_ALT_M
 EARTH_RADIUS = 6371000.0
 UDP_MAX = 65535
-FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255  # 1.14.0 official
-PARAM_TYPE_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+STATUSTEXT_CHUNK = 50
 
-# Streams: message id → (name, default interval [s] or None for off).
-DEFAULT_STREAMS = {
-    mavlink.MAVLINK_MSG_ID_HEARTBEAT: ("HEARTBEAT", 1.0),
-    mavlink.MAVLINK_MSG_ID_SYS_STATUS: ("SYS_STATUS", 1.0),
-    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: ("EXTENDED_SYS_STATE", 0.5),
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: ("ATTITUDE", 1.0 / 50.0),
-    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: ("ATTITUDE_QUATERNION", None),
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: ("LOCAL_POSITION_NED",
-                                                1.0 / 30.0),
-    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: ("GLOBAL_POSITION_INT", 0.2),
-    mavlink.MAVLINK_MSG_ID_HOME_POSITION: ("HOME_POSITION", None),
+STREAM_IDS = {
+    "HEARTBEAT": mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+    "SYS_STATUS": mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+    "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
+    "ATTITUDE_QUATERNION": mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+    "LOCAL_POSITION_NED": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    "GLOBAL_POSITION_INT": mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    "HOME_POSITION": mavlink.MAVLINK_MSG_ID_HOME_POSITION,
 }
 MIN_INTERVAL = 0.001  # fastest stream [s]
 
@@ -108,50 +162,92 @@ def _is_loopback(host: str) -> bool:
     return host.startswith("127.") or host == "localhost"
 
 
+class _Link:
+    """One UDP link: socket, peer, streams, STATUSTEXT cursor."""
+
+    def __init__(self, name, connection, bind_port, streams, encoder_ids,
+                 clock):
+        self.name = name
+        self.connection = connection
+        kind, address = ParseConnection(connection)
+        self.kind = kind
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+        try:
+            if kind == "udpout":
+                host = "127.0.0.1" if _is_loopback(address[0]) else "0.0.0.0"
+                self.sock.bind((host, int(bind_port)))
+                self.peer = (socket.gethostbyname(address[0]), address[1])
+            else:
+                self.sock.bind(address)
+                self.peer = None
+        except OSError:
+            self.sock.close()
+            raise
+        self.sock.setblocking(False)
+        self.local_address = self.sock.getsockname()
+        self.learned = False
+        self.encoder = mavlink.MAVLink(None, *encoder_ids)
+        self.parser = mavlink.MAVLink(None, 0, 0)
+        self.parser.robust_parsing = True
+        now = clock()
+        self.streams = {}
+        for message, interval in streams.items():
+            self.streams[STREAM_IDS[message]] = [message, interval, interval,
+                                                 now]
+        for message, message_id in STREAM_IDS.items():
+            self.streams.setdefault(message_id, [message, None, None, now])
+        self.peer_heartbeat = None       # any HEARTBEAT [s]
+        self.controller_heartbeat = None  # GCS / onboard-controller one [s]
+        self.log_cursor = 0
+        self.statustext_id = 0
+
+
 class MavlinkVehicle:
-    """The PX4-like MAVLink endpoint (see the module docstring).
+    """The MAVLink endpoint (see the module docstring).
 
     Args:
-        commander: the flight logic; its ``state`` feeds the telemetry.
-        connection: ``udpout:HOST:PORT`` or ``udpin:HOST:PORT``.
+        commander: the personality; its ``state`` feeds the telemetry.
+        connection: the offboard link, ``udpout:HOST:PORT`` or
+            ``udpin:HOST:PORT``.
+        gcs_connection: the ground-station link (None: none).
         system_id, component_id: our MAVLink ids (PX4: 1, 1).
-        bind_port: the local port of ``udpout`` (0: a free one).
+        bind_port, gcs_bind_port: the local ports of ``udpout`` links (0:
+            a free one).
         clock: the commander's clock (``time.monotonic``).
 
-    Attributes: ``local_address`` (host, port) of our socket, ``peer``
-    (where replies go, or None), ``stats`` (datagrams, messages, bad,
-    commands, setpoints, sent: {name: count}).
+    Attributes: ``links`` {"offboard": …, "gcs": …}; ``local_address`` and
+    ``peer`` of the offboard link (where replies go, or None); ``stats``
+    (datagrams, messages, bad, commands, setpoints, sent: {name: count}).
     """
 
-    def __init__(self, commander: Px4Commander,
-                 connection: str = DEFAULT_CONNECTION, *,
-                 system_id: int = 1, component_id: int = 1,
-                 bind_port: int = 0, clock=time.monotonic):
+    def __init__(self, commander, connection: str = DEFAULT_CONNECTION, *,
+                 gcs_connection: str = None, system_id: int = 1,
+                 component_id: int = 1, bind_port: int = 0,
+                 gcs_bind_port: int = 0, clock=time.monotonic):
         self.commander = commander
         self.system_id, self.component_id = int(system_id), int(component_id)
+        commander.system_id = self.system_id
+        commander.component_id = self.component_id
         self._clock = clock
         self._t0 = clock()
-        kind, address = ParseConnection(connection)
         self.connection = connection
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
-        if kind == "udpout":
-            host = "127.0.0.1" if _is_loopback(address[0]) else "0.0.0.0"
-            self._sock.bind((host, int(bind_port)))
-            self.peer = (socket.gethostbyname(address[0]), address[1])
-        else:
-            self._sock.bind(address)
-            self.peer = None
-        self._sock.setblocking(False)
-        self.local_address = self._sock.getsockname()
-        self._encoder = mavlink.MAVLink(None, self.system_id,
-                                        self.component_id)
-        self._parser = mavlink.MAVLink(None, 0, 0)
-        self._parser.robust_parsing = True
-        now = clock()
-        self._streams = {i: [name, default, default, now]
-                         for i, (name, default) in DEFAULT_STREAMS.items()}
-        self._peer_heartbeat = None
+        ids = (self.system_id, self.component_id)
+        self.links = {}
+        try:
+            self.links["offboard"] = _Link(
+                "offboard", connection, bind_port,
+                commander.default_streams("offboard"), ids, clock)
+            if gcs_connection:
+                self.links["gcs"] = _Link(
+                    "gcs", gcs_connection, gcs_bind_port,
+                    commander.default_streams("gcs"), ids, clock)
+        except OSError:
+            for link in self.links.values():
+                link.sock.close()
+            raise
+        self._log = []              # (time, severity, text), newest last
+        self._log_base = 0          # index of _log[0] in the whole log
         self._heartbeat_key = None
         self._lock = threading.Lock()
         self._running = threading.Event()
@@ -159,6 +255,14 @@ class MavlinkVehicle:
         self.stats = dict(datagrams=0, messages=0, bad=0, commands=0,
                           setpoints=0, sent={})
         self.errors = []
+
+    @property
+    def local_address(self):
+        return self.links["offboard"].local_address
+
+    @property
+    def peer(self):
+        return self.links["offboard"].peer
 
     # -- lifecycle ------------------------------------------------------------
     def start(self):
@@ -174,7 +278,8 @@ class MavlinkVehicle:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
-        self._sock.close()
+        for link in self.links.values():
+            link.sock.close()
 
     def __enter__(self):
         return self.start()
@@ -187,14 +292,17 @@ class MavlinkVehicle:
 
     @property
     def peer_heartbeat_age(self) -> float:
-        """Seconds since the last HEARTBEAT from a peer (inf: never)."""
-        t = self._peer_heartbeat
-        return math.inf if t is None else self._clock() - t
+        """Seconds since the last HEARTBEAT from a peer on any link (inf:
+        never)."""
+        times = [l.peer_heartbeat for l in self.links.values()
+                 if l.peer_heartbeat is not None]
+        return math.inf if not times else self._clock() - max(times)
 
-    def message_interval(self, message_id: int):
-        """The stream interval [s] of a message id, None when off."""
+    def message_interval(self, message_id: int, link: str = "offboard"):
+        """The stream interval [s] of a message id on a link, None when
+        off."""
         with self._lock:
-            entry = self._streams.get(int(message_id))
+            entry = self.links[link].streams.get(int(message_id))
             return None if entry is None else entry[2]
 
     # -- the thread -----------------------------------------------------------
@@ -209,45 +317,93 @@ class MavlinkVehicle:
 
     def _iterate(self):
         now = self._clock()
+        links = list(self.links.values())
         with self._lock:
-            due = min((e[3] for e in self._streams.values()
+            due = min((e[3] for link in links for e in link.streams.values()
                        if e[2] is not None), default=now + 0.05)
         timeout = min(max(due - now, 0.0), 0.02)
-        ready, _, _ = select.select([self._sock], [], [], timeout)
-        if ready:
+        ready, _, _ = select.select([l.sock for l in links], [], [], timeout)
+        for link in links:
+            if link.sock not in ready:
+                continue
             for _ in range(256):
                 try:
-                    data, sender = self._sock.recvfrom(UDP_MAX)
+                    data, sender = link.sock.recvfrom(UDP_MAX)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:  # e.g. an ICMP error queued on the socket
                     break
-                self._datagram(data, sender)
+                self._datagram(link, data, sender)
         c = self.commander
         key = (c.base_mode, c.custom_mode, c.system_status)
         if key != self._heartbeat_key:
             self._heartbeat_key = key
-            self._send_stream(mavlink.MAVLINK_MSG_ID_HEARTBEAT)
-        for severity, text in self.commander.pop_messages():
-            self._send(self._encoder.statustext_encode(
-                severity, text.encode()[:50]))
+            for link in links:
+                self._send_stream(link, mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+        self._statustexts(links)
         now = self._clock()
-        with self._lock:
-            send_now = []
-            for message_id, entry in self._streams.items():
-                interval, next_time = entry[2], entry[3]
-                if interval is None or now < next_time:
-                    continue
-                entry[3] = next_time + interval
-                if entry[3] < now:
-                    entry[3] = now + interval
-                send_now.append(message_id)
-        for message_id in send_now:
-            self._send_stream(message_id)
+        for link in links:
+            with self._lock:
+                send_now = []
+                for message_id, entry in link.streams.items():
+                    interval, next_time = entry[2], entry[3]
+                    if interval is None or now < next_time:
+                        continue
+                    entry[3] = next_time + interval
+                    if entry[3] < now:
+                        entry[3] = now + interval
+                    send_now.append(message_id)
+            for message_id in send_now:
+                self._send_stream(link, message_id)
 
-    def _datagram(self, data: bytes, sender):
+    def _statustexts(self, links):
+        c = self.commander
+        now = self._clock()
+        new = c.pop_messages()
+        if new:
+            self._log += [(now, severity, text) for severity, text in new]
+            excess = len(self._log) - 64
+            if excess > 0:
+                del self._log[:excess]
+                self._log_base += excess
+        end = self._log_base + len(self._log)
+        needs = getattr(c, "statustext_needs_heartbeat", False)
+        timeout = getattr(c, "heartbeat_timeout", 2.5)
+        max_age = getattr(c, "statustext_max_age", math.inf)
+        for link in links:
+            if link.log_cursor >= end:
+                continue
+            if needs and (link.controller_heartbeat is None
+                          or now - link.controller_heartbeat > timeout):
+                continue
+            start = max(link.log_cursor, self._log_base)
+            for t, severity, text in self._log[start - self._log_base:]:
+                if now - t < max_age:
+                    self._send_statustext(link, severity, text)
+            link.log_cursor = end
+
+    def _send_statustext(self, link, severity, text):
+        data = text.encode("utf-8", "replace")
+        message_id = link.statustext_id
+        link.statustext_id = (link.statustext_id + 1) & 0xFFFF
+        seq = 0
+        while True:
+            chunk = data[:STATUSTEXT_CHUNK]
+            self._send(link, link.encoder.statustext_encode(
+                int(severity), chunk, message_id, seq))
+            if len(data) <= STATUSTEXT_CHUNK:
+                break
+            data = data[STATUSTEXT_CHUNK:]
+            seq += 1
+            if not data:
+                break
+
+    def _datagram(self, link, data: bytes, sender):
         self.stats["datagrams"] += 1
-        p = self._parser
+        policy = getattr(self.commander, "udp_peer_policy", "last")
+        if policy == "first" and not link.learned:
+            link.peer, link.learned = sender, True
+        p = link.parser
         p.buf, p.buf_index = bytearray(), 0
         p.expected_length = mavlink.HEADER_LEN_V1 + 2
         p.have_prefix_error = False
@@ -266,8 +422,9 @@ class MavlinkVehicle:
                         and m.get_srcComponent() == self.component_id):
                     continue  # our own echo
                 self.stats["messages"] += 1
-                self.peer = sender
-                self._handle(m, kind)
+                if policy != "first":
+                    link.peer, link.learned = sender, True
+                self._handle(link, m, kind)
             except Exception as e:
                 self.stats["bad"] += 1
                 self.errors.append(repr(e))
@@ -279,86 +436,83 @@ class MavlinkVehicle:
         return (system in (0, self.system_id)
                 and component in (0, self.component_id))
 
-    def _handle(self, m, kind: str):
+    def _handle(self, link, m, kind: str):
         now = self._clock()
+        c = self.commander
         src = (m.get_srcSystem(), m.get_srcComponent())
         if kind == "HEARTBEAT":
-            self._peer_heartbeat = now
+            link.peer_heartbeat = now
+            if int(m.type) in (mavlink.MAV_TYPE_GCS,
+                               mavlink.MAV_TYPE_ONBOARD_CONTROLLER):
+                link.controller_heartbeat = now
+            c.note_heartbeat(now, int(m.type), src)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-            if self._for_us(m):
-                used = self.commander.handle_setpoint(
-                    now, int(m.coordinate_frame), int(m.type_mask),
-                    (m.x, m.y, m.z), (m.vx, m.vy, m.vz), m.yaw, m.yaw_rate)
-                self.stats["setpoints"] += int(used)
-        elif kind == "COMMAND_LONG":
-            if self._for_us(m):
+            used = c.handle_setpoint(now, m)
+            self.stats["setpoints"] += int(bool(used))
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if kind == "COMMAND_LONG":
                 params = (m.param1, m.param2, m.param3, m.param4, m.param5,
                           m.param6, m.param7)
-                self._command(now, int(m.command), params, src)
-        elif kind == "COMMAND_INT":
-            if self._for_us(m):
+            else:
                 params = (m.param1, m.param2, m.param3, m.param4, m.x, m.y,
                           m.z)
-                self._command(now, int(m.command), params, src)
+            command = int(m.command)
+            if not c.command_target_ok(command, int(m.target_system),
+                                       int(m.target_component)):
+                self._ack([link], command, mavlink.MAV_RESULT_FAILED, src)
+                return
+            self._command(link, now, command, params, src)
         elif kind == "SET_MODE":
             if int(m.target_system) in (0, self.system_id):
-                main, sub = px4.decode_px4_custom_mode(m.custom_mode)
-                result = self.commander.set_mode(now, int(m.base_mode),
-                                                 main, sub)
-                self._ack(mavlink.MAV_CMD_DO_SET_MODE, result, src)
+                result = c.handle_set_mode(now, int(m.base_mode),
+                                           int(m.custom_mode), src)
+                self._ack(self._ack_links(link), mavlink.MAV_CMD_DO_SET_MODE,
+                          result, src)
         elif kind == "TIMESYNC":
             if int(m.tc1) == 0:
-                self._send(self._encoder.timesync_encode(
+                self._send(link, link.encoder.timesync_encode(
                     int((now - self._t0) * 1e9) + 1, int(m.ts1)))
-        elif kind == "PARAM_REQUEST_LIST":
-            if self._for_us(m):
-                for index in range(len(self.commander.params)):
-                    self._send_param(index)
-        elif kind == "PARAM_REQUEST_READ":
-            if self._for_us(m):
-                names = list(self.commander.params)
-                name = _param_name(m.param_id)
-                index = int(m.param_index)
-                if index < 0 and name in names:
-                    index = names.index(name)
-                if 0 <= index < len(names):
-                    self._send_param(index)
-        elif kind == "PARAM_SET":
-            if self._for_us(m):
-                name = _param_name(m.param_id)
-                names = list(self.commander.params)
-                value = float(m.param_value)
-                if name in names and math.isfinite(value) and value >= 0:
-                    self.commander.params[name] = float(
-                        np.float32(value))
-                if name in names:
-                    self._send_param(names.index(name))
+        elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ",
+                      "PARAM_SET"):
+            if c.param_target_ok(int(m.target_system),
+                                 int(m.target_component)):
+                self._param(link, kind, m, src)
 
-    def _command(self, now, command: int, params, src):
+    def _ack_links(self, link) -> list:
+        if getattr(self.commander, "acks_on_all_links", False):
+            return list(self.links.values())
+        return [link]
+
+    def _command(self, link, now, command: int, params, src):
         self.stats["commands"] += 1
+        links = [link]
         try:
             if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-                result = self._set_interval(params[0], params[1])
+                result = self._set_interval(link, params[0], params[1])
             elif command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
-                result = self._get_interval(params[0])
+                result = self._get_interval(link, params[0])
             elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-                result = self._request_message(params[0])
+                result = self._request_message(link, params[0])
             elif command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
                 result = self._request_message(
-                    mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+                    link, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
             else:
-                result = self.commander.handle_command(now, command, params)
+                links = self._ack_links(link)
+                result = self.commander.handle_command(now, command, params,
+                                                       src)
                 if result is None:
                     result = mavlink.MAV_RESULT_UNSUPPORTED
         except (ValueError, OverflowError, TypeError):
             result = mavlink.MAV_RESULT_DENIED
-        self._ack(command, result, src)
+        if result is NO_ACK:
+            return
+        self._ack(links, command, result, src)
 
-    def _set_interval(self, message_id, interval_us) -> int:
+    def _set_interval(self, link, message_id, interval_us) -> int:
         if not (math.isfinite(message_id) and math.isfinite(interval_us)):
             return mavlink.MAV_RESULT_DENIED
         with self._lock:
-            entry = self._streams.get(int(message_id))
+            entry = link.streams.get(int(message_id))
             if entry is None:
                 return mavlink.MAV_RESULT_DENIED
             if interval_us == 0:
@@ -370,82 +524,127 @@ class MavlinkVehicle:
             entry[3] = self._clock()
         return mavlink.MAV_RESULT_ACCEPTED
 
-    def _get_interval(self, message_id) -> int:
+    def _get_interval(self, link, message_id) -> int:
         if not math.isfinite(message_id):
             return mavlink.MAV_RESULT_DENIED
         with self._lock:
-            entry = self._streams.get(int(message_id))
+            entry = link.streams.get(int(message_id))
         if entry is None:
             interval_us = 0
         else:
             interval_us = -1 if entry[2] is None else int(entry[2] * 1e6)
-        self._send(self._encoder.message_interval_encode(int(message_id),
-                                                         interval_us))
+        self._send(link, link.encoder.message_interval_encode(
+            int(message_id), interval_us))
         return mavlink.MAV_RESULT_ACCEPTED
 
-    def _request_message(self, message_id) -> int:
+    def _request_message(self, link, message_id) -> int:
         if not math.isfinite(message_id):
             return mavlink.MAV_RESULT_DENIED
         message_id = int(message_id)
         if message_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            self._send(self._autopilot_version())
+            self._send(link, link.encoder.autopilot_version_encode(
+                **self.commander.autopilot_version()))
             return mavlink.MAV_RESULT_ACCEPTED
-        if message_id in self._streams:
-            self._send_stream(message_id)
+        if message_id in link.streams:
+            self._send_stream(link, message_id)
             return mavlink.MAV_RESULT_ACCEPTED
         return mavlink.MAV_RESULT_DENIED
 
+    # -- parameters -----------------------------------------------------------
+    def _param(self, link, kind, m, src):
+        c = self.commander
+        if kind == "PARAM_REQUEST_LIST":
+            hash_value = c.param_hash()
+            names = c.param_ids()
+            if hash_value is not None:
+                wire = struct.unpack("<f", struct.pack("<I", hash_value))[0]
+                self._send(link, link.encoder.param_value_encode(
+                    b"_HASH_CHECK", wire, mavlink.MAV_PARAM_TYPE_UINT32,
+                    len(names), 65535))
+            for name in names:
+                self._send_param(link, name, names)
+        elif kind == "PARAM_REQUEST_READ":
+            names = c.param_ids()
+            index = int(m.param_index)
+            if index < 0:
+                name = _param_name(m.param_id)
+                if name == "_HASH_CHECK" and c.param_hash() is not None:
+                    wire = struct.unpack("<f", struct.pack(
+                        "<I", c.param_hash()))[0]
+                    self._send(link, link.encoder.param_value_encode(
+                        b"_HASH_CHECK", wire, mavlink.MAV_PARAM_TYPE_UINT32,
+                        len(names), 65535))
+                elif name in names:
+                    self._send_param(link, name, names)
+                else:
+                    self._param_error(link, name, -1, src)
+            elif index < len(names):
+                self._send_param(link, names[index], names)
+            else:
+                self._param_error(link, "", index, src)
+        else:  # PARAM_SET
+            name = _param_name(m.param_id)
+            if name == "_HASH_CHECK":
+                return
+            outcome = c.param_set(name, float(m.param_value),
+                                  int(m.param_type))
+            if outcome == "set":
+                self._send_param(link, name, c.param_ids())
+            elif outcome == "unknown":
+                self._param_error(link, name, -1, src)
+
+    def _send_param(self, link, name, names):
+        got = self.commander.param_get(name)
+        if got is None:
+            return
+        wire, param_type = got
+        self._send(link, link.encoder.param_value_encode(
+            name.encode()[:16], wire, int(param_type), len(names),
+            names.index(name)))
+
+    def _param_error(self, link, name, index, src):
+        if not getattr(self.commander, "param_error_on_unknown", False):
+            return
+        self._send(link, link.encoder.param_error_encode(
+            int(src[0]), int(src[1]), name.encode()[:16],
+            int(index) if index >= 0 else -1,
+            mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST))
+
     # -- sending --------------------------------------------------------------
-    def _send(self, message):
-        peer = self.peer
+    def _send(self, link, message):
+        peer = link.peer
         if peer is None:
             return
         try:
-            data = message.pack(self._encoder)
-            self._encoder.seq = (self._encoder.seq + 1) % 256
-            self._sock.sendto(data, peer)
+            data = message.pack(link.encoder)
+            link.encoder.seq = (link.encoder.seq + 1) % 256
+            link.sock.sendto(data, peer)
         except OSError:
             return
         sent = self.stats["sent"]
         name = message.get_type()
         sent[name] = sent.get(name, 0) + 1
 
-    def _ack(self, command, result, src):
-        self._send(self._encoder.command_ack_encode(
-            int(command), int(result), 0, 0, int(src[0]), int(src[1])))
-
-    def _send_param(self, index: int):
-        names = list(self.commander.params)
-        name = names[index]
-        self._send(self._encoder.param_value_encode(
-            name.encode(), float(self.commander.params[name]),
-            PARAM_TYPE_REAL32, len(names), index))
+    def _ack(self, links, command, result, src):
+        for link in links:
+            self._send(link, link.encoder.command_ack_encode(
+                int(command), int(result), 0, 0, int(src[0]), int(src[1])))
 
     def _time_boot_ms(self, t=None) -> int:
         t = self._clock() if t is None else t
         return int(max(t - self._t0, 0.0) * 1e3) & 0xFFFFFFFF
 
-    def _send_stream(self, message_id: int):
+    def _send_stream(self, link, message_id: int):
         c = self.commander
         s = c.state
-        e = self._encoder
+        e = link.encoder
         ms = self._time_boot_ms(s.time)
         if message_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             message = e.heartbeat_encode(
-                mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
-                c.base_mode, c.custom_mode, c.system_status, 3)
+                c.mav_type, c.mav_autopilot, c.base_mode, c.custom_mode,
+                c.system_status, 3)
         elif message_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
-            sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
-                       | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                       | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
-                       | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-                       | mavlink.MAV_SYS_STATUS_SENSOR_GPS
-                       | mavlink.MAV_SYS_STATUS_AHRS)
-            # (no geofence, but not a breached one either: its health bit
-            # set, as ground stations read a clear bit as a breach)
-            health = sensors | mavlink.MAV_SYS_STATUS_GEOFENCE
-            message = e.sys_status_encode(sensors, sensors, health, 100,
-                                          16200, 100, 100, 0, 0, 0, 0, 0, 0)
+            message = e.sys_status_encode(**c.sys_status())
         elif message_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             message = e.extended_sys_state_encode(
                 mavlink.MAV_VTOL_STATE_UNDEFINED, c.landed_state)
@@ -477,18 +676,7 @@ class MavlinkVehicle:
                 0.0, 0.0, 0.0)
         else:
             return
-        self._send(message)
-
-    def _autopilot_version(self):
-        m = mavlink
-        capabilities = (
-            m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            | m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-            | m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-            | m.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
-        return self._encoder.autopilot_version_encode(
-            capabilities, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
-            [0] * 8, 0, 0, 0x5D11)
+        self._send(link, message)
 
 
 def _param_name(raw) -> str:
@@ -513,6 +701,23 @@ def _quaternion_ned(rpy) -> list:
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 
 
+def MakeCommander(autopilot: str = "px4", params: dict = None,
+                  now: float = None):
+    """The commander of an autopilot personality ("px4"; "ardupilot" once
+    :mod:`uam_drake.sitl.ardupilot` exists)."""
+    now = time.monotonic() if now is None else now
+    if autopilot == "px4":
+        return Px4Commander(params, now=now)
+    if autopilot == "ardupilot":
+        try:
+            from uam_drake.sitl import ardupilot
+        except ImportError:
+            raise ValueError("the ArduCopter personality (uam_drake.sitl."
+                             "ardupilot) is not available yet") from None
+        return ardupilot.ArduCopterCommander(params, now=now)
+    raise ValueError(f"unknown autopilot '{autopilot}' (px4 or ardupilot)")
+
+
 class SitlVehicle:
     """The simulated station flown through the SITL endpoints (see the
     module docstring).
@@ -523,11 +728,14 @@ class SitlVehicle:
             the ground, disarmed). ``hardware.mavlink.target_system`` /
             ``target_component`` are the vehicle's MAVLink ids and
             ``hardware.arm_bus`` ids, zero ticks and directions its servos.
-        mavlink: the MAVLink connection string (``udpout:HOST:PORT``).
+        mavlink: the offboard link's connection (``udpout:HOST:PORT``).
+        gcs: the ground-station link's connection (None: no such link).
         camera_host, camera_port: the MJPEG server's address (0: free).
         step: simulation step between command/state exchanges [s].
         realtime_rate: the Simulator's target real-time rate.
-        params: PX4 parameter overrides for the commander.
+        params: parameter overrides for the commander.
+        mavlink_bind_port, gcs_bind_port: the links' local ports (0: free).
+        autopilot: the personality, "px4" (default) or "ardupilot".
 
     Attributes: ``station``, ``simulator``, ``commander``, ``mavlink``
     (MavlinkVehicle), ``arm_bus`` (DynamixelBusServer), ``camera``
@@ -538,7 +746,9 @@ class SitlVehicle:
     def __init__(self, scenario, mavlink: str = DEFAULT_CONNECTION, *,
                  camera_host: str = "127.0.0.1", camera_port: int = 0,
                  step: float = 0.005, realtime_rate: float = 1.0,
-                 params: dict = None, mavlink_bind_port: int = 0):
+                 params: dict = None, mavlink_bind_port: int = 0,
+                 gcs: str = None, gcs_bind_port: int = 0,
+                 autopilot: str = "px4"):
         from pydrake.math import RigidTransform
         from pydrake.systems.analysis import Simulator
 
@@ -571,11 +781,14 @@ class SitlVehicle:
         self.arm_bus = DynamixelBusServer(bus.ids, bus.zero_ticks,
                                           bus.directions)
         self.camera = MjpegServer(camera_host, camera_port)
-        self.commander = Px4Commander(params, now=time.monotonic())
+        self.autopilot = autopilot
+        self.commander = MakeCommander(autopilot, params,
+                                       now=time.monotonic())
         m = self.scenario.hardware.mavlink
         self.mavlink = MavlinkVehicle(
-            self.commander, mavlink, system_id=m.target_system,
-            component_id=m.target_component, bind_port=mavlink_bind_port)
+            self.commander, mavlink, gcs_connection=gcs,
+            system_id=m.target_system, component_id=m.target_component,
+            bind_port=mavlink_bind_port, gcs_bind_port=gcs_bind_port)
         self.stats = dict(sim_time=0.0, wall_time=0.0, realtime_factor=0.0,
                           frames=0, steps=0)
         self._started = False
@@ -626,7 +839,7 @@ class SitlVehicle:
                 connection=connection,
                 target_system=self.mavlink.system_id,
                 target_component=self.mavlink.component_id,
-                autopilot="px4",
+                autopilot=self.autopilot,
                 local_frame=dict(
                     translation=[float(v) for v in self.X_WL.translation()],
                     rpy_deg=[0.0, 0.0, 0.0])),
