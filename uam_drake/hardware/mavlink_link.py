@@ -23,10 +23,15 @@ observation; the threads only feed it):
   custom-mode flag and main mode 6 (offboard), then arm; ArduPilot — mode
   GUIDED (4), arm, ``MAV_CMD_NAV_TAKEOFF`` to the mission's take-off
   altitude, set-points held back (zero is not sent: it would cancel the
-  take-off) until 80 % of it is climbed. Commands are repeated every
-  second until the heartbeat shows the result; :data:`ENGAGE_TIMEOUT`
-  without success fails the link. With ``engage: false`` the link waits
-  in ``preflight`` for the pilot to arm and select the mode.
+  take-off) until 80 % of it is climbed. A command is requested again
+  (a new one, ``confirmation`` 0) a second after the last request while
+  the heartbeat does not show its result and it is not pending (below);
+  :data:`ENGAGE_TIMEOUT` without success fails the link, with the last
+  refusal in the reason. With ``engage: false`` (either autopilot) the
+  link never sends a mode, arm or take-off command: it streams zero
+  set-points in ``preflight`` until the pilot has armed and selected the
+  mode (offboard/GUIDED; on ArduPilot the pilot also takes off), then
+  follows.
 - ``engaged``: the controller's commands go out (zero after
   ``setpoint_watchdog`` [s] without an update).
 - ``disengaged``: the pilot (or the autopilot's own failsafe) took the
@@ -37,6 +42,26 @@ observation; the threads only feed it):
   or ``ATTITUDE`` older than ``attitude_timeout`` after the link was up.
   Terminal (no automatic re-engage): zero set-points, ``healthy`` false.
 
+Commands (:class:`CommandTracker`): a COMMAND_LONG without a
+COMMAND_ACK after :data:`ACK_TIMEOUT` is sent again with ``confirmation``
+incremented (0, 1, 2, 3: :data:`COMMAND_RETRANSMISSIONS`), then given up
+(an event). After ``MAV_RESULT_IN_PROGRESS`` nothing is sent again; the
+final ACK is awaited for :data:`IN_PROGRESS_TIMEOUT` after the newest
+IN_PROGRESS (``progress`` kept), at most :data:`IN_PROGRESS_LIMIT`. A
+refusal (any other result than ACCEPTED/IN_PROGRESS) is reported in the
+autopilot's words: the STATUSTEXTs of WARNING or worse received within
+:data:`DENIAL_TEXT_WINDOW` of the ACK, e.g. ``arming refused: Arming
+denied: Resolve system health failures first (TEMPORARILY_REJECTED)``
+(PX4), ``arming refused: Arm: Need Position Estimate (FAILED)``
+(ArduPilot), ``mode change refused: …``, ``take-off refused: …``.
+
+STATUSTEXT: every one (chunks reassembled by ``id``/``chunk_seq``; an
+unfinished one given out after :data:`STATUSTEXT_CHUNK_TIMEOUT`) goes to
+the module logger at its severity's level, to ``events`` (``STATUSTEXT
+CRITICAL: …``, PX4's trailing tab stripped) and to
+:attr:`AutopilotLink.statustexts` (text as sent); like every message it
+is in the telemetry log.
+
 Only messages from ``target_system``/``target_component`` are used; UDP
 replies go to the address of the last such message
 (:mod:`uam_drake.hardware.mavlink_transport`). A datagram is parsed on its
@@ -46,6 +71,7 @@ when a snapshot is taken (:meth:`AutopilotLink.latest`).
 """
 
 import collections
+import logging
 import math
 import threading
 import time
@@ -89,6 +115,13 @@ COMMAND_HOLDOFF = 1.5
 # Actions of link_step.
 REQUEST_INTERVALS, SET_MODE, ARM, TAKEOFF = ("request_intervals", "set_mode",
                                              "arm", "takeoff")
+# The MAV_CMD each action sends.
+ACTION_COMMAND = {REQUEST_INTERVALS: mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                  SET_MODE: mavlink.MAV_CMD_DO_SET_MODE,
+                  ARM: mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                  TAKEOFF: mavlink.MAV_CMD_NAV_TAKEOFF}
+ENGAGE_COMMANDS = frozenset(ACTION_COMMAND[a] for a in (SET_MODE, ARM,
+                                                        TAKEOFF))
 
 
 # ----------------------------------------------------------------------------
@@ -176,6 +209,300 @@ def health_reason(now: float, heartbeat_time, attitude_time,
     return ""
 
 
+# ----------------------------------------------------------------------------
+# STATUSTEXT, COMMAND_ACK and command retransmission (pure: times passed in).
+
+STATUSTEXT_LEN = 50             # bytes of text in one STATUSTEXT
+STATUSTEXT_CHUNK_TIMEOUT = 1.0  # [s] an unfinished chunked text waits
+STATUSTEXT_MAX_OPEN = 16        # chunked texts assembled at once
+STATUSTEXT_KEEP = 64            # recent texts kept to explain refusals
+# STATUSTEXTs (WARNING or more severe) received this close [s] before or
+# after a refusing COMMAND_ACK explain it (ArduPilot sends its text just
+# before the ACK, PX4 often just after).
+DENIAL_TEXT_WINDOW = 0.5
+DENIAL_TEXTS = 3                # at most this many texts in one reason
+# COMMAND_LONG: a command without an ACK after ACK_TIMEOUT is sent again
+# with `confirmation` + 1, at most COMMAND_RETRANSMISSIONS times (MAVSDK's
+# defaults). After an IN_PROGRESS ACK nothing is sent again; the final ACK
+# is awaited for IN_PROGRESS_TIMEOUT after the newest IN_PROGRESS, and at
+# most IN_PROGRESS_LIMIT after the first.
+ACK_TIMEOUT = 0.5
+COMMAND_RETRANSMISSIONS = 3
+IN_PROGRESS_TIMEOUT = 10.0
+IN_PROGRESS_LIMIT = 60.0
+
+# What a refused command was, for its reason.
+COMMAND_WHAT = {
+    mavlink.MAV_CMD_DO_SET_MODE: "mode change",
+    mavlink.MAV_CMD_COMPONENT_ARM_DISARM: "arming",
+    mavlink.MAV_CMD_NAV_TAKEOFF: "take-off",
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: "message interval request"}
+
+log = logging.getLogger(__name__)
+
+
+def _enum_name(enum: str, value: int, prefix: str) -> str:
+    entry = mavlink.enums.get(enum, {}).get(int(value))
+    if entry is None:
+        return str(int(value))
+    return entry.name[len(prefix):] if entry.name.startswith(prefix) \
+        else entry.name
+
+
+def result_name(result: int) -> str:
+    """"TEMPORARILY_REJECTED" for MAV_RESULT 1, etc."""
+    return _enum_name("MAV_RESULT", result, "MAV_RESULT_")
+
+
+def severity_name(severity: int) -> str:
+    """"CRITICAL" for MAV_SEVERITY 2, etc."""
+    return _enum_name("MAV_SEVERITY", severity, "MAV_SEVERITY_")
+
+
+def command_name(command: int) -> str:
+    """"COMPONENT_ARM_DISARM" for MAV_CMD 400, etc."""
+    return _enum_name("MAV_CMD", command, "MAV_CMD_")
+
+
+def display_text(text: str) -> str:
+    """A STATUSTEXT for people: PX4's trailing tab (its "also sent as an
+    event" mark) and other surrounding white space stripped, inner tabs
+    as spaces."""
+    return text.strip().replace("\t", " ")
+
+
+def logging_level(severity: int) -> int:
+    """The ``logging`` level of a MAV_SEVERITY (EMERGENCY..CRITICAL:
+    CRITICAL, ERROR, WARNING, NOTICE/INFO: INFO, DEBUG)."""
+    severity = int(severity)
+    if severity <= mavlink.MAV_SEVERITY_CRITICAL:
+        return logging.CRITICAL
+    if severity == mavlink.MAV_SEVERITY_ERROR:
+        return logging.ERROR
+    if severity == mavlink.MAV_SEVERITY_WARNING:
+        return logging.WARNING
+    if severity <= mavlink.MAV_SEVERITY_INFO:
+        return logging.INFO
+    return logging.DEBUG
+
+
+@dataclass(frozen=True)
+class StatusText:
+    """One (reassembled) STATUSTEXT: ``text`` as sent (PX4's trailing tab
+    kept), the arrival time of its first chunk, whether chunks were
+    missing."""
+
+    time: float
+    severity: int
+    text: str
+    complete: bool = True
+
+    @property
+    def display(self) -> str:
+        return display_text(self.text) + ("" if self.complete
+                                          else " (incomplete)")
+
+
+class StatusTextAssembler:
+    """Reassembles chunked STATUSTEXTs (MAVLink 2 ``id``/``chunk_seq``):
+    ``id`` 0 is a text of its own; otherwise the chunks of one ``id`` are
+    joined in ``chunk_seq`` order, the last being the one whose text is
+    shorter than 50 bytes (has a NUL). A text whose chunks stop coming
+    for STATUSTEXT_CHUNK_TIMEOUT is given out as it is (missing chunks as
+    "…", ``complete`` false)."""
+
+    def __init__(self, timeout: float = STATUSTEXT_CHUNK_TIMEOUT):
+        self.timeout = timeout
+        self._open = collections.OrderedDict()   # id → dict
+
+    def add(self, severity: int, raw: bytes, text_id: int, chunk_seq: int,
+            now: float) -> list:
+        """The texts this chunk completes ([] or [StatusText])."""
+        raw = bytes(raw)
+        last = b"\0" in raw or len(raw) < STATUSTEXT_LEN
+        raw = raw.split(b"\0", 1)[0]
+        if not text_id:
+            return [StatusText(now, int(severity), _decode(raw))]
+        entry = self._open.get(text_id)
+        if entry is None:
+            entry = dict(time=now, severity=int(severity), chunks={},
+                         last=None, updated=now)
+            self._open[text_id] = entry
+        entry["chunks"][int(chunk_seq)] = raw
+        entry["updated"] = now
+        if last:
+            entry["last"] = int(chunk_seq)
+        out = []
+        n = entry["last"]
+        if n is not None and all(k in entry["chunks"] for k in range(n + 1)):
+            del self._open[text_id]
+            out.append(self._text(entry, complete=True))
+        while len(self._open) > STATUSTEXT_MAX_OPEN:
+            _, oldest = self._open.popitem(last=False)
+            out.append(self._text(oldest, complete=False))
+        return out
+
+    def flush(self, now: float) -> list:
+        """The texts whose chunks stopped coming."""
+        out = []
+        for text_id in [k for k, e in self._open.items()
+                        if now - e["updated"] > self.timeout]:
+            out.append(self._text(self._open.pop(text_id), complete=False))
+        return out
+
+    @staticmethod
+    def _text(entry: dict, complete: bool) -> StatusText:
+        chunks = entry["chunks"]
+        end = entry["last"] if entry["last"] is not None else max(chunks)
+        parts = [chunks.get(k) for k in range(end + 1)]
+        complete = complete and all(p is not None for p in parts)
+        text = "".join(_decode(p) if p is not None else "…"
+                       for p in _merge(parts))
+        return StatusText(entry["time"], entry["severity"], text, complete)
+
+
+def _merge(parts: list) -> list:
+    """Adjacent byte chunks joined (so that a UTF-8 character split across
+    chunks decodes), None (missing) kept apart."""
+    out = []
+    for p in parts:
+        if p is not None and out and out[-1] is not None:
+            out[-1] = out[-1] + p
+        else:
+            out.append(p)
+    return out
+
+
+def _decode(raw: bytes) -> str:
+    return raw.decode("utf-8", errors="replace")
+
+
+def denial_reason(command: int, result: int, texts) -> str:
+    """"arming refused: Arming denied: Resolve system health failures
+    first (TEMPORARILY_REJECTED)": what was refused, the autopilot's words
+    (``texts``, display form, at most DENIAL_TEXTS distinct ones) and the
+    ACK's result."""
+    what = COMMAND_WHAT.get(int(command), command_name(command))
+    words = []
+    for text in texts:
+        if text and text not in words:
+            words.append(text)
+    words = words[-DENIAL_TEXTS:]
+    if not words:
+        return f"{what} refused ({result_name(result)}, no STATUSTEXT)"
+    return f"{what} refused: {'; '.join(words)} ({result_name(result)})"
+
+
+def explaining_texts(texts, ack_time: float,
+                     window: float = DENIAL_TEXT_WINDOW) -> list:
+    """The display texts of the STATUSTEXTs (WARNING or more severe)
+    received within ``window`` of a refusing ACK, in arrival order."""
+    return [t.display for t in texts
+            if abs(t.time - ack_time) <= window
+            and t.severity <= mavlink.MAV_SEVERITY_WARNING]
+
+
+@dataclass
+class PendingCommand:
+    """A COMMAND_LONG sent and not finally acknowledged."""
+
+    command: int
+    params: tuple
+    confirmation: int
+    first_sent: float
+    last_sent: float
+    in_progress_since: float = None
+    last_progress_time: float = None
+    progress: int = None            # 0-100 (255: unknown), of IN_PROGRESS
+
+
+class CommandTracker:
+    """The command protocol's bookkeeping: which COMMAND_LONGs await their
+    ACK, when to send one again (``confirmation`` 0, 1, 2, … up to
+    COMMAND_RETRANSMISSIONS), IN_PROGRESS (no retransmission; the final
+    ACK awaited with IN_PROGRESS_TIMEOUT/IN_PROGRESS_LIMIT). An ACK
+    settles the oldest pending command of its id."""
+
+    def __init__(self, *, ack_timeout: float = ACK_TIMEOUT,
+                 retransmissions: int = COMMAND_RETRANSMISSIONS,
+                 in_progress_timeout: float = IN_PROGRESS_TIMEOUT,
+                 in_progress_limit: float = IN_PROGRESS_LIMIT):
+        self.ack_timeout = ack_timeout
+        self.retransmissions = retransmissions
+        self.in_progress_timeout = in_progress_timeout
+        self.in_progress_limit = in_progress_limit
+        self._pending = []
+
+    def sent(self, command: int, params, now: float) -> PendingCommand:
+        """A new command (confirmation 0) just sent."""
+        entry = PendingCommand(int(command), tuple(params), 0, now, now)
+        self._pending.append(entry)
+        return entry
+
+    def ack(self, command: int, result: int, progress: int, now: float):
+        """(entry or None, final): the pending command this ACK settles
+        (None: none of its id was pending) and whether it is final (not
+        IN_PROGRESS)."""
+        entry = next((e for e in self._pending if e.command == int(command)),
+                     None)
+        if int(result) == mavlink.MAV_RESULT_IN_PROGRESS:
+            if entry is not None:
+                if entry.in_progress_since is None:
+                    entry.in_progress_since = now
+                entry.last_progress_time = now
+                entry.progress = int(progress)
+            return entry, False
+        if entry is not None:
+            self._pending.remove(entry)
+        return entry, True
+
+    def due(self, now: float) -> tuple:
+        """(retransmissions, expired): the commands to send again now
+        (their confirmation already incremented) and the ones given up,
+        as (entry, why)."""
+        again, expired = [], []
+        for e in list(self._pending):
+            if e.in_progress_since is not None:
+                deadline = min(e.last_progress_time + self.in_progress_timeout,
+                               e.in_progress_since + self.in_progress_limit)
+                if now >= deadline:
+                    self._pending.remove(e)
+                    expired.append((e, f"no final COMMAND_ACK "
+                                    f"{now - e.in_progress_since:.1f} s "
+                                    f"after IN_PROGRESS"
+                                    + _progress_text(e.progress)))
+            elif now - e.last_sent >= self.ack_timeout:
+                if e.confirmation < self.retransmissions:
+                    e.confirmation += 1
+                    e.last_sent = now
+                    again.append(e)
+                else:
+                    self._pending.remove(e)
+                    expired.append((e, f"no COMMAND_ACK after "
+                                    f"{e.confirmation + 1} transmissions"))
+        return again, expired
+
+    def cancel(self, commands) -> list:
+        """Stops awaiting (and sending again) these command ids."""
+        commands = set(commands)
+        gone = [e for e in self._pending if e.command in commands]
+        self._pending = [e for e in self._pending
+                         if e.command not in commands]
+        return gone
+
+    def pending(self) -> frozenset:
+        return frozenset(e.command for e in self._pending)
+
+    def entries(self) -> list:
+        return list(self._pending)
+
+
+def _progress_text(progress) -> str:
+    if progress is None or progress > 100:
+        return ""
+    return f" (progress {progress} %)"
+
+
 @dataclass(frozen=True)
 class LinkObservation:
     """What the state machine sees at one tick (times: the link's clock)."""
@@ -193,6 +520,12 @@ class LinkObservation:
     takeoff_result: int = None
     # Height climbed since the take-off request [m] (ArduPilot).
     climbed: float = 0.0
+    # MAV_CMD ids of the commands awaiting their final COMMAND_ACK (or
+    # the STATUSTEXT that explains a refusal): not requested again
+    # meanwhile (the link sends them again itself, confirmation + 1).
+    pending: frozenset = frozenset()
+    # The newest refusal reason per MAV_CMD id ("arming refused: …").
+    refusals: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -239,6 +572,7 @@ def link_step(state: LinkState, obs: LinkObservation, config: MavlinkConfig,
     if s.established and reason:
         return _to(s, FAILED, now, reason), actions
     if (obs.heartbeat_time is not None and not obs.streams_ok
+            and ACTION_COMMAND[REQUEST_INTERVALS] not in obs.pending
             and s.interval_requests < MAX_INTERVAL_REQUESTS
             and now - s.last_interval_request >= INTERVAL_RETRY):
         actions.append(REQUEST_INTERVALS)
@@ -286,17 +620,23 @@ def _engage(s: LinkState, obs: LinkObservation, config: MavlinkConfig,
     # The engage timeout covers the mode and arming requests; an accepted
     # ArduPilot take-off has its own (ARDUPILOT_TAKEOFF_TIMEOUT, below).
     if now - s.phase_time > ENGAGE_TIMEOUT and s.takeoff_accepted_time is None:
-        what = ("the mode" if not obs.in_mode else "arming" if not obs.armed
-                else "the take-off")
+        action = (SET_MODE if not obs.in_mode else ARM if not obs.armed
+                  else TAKEOFF)
+        what = {SET_MODE: "the mode", ARM: "arming",
+                TAKEOFF: "the take-off"}[action]
+        refusal = obs.refusals.get(ACTION_COMMAND[action])
         return _to(s, FAILED, now, f"engage timed out after "
-                   f"{ENGAGE_TIMEOUT:g} s waiting for {what}"), actions
+                   f"{ENGAGE_TIMEOUT:g} s waiting for {what}"
+                   + (f" (last: {refusal})" if refusal else "")), actions
     if not obs.in_mode:
-        if now - s.last_mode_request >= COMMAND_RETRY:
+        if (now - s.last_mode_request >= COMMAND_RETRY
+                and ACTION_COMMAND[SET_MODE] not in obs.pending):
             actions.append(SET_MODE)
             s = replace(s, last_mode_request=now)
         return s, actions
     if not obs.armed:
-        if now - s.last_arm_request >= COMMAND_RETRY:
+        if (now - s.last_arm_request >= COMMAND_RETRY
+                and ACTION_COMMAND[ARM] not in obs.pending):
             actions.append(ARM)
             s = replace(s, last_arm_request=now)
         return s, actions
@@ -309,9 +649,13 @@ def _engage(s: LinkState, obs: LinkObservation, config: MavlinkConfig,
             return replace(s, takeoff_accepted_time=now), actions
         if obs.takeoff_result is not None:
             # Refused (already flying, typically): fly on our set-points.
-            return _to(s, ENGAGED, now, f"GUIDED and armed (take-off "
-                       f"refused, result {obs.takeoff_result})"), actions
-        if now - s.last_takeoff_request >= COMMAND_RETRY:
+            refusal = (obs.refusals.get(ACTION_COMMAND[TAKEOFF])
+                       or f"take-off refused ("
+                       f"{result_name(obs.takeoff_result)})")
+            return _to(s, ENGAGED, now, f"GUIDED and armed ({refusal}); "
+                       "flying on our set-points"), actions
+        if (now - s.last_takeoff_request >= COMMAND_RETRY
+                and ACTION_COMMAND[TAKEOFF] not in obs.pending):
             actions.append(TAKEOFF)
             s = replace(s, last_takeoff_request=now)
         return s, actions
@@ -369,6 +713,11 @@ class LinkSnapshot:
     boot_unix_time: float = math.nan
     zero_reason: str = ""           # why the last set-point was zero
     reason: str = ""                # of the last phase change
+    statustexts: int = 0            # STATUSTEXTs received (reassembled)
+    # The newest refused command, in the autopilot's words ("arming
+    # refused: Arming denied: … (TEMPORARILY_REJECTED)"); "" if none.
+    refusal: str = ""
+    retransmissions: int = 0        # COMMAND_LONGs sent again
 
     @property
     def phase_name(self) -> str:
@@ -398,8 +747,10 @@ class AutopilotLink:
     (ν_x, ν_y, ν_z, ω_z in B); ``latest()`` returns a thread-safe
     :class:`LinkSnapshot`; ``stop()`` sends zero, stops the threads and
     closes the connection. ``events`` lists (clock time [s], text) of
-    phase changes, refused commands, stream warnings and autopilot
-    reboots. With :meth:`set_telemetry_log` every message sent and
+    phase changes, every STATUSTEXT (``STATUSTEXT CRITICAL: …``), refused
+    commands in the autopilot's words (``arming refused: …``), commands
+    given up or in progress, stream warnings and autopilot reboots;
+    ``statustexts`` every :class:`StatusText` received. With :meth:`set_telemetry_log` every message sent and
     received goes to a
     :class:`~uam_drake.hardware.mavlink_transport.TelemetryLog` too.
 
@@ -444,6 +795,16 @@ class AutopilotLink:
         self._position = None           # (time, p_NED, v_NED)
         self._takeoff_result = None
         self._takeoff_z = None          # NED z at the take-off request
+        self._tracker = CommandTracker()
+        self._retransmissions = 0
+        self._assembler = StatusTextAssembler()
+        # Every STATUSTEXT (StatusText), and the recent ones that explain
+        # a refusal.
+        self.statustexts = []
+        self._recent_texts = collections.deque(maxlen=STATUSTEXT_KEEP)
+        self._denials = []              # (ack time, command, result)
+        self._refusals = {}             # MAV_CMD → reason
+        self._refusal = ""
         self._attitude_rate = _Rate()
         self._position_rate = _Rate()
         self._setpoint_rate = _Rate()
@@ -538,6 +899,8 @@ class AutopilotLink:
                 position_time_boot_ms=self._position_boot,
                 boot_unix_time=self._boot_unix,
                 zero_reason=self._zero_reason,
+                statustexts=len(self.statustexts), refusal=self._refusal,
+                retransmissions=self._retransmissions,
                 attitude_rate=self._attitude_rate.rate(now),
                 position_rate=self._position_rate.rate(now),
                 setpoint_rate=self._setpoint_rate.rate(now))
@@ -691,16 +1054,85 @@ class AutopilotLink:
                         or getattr(m, "target_component", 0) not in
                         (0, self.config.source_component)):
                     return
-                command, result = int(m.command), int(m.result)
-                if command == mavlink.MAV_CMD_NAV_TAKEOFF:
-                    self._takeoff_result = result
-                if result not in (mavlink.MAV_RESULT_ACCEPTED,
-                                  mavlink.MAV_RESULT_IN_PROGRESS):
-                    self._event(f"COMMAND_ACK: command {command} refused "
-                                f"(result {result})")
+                self._on_ack(int(m.command), int(m.result),
+                             int(getattr(m, "progress", 0) or 0), now)
+            elif kind == "STATUSTEXT":
+                raw = getattr(m, "_text_raw", None)
+                if raw is None:
+                    raw = str(m.text).encode("utf-8")
+                for text in self._assembler.add(
+                        int(m.severity), raw, int(getattr(m, "id", 0) or 0),
+                        int(getattr(m, "chunk_seq", 0) or 0), now):
+                    self._on_statustext(text)
             else:
                 return
             self._received += 1
+
+    def _on_statustext(self, text: StatusText):
+        """Logs a (reassembled) STATUSTEXT: module logger, events, the
+        list (under the lock)."""
+        self.statustexts.append(text)
+        self._recent_texts.append(text)
+        name = severity_name(text.severity)
+        log.log(logging_level(text.severity), "autopilot STATUSTEXT %s: %s",
+                name, text.display)
+        self._event(f"STATUSTEXT {name}: {text.display}")
+
+    def _on_ack(self, command: int, result: int, progress: int, now: float):
+        """A COMMAND_ACK for us (under the lock): settles the pending
+        command; a refusal is explained once the STATUSTEXTs around it
+        are in (:meth:`_service`)."""
+        entry, final = self._tracker.ack(command, result, progress, now)
+        if not final:
+            if entry is not None and entry.in_progress_since == now:
+                self._event(f"{command_name(command)} in progress"
+                            + _progress_text(progress))
+            if command == mavlink.MAV_CMD_NAV_TAKEOFF:
+                self._takeoff_result = result
+            return
+        if entry is not None and entry.in_progress_since is not None:
+            self._event(f"{command_name(command)} finished after "
+                        f"{now - entry.in_progress_since:.1f} s in "
+                        f"progress: {result_name(result)}")
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            if command == mavlink.MAV_CMD_NAV_TAKEOFF:
+                self._takeoff_result = result
+            return
+        self._denials.append((now, command, result))
+
+    def _service(self, now: float) -> list:
+        """The send loop's bookkeeping at ``now``: unfinished chunked
+        STATUSTEXTs timed out, refusals explained (DENIAL_TEXT_WINDOW
+        after their ACK), commands without an ACK to send again (returned:
+        PendingCommand, confirmation already incremented), given up ones
+        reported; engage commands forgotten outside ``engaging``."""
+        with self._lock:
+            for text in self._assembler.flush(now):
+                self._on_statustext(text)
+            done = [d for d in self._denials
+                    if now - d[0] >= DENIAL_TEXT_WINDOW]
+            for d in done:
+                self._denials.remove(d)
+                ack_time, command, result = d
+                reason = denial_reason(command, result, explaining_texts(
+                    self._recent_texts, ack_time))
+                self._refusals[command] = reason
+                self._refusal = reason
+                if command == mavlink.MAV_CMD_NAV_TAKEOFF:
+                    self._takeoff_result = result
+                log.warning("autopilot: %s", reason)
+                self._event(reason)
+            if self._state.phase not in (CONNECTING, PREFLIGHT, ENGAGING):
+                self._tracker.cancel(ENGAGE_COMMANDS)
+            again, expired = self._tracker.due(now)
+            self._retransmissions += len(again)
+            for entry, why in expired:
+                what = COMMAND_WHAT.get(entry.command,
+                                        command_name(entry.command))
+                text = f"{what} ({command_name(entry.command)}): {why}"
+                log.warning("autopilot link: %s", text)
+                self._event(text)
+        return again
 
     # --- sending ---------------------------------------------------------
 
@@ -733,10 +1165,16 @@ class AutopilotLink:
             0, 0, mavlink.MAV_STATE_ACTIVE))
 
     def _send_command(self, command: int, *params):
-        p = list(params) + [0.0] * (7 - len(params))
+        """A new COMMAND_LONG (confirmation 0), awaited by the tracker."""
+        p = tuple(params) + (0.0,) * (7 - len(params))
+        with self._lock:
+            self._tracker.sent(command, p, self._clock())
+        self._transmit(command, p, 0)
+
+    def _transmit(self, command: int, params: tuple, confirmation: int):
         self._send(self._encoder.command_long_encode(
             self.config.target_system, self.config.target_component,
-            command, 0, *p))
+            command, confirmation, *params))
 
     def _send_setpoint(self, sp: tuple):
         frame, mask, vx, vy, vz, yaw_rate = sp
@@ -770,7 +1208,10 @@ class AutopilotLink:
             attitude_time=None if attitude is None else attitude[0],
             armed=armed, in_mode=in_mode, custom_mode=custom_mode,
             streams_ok=streams_ok, takeoff_result=self._takeoff_result,
-            climbed=climbed)
+            climbed=climbed,
+            pending=self._tracker.pending() | frozenset(
+                command for _, command, _ in self._denials),
+            refusals=dict(self._refusals))
 
     def _act(self, action: str):
         config = self.config
@@ -831,6 +1272,9 @@ class AutopilotLink:
                     f"{self.config.position_rate:g} Hz)")
             for action in actions:
                 self._act(action)
+            for entry in self._service(now):
+                self._transmit(entry.command, entry.params,
+                               entry.confirmation)
             if now >= next_heartbeat:
                 self._send_heartbeat()
                 next_heartbeat = max(next_heartbeat + HEARTBEAT_PERIOD,
