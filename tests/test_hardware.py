@@ -1027,6 +1027,152 @@ def test_ardupilot_link_takes_off_then_hands_over():
         link.stop()
 
 
+@pytest.fixture
+def link_and_fake():
+    """make(autopilot, **config) → (started link, fake autopilot not yet
+    started: script it, then enter it); both closed at the end."""
+    made = []
+
+    def make(autopilot="px4", **config):
+        link = ml.AutopilotLink(link_config(autopilot=autopilot, **config),
+                                takeoff_altitude=1.0)
+        link.start()
+        fake = FakeAutopilot(link.transport.local_address[1], autopilot)
+        made.append((link, fake))
+        return link, fake
+    yield make
+    for link, fake in made:
+        link.stop()
+        if fake._thread.is_alive():
+            fake.__exit__(None, None, None)
+
+
+def _engage_commands(fake) -> list:
+    """(command, confirmation) of the mode, arm and take-off commands the
+    fake received, dropped ones included."""
+    return [(c, k) for _, c, k, _ in fake.command_log
+            if c in ml.ENGAGE_COMMANDS]
+
+
+def test_a_dropped_command_is_sent_again_with_confirmation_1(link_and_fake):
+    link, fake = link_and_fake("px4")
+    arm = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+    fake.drop[arm] = 1
+    with fake:
+        assert wait_for(lambda: link.latest().engaged, 8.0), link.events
+    assert _engage_commands(fake) == [(mavlink.MAV_CMD_DO_SET_MODE, 0),
+                                      (arm, 0), (arm, 1)]
+    assert [d for _, c, _, d in fake.command_log if c == arm] == [True,
+                                                                   False]
+    assert link.latest().retransmissions == 1
+
+
+def test_an_in_progress_takeoff_is_awaited_without_sending_it_again(
+        link_and_fake):
+    link, fake = link_and_fake("ardupilot")
+    takeoff = mavlink.MAV_CMD_NAV_TAKEOFF
+    # The final ACK comes well after the ACK timeout.
+    fake.in_progress[takeoff] = 4 * ml.ACK_TIMEOUT
+    with fake:
+        assert wait_for(lambda: link.latest().engaged, 10.0), link.events
+    assert [(c, k) for c, k in _engage_commands(fake) if c == takeoff] == [
+        (takeoff, 0)]
+    assert fake.climb_to == pytest.approx(-1.0)
+    texts = [text for _, text in link.events]
+    assert "NAV_TAKEOFF in progress (progress 0 %)" in texts
+    assert any(t.startswith("NAV_TAKEOFF finished after")
+               and t.endswith("in progress: ACCEPTED") for t in texts), texts
+    assert link.latest().retransmissions == 0
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_refusals_reach_the_events_in_the_autopilots_words(
+        link_and_fake, autopilot):
+    """PX4 refuses arming once (TEMPORARILY_REJECTED, its 53-byte text in
+    two chunks after the ACK); ArduPilot refuses GUIDED and then arming
+    once (FAILED, the text before the ACK). The link says so in their
+    words, then engages on the next attempts."""
+    link, fake = link_and_fake(autopilot)
+    arm = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+    mode = mavlink.MAV_CMD_DO_SET_MODE
+    crit, warn = mavlink.MAV_SEVERITY_CRITICAL, mavlink.MAV_SEVERITY_WARNING
+    if autopilot == "px4":
+        fake.refuse[arm] = [(mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+                             PX4_ARMING_DENIED, crit)]
+        expected = ["arming refused: Arming denied: Resolve system health "
+                    "failures first (TEMPORARILY_REJECTED)"]
+    else:
+        fake.refuse[mode] = [(mavlink.MAV_RESULT_FAILED, "Mode change to "
+                              "GUIDED failed: requires position", warn)]
+        fake.refuse[arm] = [(mavlink.MAV_RESULT_FAILED,
+                             "Arm: Need Position Estimate", crit)]
+        expected = ["mode change refused: Mode change to GUIDED failed: "
+                    "requires position (FAILED)",
+                    "arming refused: Arm: Need Position Estimate (FAILED)"]
+    with fake:
+        assert wait_for(lambda: link.latest().engaged, 12.0), link.events
+    texts = [text for _, text in link.events]
+    assert [t for t in texts if "refused" in t] == expected
+    assert link.latest().refusal == expected[-1]
+    sent = [display for display in (
+        ml.display_text(text) for _, _, text in fake.statustexts_sent)]
+    statustexts = [t for t in texts if t.startswith("STATUSTEXT")]
+    assert statustexts == [
+        f"STATUSTEXT {'CRITICAL' if 'Arm' in s else 'WARNING'}: {s}"
+        for s in sent]
+    # Each refused command was requested again (a new one).
+    assert [c for c, _ in _engage_commands(fake)].count(arm) == 2
+
+
+@pytest.mark.parametrize("engage", [True, False], ids=["engage", "no-engage"])
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_both_personalities_fly_with_engage_on_and_off(
+        link_and_fake, autopilot, engage):
+    """engage: true — the link switches the mode, arms (and on ArduPilot
+    takes off) itself; engage: false — it connects and streams zero
+    set-points, never sending a mode, arm or take-off command, until the
+    pilot has armed and selected offboard/GUIDED; then it follows."""
+    link, fake = link_and_fake(autopilot, engage=engage)
+    mode = PX4_OFFBOARD if autopilot == "px4" else 4
+    with fake:
+        if engage:
+            assert wait_for(lambda: link.latest().engaged, 10.0), link.events
+            expected = [mavlink.MAV_CMD_DO_SET_MODE,
+                        mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+            if autopilot == "ardupilot":
+                expected.append(mavlink.MAV_CMD_NAV_TAKEOFF)
+            assert [c for c, _ in _engage_commands(fake)] == expected
+        else:
+            # Twice the preflight's worth of zero set-points streamed.
+            config = link.config
+            n = int(2 * config.preflight_stream * config.setpoint_rate)
+            assert wait_for(lambda: len(fake.setpoints) >= n, 10.0)
+            snap = link.latest()
+            assert snap.phase == ml.PREFLIGHT and not snap.engaged
+            assert snap.healthy
+            assert all((m.vx, m.vy, m.vz, m.yaw_rate) == (0, 0, 0, 0)
+                       for _, m in fake.setpoints)
+            assert _engage_commands(fake) == []
+            # The pilot arms and selects the mode (on ArduPilot after
+            # taking off in another mode).
+            if autopilot == "ardupilot":
+                fake.p_NED[2] = -1.0
+            fake.custom_mode = mode
+            fake.base_mode |= ARMED
+            fake.heartbeat()
+            assert wait_for(lambda: link.latest().engaged, 2.0), link.events
+            assert link.latest().reason == ("the pilot armed and selected "
+                                            "the mode")
+        n = len(fake.setpoints)
+        link.command([0.3, 0.0, 0.0, 0.0])
+        assert wait_for(lambda: any(m.vx != 0.0
+                                    for _, m in fake.setpoints[n:]), 1.0)
+        if not engage:
+            assert _engage_commands(fake) == []
+            assert {c for _, c, _, _ in fake.command_log} <= {
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL}
+
+
 def _fuzz_datagrams(rng, n: int, sysid: int, compid: int) -> list:
     """Garbage for the link: random bytes, random bytes after a MAVLink 2
     marker, truncated and bit-flipped copies of messages claiming a mode
@@ -1650,7 +1796,7 @@ class DeployRig:
     to the link's ephemeral port), the Dynamixel emulator and a replayed
     640×480 video."""
 
-    def __init__(self, tmp_path, **fake_options):
+    def __init__(self, tmp_path, script=None, **fake_options):
         video = str(tmp_path / "camera.avi")
         writer = cv2.VideoWriter(video, cv2.VideoWriter_fourcc(*"MJPG"),
                                  20.0, (640, 480))
@@ -1682,6 +1828,8 @@ class DeployRig:
                 self.station.link.transport.local_address[1], "px4",
                 **options)
             fake.p_NED = [0.0, 0.0, -0.21]      # B 0.21 m up on its feet
+            if script is not None:
+                script(fake)
             self.fake = fake.__enter__()
         self.station.link.start = start_with_fake
 
@@ -1809,6 +1957,26 @@ def test_a_previous_run_in_the_output_folder_is_moved_aside(tmp_path):
     second = SetAsidePreviousRun(out)       # the same time: a new name
     assert second.name == first.name + "-2"
     assert (second / "flight.tlog").is_file()
+
+
+def test_deploy_reports_the_autopilots_statustexts_and_refusals(tmp_path):
+    """PX4 refuses arming once: summary.json's health events carry its
+    STATUSTEXT and the refusal in its words, the link summary the
+    refusal; the link then engages."""
+    arm = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+    rig = DeployRig(tmp_path, script=lambda fake: fake.refuse.update({arm: [
+        (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, PX4_ARMING_DENIED,
+         mavlink.MAV_SEVERITY_CRITICAL)]}))
+    summary = rig.run(duration=4.0, status=None, out=tmp_path / "out")
+    written = json.loads((tmp_path / "out" / "summary.json").read_text())
+    words = "Arming denied: Resolve system health failures first"
+    refusal = f"arming refused: {words} (TEMPORARILY_REJECTED)"
+    texts = [text for _, text in written["health_events"]]
+    assert f"AutopilotLink: STATUSTEXT CRITICAL: {words}" in texts
+    assert f"AutopilotLink: {refusal}" in texts
+    assert written["link"]["refusal"] == refusal
+    assert written["link"]["statustexts"] == 1
+    assert summary["link"]["engaged_ever"] and summary["exit_code"] == 0
 
 
 def test_deploy_failsafe_on_stale_attitude(tmp_path):

@@ -653,7 +653,12 @@ def _RunDeploy(scenario: Scenario, *, duration, status, out, station,
     final_link = station.link.latest()      # after the last zero
     summary["link"].update(
         messages_sent=getattr(final_link, "messages_sent", 0),
-        messages_received=getattr(final_link, "messages_received", 0))
+        messages_received=getattr(final_link, "messages_received", 0),
+        # The autopilot's texts are in health_events ("AutopilotLink:
+        # STATUSTEXT …"); the newest refusal in its words.
+        statustexts=getattr(final_link, "statustexts", 0),
+        refusal=getattr(final_link, "refusal", ""),
+        retransmissions=getattr(final_link, "retransmissions", 0))
     summary["autopilot_clock"] = dict(
         time_boot_ms=getattr(final_link, "time_boot_ms", math.nan),
         boot_unix_time=getattr(final_link, "boot_unix_time", math.nan))
