@@ -587,3 +587,331 @@ def test_sqrt_controller():
         -math.sqrt(7.0))
     assert ap.sqrt_controller(0.01, 1.0, 1.0, dt=0.005) == pytest.approx(
         0.01)
+
+
+# ----------------------------------------------------------------------------
+# Over loopback: MavlinkVehicle with the ArduCopter commander, a pymavlink
+# client, a kinematic plant in real time.
+
+import socket  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from uam_drake.sitl.vehicle import MavlinkVehicle  # noqa: E402
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class RealTimePlant:
+    """The Plant's integration on the monotonic clock at ~200 Hz."""
+
+    def __init__(self, commander):
+        self.c = commander
+        self.p = np.zeros(3)
+        self.yaw = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        v, rate = np.zeros(3), 0.0
+        last = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            dt_s, last = now - last, now
+            self.p = self.p + v * dt_s
+            self.yaw = ap._wrap(self.yaw + rate * dt_s)
+            if self.p[2] >= 0.0:
+                self.p[2] = 0.0
+                v[2] = min(v[2], 0.0)
+            self.c.update(VehicleState(now, self.p.copy(), v.copy(),
+                                       np.array([0.0, 0.0, self.yaw]),
+                                       np.zeros(3)), now)
+            desired, rate = self.c.desired
+            flying = self.c.armed and not self.c._ground_idle
+            v = desired.copy() if flying else np.zeros(3)
+            rate = rate if flying else 0.0
+            time.sleep(0.005)
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join(2.0)
+
+
+class Client:
+    """A ground station (system 255) listening where the vehicle sends."""
+
+    def __init__(self, port):
+        self.link = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{port}", source_system=255,
+            source_component=190, dialect="ardupilotmega")
+
+    def recv(self, kind, timeout=3.0, condition=lambda m: True):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            m = self.link.recv_match(type=kind, blocking=True, timeout=max(
+                end - time.monotonic(), 0.01))
+            if m is not None and condition(m):
+                return m
+        return None
+
+    def command(self, command, *params, timeout=3.0, target=(1, 1)):
+        params = list(params) + [0.0] * (7 - len(params))
+        self.link.mav.command_long_send(*target, command, 0, *params)
+        ack = self.recv("COMMAND_ACK", timeout,
+                        lambda m: m.command == command)
+        return None if ack is None else ack.result
+
+    def setpoint(self, vx=0.0, vy=0.0, vz=0.0, yaw_rate=0.0,
+                 frame=mavlink.MAV_FRAME_BODY_NED, mask=VEL_YAWRATE):
+        self.link.mav.set_position_target_local_ned_send(
+            0, 1, 1, frame, mask, 0, 0, 0, vx, vy, vz, 0, 0, 0, 0, yaw_rate)
+
+    def request(self, message_id, hz):
+        return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                            message_id, 1e6 / hz)
+
+    def drain(self):
+        while self.link.recv_match(blocking=False) is not None:
+            pass
+
+    def close(self):
+        self.link.close()
+
+
+@pytest.fixture
+def sitl():
+    port = free_udp_port()
+    commander = ArduCopterCommander()
+    endpoint = MavlinkVehicle(commander, f"udpout:127.0.0.1:{port}")
+    plant = RealTimePlant(commander)
+    endpoint.start()
+    client = Client(port)
+    yield endpoint, client, plant
+    client.close()
+    plant.stop()
+    endpoint.stop()
+
+
+def test_loopback_heartbeat_and_default_streams(sitl):
+    endpoint, client, _ = sitl
+    hb = client.recv("HEARTBEAT")
+    assert hb is not None
+    assert (hb.type, hb.autopilot) == (mavlink.MAV_TYPE_QUADROTOR,
+                                       mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    assert (hb.base_mode, hb.custom_mode) == (0x51, 0)
+    assert hb.system_status == mavlink.MAV_STATE_STANDBY
+    assert mavutil.mode_string_v10(hb) == "STABILIZE"
+    # Copter's stream rates default to 0: only HEARTBEAT until asked.
+    client.drain()
+    seen = set()
+    end = time.monotonic() + 2.5
+    while time.monotonic() < end:
+        m = client.link.recv_match(blocking=True, timeout=0.1)
+        if m is not None:
+            seen.add(m.get_type())
+    assert seen == {"HEARTBEAT"}
+    assert client.request(mavlink.MAVLINK_MSG_ID_ATTITUDE, 20) == 0
+    assert client.recv("ATTITUDE") is not None
+    # AUTOPILOT_VERSION on request: 4.5.7, Copter's capabilities.
+    assert client.command(mavlink.MAV_CMD_REQUEST_MESSAGE,
+                          mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
+    version = client.link.messages["AUTOPILOT_VERSION"]
+    assert version.flight_sw_version >> 8 == (4 << 16 | 5 << 8 | 7)
+    assert version.capabilities & (
+        mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+
+
+def test_loopback_refusals_ack_codes_and_statustext(sitl):
+    endpoint, client, _ = sitl
+    assert client.recv("HEARTBEAT") is not None
+    LAND = (1, ap.LAND)
+    assert client.command(mavlink.MAV_CMD_DO_SET_MODE, *LAND) == 0
+    assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == (
+        mavlink.MAV_RESULT_FAILED)
+    text = client.recv("STATUSTEXT")
+    assert (text.severity, text.text) == (mavlink.MAV_SEVERITY_CRITICAL,
+                                          "Arm: LAND mode not armable")
+    # No such mode: FAILED + WARNING; no custom flag: DENIED.
+    assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, ap.AUTO) == (
+        mavlink.MAV_RESULT_FAILED)
+    text = client.recv("STATUSTEXT")
+    assert (text.severity, text.text) == (mavlink.MAV_SEVERITY_WARNING,
+                                          "No such mode 3")
+    assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 0, ap.GUIDED) == (
+        mavlink.MAV_RESULT_DENIED)
+    # NAV_TAKEOFF disarmed: FAILED; unknown command: UNSUPPORTED.
+    assert client.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0,
+                          2.0) == mavlink.MAV_RESULT_FAILED
+    assert client.command(mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 1) == (
+        mavlink.MAV_RESULT_UNSUPPORTED)
+    # The SET_MODE message is acknowledged as "command" 11.
+    client.link.mav.set_mode_send(1, 1, ap.GUIDED)
+    ack = client.recv("COMMAND_ACK", 3.0, lambda m: m.command == 11)
+    assert ack is not None and ack.result == 0
+    assert client.recv("HEARTBEAT", 3.0,
+                       lambda m: m.custom_mode == ap.GUIDED) is not None
+    # A command for another system gets no answer at all.
+    assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1,
+                          target=(7, 1), timeout=1.5) is None
+    assert not endpoint.commander.armed
+
+
+def test_loopback_parameter_protocol(sitl):
+    endpoint, client, _ = sitl
+    assert client.recv("HEARTBEAT") is not None
+    mav = client.link.mav
+    # Read by name: index -1 (65535 in the uint16 field), numeric float
+    # value, the parameter's type.
+    mav.param_request_read_send(1, 1, b"DISARM_DELAY", -1)
+    value = client.recv("PARAM_VALUE", 3.0,
+                        lambda m: m.param_id == "DISARM_DELAY")
+    assert (value.param_value, value.param_type, value.param_index) == (
+        10.0, mavlink.MAV_PARAM_TYPE_INT8, 65535)
+    assert value.param_count == len(ap.PARAM_DEFS)
+    # Read by index: that index.
+    names = sorted(ap.PARAM_DEFS)
+    i = names.index("GUID_TIMEOUT")
+    mav.param_request_read_send(1, 1, b"", i)
+    value = client.recv("PARAM_VALUE", 3.0,
+                        lambda m: m.param_id == "GUID_TIMEOUT")
+    assert (value.param_value, value.param_type, value.param_index) == (
+        3.0, mavlink.MAV_PARAM_TYPE_REAL32, i)
+    # Set: cast to the type (INT8 2.7 → 2), echoed with index -1.
+    mav.param_set_send(1, 1, b"DISARM_DELAY", 2.7,
+                       mavlink.MAV_PARAM_TYPE_REAL32)
+    value = client.recv("PARAM_VALUE", 3.0,
+                        lambda m: m.param_id == "DISARM_DELAY")
+    assert (value.param_value, value.param_index) == (2.0, 65535)
+    assert endpoint.commander.params["DISARM_DELAY"] == 2
+    # An unknown name: no reply to a read or a set.
+    client.drain()
+    mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
+    mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 1.0,
+                       mavlink.MAV_PARAM_TYPE_REAL32)
+    assert client.recv("PARAM_VALUE", 1.5) is None
+    assert client.recv("PARAM_ERROR", 0.1) is None
+    # The list: every parameter once, indices 0..N-1.
+    mav.param_request_list_send(1, 1)
+    got = {}
+    end = time.monotonic() + 5.0
+    while len(got) < len(names) and time.monotonic() < end:
+        m = client.recv("PARAM_VALUE", 1.0)
+        if m is not None:
+            got[m.param_id] = m.param_index
+    assert got == {name: k for k, name in enumerate(names)}
+    assert got and endpoint.commander.params["SYSID_THISMAV"] == 1
+
+
+def test_loopback_common_client_sequence(sitl):
+    """What a common ArduPilot client does: GUIDED, arm, NAV_TAKEOFF,
+    body-frame velocity, LAND; the vehicle disarms on touchdown."""
+    endpoint, client, plant = sitl
+    c = endpoint.commander
+    assert client.recv("HEARTBEAT") is not None
+    assert client.request(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20) == 0
+    assert client.request(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5) == 0
+    assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, ap.GUIDED) == 0
+    hb = client.recv("HEARTBEAT", 3.0, lambda m: m.custom_mode == ap.GUIDED)
+    assert hb is not None and hb.base_mode == 0x59
+    assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+    assert client.recv("STATUSTEXT", 3.0,
+                       lambda m: m.text == "Arming motors") is not None
+    hb = client.recv("HEARTBEAT", 3.0, lambda m: m.base_mode & 128)
+    assert hb is not None and hb.base_mode == 0xD9
+    assert client.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0,
+                          1.5) == 0
+    assert client.recv("EXTENDED_SYS_STATE", 6.0, lambda m: m.landed_state
+                       == mavlink.MAV_LANDED_STATE_TAKEOFF) is not None
+    up = client.recv("EXTENDED_SYS_STATE", 15.0, lambda m: m.landed_state
+                     == mavlink.MAV_LANDED_STATE_IN_AIR)
+    assert up is not None
+    client.drain()
+    assert client.recv("LOCAL_POSITION_NED").z == pytest.approx(-1.5,
+                                                                abs=0.1)
+    assert client.recv("HEARTBEAT").system_status == (
+        mavlink.MAV_STATE_ACTIVE)
+    # Body-frame velocity (deploy's BODY_NED, mask 1479) facing east.
+    plant.yaw = math.radians(90.0)
+    c._yaw_mode, c._yaw_target = "hold", plant.yaw
+    client.drain()
+    start = client.recv("LOCAL_POSITION_NED")
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:
+        client.setpoint(vx=0.5)
+        time.sleep(0.05)
+    client.drain()
+    moved = client.recv("LOCAL_POSITION_NED")
+    assert moved.y - start.y > 0.6                     # east, forward
+    assert abs(moved.x - start.x) < 0.1
+    assert moved.vy == pytest.approx(0.5, abs=0.05)
+    assert moved.z == pytest.approx(-1.5, abs=0.1)
+    # LAND: descends at LAND_SPEED, touches down, disarms.
+    assert client.command(mavlink.MAV_CMD_NAV_LAND) == 0
+    hb = client.recv("HEARTBEAT", 3.0, lambda m: m.custom_mode == ap.LAND)
+    assert hb is not None
+    assert client.recv("EXTENDED_SYS_STATE", 3.0, lambda m: m.landed_state
+                       == mavlink.MAV_LANDED_STATE_LANDING) is not None
+    down = client.recv("HEARTBEAT", 15.0, lambda m: not m.base_mode & 128)
+    assert down is not None and down.custom_mode == ap.LAND
+    assert down.system_status == mavlink.MAV_STATE_STANDBY
+    client.drain()
+    assert client.recv("LOCAL_POSITION_NED").z == pytest.approx(0.0,
+                                                                abs=0.01)
+    assert client.recv("EXTENDED_SYS_STATE").landed_state == (
+        mavlink.MAV_LANDED_STATE_ON_GROUND)
+
+
+def test_loopback_guid_timeout_stop(sitl):
+    """Set-points stop: GUID_TIMEOUT (3 s, on the SITL's clock:
+    LOCAL_POSITION_NED's time_boot_ms) later the vehicle brakes and holds,
+    still in GUIDED."""
+    endpoint, client, plant = sitl
+    c = endpoint.commander
+    assert client.recv("HEARTBEAT") is not None
+    assert client.request(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20) == 0
+    assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, ap.GUIDED) == 0
+    assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+    assert client.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0,
+                          1.0) == 0
+    assert wait(lambda: not c.landed and c._takeoff_complete, 15.0)
+    end = time.monotonic() + 1.5
+    while time.monotonic() < end:
+        client.setpoint(vx=1.0, frame=mavlink.MAV_FRAME_LOCAL_NED)
+        time.sleep(0.05)
+    time.sleep(0.2)
+    # (the time of the last set-point the vehicle took, on its clock)
+    last_ms = (c._update_time - endpoint._t0) * 1e3
+    samples = []
+    end = time.monotonic() + 6.0
+    while time.monotonic() < end:
+        m = client.recv("LOCAL_POSITION_NED", 1.0)
+        if m is not None:
+            samples.append(((m.time_boot_ms - last_ms) * 1e-3, m.vx, m.x))
+    assert samples, "no LOCAL_POSITION_NED"
+    before = [vx for t, vx, _ in samples if 0.5 < t < 2.9]
+    after = [(t, vx, x) for t, vx, x in samples if t > 3.0]
+    assert before and min(before) > 0.95          # still flying it
+    assert after and after[-1][0] > 5.0
+    # Braking begins right after 3 s: within 0.3 s of it the speed drops.
+    assert min(vx for t, vx, _ in after if t < 3.6) < 0.8
+    settled = [(vx, x) for t, vx, x in after if t > 4.5]
+    assert max(abs(vx) for vx, _ in settled) < 0.05
+    xs = [x for _, x in settled]
+    assert max(xs) - min(xs) < 0.05               # holding
+    assert c.mode_name == "GUIDED" and c.armed
+
+
+def wait(predicate, timeout, period=0.02):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(period)
+    return bool(predicate())

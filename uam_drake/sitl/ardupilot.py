@@ -292,8 +292,9 @@ class ArduCopterCommander:
     acks_on_all_links = False           # the ACK goes to the asking link
     param_error_on_unknown = False      # an unknown name: no reply
     # PARAM_VALUE replying to a read by name, and PARAM_SET's echo, carry
-    # param_index -1 (GCS_Param: req.param_index; send_parameter_value).
-    param_index_by_name = -1
+    # param_index -1 (GCS_Param: req.param_index; send_parameter_value),
+    # which the uint16 field holds as 65535.
+    param_index_by_name = 65535
     # SET_MODE is acknowledged as "command" 11, the message id
     # (GCS_MAVLINK::handle_set_mode).
     set_mode_ack_command = MAVLINK_MSG_ID_SET_MODE

@@ -10,6 +10,10 @@ Links, as PX4 SITL (px4-rc.mavlink): the offboard/API link sends from
 local port 14580 to 127.0.0.1:14540 and the ground-station link from 18570
 to 127.0.0.1:14550, each answering the first peer that talks to it. The
 flags move them (local port 0: a free one; ``--gcs-port 0``: no GCS link).
+With ``--autopilot ardupilot`` (the ArduCopter personality,
+:mod:`uam_drake.sitl.ardupilot`, docs/sitl_ardupilot.md) the defaults are
+sim_vehicle.py's MAVProxy outputs instead: offboard to 127.0.0.1:14551,
+GCS to 127.0.0.1:14550, both from free local ports.
 ``--mavlink udpout:HOST:PORT`` (or ``udpin:HOST:PORT``) names the offboard
 link's target instead; its local port is then a free one unless
 ``--offboard-local-port`` says otherwise, and there is no GCS link unless
@@ -59,7 +63,7 @@ def AddSitlArguments(parser: argparse.ArgumentParser):
     parser.add_argument("--offboard-port", type=int, default=None,
                         metavar="PORT",
                         help="remote port of the offboard/API link on "
-                             "127.0.0.1 (default 14540)")
+                             "127.0.0.1 (default 14540; ardupilot: 14551)")
     parser.add_argument("--offboard-local-port", "--mavlink-local-port",
                         type=int, default=None, metavar="PORT",
                         dest="offboard_local_port",
@@ -120,22 +124,32 @@ def SitlLinks(args) -> dict:
     """The links of ``args``: offboard connection and local port, GCS
     connection (None: none) and local port (see the module docstring)."""
     from uam_drake.sitl import vehicle as v
+    if getattr(args, "autopilot", "px4") == "ardupilot":
+        # ArduPilot SITL as sim_vehicle.py runs it: MAVProxy's outputs
+        # 127.0.0.1:14550 (the GCS) and :14551 (here the offboard link),
+        # sent from free ports.
+        offboard_remote, offboard_local_default = 14551, 0
+        gcs_remote, gcs_local_default = 14550, 0
+    else:
+        offboard_remote = v.PX4_OFFBOARD_REMOTE_PORT
+        offboard_local_default = v.PX4_OFFBOARD_LOCAL_PORT
+        gcs_remote, gcs_local_default = (v.PX4_GCS_REMOTE_PORT,
+                                         v.PX4_GCS_LOCAL_PORT)
     if args.mavlink is not None:
         offboard = args.mavlink
         offboard_local = (0 if args.offboard_local_port is None
                           else args.offboard_local_port)
         gcs_port = args.gcs_port
     else:
-        remote = (v.PX4_OFFBOARD_REMOTE_PORT if args.offboard_port is None
+        remote = (offboard_remote if args.offboard_port is None
                   else args.offboard_port)
         offboard = f"udpout:127.0.0.1:{remote}"
-        offboard_local = (v.PX4_OFFBOARD_LOCAL_PORT
+        offboard_local = (offboard_local_default
                           if args.offboard_local_port is None
                           else args.offboard_local_port)
-        gcs_port = (v.PX4_GCS_REMOTE_PORT if args.gcs_port is None
-                    else args.gcs_port)
+        gcs_port = gcs_remote if args.gcs_port is None else args.gcs_port
     gcs = None if not gcs_port else f"udpout:127.0.0.1:{gcs_port}"
-    gcs_local = (v.PX4_GCS_LOCAL_PORT if args.gcs_local_port is None
+    gcs_local = (gcs_local_default if args.gcs_local_port is None
                  else args.gcs_local_port)
     if args.mavlink is not None and args.gcs_local_port is None:
         gcs_local = 0
@@ -149,13 +163,6 @@ def RunSitl(args) -> int:
     from uam_drake.scenario import LoadScenario
     from uam_drake.sitl.vehicle import SitlVehicle
 
-    if args.autopilot == "ardupilot":
-        try:
-            import uam_drake.sitl.ardupilot  # noqa: F401
-        except ImportError:
-            raise SystemExit("uam-drake sitl: --autopilot ardupilot: the "
-                             "ArduCopter personality (uam_drake/sitl/"
-                             "ardupilot.py) does not exist yet")
     scenario = LoadScenario(args.scenario)
     sitl_scenario = LoadScenario(args.scenario)
     if args.no_render:

@@ -74,7 +74,13 @@ vehicle's clock (``time.monotonic`` by default) [s].
   (source = (system, component)).
 - ``command_target_ok(command, target_system, target_component) -> bool``:
   False → the vehicle answers MAV_RESULT_FAILED (PX4's
-  ``evaluate_target_ok``).
+  ``evaluate_target_ok``); :data:`NO_ACK` → the command is dropped
+  without an answer (ArduPilot's routing).
+- Optional: ``set_mode_ack_command`` (the ``command`` of SET_MODE's ACK,
+  default 176; ArduPilot: 11), ``param_index_by_name`` (not None: the
+  ``param_index`` of PARAM_VALUE answering a read by name or echoing a
+  PARAM_SET; ArduPilot: -1), ``home_location`` ((lat°, lon°, alt m) of
+  GLOBAL_POSITION_INT and HOME_POSITION; default PX4 SITL's).
 - ``handle_command(now, command, params, source) -> MAV_RESULT | None |
   NO_ACK``: COMMAND_LONG / COMMAND_INT (params 5-7 are x, y, z of a
   COMMAND_INT) not handled by the vehicle itself; None → UNSUPPORTED;
@@ -457,8 +463,11 @@ class MavlinkVehicle:
                 params = (m.param1, m.param2, m.param3, m.param4, m.x, m.y,
                           m.z)
             command = int(m.command)
-            if not c.command_target_ok(command, int(m.target_system),
-                                       int(m.target_component)):
+            ok = c.command_target_ok(command, int(m.target_system),
+                                     int(m.target_component))
+            if ok is NO_ACK:
+                return
+            if not ok:
                 self._ack([link], command, mavlink.MAV_RESULT_FAILED, src)
                 return
             self._command(link, now, command, params, src)
@@ -466,8 +475,9 @@ class MavlinkVehicle:
             if int(m.target_system) in (0, self.system_id):
                 result = c.handle_set_mode(now, int(m.base_mode),
                                            int(m.custom_mode), src)
-                self._ack(self._ack_links(link), mavlink.MAV_CMD_DO_SET_MODE,
-                          result, src)
+                self._ack(self._ack_links(link),
+                          getattr(c, "set_mode_ack_command",
+                                  mavlink.MAV_CMD_DO_SET_MODE), result, src)
         elif kind == "TIMESYNC":
             if int(m.tc1) == 0:
                 self._send(link, link.encoder.timesync_encode(
@@ -575,7 +585,8 @@ class MavlinkVehicle:
                         b"_HASH_CHECK", wire, mavlink.MAV_PARAM_TYPE_UINT32,
                         len(names), 65535))
                 elif name in names:
-                    self._send_param(link, name, names)
+                    self._send_param(link, name, names,
+                                     getattr(c, "param_index_by_name", None))
                 else:
                     self._param_error(link, name, -1, src)
             elif index < len(names):
@@ -589,18 +600,19 @@ class MavlinkVehicle:
             outcome = c.param_set(name, float(m.param_value),
                                   int(m.param_type))
             if outcome == "set":
-                self._send_param(link, name, c.param_ids())
+                self._send_param(link, name, c.param_ids(),
+                                 getattr(c, "param_index_by_name", None))
             elif outcome == "unknown":
                 self._param_error(link, name, -1, src)
 
-    def _send_param(self, link, name, names):
+    def _send_param(self, link, name, names, index=None):
         got = self.commander.param_get(name)
         if got is None:
             return
         wire, param_type = got
         self._send(link, link.encoder.param_value_encode(
             name.encode()[:16], wire, int(param_type), len(names),
-            names.index(name)))
+            names.index(name) if index is None else int(index)))
 
     def _param_error(self, link, name, index, src):
         if not getattr(self.commander, "param_error_on_unknown", False):
@@ -661,18 +673,22 @@ class MavlinkVehicle:
             message = e.local_position_ned_encode(
                 ms, *(float(x) for x in p), *(float(x) for x in v))
         elif message_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            lat, lon = _lat_lon(s.position)
+            home = getattr(c, "home_location",
+                           (HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M))
+            lat, lon = _lat_lon(s.position, home)
             heading = math.degrees(s.attitude[2]) % 360.0
             message = e.global_position_int_encode(
                 ms, int(lat * 1e7), int(lon * 1e7),
-                int((HOME_ALT_M - s.position[2]) * 1e3),
+                int((home[2] - s.position[2]) * 1e3),
                 int(-s.position[2] * 1e3),
                 *(int(np.clip(x * 100.0, -32767, 32767))
                   for x in s.velocity), int(heading * 100.0) % 36000)
         elif message_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            home = getattr(c, "home_location",
+                           (HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M))
             message = e.home_position_encode(
-                int(HOME_LAT_DEG * 1e7), int(HOME_LON_DEG * 1e7),
-                int(HOME_ALT_M * 1e3), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+                int(home[0] * 1e7), int(home[1] * 1e7),
+                int(home[2] * 1e3), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
                 0.0, 0.0, 0.0)
         else:
             return
@@ -685,10 +701,11 @@ def _param_name(raw) -> str:
     return str(raw).split("\x00", 1)[0]
 
 
-def _lat_lon(p_NED) -> tuple:
-    lat = HOME_LAT_DEG + math.degrees(float(p_NED[0]) / EARTH_RADIUS)
-    lon = HOME_LON_DEG + math.degrees(float(p_NED[1]) / (
-        EARTH_RADIUS * math.cos(math.radians(HOME_LAT_DEG))))
+def _lat_lon(p_NED, home=(HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M)
+             ) -> tuple:
+    lat = home[0] + math.degrees(float(p_NED[0]) / EARTH_RADIUS)
+    lon = home[1] + math.degrees(float(p_NED[1]) / (
+        EARTH_RADIUS * math.cos(math.radians(home[0]))))
     return lat, lon
 
 
@@ -703,8 +720,8 @@ def _quaternion_ned(rpy) -> list:
 
 def MakeCommander(autopilot: str = "px4", params: dict = None,
                   now: float = None):
-    """The commander of an autopilot personality ("px4"; "ardupilot" once
-    :mod:`uam_drake.sitl.ardupilot` exists)."""
+    """The commander of an autopilot personality ("px4", or "ardupilot":
+    :class:`uam_drake.sitl.ardupilot.ArduCopterCommander`)."""
     now = time.monotonic() if now is None else now
     if autopilot == "px4":
         return Px4Commander(params, now=now)
