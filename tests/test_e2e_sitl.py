@@ -7,7 +7,8 @@ controller half against the hardware station).
   router;
 - a hung controller → the vehicle receives zero set-points within 0.3 s of
   the controller's last update; a killed deploy process → the vehicle's own
-  offboard-loss failsafe (AUTO.LOITER, hold) 1 s after the last set-point;
+  offboard-loss failsafe (COM_OBL_RC_ACT 0: Position mode, holding with no
+  sticks) 1 s after the last set-point;
 - the vehicle's heartbeats stop → deploy reports unhealthy within 3.5 s and
   commands no motion afterwards.
 
@@ -392,8 +393,9 @@ def px4_mode(heartbeat) -> tuple:
 def test_killed_deploy_leaves_the_vehicle_in_its_offboard_loss_hold(
         sitl_factory, tmp_path):
     """SIGKILL of the whole deploy process mid-climb: nothing can send a
-    last zero, so the vehicle's own PX4 rule takes over — AUTO.LOITER
-    (main 4, sub 3) 1 s after the last set-point, and it holds still."""
+    last zero, so the vehicle's own PX4 rule takes over — COM_OBL_RC_ACT 0:
+    Position mode (POSCTL, main 3, sub 0) 1 s after the last set-point, and
+    it holds still (no RC: centred sticks)."""
     companion_port = free_udp_port()
     tap = MavlinkTap(companion_port)
     deploy = None
@@ -416,7 +418,7 @@ def test_killed_deploy_leaves_the_vehicle_in_its_offboard_loss_hold(
         def loiter_since():
             with tap._lock:
                 return next((t for t, m in tap.heartbeats
-                             if t > t_last and px4_mode(m) == (4, 3)), None)
+                             if t > t_last and px4_mode(m) == (3, 0)), None)
         assert wait_for(lambda: loiter_since() is not None, 3.0)
         assert 0.9 <= loiter_since() - t_last <= 1.5
         # Holding: the vehicle's speed settles (it brakes, then holds).
@@ -605,7 +607,7 @@ def test_sigterm_ends_the_flight_safely_and_closes_the_logs(sitl_factory,
         def loiter_since():
             with tap._lock:
                 return next((t for t, m in tap.heartbeats
-                             if t > t_last and px4_mode(m) == (4, 3)), None)
+                             if t > t_last and px4_mode(m) == (3, 0)), None)
         assert wait_for(lambda: loiter_since() is not None, 3.0)
         with tap._lock:
             setpoints_seen = len(tap.setpoints)

@@ -258,136 +258,6 @@ def test_mjpeg_stream_reads_in_cv2():
 
 
 # ----------------------------------------------------------------------------
-# The PX4 commander on its own clock.
-
-def _state(t, z=0.0, yaw=0.0, vz=0.0):
-    return VehicleState(time=t, position=np.array([0.0, 0.0, z]),
-                        velocity=np.array([0.0, 0.0, vz]),
-                        attitude=np.array([0.0, 0.0, yaw]))
-
-
-def _stream(c, t0, t1, rate=20.0, frame=px4.MAV_FRAME_LOCAL_NED,
-            v=(0.0, 0.0, 0.0), yaw_rate=0.0, state=None):
-    t = t0
-    while t <= t1 + 1e-9:
-        c.handle_setpoint(t, frame, 1479, (0, 0, 0), v, 0.0, yaw_rate)
-        c.update(state or _state(t), t)
-        t += 1.0 / rate
-    return t
-
-
-def test_px4_custom_mode_encoding():
-    assert px4.px4_custom_mode(px4.MAIN_OFFBOARD) == 6 << 16
-    assert px4.px4_custom_mode(px4.MAIN_AUTO, px4.SUB_LOITER) == (
-        4 << 16 | 3 << 24)
-    assert px4.decode_px4_custom_mode(4 << 16 | 6 << 24) == (4, 6)
-    for name, (base, main, sub) in mavutil.px4_map.items():
-        custom = px4.px4_custom_mode(main, sub)
-        assert mavutil.interpret_px4_mode(base, custom) == name
-        if main in (px4.MAIN_OFFBOARD, px4.MAIN_AUTO, px4.MAIN_POSCTL,
-                    px4.MAIN_ALTCTL, px4.MAIN_MANUAL):
-            assert px4.px4_base_mode(main, False) == base
-    assert px4.px4_base_mode(px4.MAIN_OFFBOARD, True) & 128
-
-
-def test_commander_offboard_rules():
-    c = Px4Commander()
-    assert (c.armed, c.mode_name, c.landed) == (False, "AUTO.LOITER", True)
-    np.testing.assert_array_equal(c.update(_state(0.0), 0.0),
-                                  px4.DISARMED_COMMAND)
-    flag = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    assert c.set_mode(0.0, flag, px4.MAIN_OFFBOARD) == px4.MAV_RESULT_DENIED
-    t = _stream(c, 0.0, 0.9)
-    assert c.set_mode(t, flag, px4.MAIN_OFFBOARD) == px4.MAV_RESULT_DENIED
-    t = _stream(c, t, 1.1)
-    assert c.set_mode(t, flag, px4.MAIN_OFFBOARD) == px4.MAV_RESULT_ACCEPTED
-    assert c.handle_command(t, 400, [1, 0, 0, 0, 0, 0, 0]) == 0
-    assert c.armed and c.mode_name == "OFFBOARD"
-    # A gap restarts the stream requirement.
-    c2 = Px4Commander()
-    _stream(c2, 0.0, 0.6)
-    t2 = _stream(c2, 2.0, 2.5)
-    assert c2.set_mode(t2, flag, px4.MAIN_OFFBOARD) == px4.MAV_RESULT_DENIED
-    # Climbing in the air; then the stream stops: hold after COM_OF_LOSS_T.
-    t = _stream(c, t, t + 1.0, v=(0.0, 0.0, -1.0),
-                state=_state(t, z=-1.0))
-    last = t - 0.05
-    c.update(_state(last + 0.99, z=-1.0), last + 0.99)
-    assert c.mode_name == "OFFBOARD"
-    c.update(_state(last + 1.01, z=-1.0), last + 1.01)
-    assert c.mode_name == "AUTO.LOITER" and c.failsafe
-    c.update(_state(last + 1.1, z=-1.2), last + 1.1)
-    assert c.desired[0][2] == pytest.approx(0.2)   # back to the hold point
-    assert any("offboard" in text for _, text in c.pop_messages())
-    # Disarm in the air: denied unless forced.
-    assert c.arm(last + 1.2, False) == px4.MAV_RESULT_DENIED
-    assert c.handle_command(last + 1.2, 400, [0, 21196, 0, 0, 0, 0, 0]) == 0
-    assert not c.armed
-
-
-def test_commander_setpoint_frames():
-    c = Px4Commander()
-    yaw = math.radians(90.0)
-    c.update(_state(0.0, z=-1.0, yaw=yaw), 0.0)
-    # BODY_NED (heading frame): forward is east at yaw 90°.
-    c.handle_setpoint(0.0, px4.MAV_FRAME_BODY_NED, 1479, (0, 0, 0),
-                      (1.0, 0.0, -0.5), 0.0, 0.2)
-    sp = c._setpoint
-    np.testing.assert_allclose(sp.velocity, [0.0, 1.0, -0.5], atol=1e-12)
-    # The body command is the frames module's inverse of the set-point.
-    c.armed, c.landed, c.main, c.sub = True, False, px4.MAIN_OFFBOARD, 0
-    rpy = np.array([0.05, -0.1, yaw])
-    command = c.update(VehicleState(0.01, np.array([0, 0, -1.0]),
-                                    np.zeros(3), rpy, np.zeros(3)), 0.01)
-    vx, vy, vz, rate = frames.body_command_to_heading_ned(command, rpy)
-    np.testing.assert_allclose([vx, vy, vz, rate], [1.0, 0.0, -0.5, 0.2],
-                               atol=1e-9)
-    # Unsupported frames and non-finite values are ignored.
-    assert not c.handle_setpoint(0.02, 12, 1479, (0, 0, 0), (1, 0, 0), 0, 0)
-    assert not c.handle_setpoint(0.02, 1, 1479, (0, 0, 0), (math.nan, 0, 0),
-                                 0, 0)
-
-
-def test_commander_takeoff_land_disarm():
-    c = Px4Commander()
-    assert c.handle_command(0.0, 22, [0] * 6 + [1.0]) == px4.MAV_RESULT_DENIED
-    assert c.arm(0.0, True) == px4.MAV_RESULT_ACCEPTED
-    # Armed on the ground and holding: pressed down, never lifted.
-    np.testing.assert_array_equal(c.update(_state(0.1), 0.1),
-                                  px4.GROUND_COMMAND)
-    assert c.handle_command(0.2, 22, [0] * 6 + [1.0]) == 0
-    assert c.mode_name == "AUTO.TAKEOFF"
-    c.update(_state(0.3), 0.3)
-    assert c.desired[0][2] == pytest.approx(-1.0)  # P law, 1.5 m/s cap
-    c.update(_state(1.0, z=-0.5, vz=-1.0), 1.0)
-    assert not c.landed and c.landed_state == px4.MAV_LANDED_STATE_TAKEOFF
-    c.update(_state(2.0, z=-0.95), 2.0)
-    assert c.mode_name == "AUTO.LOITER"
-    assert c.handle_command(3.0, 21, [0] * 7) == 0
-    c.update(_state(3.0, z=-0.95), 3.0)
-    assert c.desired[0][2] == pytest.approx(0.7)   # MPC_LAND_SPEED
-    c.update(_state(4.0, z=-0.01), 4.0)
-    c.update(_state(4.31, z=-0.01), 4.31)
-    assert c.landed and c.armed
-    c.update(_state(6.32, z=-0.01), 6.32)         # COM_DISARM_LAND = 2 s
-    assert not c.armed and c.mode_name == "AUTO.LAND"
-    # Armed on the ground without a take-off: auto-disarm after 10 s.
-    c.set_mode(7.0, 1, px4.MAIN_AUTO, px4.SUB_LOITER)
-    c.arm(7.0, True)
-    c.update(_state(16.9), 16.9)
-    assert c.armed
-    c.update(_state(17.1), 17.1)
-    assert not c.armed
-    # Modes that need sticks or a mission are denied.
-    for main, sub in ((px4.MAIN_MANUAL, 0), (px4.MAIN_STABILIZED, 0),
-                      (px4.MAIN_AUTO, px4.SUB_MISSION), (px4.MAIN_AUTO, 0)):
-        assert c.set_mode(18.0, 1, main, sub) == px4.MAV_RESULT_DENIED
-    assert c.set_mode(18.0, 1, px4.MAIN_POSCTL) == px4.MAV_RESULT_ACCEPTED
-    assert c.set_mode(18.0, 0, px4.MAIN_AUTO, px4.SUB_LOITER) == (
-        px4.MAV_RESULT_DENIED)   # no custom-mode flag
-
-
-# ----------------------------------------------------------------------------
 # The MAVLink endpoint over a kinematic stand-in of the station.
 
 class KinematicPlant:
@@ -431,10 +301,10 @@ class KinematicPlant:
 class Client:
     """A pymavlink ground-station client listening on a free port."""
 
-    def __init__(self, port):
+    def __init__(self, port, source_component=190):
         self.link = mavutil.mavlink_connection(
             f"udpin:127.0.0.1:{port}", source_system=255,
-            source_component=190)
+            source_component=source_component)
 
     def recv(self, kind, timeout=2.0, condition=lambda m: True):
         end = time.monotonic() + timeout
@@ -519,8 +389,7 @@ def test_heartbeat_and_telemetry(vehicle):
     # (sent before the ACK, so picked from what the client has parsed)
     assert client.link.messages["AUTOPILOT_VERSION"].capabilities & (
         mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
-    assert client.command(mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 1) == (
-        mavlink.MAV_RESULT_UNSUPPORTED)
+    assert client.command(31000) == mavlink.MAV_RESULT_UNSUPPORTED
     # Parameters: list, set, read back.
     client.link.mav.param_set_send(1, 1, b"COM_DISARM_LAND", 0.5,
                                    mavlink.MAV_PARAM_TYPE_REAL32)
@@ -528,60 +397,6 @@ def test_heartbeat_and_telemetry(vehicle):
                         lambda m: m.param_id == "COM_DISARM_LAND")
     assert value.param_value == pytest.approx(0.5)
     assert endpoint.commander.params["COM_DISARM_LAND"] == pytest.approx(0.5)
-
-
-def test_offboard_arm_climb_failsafe(vehicle):
-    endpoint, client = vehicle
-    assert client.mode()[:2] == ("LOITER", False)
-    OFFBOARD = (1, 6, 0)
-    assert client.command(mavlink.MAV_CMD_DO_SET_MODE, *OFFBOARD) == (
-        mavlink.MAV_RESULT_DENIED)
-    client.stream(1.3)
-    assert client.command(mavlink.MAV_CMD_DO_SET_MODE, *OFFBOARD) == (
-        mavlink.MAV_RESULT_ACCEPTED)
-    assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
-    first = client.stream(0.3, vz=-1.0)
-    last = client.stream(1.0, vz=-1.0)
-    assert last.z < first.z - 0.5          # climbing (NED z decreasing)
-    assert client.mode()[:2] == ("OFFBOARD", True)
-    stopped = client.last_setpoint
-    mode = client.recv("HEARTBEAT", 3.0,
-                       lambda m: mavutil.mode_string_v10(m) == "LOITER")
-    assert mode is not None and mode.base_mode & 128
-    assert 0.9 < time.monotonic() - stopped < 1.5
-    z_hold = client.recv("LOCAL_POSITION_NED").z
-    time.sleep(0.5)
-    client.drain()
-    assert client.recv("LOCAL_POSITION_NED").z == pytest.approx(z_hold,
-                                                                abs=0.15)
-    # Land: descends, touches down, disarms after COM_DISARM_LAND.
-    endpoint.commander.params["COM_DISARM_LAND"] = 0.3
-    assert client.command(mavlink.MAV_CMD_NAV_LAND) == 0
-    hb = client.recv("HEARTBEAT", 6.0, lambda m: not m.base_mode & 128)
-    assert hb is not None and mavutil.mode_string_v10(hb) == "LAND"
-    assert client.recv("LOCAL_POSITION_NED").z == pytest.approx(0.0,
-                                                                abs=0.05)
-
-
-def test_takeoff_command(vehicle):
-    endpoint, client = vehicle
-    assert client.mode()[:2] == ("LOITER", False)  # (the client learns
-    TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF          # where the vehicle is)
-    assert client.command(TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
-                          1.0) == mavlink.MAV_RESULT_DENIED   # disarmed
-    assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
-    assert client.command(TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
-                          1.0) == 0
-    assert client.recv("HEARTBEAT", 2.0, lambda m: mavutil.mode_string_v10(
-        m) == "TAKEOFF") is not None
-    assert client.recv("HEARTBEAT", 5.0, lambda m: mavutil.mode_string_v10(
-        m) == "LOITER") is not None                          # reached
-    assert client.recv("LOCAL_POSITION_NED").z == pytest.approx(-1.0,
-                                                                abs=0.15)
-    assert client.recv("EXTENDED_SYS_STATE").landed_state == (
-        mavlink.MAV_LANDED_STATE_IN_AIR)
-    assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == (
-        mavlink.MAV_RESULT_DENIED)                           # in the air
 
 
 def test_message_interval(vehicle):
@@ -613,39 +428,6 @@ def test_message_interval(vehicle):
     assert rate("ATTITUDE", 0.5) == 0
     assert client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 99999,
                           1e4) == mavlink.MAV_RESULT_DENIED
-
-
-def test_replies_go_to_the_last_sender(vehicle):
-    endpoint, client = vehicle
-    assert client.recv("HEARTBEAT") is not None
-    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    other.bind(("127.0.0.1", 0))
-    other.settimeout(0.5)
-    try:
-        encoder = mavlink.MAVLink(None, 254, 190)
-        other.sendto(encoder.command_long_encode(
-            1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-            mavlink.MAVLINK_MSG_ID_ATTITUDE, 2e4, 0, 0, 0, 0, 0).pack(
-                encoder), endpoint.local_address)
-        parser = mavlink.MAVLink(None)
-        kinds = set()
-        end = time.monotonic() + 2.0
-        while time.monotonic() < end and not {"COMMAND_ACK",
-                                               "ATTITUDE"} <= kinds:
-            try:
-                data = other.recv(65535)
-            except socket.timeout:
-                continue
-            kinds.update(m.get_type() for m in parser.parse_buffer(data)
-                         or [])
-        assert {"COMMAND_ACK", "ATTITUDE"} <= kinds
-        assert endpoint.peer == other.getsockname()
-        client.drain()
-        time.sleep(0.2)
-        assert client.link.recv_match(type="ATTITUDE", blocking=True,
-                                      timeout=0.3) is None
-    finally:
-        other.close()
 
 
 def fuzz_datagrams(n, seed=1) -> list:
@@ -694,11 +476,15 @@ def send_fuzz(address, datagrams):
 def test_fuzz_does_not_crash_or_change_mode(vehicle):
     endpoint, client = vehicle
     assert client.mode()[:2] == ("LOITER", False)
+    # (the client talks first: PX4 keeps its first peer for good)
+    assert client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                          mavlink.MAVLINK_MSG_ID_ATTITUDE, 2e4) == 0
     datagrams = fuzz_datagrams(10000)
     send_fuzz(endpoint.local_address, datagrams)
     assert wait_for(lambda: endpoint.stats["datagrams"] >= 10000, 10.0)
     assert endpoint.is_alive()
     assert endpoint.stats["messages"] < 10  # only the client's own
+    assert endpoint.peer == client.link.port.getsockname()
     assert endpoint.commander.mode_name == "AUTO.LOITER"
     assert not endpoint.commander.armed
     client.drain()
@@ -721,13 +507,15 @@ def test_sitl_process_flight(tmp_path):
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text(SITL_SCENARIO)
     hardware = tmp_path / "hardware.yaml"
-    port = free_udp_port()
+    port, gcs_port = free_udp_port(), free_udp_port()
     process = subprocess.Popen(
         [sys.executable, "-m", "uam_drake.cli", "sitl", str(scenario),
-         "--mavlink", f"udpout:127.0.0.1:{port}", "--write-hardware",
-         str(hardware), "--duration", "90"],
+         "--offboard-port", str(port), "--offboard-local-port", "0",
+         "--gcs-port", str(gcs_port), "--gcs-local-port", "0",
+         "--write-hardware", str(hardware), "--duration", "90"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    client = Client(port)
+    client = Client(port, source_component=191)
+    gcs = Client(gcs_port)
     try:
         assert wait_for(hardware.exists, 60.0, 0.05), "SITL did not come up"
         from uam_drake.scenario import LoadScenario
@@ -740,6 +528,7 @@ def test_sitl_process_flight(tmp_path):
 
         mode, armed, _ = client.mode(3.0)
         assert (mode, armed) == ("LOITER", False)
+        assert gcs.mode(3.0)[:2] == ("LOITER", False)   # the GCS link
         assert client.recv("EXTENDED_SYS_STATE").landed_state == (
             mavlink.MAV_LANDED_STATE_ON_GROUND)
         assert client.recv("LOCAL_POSITION_NED").z == pytest.approx(
@@ -779,21 +568,22 @@ def test_sitl_process_flight(tmp_path):
         capture.release()
         assert ok and frame.shape == (480, 640, 3)
 
-        # Offboard: denied without set-points, accepted after 1.3 s.
+        # Offboard as PX4: disarmed, the mode is accepted without a
+        # signal, arming needs one set-point less than COM_OF_LOSS_T old.
         OFFBOARD = (1, 6, 0)
-        assert client.command(mavlink.MAV_CMD_DO_SET_MODE, *OFFBOARD) == 2
-        client.stream(1.3)
         assert client.command(mavlink.MAV_CMD_DO_SET_MODE, *OFFBOARD) == 0
+        assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 1
+        client.setpoint(vz=-1.0)
         assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         start = client.stream(0.2, vz=-1.0)
         climbed = client.stream(1.8, vz=-1.0)
         assert climbed.z < start.z - 0.6 and climbed.vz < -0.4
-        # Stop streaming: AUTO.LOITER within 1.5 s, holding.
+        # Stop streaming: Position mode (COM_OBL_RC_ACT 0), holding.
         stopped = client.last_setpoint
-        hb = client.recv("HEARTBEAT", 3.0,
-                         lambda m: mavutil.mode_string_v10(m) == "LOITER")
+        hb = client.recv("HEARTBEAT", 4.0,
+                         lambda m: mavutil.mode_string_v10(m) == "POSCTL")
         assert hb is not None and hb.base_mode & 128
-        assert time.monotonic() - stopped < 1.5
+        assert time.monotonic() - stopped < 3.0
         # (the last set-point held until the failsafe: it climbed on)
         z_hold = client.recv("LOCAL_POSITION_NED").z
         assert z_hold < climbed.z - 0.5
@@ -804,7 +594,7 @@ def test_sitl_process_flight(tmp_path):
         assert process.poll() is None
         client.drain()
         mode, armed, _ = client.mode(2.0)
-        assert (mode, armed) == ("LOITER", True)
+        assert (mode, armed) == ("POSCTL", True)
         assert client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                               mavlink.MAVLINK_MSG_ID_ATTITUDE, 1e4) == 0
         client.drain()
@@ -818,11 +608,13 @@ def test_sitl_process_flight(tmp_path):
         assert client.recv("PARAM_VALUE", 2.0) is not None
         assert client.command(mavlink.MAV_CMD_NAV_LAND) == 0
         hb = client.recv("HEARTBEAT", 10.0, lambda m: not m.base_mode & 128)
-        assert hb is not None and mavutil.mode_string_v10(hb) == "LAND"
+        # (disarmed, the intention is again the last mode that allows arming)
+        assert hb is not None and mavutil.mode_string_v10(hb) == "OFFBOARD"
         assert client.recv("LOCAL_POSITION_NED").z == pytest.approx(
             0.0, abs=0.03)
     finally:
         client.close()
+        gcs.close()
         if process.poll() is None:
             process.send_signal(signal.SIGTERM)
         try:

@@ -626,7 +626,8 @@ class Px4Commander:
             self._gcs_heartbeat = now
 
     # -- the user intention ---------------------------------------------------
-    def _change(self, nav_state: int, now: float) -> bool:
+    def _change(self, nav_state: int, now: float,
+                takeoff_altitude: float = math.nan) -> bool:
         """UserModeIntention::change: always allowed while disarmed; armed,
         the mode must be able to run; never out of TERMINATION."""
         allow = (not self.armed) or self.can_run(nav_state, now)
@@ -641,9 +642,8 @@ class Px4Commander:
                  and nav_state not in TAKEOFF_MODES)
                     or nav_state == NAV_TERMINATION):
                 self._after_disarm = nav_state
-            if nav_state == NAV_AUTO_TAKEOFF and (
-                    self._takeoff_target is None):
-                self._set_takeoff_target(math.nan)
+            if nav_state == NAV_AUTO_TAKEOFF:
+                self._set_takeoff_target(takeoff_altitude)
             self._evaluate(now)
         return allow
 
@@ -705,8 +705,6 @@ class Px4Commander:
                     desired = NAV_MANUAL
             if desired is None:
                 return MAV_RESULT_ACCEPTED      # nothing to change
-            if desired == NAV_AUTO_TAKEOFF:
-                self._takeoff_target = None
             if self._change(desired, now):
                 return MAV_RESULT_ACCEPTED
             if int(source[1]) == MAV_COMP_ID_MISSIONPLANNER:
@@ -805,12 +803,8 @@ class Px4Commander:
                                  source)
         with self._lock:
             if command == 22:  # MAV_CMD_NAV_TAKEOFF
-                saved = self._takeoff_target
-                self._takeoff_target = None
-                if self._change(NAV_AUTO_TAKEOFF, now):
-                    self._set_takeoff_target(p[6])
+                if self._change(NAV_AUTO_TAKEOFF, now, p[6]):
                     return MAV_RESULT_ACCEPTED
-                self._takeoff_target = saved
                 self._print_reject(NAV_AUTO_TAKEOFF, now)
                 return MAV_RESULT_TEMPORARILY_REJECTED
             if command == 21:  # MAV_CMD_NAV_LAND
