@@ -611,6 +611,10 @@ def test_statustext_chunks_are_reassembled_by_id_and_chunk_seq():
     [t] = a.flush(4.2)
     assert not t.complete and t.text == "a" * 50 + "…" + "a" * 20
     assert t.display.endswith("(incomplete)")
+    # 50 bytes and no empty chunk after it: given out whole at the timeout.
+    assert a.add(crit, b"z" * 50, 12, 0, 6.0) == []
+    [t] = a.flush(7.1)
+    assert t.text == "z" * 50 and t.complete
     # Interleaved texts of two ids.
     p, q = _chunks("p" * 60, 10), _chunks("q" * 60, 11)
     got = []

@@ -308,8 +308,10 @@ class StatusTextAssembler:
     ``id`` 0 is a text of its own; otherwise the chunks of one ``id`` are
     joined in ``chunk_seq`` order, the last being the one whose text is
     shorter than 50 bytes (has a NUL). A text whose chunks stop coming
-    for STATUSTEXT_CHUNK_TIMEOUT is given out as it is (missing chunks as
-    "…", ``complete`` false)."""
+    for STATUSTEXT_CHUNK_TIMEOUT is given out as it is: missing chunks as
+    "…" and ``complete`` false, but complete when none is missing (a
+    sender that sends no empty chunk after a text of a multiple of 50
+    bytes)."""
 
     def __init__(self, timeout: float = STATUSTEXT_CHUNK_TIMEOUT):
         self.timeout = timeout
@@ -339,7 +341,7 @@ class StatusTextAssembler:
             out.append(self._text(entry, complete=True))
         while len(self._open) > STATUSTEXT_MAX_OPEN:
             _, oldest = self._open.popitem(last=False)
-            out.append(self._text(oldest, complete=False))
+            out.append(self._text(oldest, complete=True))
         return out
 
     def flush(self, now: float) -> list:
@@ -347,11 +349,13 @@ class StatusTextAssembler:
         out = []
         for text_id in [k for k, e in self._open.items()
                         if now - e["updated"] > self.timeout]:
-            out.append(self._text(self._open.pop(text_id), complete=False))
+            out.append(self._text(self._open.pop(text_id), complete=True))
         return out
 
     @staticmethod
     def _text(entry: dict, complete: bool) -> StatusText:
+        """The text of an entry; incomplete when ``complete`` is false or
+        a chunk up to the last known one is missing."""
         chunks = entry["chunks"]
         end = entry["last"] if entry["last"] is not None else max(chunks)
         parts = [chunks.get(k) for k in range(end + 1)]
