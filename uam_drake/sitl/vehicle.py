@@ -79,7 +79,7 @@ vehicle's clock (``time.monotonic`` by default) [s].
 - Optional: ``set_mode_ack_command`` (the ``command`` of SET_MODE's ACK,
   default 176; ArduPilot: 11), ``param_index_by_name`` (not None: the
   ``param_index`` of PARAM_VALUE answering a read by name or echoing a
-  PARAM_SET; ArduPilot: -1), ``home_location`` ((lat°, lon°, alt m) of
+  PARAM_SET; ArduPilot: -1, i.e. 65535), ``home_location`` ((lat°, lon°, alt m) of
   GLOBAL_POSITION_INT and HOME_POSITION; default PX4 SITL's).
 - ``handle_command(now, command, params, source) -> MAV_RESULT | None |
   NO_ACK``: COMMAND_LONG / COMMAND_INT (params 5-7 are x, y, z of a
