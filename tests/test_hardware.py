@@ -200,7 +200,8 @@ class FakeAutopilot:
             self.heartbeat()
         elif m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if m.param1 == 1.0:
-                if (self.autopilot == "px4" and self.custom_mode == PX4_OFFBOARD
+                if (self.autopilot == "px4"
+                        and self.custom_mode == PX4_OFFBOARD
                         and not self._px4_signal(now)):
                     self._refuse(m.command,
                                  mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
@@ -710,7 +711,7 @@ def test_command_tracker_in_progress_waits_longer_without_sending_again():
     assert len(t.due(260.2)[1]) == 1
 
 
-def test_pending_commands_are_not_requested_again_and_timeouts_quote_refusals():
+def test_pending_commands_wait_and_engage_timeouts_quote_refusals():
     config = link_config(autopilot="px4", preflight_stream=0.0)
     f = lambda t, **kw: dict(heartbeat_time=t, attitude_time=t,
                              streams_ok=True, **kw)

@@ -754,8 +754,8 @@ class AutopilotLink:
     phase changes, every STATUSTEXT (``STATUSTEXT CRITICAL: …``), refused
     commands in the autopilot's words (``arming refused: …``), commands
     given up or in progress, stream warnings and autopilot reboots;
-    ``statustexts`` every :class:`StatusText` received. With :meth:`set_telemetry_log` every message sent and
-    received goes to a
+    ``statustexts`` every :class:`StatusText` received. With
+    :meth:`set_telemetry_log` every message sent and received goes to a
     :class:`~uam_drake.hardware.mavlink_transport.TelemetryLog` too.
 
     Args:
