@@ -291,10 +291,13 @@ def test_rule_land_detector_stages_and_disarm_when_maybe_landed():
         c.update(_state(t, z=-0.01), t)
         assert (c._ground_contact, c.maybe_landed, c.landed) == (
             ground, maybe, landed), k
-    # Moving vertically faster than min(0.5·0.9·MPC_LAND_SPEED,
-    # LNDMC_Z_VEL_MAX) leaves at once.
-    c.update(_state(1.5, z=-0.01, vz=-0.3), 1.5)
+    # Landed (and 2 s after): vertical movement is over LNDMC_Z_VEL_MAX ×
+    # 2.5; moving faster leaves at once.
+    c.update(_state(1.5, z=-0.01, vz=-0.6), 1.5)
+    assert c.landed
+    c.update(_state(1.6, z=-0.01, vz=-0.7), 1.6)
     assert not (c._ground_contact or c.maybe_landed or c.landed)
+    assert "Takeoff detected\t" in _texts(c)
     c2 = Px4Commander()
     _airborne_offboard(c2, 0.0)
     for t in (0.1, 0.45, 0.8):

@@ -161,6 +161,7 @@ RTL_SPEED = 1.0             # [m/s]
 RTL_ARRIVED = 0.3           # [m]
 TAKEOFF_ARRIVED = 0.1       # [m]
 HEARTBEAT_TIMEOUT = 2.5     # TelemetryStatus HEARTBEAT_TIMEOUT_US [s]
+LAND_PHASE_TIME = 2.0       # LAND_DETECTOR_LAND_PHASE_TIME_US [s]
 
 # The station commands (ν_B, ω_z) of the two ground states (see the module
 # docstring).
@@ -400,6 +401,7 @@ class Px4Commander:
         self.maybe_landed = True
         self._ground_contact = True
         self._stage_since = [None, None, None]
+        self._last_landed = now
         self.state = VehicleState(time=now)
         self.desired = (np.zeros(3), 0.0)
         self._messages = []
@@ -894,10 +896,6 @@ class Px4Commander:
             self._evaluate(now)
         return True
 
-    # backward-compatible name
-    def handle_setpoint_fields(self, *args, **kwargs):
-        return self.setpoint(*args, **kwargs)
-
     # -- failsafe -------------------------------------------------------------
     def _evaluate(self, now: float):
         """Failsafe::checkModeFallback and modeFromAction: the nav state
@@ -975,16 +973,21 @@ class Px4Commander:
         each stage's condition held for LNDMC_TRIG_TIME / 3 after the one
         before (hysteresis on the way in, out at once). Conditions: no
         vertical movement (|vz| ≤ min(0.5·0.9·MPC_LAND_SPEED,
-        LNDMC_Z_VEL_MAX)), no horizontal movement (≤ LNDMC_XY_VEL_MAX),
-        and "low thrust", here: within LAND_DETECT_HEIGHT of the ground.
-        Disarmed: landed."""
+        LNDMC_Z_VEL_MAX)); within LAND_DETECTOR_LAND_PHASE_TIME (2 s) of
+        being landed LNDMC_Z_VEL_MAX × 2.5, "so that motor spool-up and
+        other effects do not trigger false negatives"), no horizontal
+        movement (≤ LNDMC_XY_VEL_MAX), and "low thrust", here: within
+        LAND_DETECT_HEIGHT of the ground. Disarmed: landed."""
         was_landed = self.landed
         if not self.armed:
             self._ground_contact = self.maybe_landed = self.landed = True
             self._stage_since = [now, now, now]
+            self._last_landed = now
             return
         vz_max = min(0.5 * 0.9 * self.params["MPC_LAND_SPEED"],
                      self.params["LNDMC_Z_VEL_MAX"])
+        if now - self._last_landed < LAND_PHASE_TIME:
+            vz_max = 2.5 * self.params["LNDMC_Z_VEL_MAX"]
         height = -float(s.position[2])
         condition = (abs(float(s.velocity[2])) <= vz_max
                      and float(np.linalg.norm(s.velocity[:2]))
@@ -1005,6 +1008,8 @@ class Px4Commander:
             stages.append(state)
             previous = state
         self._ground_contact, self.maybe_landed, self.landed = stages
+        if self.landed:
+            self._last_landed = now
         if was_landed and not self.landed:
             self._took_off = True
             self._say(MAV_SEVERITY_INFO, "Takeoff detected\t")
