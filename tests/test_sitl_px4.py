@@ -280,6 +280,15 @@ def test_rule_auto_disarm_without_takeoff():
 
 
 def test_rule_land_detector_stages_and_disarm_when_maybe_landed():
+    # Disarmed counts as landed with every stage held: arming on the
+    # ground is not a take-off.
+    c0 = Px4Commander()
+    c0.update(_state(0.0), 0.0)
+    c0.arm(0.0, True)
+    for t in (0.005, 0.01, 0.5):
+        c0.update(_state(t, vz=0.01), t)
+        assert c0.landed and c0.landed_state == px4.MAV_LANDED_STATE_ON_GROUND
+    assert "Takeoff detected\t" not in _texts(c0)
     c = Px4Commander({"LNDMC_TRIG_TIME": 0.9})
     _airborne_offboard(c, 0.0)
     t0 = 0.5

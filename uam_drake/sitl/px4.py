@@ -981,7 +981,8 @@ class Px4Commander:
         was_landed = self.landed
         if not self.armed:
             self._ground_contact = self.maybe_landed = self.landed = True
-            self._stage_since = [now, now, now]
+            # (every stage held: arming does not restart the hysteresis)
+            self._stage_since = [-math.inf] * 3
             self._last_landed = now
             return
         vz_max = min(0.5 * 0.9 * self.params["MPC_LAND_SPEED"],
