@@ -506,7 +506,7 @@ class ArduCopterCommander:
             self.params[name] = stored
         return True
 
-    # -- RC (the SITL's simulated receiver) -------------------------------------
+    # -- RC (the SITL's simulated receiver) -----------------------------------
     @property
     def rc_present(self) -> bool:
         return int(self.params["SIM_RC_FAIL"]) != 1
