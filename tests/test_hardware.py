@@ -98,6 +98,8 @@ class FakeAutopilot:
         self.base_mode = CUSTOM
         self.custom_mode = PX4_POSCTL if autopilot == "px4" else 0
         self.climb_to = None
+        # (height, target) [m] when a set-point ended the take-off.
+        self.abandoned_at = None
         self.setpoints = []          # (time, message)
         self.link_heartbeats = []    # (time, message)
         # Boot time (time.monotonic) of the time_boot_ms sent; set it to
@@ -245,6 +247,13 @@ class FakeAutopilot:
         for m in parser.parse_buffer(data) or []:
             kind = m.get_type()
             if kind == "SET_POSITION_TARGET_LOCAL_NED":
+                if (self.autopilot == "ardupilot"
+                        and self.climb_to is not None
+                        and self.p_NED[2] > self.climb_to + 1e-9):
+                    # ArduCopter's set_velaccel has no TakeOff guard: the
+                    # climb is abandoned (at the hand-over too).
+                    self.abandoned_at = (-self.p_NED[2], -self.climb_to)
+                    self.climb_to = None
                 if (self._stream_start is None
                         or now - self._last_setpoint > 0.5):
                     self._stream_start = now
@@ -411,13 +420,16 @@ def test_ardupilot_sequence_guided_arm_takeoff_then_handover():
     assert out[2][2] == [ml.ARM]
     assert out[3][2] == [ml.TAKEOFF]
     assert out[4][1] == ml.ENGAGING
-    # During the take-off nothing is streamed (zero would cancel it).
+    # From the take-off request on nothing is streamed (any set-point,
+    # zero too, would cancel it), not even in the tick of the request
+    # before its ACK.
     states = []
     s = ml.LinkState()
     for now, kwargs in script:
         s, _ = ml.link_step(s, ml.LinkObservation(now=now, **kwargs), config)
         states.append(s)
-    assert states[3].streaming and not states[4].streaming
+    assert states[2].streaming
+    assert not states[3].streaming and not states[4].streaming
     assert not states[5].streaming
     assert states[6].phase == ml.ENGAGED and states[6].streaming
     assert state.phase == ml.ENGAGED
@@ -1025,8 +1037,9 @@ def test_ardupilot_link_takes_off_then_hands_over():
             # No set-point during the climb.
             engaged_at = time.monotonic()
             during = [t for t, _ in fake.setpoints
-                      if takeoff[0] + 0.05 < t < engaged_at - 0.1]
+                      if takeoff[0] < t < engaged_at - 0.1]
             assert during == []
+            _assert_handed_over_after_80_percent(fake)
             assert wait_for(lambda: fake.setpoints[-1][0] > engaged_at, 1.0)
     finally:
         link.stop()
@@ -1082,7 +1095,7 @@ def test_an_in_progress_takeoff_is_awaited_without_sending_it_again(
         assert wait_for(lambda: link.latest().engaged, 10.0), link.events
     assert [(c, k) for c, k in _engage_commands(fake) if c == takeoff] == [
         (takeoff, 0)]
-    assert fake.climb_to == pytest.approx(-1.0)
+    _assert_handed_over_after_80_percent(fake)
     texts = [text for _, text in link.events]
     assert "NAV_TAKEOFF in progress (progress 0 %)" in texts
     assert any(t.startswith("NAV_TAKEOFF finished after")
@@ -1176,6 +1189,18 @@ def test_both_personalities_fly_with_engage_on_and_off(
             assert _engage_commands(fake) == []
             assert {c for _, c, _, _ in fake.command_log} <= {
                 mavlink.MAV_CMD_SET_MESSAGE_INTERVAL}
+
+
+def _assert_handed_over_after_80_percent(fake):
+    """The take-off climbed to its target, or the link's first set-point
+    ended it at 80 % of the climb or above (the hand-over), never
+    earlier."""
+    if fake.abandoned_at is None:
+        assert fake.climb_to is not None and fake.p_NED[2] <= fake.climb_to
+    else:
+        height, target = fake.abandoned_at
+        assert target == pytest.approx(1.0)
+        assert height >= ml.ARDUPILOT_TAKEOFF_FRACTION * target - 1e-9
 
 
 def _fuzz_datagrams(rng, n: int, sysid: int, compid: int) -> list:

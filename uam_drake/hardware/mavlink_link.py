@@ -22,8 +22,8 @@ observation; the threads only feed it):
 - ``engaging`` (``engage: true``): PX4 — ``MAV_CMD_DO_SET_MODE`` with the
   custom-mode flag and main mode 6 (offboard), then arm; ArduPilot — mode
   GUIDED (4), arm, ``MAV_CMD_NAV_TAKEOFF`` to the mission's take-off
-  altitude, set-points held back (zero is not sent: it would cancel the
-  take-off) until 80 % of it is climbed. A command is requested again
+  altitude, set-points held back from the take-off request on (any
+  set-point, zero too, cancels the take-off) until 80 % of it is climbed. A command is requested again
   (a new one, ``confirmation`` 0) a second after the last request while
   the heartbeat does not show its result and it is not pending (below);
   :data:`ENGAGE_TIMEOUT` without success fails the link, with the last
@@ -553,9 +553,14 @@ class LinkState:
 
     @property
     def streaming(self) -> bool:
-        """Whether set-points go out in this state (not while connecting,
-        nor during an ArduPilot take-off)."""
-        return self.phase != CONNECTING and self.takeoff_accepted_time is None
+        """Whether set-points go out in this state: not while connecting,
+        nor from the moment an ArduPilot take-off is requested (not only
+        once accepted: ArduCopter abandons a take-off for any set-point,
+        even one sent before the ACK) until the hand-over."""
+        return (self.phase != CONNECTING
+                and self.takeoff_accepted_time is None
+                and not (self.phase == ENGAGING
+                         and self.last_takeoff_request > -math.inf))
 
 
 def _to(state: LinkState, phase: int, now: float, reason: str) -> LinkState:
