@@ -63,10 +63,11 @@ class Sitl:
     """``uam-drake sitl`` in a subprocess, sending MAVLink to ``port``."""
 
     def __init__(self, folder: Path, port: int, *, render: bool,
-                 duration: float):
+                 duration: float, autopilot: str = "px4"):
         self.hardware_file = folder / "hardware.yaml"
         self.log = open(folder / "sitl.log", "w")
-        args = ["sitl", "--mavlink", f"udpout:127.0.0.1:{port}",
+        args = ["sitl", "--autopilot", autopilot,
+                "--mavlink", f"udpout:127.0.0.1:{port}",
                 "--write-hardware", self.hardware_file,
                 "--duration", duration]
         if not render:
@@ -83,6 +84,9 @@ class Sitl:
                 raise TimeoutError("uam-drake sitl did not come up")
             time.sleep(0.1)
 
+    def autopilot_in_hardware_file(self) -> str:
+        return LoadScenario(self.hardware_file).hardware.mavlink.autopilot
+
     def close(self):
         stop(self.process)
         self.log.close()
@@ -92,8 +96,9 @@ class Sitl:
 def sitl_factory(tmp_path):
     started = []
 
-    def make(port, render=True, duration=120.0):
-        sitl = Sitl(tmp_path, port, render=render, duration=duration)
+    def make(port, render=True, duration=120.0, autopilot="px4"):
+        sitl = Sitl(tmp_path, port, render=render, duration=duration,
+                    autopilot=autopilot)
         started.append(sitl)
         return sitl
     yield make
@@ -137,13 +142,22 @@ def assert_servo_completed(summary: dict):
 # ----------------------------------------------------------------------------
 # The mission over MAVLink.
 
-def test_sitl_and_deploy_complete_the_servo(sitl_factory, tmp_path):
+AUTOPILOTS = ["px4", "ardupilot"]
+
+
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+def test_sitl_and_deploy_complete_the_servo(sitl_factory, tmp_path,
+                                            autopilot):
+    """The whole mission over MAVLink against each personality: take-off
+    (PX4: offboard climb; ArduPilot: GUIDED NAV_TAKEOFF, then set-points),
+    approach, the servo on the rendered camera, landing."""
     port = free_udp_port()
-    sitl = sitl_factory(port)
+    sitl = sitl_factory(port, autopilot=autopilot)
     summary = run_deploy(sitl.hardware_file, tmp_path / "deploy", 60.0,
                          timeout=120.0)
     assert_servo_completed(summary)
     assert summary["phase_reached"] == "landed"
+    assert sitl.autopilot_in_hardware_file() == autopilot
 
 
 def mavproxy_command():
@@ -154,7 +168,9 @@ def mavproxy_command():
     return [found] if found else None
 
 
-def test_sitl_and_deploy_through_a_mavproxy_router(sitl_factory, tmp_path):
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+def test_sitl_and_deploy_through_a_mavproxy_router(sitl_factory, tmp_path,
+                                                   autopilot):
     """vehicle → udpout → MAVProxy (master udpin) → udpout → deploy
     (udpin); deploy's replies go back the same way."""
     command = mavproxy_command()
@@ -170,7 +186,7 @@ def test_sitl_and_deploy_through_a_mavproxy_router(sitl_factory, tmp_path):
                    f"--state-basedir={tmp_path}"],
         stdout=router_log, stderr=subprocess.STDOUT, cwd=tmp_path)
     try:
-        sitl = sitl_factory(vehicle_port)
+        sitl = sitl_factory(vehicle_port, autopilot=autopilot)
         routed = reroute(sitl.hardware_file, companion_port,
                          tmp_path / "routed.yaml")
         summary = run_deploy(routed, tmp_path / "deploy", 60.0,
@@ -304,8 +320,16 @@ def climbing(tap, since) -> bool:
     return any(m.vz < -0.05 for _, m in tap.setpoints_after(since))
 
 
+def commanding(tap, since) -> bool:
+    """Engaged: a non-zero set-point after ``since`` (both personalities:
+    PX4's offboard climb, or ArduPilot's set-points after its GUIDED
+    take-off)."""
+    return any(not is_zero(m) for _, m in tap.setpoints_after(since))
+
+
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
 def test_hung_controller_zero_setpoints_reach_the_vehicle_within_0_3_s(
-        sitl_factory, tmp_path, monkeypatch):
+        sitl_factory, tmp_path, monkeypatch, autopilot):
     """The controller half hangs mid-climb (its supervisor blocks inside a
     discrete update, so the Drake loop stops) while the link's threads go
     on: the set-point watchdog's zero reaches the vehicle within 0.3 s of
@@ -326,11 +350,12 @@ def test_hung_controller_zero_setpoints_reach_the_vehicle_within_0_3_s(
     tap = MavlinkTap(companion_port)
     deploy = None
     try:
-        sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0)
+        sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0,
+                            autopilot=autopilot)
         deploy = DeployThread(sitl.hardware_file, companion_port,
                               tmp_path / "deploy", duration=40.0)
-        assert wait_for(lambda: climbing(tap, deploy.started), 25.0), \
-            "the vehicle never got a climb set-point"
+        assert wait_for(lambda: commanding(tap, deploy.started), 30.0), \
+            "the vehicle never got a motion set-point"
         hang.set()
         time.sleep(0.05)            # the supervisor is now stuck
         t_last = last_update[0]
@@ -350,16 +375,18 @@ def test_hung_controller_zero_setpoints_reach_the_vehicle_within_0_3_s(
         tap.close()
 
 
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
 def test_lost_vehicle_heartbeat_is_unhealthy_within_3_5_s_and_stops_motion(
-        sitl_factory, tmp_path):
+        sitl_factory, tmp_path, autopilot):
     companion_port = free_udp_port()
     tap = MavlinkTap(companion_port)
     deploy = None
     try:
-        sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0)
+        sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0,
+                            autopilot=autopilot)
         deploy = DeployThread(sitl.hardware_file, companion_port,
                               tmp_path / "deploy", duration=40.0)
-        assert wait_for(lambda: climbing(tap, deploy.started), 25.0)
+        assert wait_for(lambda: commanding(tap, deploy.started), 30.0)
         with tap._lock:
             t_drop = tap.heartbeats[-1][0]   # the last one that got through
         tap.drop_heartbeats.set()
@@ -425,6 +452,52 @@ def test_killed_deploy_leaves_the_vehicle_in_its_offboard_loss_hold(
         time.sleep(3.0)
         with tap._lock:
             recent = [m for t, m in tap.positions if t > time.monotonic() - 0.5]
+        assert recent
+        assert max(abs(m.vx) + abs(m.vy) + abs(m.vz) for m in recent) < 0.1
+    finally:
+        if deploy is not None and deploy.poll() is None:
+            deploy.kill()
+            deploy.wait(5.0)
+        tap.close()
+
+
+def test_killed_deploy_leaves_the_ardupilot_vehicle_braking_to_a_hold(
+        sitl_factory, tmp_path):
+    """SIGKILL of deploy against the ArduPilot personality: ArduCopter has
+    no offboard-loss mode change; GUIDED's GUID_TIMEOUT (3 s) zeroes the
+    velocity target and the vehicle brakes to a hold, still in GUIDED
+    (custom_mode 4). Until the timeout it keeps the last target."""
+    from uam_drake.sitl.ardupilot import PARAM_DEFS
+    timeout = PARAM_DEFS["GUID_TIMEOUT"][1]
+    companion_port = free_udp_port()
+    tap = MavlinkTap(companion_port)
+    deploy = None
+    try:
+        sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0,
+                            autopilot="ardupilot")
+        routed = reroute(sitl.hardware_file, companion_port,
+                         tmp_path / "routed.yaml")
+        started = time.monotonic()
+        deploy = subprocess.Popen(
+            cli("deploy", routed, "--duration", 40, "--out",
+                tmp_path / "deploy", "--quiet"),
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+        def moving_fast():
+            with tap._lock:
+                return any(t > started and abs(m.vx) + abs(m.vy)
+                           + abs(m.vz) > 0.2 for t, m in tap.positions)
+        assert wait_for(lambda: commanding(tap, started) and moving_fast(),
+                        40.0), "never engaged and moving"
+        deploy.kill()
+        deploy.wait(5.0)
+        t_last = tap.setpoints[-1][0]
+        time.sleep(max(0.0, t_last + timeout + 4.0 - time.monotonic()))
+        with tap._lock:
+            modes = {m.custom_mode for t, m in tap.heartbeats if t > t_last}
+            recent = [m for t, m in tap.positions
+                      if t > time.monotonic() - 0.5]
+        assert modes == {4}, modes                      # still GUIDED
         assert recent
         assert max(abs(m.vx) + abs(m.vy) + abs(m.vz) for m in recent) < 0.1
     finally:
