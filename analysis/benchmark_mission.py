@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from uam_drake.analysis.sweep import RunSweep, SweepCase
-from uam_drake.diagram import RunMission
+from uam_drake.mission.diagram import RunMission
 from uam_drake.scenario import LoadScenario, WithFeatureSource
 
 

@@ -17,7 +17,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from uam_drake.scenario import LoadScenario
-from uam_drake.station import MakeUamStation
+from uam_drake.plant.station import MakeUamStation
 
 
 class ArmWave(LeafSystem):

@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from uam_drake.analysis.sweep import ApplyPatch  # noqa: E402
-from uam_drake.free_camera import RunFreeCamera  # noqa: E402
+from uam_drake.free_camera.diagram import RunFreeCamera  # noqa: E402
 from uam_drake.scenario import LoadScenario  # noqa: E402
 
 CASES = {

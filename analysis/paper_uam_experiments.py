@@ -49,7 +49,7 @@ def _run(args):
     features, seed, patch, random = args
     from uam_drake.control.tasks import (
         UamKinematics, cog_horizontal_offset)
-    from uam_drake.diagram import RunMission
+    from uam_drake.mission.diagram import RunMission
     from uam_drake.plant.attitude_loop_math import roll_pitch_yaw, \
         quaternion_to_rotation
     base = _base(features)
@@ -119,7 +119,7 @@ def Fig3Cases(features, far_distance=2.2, start_x=-1.0):
     radius. Returns ([without, with obstacle] cases, obstacle p_W)."""
     from uam_drake.plant.uam_plant import BasePoseLookingAt
     from uam_drake.scenario import ObstacleConfig, Pose
-    from uam_drake.station import MakeUamStation
+    from uam_drake.plant.station import MakeUamStation
     probe = _base(features)
     probe.station.render_camera = False
     parts = MakeUamStation(probe).parts

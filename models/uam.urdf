@@ -4,7 +4,7 @@
   an AscTec-Pelican-like quadrotor (link base_link, frame B) carrying the
   light-weight 6-DoF arm of the paper (Table I, docs/equations.md §8) with a
   camera on its end effector. Load it as package://uam_drake/uam.urdf with a
-  Parser configured by uam_drake.package_map.ConfigureParser. Nothing is
+  Parser configured by uam_drake.model.ConfigureParser. Nothing is
   welded: MultibodyPlant gives base_link a free (quaternion) floating joint.
 
   FRAMES (Drake conventions, docs/design.md §5)

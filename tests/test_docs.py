@@ -308,7 +308,7 @@ def test_tests_named_in_the_docs_exist():
 def test_the_hardware_example_loads():
     """The ``hardware:`` example of docs/hardware.md §5, appended to the
     shipped default scenario, loads and is deployable."""
-    from uam_drake.hardware.deploy import CheckDeployScenario
+    from uam_drake.deploy.deploy import CheckDeployScenario
     from uam_drake.scenario import LoadScenario, ScenarioDirectory
 
     text = (REPO / "docs/hardware.md").read_text()

@@ -285,7 +285,7 @@ class DeployThread:
 
     def __init__(self, hardware_file: Path, companion_port: int, out: Path,
                  duration: float):
-        from uam_drake.hardware.deploy import RunDeploy
+        from uam_drake.deploy.deploy import RunDeploy
         scenario = LoadScenario(hardware_file)
         scenario.hardware.mavlink.connection = \
             f"udpin:127.0.0.1:{companion_port}"

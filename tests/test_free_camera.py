@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from uam_drake.free_camera import (
-    FreeCamera, RunFreeCamera, pose_to_vector, vector_to_pose)
+from uam_drake.free_camera.diagram import FreeCamera, RunFreeCamera
+from uam_drake.geometry import pose_to_vector, vector_to_pose
 from uam_drake.geometry import pose_error
 from uam_drake.scenario import CameraIntrinsics, LoadScenario, NoiseConfig
-from uam_drake.vision.ground_truth import GroundTruthFeatures
+from uam_drake.sensors.ground_truth import GroundTruthFeatures
 
 
 def _forced(system, context):

@@ -30,7 +30,7 @@ from uam_drake.hardware.arm_bus import (
     ArmSnapshot, DynamixelArmBus, integrate_position_goal,
     limit_joint_velocities)
 from uam_drake.hardware.camera_capture import FrameGrabber, FrameSnapshot
-from uam_drake.hardware.deploy import (
+from uam_drake.deploy.deploy import (
     CheckDeployScenario, RealtimeLoop, RunDeploy, TimingSummary)
 from uam_drake.hardware.mavlink_transport import ParseConnection
 from uam_drake.hardware.obstacles import obstacle_vectors
@@ -38,7 +38,7 @@ from uam_drake.hardware.station import STATUS, HardwareStation
 from uam_drake.scenario import (
     ArmBusConfig, CameraCaptureConfig, LoadScenario, MavlinkConfig,
     ScenarioDirectory, ScenarioError)
-from uam_drake.station import MakeUamStation
+from uam_drake.plant.station import MakeUamStation
 
 PX4_OFFBOARD = 6 << 16
 PX4_POSCTL = 3 << 16
@@ -319,7 +319,7 @@ def test_hardware_station_exports_the_simulated_station_contract():
     scenario = LoadScenario(text="station: {render_camera: false, "
                                  "num_obstacle_vectors: 2}")
     sim = MakeUamStation(scenario)
-    hw = MakeUamStation(scenario, hardware=True)   # no device is opened
+    hw = HardwareStation(scenario)   # no device is opened
     assert isinstance(hw, HardwareStation)
     assert hw.contract_ports() == sim.contract_ports()
     sim_context, hw_context = sim.CreateDefaultContext(), \
@@ -1944,7 +1944,7 @@ def test_deploy_engages_takes_off_and_survives_fuzzing(tmp_path):
 def test_sigterm_and_sigint_stop_like_ctrl_c_then_the_handlers_return():
     import signal
 
-    from uam_drake.hardware.deploy import StopOnSignals
+    from uam_drake.deploy.deploy import StopOnSignals
     previous = signal.getsignal(signal.SIGTERM)
     stop, signals = threading.Event(), dict(name=None, stopping=False)
     with StopOnSignals(stop, signals):
@@ -1967,7 +1967,7 @@ def test_sigterm_and_sigint_stop_like_ctrl_c_then_the_handlers_return():
 
 
 def test_a_previous_run_in_the_output_folder_is_moved_aside(tmp_path):
-    from uam_drake.hardware.deploy import SetAsidePreviousRun
+    from uam_drake.deploy.deploy import SetAsidePreviousRun
     out = tmp_path / "out"
     out.mkdir()
     assert SetAsidePreviousRun(out) is None

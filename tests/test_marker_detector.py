@@ -8,17 +8,17 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import ImageRgba8U
 
-from uam_drake.free_camera import RunFreeCamera
+from uam_drake.free_camera.diagram import RunFreeCamera
 from uam_drake.scenario import CameraIntrinsics, LoadScenario, ZoomConfig
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.marker_detector import (
     MarkerDetector, detect_features, make_detector, to_gray)
 from uam_drake.vision.planar_marker import (
     planar_marker_features, virtual_points_T)
-from uam_drake.vision.rig_camera import RigRenderer
+from uam_drake.sensors.rig_camera import RigRenderer
 from uam_drake.vision.target import RigMarkerIds, RigPoints
 from uam_drake.vision.upnp import solve_upnp
-from uam_drake.vision.zoom_lens import ZoomLens, zoom_factor, zoom_image
+from uam_drake.sensors.zoom_lens import ZoomLens, zoom_factor, zoom_image
 
 INTRINSICS = CameraIntrinsics()
 P_T = RigPoints()

@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 from uam_drake.control.mission import HOLD, LANDED, SERVO
-from uam_drake.diagram import RunMission
+from uam_drake.mission.diagram import RunMission
 from uam_drake.scenario import LoadScenario, ScenarioDirectory
 
 GROUND_TRUTH = {"vision": {"feature_source": "ground_truth"},
@@ -89,7 +89,7 @@ def test_two_pixel_noise_converges():
 
 
 def test_mismatched_periods_are_a_clear_error():
-    from uam_drake.diagram import MakeMissionDiagram
+    from uam_drake.mission.diagram import MakeMissionDiagram
     from uam_drake.scenario import ScenarioError
     scenario = LoadScenario()
     scenario.station.camera_rate = 30.0

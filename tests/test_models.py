@@ -46,7 +46,7 @@ from pydrake.multibody.tree import JacobianWrtVariable, RevoluteJoint
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
-from uam_drake.package_map import ConfigureParser
+from uam_drake.model import ConfigureParser
 from uam_drake.vision import target
 
 REPO = Path(__file__).resolve().parents[1]

@@ -11,7 +11,7 @@ from uam_drake.plant.arm_servo import ArmServo, bounded_velocity_step
 from uam_drake.plant.attitude_loop_math import (
     AttitudeLoopGains, attitude_step, mixer_matrix, quaternion_to_rotation,
     roll_pitch_yaw)
-from uam_drake.plant.sensors import nearest_obstacle_vectors
+from uam_drake.contract import nearest_obstacle_vectors
 from uam_drake.scenario import ArmServoConfig
 
 ROTORS = [(0.21, 0, 0.05), (0, 0.21, 0.05), (-0.21, 0, 0.05),

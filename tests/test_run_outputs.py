@@ -11,8 +11,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import yaml  # noqa: E402
 
-from uam_drake.analysis import mission_outputs as mo  # noqa: E402
-from uam_drake.analysis import outputs as fo  # noqa: E402
+from uam_drake.mission import outputs as mo  # noqa: E402
+from uam_drake.free_camera import outputs as fo  # noqa: E402
 from uam_drake.logfile import AXES, COLUMNS, LoadLog  # noqa: E402
 from uam_drake.scenario import LoadScenario, ScenarioDirectory  # noqa: E402
 
@@ -46,7 +46,7 @@ def check_log(path):
 
 @pytest.fixture(scope="module")
 def mission(tmp_path_factory):
-    from uam_drake.diagram import RunMission
+    from uam_drake.mission.diagram import RunMission
     data = yaml.safe_load((ScenarioDirectory() / "default.yaml").read_text())
     for key, value in GROUND_TRUTH.items():
         data.setdefault(key, {}).update(value)
@@ -59,7 +59,7 @@ def mission(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def free_camera(tmp_path_factory):
-    from uam_drake.free_camera import RunFreeCamera
+    from uam_drake.free_camera.diagram import RunFreeCamera
     scenario = LoadScenario(ScenarioDirectory() / "free_camera.yaml")
     scenario.free_camera.duration = 10.0
     result = RunFreeCamera(scenario)
@@ -90,7 +90,7 @@ def test_mission_log_is_self_describing(mission):
 def test_mission_feature_columns_name_the_right_corners(mission):
     """The column 'm<id>.tl.u [px]' holds that corner's image: compare it
     with the corner projected from the logged true camera pose."""
-    from uam_drake.free_camera import vector_to_pose
+    from uam_drake.geometry import vector_to_pose
     from uam_drake.vision.image_jacobian import project
     from uam_drake.vision.target import RigCornerPoints
     result, scenario, folder = mission

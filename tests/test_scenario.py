@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from uam_drake.free_camera import RunFreeCamera
-from uam_drake.package_map import ModelsDirectory, ResolveModelUrl
+from uam_drake.free_camera.diagram import RunFreeCamera
+from uam_drake.model import ModelsDirectory, ResolveModelUrl
 from uam_drake.analysis.station_response import StationSimulator
-from uam_drake.station import MakeUamStation
+from uam_drake.plant.station import MakeUamStation
 from uam_drake.scenario import (
     LoadScenario, Scenario, ScenarioError, ShippedScenarios)
 

@@ -11,8 +11,9 @@ from uam_drake.analysis.station_response import (
     AttitudeExcursion, SimulateStation, StationSimulator, StepMetrics)
 from uam_drake.plant.uam_plant import BasePoseLookingAt
 from uam_drake.scenario import LoadScenario, ScenarioError
-from uam_drake.station import (
-    CONTRACT_INPUTS, CONTRACT_OUTPUTS, MakeUamStation)
+from uam_drake.contract import CONTRACT_INPUTS, CONTRACT_OUTPUTS
+from uam_drake.hardware.station import HardwareStation
+from uam_drake.plant.station import MakeUamStation
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.target import ArucoDictionary, RigCornerPoints
 
@@ -182,7 +183,7 @@ def test_payload_mass_is_added():
 
 def test_hardware_station_is_built_without_opening_devices():
     # Port parity and the devices: tests/test_hardware.py.
-    station = MakeUamStation(LoadScenario(), hardware=True)
+    station = HardwareStation(LoadScenario())
     assert station.contract_ports() == MakeUamStation(LoadScenario(
         text="station: {render_camera: false}")).contract_ports()
 

@@ -56,7 +56,7 @@ def test_sweep_with_obstacles_keeps_the_inflation_radius_and_the_limits():
 def test_crashed_run_is_recorded_not_dropped(monkeypatch):
     def explode(*args, **kwargs):
         raise RuntimeError("boom")
-    monkeypatch.setattr("uam_drake.diagram.RunMission", explode)
+    monkeypatch.setattr("uam_drake.mission.diagram.RunMission", explode)
     rows = sweep.RunSweep(base(), [sweep.SweepCase(0)], jobs=1,
                           progress=False)
     assert len(rows) == 1 and rows[0]["status"].startswith("crashed")

@@ -127,8 +127,8 @@ def _load(name, features=None, *, meshcat=False):
 
 
 def _simulate(args) -> int:
-    from uam_drake.analysis.mission_outputs import WriteMissionOutputs
-    from uam_drake.diagram import RunMission
+    from uam_drake.mission.outputs import WriteMissionOutputs
+    from uam_drake.mission.diagram import RunMission
 
     scenario = _load(args.scenario, args.features, meshcat=args.meshcat)
     out = _out_dir(args.out)
@@ -191,7 +191,7 @@ def _analyze(args) -> int:
 
     from uam_drake.analysis.stability import (
         AnalyzeMission, WriteStabilityReport)
-    from uam_drake.diagram import RunMission
+    from uam_drake.mission.diagram import RunMission
 
     if (args.scenario is not None and args.scenario_flag is not None
             and args.scenario != args.scenario_flag):
@@ -231,8 +231,8 @@ def _analyze(args) -> int:
 
 
 def _free_camera(args) -> int:
-    from uam_drake.analysis.outputs import WriteRunOutputs
-    from uam_drake.free_camera import RunFreeCamera
+    from uam_drake.free_camera.outputs import WriteRunOutputs
+    from uam_drake.free_camera.diagram import RunFreeCamera
 
     scenario = _load(args.scenario or "free_camera.yaml")
     if args.duration is not None:
@@ -279,7 +279,7 @@ def _benchmark(args) -> int:
 
 
 def _deploy(args) -> int:
-    from uam_drake.hardware.deploy import CheckDeployScenario, RunDeploy
+    from uam_drake.deploy.deploy import CheckDeployScenario, RunDeploy
 
     scenario = _load(args.scenario)
     try:

@@ -3,6 +3,7 @@ SE(3) exponentials, and pose errors. Drake's RigidTransform and
 RotationMatrix carry poses everywhere else."""
 
 import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RigidTransform, RotationMatrix
 
 
@@ -45,3 +46,18 @@ def pose_error(X_A: RigidTransform, X_B: RigidTransform) -> tuple:
     R_AB = X_A.rotation().inverse().multiply(X_B.rotation())
     angle = float(R_AB.ToAngleAxis().angle())
     return position, angle
+
+
+def pose_to_vector(X: RigidTransform) -> np.ndarray:
+    """[p (3), quaternion w x y z (4)] of a pose (the pose-vector ports)."""
+    return np.concatenate((X.translation(),
+                           X.rotation().ToQuaternion().wxyz()))
+
+
+def vector_to_pose(x) -> RigidTransform:
+    """The pose of a [p (3), quaternion w x y z (4)] vector (the quaternion
+    normalized)."""
+    q = np.asarray(x[3:7], dtype=float)
+    q = q / np.linalg.norm(q)
+    return RigidTransform(RotationMatrix(Quaternion(q)),
+                          np.asarray(x[:3], dtype=float))

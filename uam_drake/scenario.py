@@ -193,7 +193,7 @@ class FreeCameraConfig:
 @dataclass
 class ZoomConfig:
     """An unaccounted zoom applied to the camera image
-    (uam_drake.vision.zoom_lens)."""
+    (uam_drake.sensors.zoom_lens)."""
 
     # "none", "step", "ramp" or "sine".
     profile: str = "none"
@@ -298,7 +298,7 @@ class ArmServoConfig:
 
 @dataclass
 class StationConfig:
-    """The simulated UAM station (uam_drake.station.MakeUamStation)."""
+    """The simulated UAM station (uam_drake.plant.station.MakeUamStation)."""
 
     # The UAM model (package://uam_drake/... or a file path).
     uam_model: str = "package://uam_drake/uam.urdf"
@@ -456,7 +456,7 @@ class CameraCaptureConfig:
 
 @dataclass
 class HardwareConfig:
-    """The hardware station (``MakeUamStation(scenario, hardware=True)``,
+    """The hardware station (``HardwareStation(scenario)``,
     ``uam-drake deploy``). Intrinsics are never needed; the image size must
     match ``camera.width``/``camera.height``."""
 
@@ -640,7 +640,7 @@ def ValidateScenario(s: Scenario) -> Scenario:
 
 def _check_model(url: str, key: str):
     try:
-        from uam_drake.package_map import ResolveModelUrl
+        from uam_drake.model import ResolveModelUrl
         path = Path(ResolveModelUrl(url)) if url.startswith("package://") \
             else Path(url)
     except Exception as e:  # Drake raises for an unknown package

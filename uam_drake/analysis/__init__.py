@@ -1,1 +1,2 @@
-"""Experiments, reports and benchmarks that reproduce and extend the paper."""
+"""Experiments, reports and benchmarks that reproduce and extend the paper
+(the top layer: the library never imports them)."""

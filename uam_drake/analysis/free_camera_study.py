@@ -32,10 +32,10 @@ import numpy as np  # noqa: E402
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from uam_drake.analysis.outputs import PlotImageTrajectories  # noqa: E402
-from uam_drake.free_camera import RunFreeCamera  # noqa: E402
+from uam_drake.free_camera.outputs import PlotImageTrajectories  # noqa: E402
+from uam_drake.free_camera.diagram import RunFreeCamera  # noqa: E402
 from uam_drake.scenario import LoadScenario, Pose, Scenario  # noqa: E402
-from uam_drake.vision.ground_truth import observe_points  # noqa: E402
+from uam_drake.sensors.ground_truth import observe_points  # noqa: E402
 from uam_drake.vision.image_jacobian import project  # noqa: E402
 from uam_drake.vision.upnp import (  # noqa: E402
     focal_filter_init, focal_filter_update, prepare_target, refine_upnp,

@@ -96,9 +96,8 @@ from uam_drake.plant.arm_servo import JointPd
 from uam_drake.plant.attitude_loop_math import (
     AttitudeLoopGains, attitude_law, attitude_loop_gains,
     mixer_matrix)
-from uam_drake.plant.uam_plant import (
-    ARM_JOINTS, ROTOR_MOMENT_RATIO, ROTOR_SPIN, ROTORS)
-from uam_drake.package_map import ConfigureParser
+from uam_drake.model import ARM_JOINTS, ROTORS, AddModel
+from uam_drake.plant.uam_plant import ROTOR_MOMENT_RATIO, ROTOR_SPIN
 
 # Central-difference step of the controller's numerical derivative (the
 # controller reads angles [rad], positions [m] and rates [rad/s], all O(1)).
@@ -539,10 +538,7 @@ def MakeServoClosedLoop(scenario, *, tasks=("S",), servo_gain=None,
     builder = DiagramBuilder()
     plant = builder.AddSystem(MultibodyPlant(0.0))
     plant.set_name("plant")
-    parser = ConfigureParser(Parser(plant))
-    url = station.uam_model
-    (uam,) = (parser.AddModels(url=url) if url.startswith("package://")
-              else parser.AddModels(file_name=url))
+    (uam,) = AddModel(Parser(plant), station.uam_model)
     base = plant.GetBodyByName("base_link", uam)
     plant.AddJoint(RpyFloatingJoint(BASE_JOINT, plant.world_frame(),
                                     base.body_frame()))
@@ -1243,7 +1239,7 @@ def AnalyzeLinearization(scenario, *, rays: int = 100, seed: int = 0,
     ``sampled_eigenvalues`` of the one-period map). ``rays`` = 0 skips the
     region of attraction; ``validation_time`` = 0 the simulations from its
     boundary; ``drift_time`` = 0 the lower-task flow."""
-    from uam_drake.diagram import SUPERVISOR_OFFSET
+    from uam_drake.contract import SUPERVISOR_OFFSET
     seconds = {}
     clock = time.perf_counter()
 

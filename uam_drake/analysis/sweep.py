@@ -53,7 +53,7 @@ def ApplyPatch(scenario: Scenario, patch: dict) -> Scenario:
 
 def _camera_in_body(scenario: Scenario) -> RigidTransform:
     """X_BC with the arm at its initial configuration (cached per model)."""
-    from uam_drake.station import MakeUamStation
+    from uam_drake.plant.station import MakeUamStation
     probe = copy.deepcopy(scenario)
     probe.station.render_camera = False
     station = MakeUamStation(probe)
@@ -150,7 +150,7 @@ def _obstacle_beside(rng, a, b, keep_clear, clear, tries=1000):
 
 def RunCase(base: Scenario, case: SweepCase) -> dict:
     """Runs one mission; returns its summary row (never raises)."""
-    from uam_drake.diagram import RunMission
+    from uam_drake.mission.diagram import RunMission
     row = dict(seed=case.seed, variant=case.variant)
     start = time.perf_counter()
     try:

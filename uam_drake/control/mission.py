@@ -29,9 +29,6 @@ PHASE_NAMES = ("takeoff", "approach", "servo", "hold", "land", "landed")
 # Touchdown: vertical speed below this [m/s] for this long [s] while landing.
 TOUCHDOWN_SPEED = 0.03
 TOUCHDOWN_TIME = 1.0
-# Height of B above the ground when standing on the feet [m]
-# (uam_drake.plant.uam_plant.LANDED_HEIGHT).
-LANDED_HEIGHT = 0.21
 
 
 @dataclass(frozen=True)

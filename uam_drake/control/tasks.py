@@ -27,9 +27,8 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import (
     JacobianWrtVariable, SpatialInertia, UnitInertia)
 
-from uam_drake.package_map import ConfigureParser
+from uam_drake.model import ARM_JOINTS, AddModel
 
-ARM_JOINTS = [f"arm_joint_{i}" for i in range(1, 7)]
 BASE_BODY = "base_link"
 CAMERA_FRAME = "camera_link"
 NUM_BASE = 4                      # ν_x, ν_y, ν_z, ω_z
@@ -69,12 +68,6 @@ class Task:
 # ----------------------------------------------------------------------------
 # The controller's model.
 
-def _add_model(parser, url: str):
-    if url.startswith("package://"):
-        return parser.AddModels(url=url)
-    return parser.AddModels(file_name=url)
-
-
 class UamKinematics:
     """The controller's own MultibodyPlant of the UAM model (no SceneGraph,
     continuous, floating base) and the kinematic quantities of the tasks.
@@ -95,8 +88,7 @@ class UamKinematics:
     def __init__(self, model: str = "package://uam_drake/uam.urdf",
                  payload_mass: float = 0.0):
         plant = MultibodyPlant(0.0)
-        parser = ConfigureParser(Parser(plant))
-        (self.instance,) = _add_model(parser, model)
+        (self.instance,) = AddModel(Parser(plant), model)
         if payload_mass > 0.0:
             payload = plant.AddRigidBody(
                 "controller_payload", self.instance, SpatialInertia(

@@ -1,7 +1,7 @@
 """Obstacle vectors on hardware: there is no obstacle sensor, so the
 scenario's static obstacles (``station.obstacles``, in W) are queried
 against the odometry, with the simulated station's convention
-(:func:`uam_drake.plant.sensors.nearest_obstacle_vectors`: nearest first,
+(:func:`uam_drake.contract.nearest_obstacle_vectors`: nearest first,
 missing ones ``obstacle_range`` along x_B).
 
 The nearest point of a shape to a point is its surface point (as
@@ -9,7 +9,7 @@ SceneGraph's signed-distance query reports it, also from inside)."""
 
 import numpy as np
 
-from uam_drake.plant.sensors import nearest_obstacle_vectors
+from uam_drake.contract import nearest_obstacle_vectors
 
 
 def _nearest_on_box(p, half):

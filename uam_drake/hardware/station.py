@@ -1,6 +1,5 @@
 """The hardware station: the autopilot link, the arm bus and the camera
-behind the station port contract (``MakeUamStation(scenario,
-hardware=True)``).
+behind the station port contract (:mod:`uam_drake.contract`).
 
 Device I/O runs in the devices' own threads
 (:class:`~uam_drake.hardware.mavlink_link.AutopilotLink`,
@@ -41,7 +40,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
-from uam_drake.diagram import SUPERVISOR_OFFSET
+from uam_drake.contract import SUPERVISOR_OFFSET
 from uam_drake.hardware.arm_bus import HEALTH_TIMEOUT as ARM_TIMEOUT
 
 # Camera periods without a new frame after which the image goes blank.
@@ -51,10 +50,9 @@ from uam_drake.hardware.camera_capture import FrameGrabber
 from uam_drake.hardware.mavlink_link import (
     DISENGAGED, ENGAGED, FAILED, AutopilotLink)
 from uam_drake.hardware.obstacles import obstacle_vectors
-from uam_drake.package_map import ConfigureParser
-from uam_drake.plant.uam_plant import ARM_JOINTS, LANDED_HEIGHT
+from uam_drake.model import ARM_JOINTS, AddModel, InitialBasePose
 from uam_drake.scenario import Scenario
-from uam_drake.station import HARDWARE_PREFIX, ContractPorts
+from uam_drake.contract import HARDWARE_PREFIX, ContractPorts
 
 # The commands go out just after the supervisor's update.
 SEND_OFFSET = SUPERVISOR_OFFSET + 0.001
@@ -86,11 +84,7 @@ STATUS = {name: i for i, name in enumerate(STATUS_FIELDS)}
 def ArmJointLimits(model_url: str) -> tuple:
     """(lower, upper) [rad] of the arm joints of the UAM model."""
     plant = MultibodyPlant(0.0)
-    parser = ConfigureParser(Parser(plant))
-    if model_url.startswith("package://"):
-        (instance,) = parser.AddModels(url=model_url)
-    else:
-        (instance,) = parser.AddModels(file_name=model_url)
+    (instance,) = AddModel(Parser(plant), model_url)
     joints = [plant.GetJointByName(name, instance) for name in ARM_JOINTS]
     return (np.array([j.position_lower_limits()[0] for j in joints]),
             np.array([j.position_upper_limits()[0] for j in joints]))
@@ -106,16 +100,6 @@ class HardwareParts:
     X_WB_initial: RigidTransform
     arm_lower: np.ndarray
     arm_upper: np.ndarray
-
-
-def InitialBasePose(scenario: Scenario) -> RigidTransform:
-    """X_WB at the start, as the simulated station places it."""
-    st = scenario.station
-    p = np.array(st.initial_base_position, dtype=float)
-    if st.start == "landed":
-        p[2] = LANDED_HEIGHT
-    return RigidTransform(RollPitchYaw(0.0, 0.0,
-                                       np.deg2rad(st.initial_yaw_deg)), p)
 
 
 def stale_to_nan(value, age: float, timeout: float) -> np.ndarray:
@@ -168,7 +152,7 @@ class HardwareStation(LeafSystem):
                              f"leaves no room for the command offset "
                              f"{SEND_OFFSET * 1e3:.0f} ms")
         lower, upper = ArmJointLimits(st.uam_model)
-        self.parts = HardwareParts(X_WB_initial=InitialBasePose(scenario),
+        self.parts = HardwareParts(X_WB_initial=InitialBasePose(scenario.station),
                                    arm_lower=lower, arm_upper=upper)
         self.link = link or AutopilotLink(
             hw.mavlink, takeoff_altitude=scenario.mission.takeoff_altitude)

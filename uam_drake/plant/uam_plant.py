@@ -11,17 +11,13 @@ from pydrake.multibody.plant import (
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
 
-from uam_drake.package_map import ConfigureParser
+from uam_drake.model import ARM_JOINTS, ROTORS, AddModel, InitialBasePose
 from uam_drake.scenario import StationConfig
 
-ARM_JOINTS = [f"arm_joint_{i}" for i in range(1, 7)]
-ROTORS = [f"rotor_{i}" for i in range(4)]
 # Yaw-moment sign of each rotor's drag (+ for CW seen from above) and the
 # drag-to-thrust ratio [m] of the RotorS Pelican motor (models/uam.urdf).
 ROTOR_SPIN = np.array([1.0, -1.0, 1.0, -1.0])
 ROTOR_MOMENT_RATIO = 0.016
-# Height of B above the ground when standing on the feet [m].
-LANDED_HEIGHT = 0.21
 
 
 @dataclass
@@ -55,10 +51,6 @@ def _shape(obstacle):
     return Cylinder(obstacle.size[0], obstacle.size[1])
 
 
-def _add_model(parser, url: str):
-    if url.startswith("package://"):
-        return parser.AddModels(url=url)
-    return parser.AddModels(file_name=url)
 
 
 def AddUamPlant(builder, config: StationConfig) -> UamPlant:
@@ -66,9 +58,9 @@ def AddUamPlant(builder, config: StationConfig) -> UamPlant:
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=config.time_step, contact_model="point",
                              discrete_contact_approximation="lagged"), builder)
-    parser = ConfigureParser(Parser(plant))
-    (uam,) = _add_model(parser, config.uam_model)
-    (rig,) = _add_model(parser, config.target_model)
+    parser = Parser(plant)
+    (uam,) = AddModel(parser, config.uam_model)
+    (rig,) = AddModel(parser, config.target_model)
     X_WT = config.target_pose.ToRigidTransform()
     rig_bodies = plant.GetBodyIndices(rig)
     plant.WeldFrames(plant.world_frame(),
@@ -111,11 +103,7 @@ def AddUamPlant(builder, config: StationConfig) -> UamPlant:
         q_arm = MidRangeArmPosition(lower, upper)
     for joint, q in zip(arm_joints, q_arm):
         joint.set_default_angle(q)
-    p = np.array(config.initial_base_position, dtype=float)
-    if config.start == "landed":
-        p[2] = LANDED_HEIGHT
-    X_WB = RigidTransform(RollPitchYaw(0.0, 0.0,
-                                       np.deg2rad(config.initial_yaw_deg)), p)
+    X_WB = InitialBasePose(config)
     base = plant.GetBodyByName("base_link", uam)
     plant.SetDefaultFloatingBaseBodyPose(base, X_WB)
 

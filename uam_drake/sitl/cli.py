@@ -214,12 +214,3 @@ def RunSitl(args) -> int:
         armed=bool(vehicle.commander.armed)), indent=2, default=str) + "\n")
     sys.stdout.flush()
     return 0
-
-
-def main(argv=None) -> int:
-    from uam_drake.cli import main as cli_main
-    return cli_main(["sitl", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    sys.exit(main())

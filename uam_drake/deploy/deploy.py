@@ -400,7 +400,7 @@ def _RunDeploy(scenario: Scenario, *, duration, status, out, station,
     from pydrake.systems.framework import DiagramBuilder
 
     from uam_drake.control.mission import LANDED, PHASE_NAMES, SERVO
-    from uam_drake.diagram import AddControllerHalf
+    from uam_drake.mission.diagram import AddControllerHalf
     from uam_drake.hardware.mavlink_link import DISENGAGED, FAILED
     from uam_drake.hardware.mavlink_transport import TelemetryLog
     from uam_drake.hardware.station import STATUS, HardwareStation

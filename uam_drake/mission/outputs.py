@@ -16,7 +16,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 from uam_drake import log_columns as C  # noqa: E402
 from uam_drake.control.estimator import STATUS_OK  # noqa: E402
 from uam_drake.control.mission import HOLD, PHASE_NAMES, SERVO  # noqa: E402
-from uam_drake.diagram import MissionResult  # noqa: E402
+from uam_drake.mission.diagram import MissionResult  # noqa: E402
 from uam_drake.logfile import SaveLog  # noqa: E402
 from uam_drake.scenario import Scenario  # noqa: E402
 
@@ -95,7 +95,7 @@ def ControlPointPixels(result: MissionResult, scenario: Scenario):
     """(T, 4, 2) the true image of the four UPnP control points c_j (the
     points the UIBVS law servos, docs/equations.md §3) from the logged
     camera pose with the true α, and (4, 2) their image at the desired pose."""
-    from uam_drake.free_camera import vector_to_pose
+    from uam_drake.geometry import vector_to_pose
     from uam_drake.vision.upnp import prepare_target
     c_T = prepare_target(TargetPoints(scenario)).control_points_T
     X_WT = scenario.station.target_pose.ToRigidTransform()

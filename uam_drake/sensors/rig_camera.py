@@ -20,8 +20,8 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import ImageRgba8U, RgbdSensor
 
-from uam_drake.package_map import ConfigureParser
-from uam_drake.plant.camera import MakeCameraInfo
+from uam_drake.model import ConfigureParser
+from uam_drake.sensors.camera import MakeCameraInfo
 from uam_drake.scenario import CameraIntrinsics
 
 RENDERER = "rig_camera_vtk"

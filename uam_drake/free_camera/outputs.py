@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
 from uam_drake import log_columns as C  # noqa: E402
-from uam_drake.free_camera import FreeCameraResult  # noqa: E402
+from uam_drake.free_camera.diagram import FreeCameraResult  # noqa: E402
 from uam_drake.logfile import SaveLog  # noqa: E402
 from uam_drake.scenario import Scenario  # noqa: E402
 
@@ -153,7 +153,7 @@ def WriteReplay(result: FreeCameraResult, p_T: np.ndarray, path: Path):
         Box, MeshcatAnimation, Rgba, Sphere)
     from pydrake.math import RigidTransform
 
-    from uam_drake.free_camera import vector_to_pose
+    from uam_drake.geometry import vector_to_pose
     from uam_drake.meshcat_server import StartMeshcat
 
     meshcat = StartMeshcat()

@@ -6,7 +6,7 @@ intrinsics, adds seeded pixel noise and an optional focal-length disturbance.
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from uam_drake.scenario import CameraIntrinsics, NoiseConfig
 from uam_drake.vision.upnp import MIN_POINTS, control_points

@@ -2,11 +2,11 @@
 joints from the plant state, and the nearest-obstacle vectors from
 SceneGraph distance queries."""
 
-import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from uam_drake.contract import nearest_obstacle_vectors
 from uam_drake.plant.attitude_loop_math import (
     quaternion_to_rotation, roll_pitch_yaw)
 
@@ -60,20 +60,6 @@ class StationSensors(LeafSystem):
 
     def _arm(self, context, output):
         output.SetFromVector(self._state.Eval(context)[7:7 + self._m])
-
-
-def nearest_obstacle_vectors(p_WB, R_WB, nearest_points_W, k: int,
-                             none_distance: float) -> np.ndarray:
-    """The k vectors from B's origin to the nearest obstacle points,
-    expressed in B, nearest first; missing ones are ``none_distance`` along
-    x_B (an obstacle "out of range"). Returns (3k,)."""
-    vectors = [R_WB.T @ (p - p_WB) for p in nearest_points_W]
-    vectors.sort(key=np.linalg.norm)
-    out = np.tile([none_distance, 0.0, 0.0], (k, 1))
-    for i, v in enumerate(vectors[:k]):
-        if np.linalg.norm(v) < none_distance:
-            out[i] = v
-    return out.reshape(-1)
 
 
 class ObstacleSensor(LeafSystem):

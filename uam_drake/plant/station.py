@@ -1,24 +1,11 @@
 """The UAM station: the plant half of the diagram, with the port contract of
 docs/design.md §2 shared by simulation and hardware.
 
-Contract ports (both implementations):
-
-| port | dir | size | meaning |
-|---|---|---|---|
-| ``base_velocity_command`` | in | 4 | ν_x, ν_y, ν_z [m/s] in B, ω_z [rad/s] |
-| ``arm_velocity_command`` | in | 6 | q̇_1…q̇_6 [rad/s] |
-| ``camera.rgb_image`` | out | ImageRgba8U | the on-arm camera |
-| ``base_attitude`` | out | 3 | roll, pitch, yaw [rad] of B in W |
-| ``base_angular_velocity`` | out | 3 | gyro ω of B in B |
-| ``base_position`` | out | 3 | odometry p_WB |
-| ``arm_position`` | out | 6 | measured q_a |
-| ``obstacle_vectors`` | out | 3k | B's origin to the k nearest obstacle points, in B |
-
-The simulated station also exports ground truth under the ``ground_truth.``
+The contract (ports, sizes, timing) is :mod:`uam_drake.contract`. The
+simulated station also exports ground truth under the ``ground_truth.``
 prefix (``ground_truth.uam_state``, ``ground_truth.camera_pose`` X_WC and
 ``ground_truth.camera_pose_vector`` [p_WC, quaternion wxyz]), for
-the motion-capture feature source and for logging; the contract is the set
-of ports without that prefix.
+the motion-capture feature source and for logging.
 """
 
 import numpy as np
@@ -30,42 +17,16 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource
 from pydrake.systems.sensors import ImageRgba8U
 
+from uam_drake.contract import GROUND_TRUTH_PREFIX, ContractPorts
 from uam_drake.meshcat_server import StartMeshcat
 from uam_drake.plant.arm_servo import ArmServo, JointPd
 from uam_drake.plant.attitude_loop import AttitudeLoop
 from uam_drake.plant.attitude_loop_math import mixer_matrix
-from uam_drake.plant.camera import AddUamCamera
-from uam_drake.plant.sensors import ObstacleSensor, StationSensors
+from uam_drake.sensors.camera import AddUamCamera
+from uam_drake.sensors.station_sensors import ObstacleSensor, StationSensors
 from uam_drake.plant.uam_plant import (
     ROTOR_MOMENT_RATIO, ROTOR_SPIN, AddUamPlant, UamPlant)
 from uam_drake.scenario import Scenario
-
-CONTRACT_INPUTS = {"base_velocity_command": 4, "arm_velocity_command": 6}
-CONTRACT_OUTPUTS = {"camera.rgb_image": None, "base_attitude": 3,
-                    "base_angular_velocity": 3, "base_position": 3,
-                    "arm_position": 6, "obstacle_vectors": None}
-GROUND_TRUTH_PREFIX = "ground_truth."
-# The hardware station's extra ports (``hardware.status``).
-HARDWARE_PREFIX = "hardware."
-
-
-def ContractPorts(system) -> dict:
-    """{name: size or None (abstract)} of ``system``'s contract ports: all
-    its ports but the ``ground_truth.`` and ``hardware.`` ones."""
-    ports = {}
-    for i in range(system.num_input_ports()):
-        port = system.get_input_port(i)
-        ports[port.get_name()] = port.size()
-    for i in range(system.num_output_ports()):
-        port = system.get_output_port(i)
-        if port.get_name().startswith((GROUND_TRUTH_PREFIX,
-                                       HARDWARE_PREFIX)):
-            continue
-        ports[port.get_name()] = (
-            port.size() if port.get_data_type().name == "kVectorValued"
-            else None)
-    return ports
-
 
 class BodyPose(LeafSystem):
     """Selects one body's pose X_WB from the plant's ``body_poses``.
@@ -230,13 +191,7 @@ class UamStation(Diagram):
         return ContractPorts(self)
 
 
-def MakeUamStation(scenario: Scenario, hardware: bool = False, *,
-                   meshcat: Meshcat = None):
-    """The station of ``scenario``: simulated, or (``hardware=True``) the
-    hardware station with the same contract ports
-    (:class:`uam_drake.hardware.station.HardwareStation`; its devices open
-    only on ``Start()``)."""
-    if hardware:
-        from uam_drake.hardware.station import HardwareStation
-        return HardwareStation(scenario)
+def MakeUamStation(scenario: Scenario, *, meshcat: Meshcat = None):
+    """The simulated station of ``scenario`` (the hardware station with the
+    same contract is :class:`uam_drake.hardware.station.HardwareStation`)."""
     return UamStation(scenario, meshcat)

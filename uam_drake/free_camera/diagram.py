@@ -13,33 +13,20 @@ The world frame W is the target frame T here.
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.common.eigen_geometry import Quaternion
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
 from uam_drake.control.estimator import STATUS_OK, MakeServoEstimator
 from uam_drake.geometry import exp_se3, pose_error
+from uam_drake.geometry import pose_to_vector, vector_to_pose
 from uam_drake.scenario import NoiseConfig, Scenario
-from uam_drake.vision.feature_sources import AddFreeCameraFeatureSource
-from uam_drake.vision.ground_truth import GroundTruthFeatures
+from uam_drake.sensors.feature_sources import AddFreeCameraFeatureSource
+from uam_drake.sensors.ground_truth import GroundTruthFeatures
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.upnp import prepare_target
-
-
-def pose_to_vector(X: RigidTransform) -> np.ndarray:
-    """[p (3), quaternion w x y z (4)]."""
-    return np.concatenate((X.translation(),
-                           X.rotation().ToQuaternion().wxyz()))
-
-
-def vector_to_pose(x) -> RigidTransform:
-    q = np.asarray(x[3:7], dtype=float)
-    q = q / np.linalg.norm(q)
-    return RigidTransform(RotationMatrix(Quaternion(q)),
-                          np.asarray(x[:3], dtype=float))
 
 
 class FreeCamera(LeafSystem):

@@ -2,13 +2,10 @@
 task-priority controller → mission supervisor) wired to a station.
 
 ``AddControllerHalf`` is the one function that builds the controller half,
-for simulation and (later) deployment alike. ``MakeMissionDiagram`` adds
+for simulation and deployment alike. ``MakeMissionDiagram`` adds
 the simulated station and loggers; ``RunMission`` simulates it.
 
-Timing: the camera samples at t_k; the detector, the estimator, the
-controller and the supervisor update at t_k + 1, 2, 3, 4 ms, so a frame's
-command reaches the station within the same camera period (a pipelined
-chain rather than four stacked zero-order holds).
+Timing: the offsets within a camera period of :mod:`uam_drake.contract`.
 """
 
 from dataclasses import dataclass
@@ -18,21 +15,18 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
+from uam_drake.contract import (
+    CONTROLLER_OFFSET, DETECTOR_OFFSET, ESTIMATOR_OFFSET, SUPERVISOR_OFFSET)
 from uam_drake.control.estimator import MakeServoEstimator
 from uam_drake.control.mission import MissionSupervisor
 from uam_drake.control.task_priority import TaskPriorityController
 from uam_drake.scenario import Scenario
-from uam_drake.station import MakeUamStation
-from uam_drake.vision.feature_sources import AddImageFeatureSource
-from uam_drake.vision.ground_truth import GroundTruthFeatures
-from uam_drake.vision.occlusion import FeatureOcclusion
+from uam_drake.plant.station import MakeUamStation
+from uam_drake.sensors.feature_sources import AddImageFeatureSource
+from uam_drake.sensors.ground_truth import GroundTruthFeatures
+from uam_drake.sensors.occlusion import FeatureOcclusion
 from uam_drake.vision.upnp import prepare_target
 
-# Update offsets within a camera period [s].
-DETECTOR_OFFSET = 0.001
-ESTIMATOR_OFFSET = 0.002
-CONTROLLER_OFFSET = 0.003
-SUPERVISOR_OFFSET = 0.004
 
 
 @dataclass
@@ -265,7 +259,7 @@ def RunMission(scenario: Scenario, *, duration: float = None,
 
     from uam_drake.control.mission import LANDED
     from uam_drake.geometry import pose_error
-    from uam_drake.free_camera import vector_to_pose
+    from uam_drake.geometry import vector_to_pose
 
     if replay_path is not None and meshcat is None:
         from uam_drake.meshcat_server import StartMeshcat

@@ -12,11 +12,11 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from uam_drake.scenario import Scenario
-from uam_drake.vision.ground_truth import GroundTruthFeatures
+from uam_drake.sensors.ground_truth import GroundTruthFeatures
 from uam_drake.vision.marker_detector import MarkerDetector
 from uam_drake.vision.planar_marker import PlanarMarkerFeatures
-from uam_drake.vision.rig_camera import AddRigCamera
-from uam_drake.vision.zoom_lens import ZoomLens
+from uam_drake.sensors.rig_camera import AddRigCamera
+from uam_drake.sensors.zoom_lens import ZoomLens
 
 
 @dataclass

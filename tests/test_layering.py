@@ -1,0 +1,163 @@
+"""The package's layers, read from its source: every ``uam_drake`` import
+(lazy ones inside functions included) points down.
+
+- bottom: contract, model, geometry, errors, logfile, meshcat_server;
+- configuration: scenario (it aggregates the layers' configuration types);
+- middle: plant (the simulated station), sensors (simulated sensors),
+  vision (perception), control, hardware (drivers and HardwareStation);
+- applications: mission, free_camera, deploy, sitl (and log_columns, the
+  column names their logs share);
+- top: cli, analysis (the library never imports them).
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "uam_drake"
+
+# (importer prefix, forbidden prefixes)
+RULES = [
+    ("hardware", ("plant", "control", "sensors", "mission", "deploy", "sitl")),
+    ("plant", ("control", "hardware", "sitl", "mission", "deploy")),
+    ("control", ("plant", "hardware", "sitl", "sensors", "mission",
+                 "deploy")),
+    ("vision", ("control", "plant", "hardware", "sensors", "sitl",
+                "mission", "deploy")),
+    ("sensors", ("control", "hardware", "sitl", "mission", "deploy")),
+]
+BOTTOM = ("contract", "model", "geometry", "errors", "logfile",
+          "meshcat_server")
+TOP = ("cli", "analysis")
+
+
+def _modules(package: Path) -> dict:
+    modules = {}
+    for path in package.rglob("*.py"):
+        parts = path.relative_to(package.parent).with_suffix("").parts
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        modules[".".join(parts)] = path
+    return modules
+
+
+def ImportGraph(package: Path = PACKAGE) -> dict:
+    """{module: set of uam_drake modules it imports} (absolute and relative
+    imports, at any depth of the source)."""
+    modules = _modules(package)
+    graph = {name: set() for name in modules}
+    for name, path in modules.items():
+        is_package = path.name == "__init__.py"
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    parts = name.split(".")[:None if is_package else -1]
+                    parts = parts[:len(parts) - node.level + 1]
+                    base = ".".join(parts + ([base] if base else []))
+                targets = [base] + [f"{base}.{a.name}" for a in node.names]
+            else:
+                continue
+            for target in targets:
+                while target and target not in modules:
+                    target = target.rpartition(".")[0]
+                if target and target not in (name, "uam_drake"):
+                    graph[name].add(target)
+    return graph
+
+
+def Cycles(graph: dict) -> list:
+    """The strongly connected components with more than one module."""
+    index, low, stack, on_stack, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(sorted(component))
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def _layer(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+def Breaks(graph: dict) -> list:
+    """(importer, imported, rule) of every import that points the wrong
+    way."""
+    out = []
+    for a, targets in sorted(graph.items()):
+        la = _layer(a)
+        for b in sorted(targets):
+            lb = _layer(b)
+            for src, forbidden in RULES:
+                if la == src and lb in forbidden:
+                    out.append((a, b, f"{src}/ must not import {lb}/"))
+            if la in BOTTOM and lb not in BOTTOM:
+                out.append((a, b, "the bottom imports only the bottom"))
+            if lb in TOP and la not in TOP:
+                out.append((a, b, "the library never imports cli or "
+                                  "analysis"))
+    return out
+
+
+def test_the_package_has_no_import_cycle():
+    assert Cycles(ImportGraph()) == []
+
+
+def test_every_import_points_down():
+    assert Breaks(ImportGraph()) == []
+
+
+def test_deploy_is_not_inside_hardware():
+    assert not (PACKAGE / "hardware" / "deploy.py").exists()
+    assert (PACKAGE / "deploy" / "deploy.py").exists()
+
+
+@pytest.mark.parametrize("source, expected", [
+    ("from uam_drake.control.mission import LANDED\n",
+     ("uam_drake.hardware.x", "uam_drake.control.mission")),
+    ("def f():\n    from ..plant import uam_plant\n",
+     ("uam_drake.hardware.x", "uam_drake.plant.uam_plant")),
+])
+def test_the_checks_see_lazy_and_relative_imports(tmp_path, source,
+                                                  expected):
+    """The checker itself: a lazy or relative import from hardware/ into
+    control/ or plant/ is found, and a two-module cycle is one."""
+    package = tmp_path / "uam_drake"
+    for folder in ("hardware", "control", "plant"):
+        (package / folder).mkdir(parents=True)
+        (package / folder / "__init__.py").write_text("")
+    (package / "__init__.py").write_text("")
+    (package / "hardware" / "x.py").write_text(source)
+    (package / "control" / "mission.py").write_text(
+        "from uam_drake.hardware import x\n")
+    (package / "plant" / "uam_plant.py").write_text("")
+    graph = ImportGraph(package)
+    a, b = expected
+    assert b in graph[a]
+    assert any(x == a and y == b for x, y, _ in Breaks(graph))
+    if b == "uam_drake.control.mission":
+        assert Cycles(graph) == [sorted([a, b])]
