@@ -1,4 +1,4 @@
-"""The free-camera experiment on rendered pixels (issue 4): a free-flying
+"""The free-camera experiment on rendered pixels: a free-flying
 VTK camera looks at the ArUco rig and the marker detector feeds the servo;
 compared with ground-truth features on the same rig points and poses, with
 an unaccounted zoom (step and sine), the paper's planar-marker mode, and

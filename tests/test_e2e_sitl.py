@@ -508,7 +508,7 @@ def test_killed_deploy_leaves_the_ardupilot_vehicle_braking_to_a_hold(
 
 
 # ----------------------------------------------------------------------------
-# Flight logs that survive (issue 12): a killed deploy leaves its log and
+# Flight logs that survive: a killed deploy leaves its log and
 # its telemetry log readable; SIGTERM ends the flight like Ctrl-C.
 
 def tlog_counts(path: Path, source_component: int) -> dict:

@@ -1,5 +1,5 @@
 """Whole missions, from pixels (or ground truth) to rotors, and the faults
-they must survive (issue 6)."""
+they must survive."""
 
 import numpy as np
 import pytest

@@ -1,1 +1,3 @@
-"""The controller half: servo laws and estimators (and, later, the task-priority controller and mission)."""
+"""The controller half: the UIBVS servo laws and estimators, the task
+hierarchy and its tasks, the task-priority controller and the mission
+supervisor."""

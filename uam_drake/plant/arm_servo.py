@@ -4,9 +4,9 @@ joint PD at the plant step built from Drake's C++ primitives.
 
 The PD is explicit (MatrixGain/Adder/Saturation on the plant state) rather
 than MultibodyPlant's implicit PD-controlled actuators: those make every
-1 ms step a SAP solve and cost about 3× the plant's step time here, while
-the explicit PD is stable at this step (ω dt ≈ 0.16 for the default gains
-and the servos' reflected inertia).
+plant step a SAP solve (about 3× the plant's step time when measured),
+while the explicit PD is stable at the default plant step for the default
+gains and the servos' reflected inertia.
 """
 
 import math
