@@ -8,7 +8,7 @@ bounds and guards against bad values.
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
@@ -131,7 +131,10 @@ def solve_stack(stack, config: TaskPriorityConfig, varpi,
 
 
 @dataclass
-class _Inputs:
+class ControllerInputs:
+    """One sample of the controller's input ports (see
+    :class:`TaskPriorityController`); ``obstacles`` None = unconnected."""
+
     twist: np.ndarray
     sigma: np.ndarray
     control_points: np.ndarray
@@ -140,6 +143,233 @@ class _Inputs:
     gyro: np.ndarray
     q_a: np.ndarray
     obstacles: np.ndarray
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    """The controller's memory between steps: the last ``command`` (10,
+    ν_B, ω_z, q̇_a: the acceleration bound's reference) and the safety
+    task's activation ``safety`` (hysteresis flag and ramp)."""
+
+    command: np.ndarray
+    safety: SafetyState = field(default_factory=SafetyState)
+
+
+@dataclass(frozen=True)
+class ControllerOutputs:
+    """One step's outputs: ``command`` (10), ``diagnostics``
+    (DIAGNOSTICS_SIZE, see UnpackDiagnostics), ``task_velocities``
+    (TASK_VELOCITIES_SIZE) and ``fault`` (the inputs or the solution were
+    non-finite, or the law undefined: the command is then zero)."""
+
+    command: np.ndarray
+    diagnostics: np.ndarray
+    task_velocities: np.ndarray
+    fault: bool
+
+
+def diagnostics_template(config: TaskPriorityConfig) -> np.ndarray:
+    """The diagnostics before any step (and of a faulted one, with the
+    fault flag set): zero but the law code."""
+    d = np.zeros(DIAGNOSTICS_SIZE)
+    d[MAX_LEVELS * len(LEVEL_FIELDS)] = LAW_CODES[config.law]
+    return d
+
+
+def controller_step(inputs: ControllerInputs, state: ControllerState,
+                    config: TaskPriorityConfig, kinematics: UamKinematics,
+                    *, acceleration_bound: bool = True):
+    """One step of the task-priority controller (the law of
+    :class:`TaskPriorityController`, which only reads its ports, calls
+    this and stores the result): a pure function of the inputs, the state
+    and the configuration (``kinematics`` is the controller's model of
+    ``config.model``).
+
+    ``acceleration_bound`` False leaves the command's acceleration bound
+    out (the continuous-time law of the linearization; the bound is a rate
+    limit over ``config.period``). Returns (ControllerOutputs, the next
+    ControllerState); a fault leaves the safety state as it was and the
+    command zero. Raises nothing for bad values (they are faults)."""
+    result = None
+    if _finite(inputs):
+        try:
+            result = _step(inputs, state, config, kinematics,
+                           acceleration_bound)
+        except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+            result = None
+    if result is None:
+        diag = diagnostics_template(config)
+        diag[-1] = 1.0
+        return (ControllerOutputs(np.zeros(NUM_DOF), diag,
+                                  np.zeros(TASK_VELOCITIES_SIZE), True),
+                ControllerState(np.zeros(NUM_DOF), state.safety))
+    command, diag, safety, terms = result
+    return (ControllerOutputs(command, diag, terms, False),
+            ControllerState(command, safety))
+
+
+# The step's parts.
+
+def _finite(inputs: ControllerInputs) -> bool:
+    total = (inputs.twist.sum() + inputs.sigma.sum()
+             + inputs.control_points.sum() + inputs.status
+             + inputs.attitude.sum() + inputs.gyro.sum()
+             + inputs.q_a.sum())
+    if inputs.obstacles is not None:
+        total += inputs.obstacles.sum()
+    return bool(np.isfinite(total))
+
+
+def _step(inputs: ControllerInputs, state: ControllerState, config,
+          kin: UamKinematics, acceleration_bound: bool):
+    """One control step; returns (command, diagnostics, safety state, task
+    terms) or None if anything came out non-finite."""
+    m = kin.num_arm_joints
+    period = config.period
+    damping = (Damping(config.damping.threshold, config.damping.max_damping)
+               if config.damping.enabled else None)
+    servo_ok = inputs.status == STATUS_OK
+    varpi = inputs.gyro[:2]
+    roll, pitch = float(inputs.attitude[0]), float(inputs.attitude[1])
+    q_a = inputs.q_a
+    names = list(config.tasks)
+
+    # Motion distribution (Eqs. 17–19).
+    c_1 = inputs.control_points[:3]
+    distance = math.sqrt(float(c_1 @ c_1))
+    if not distance > 0.0:
+        distance = config.servo.default_distance
+    sv = config.servo
+    gamma = motion_gamma(distance, sv.gamma_min, sv.near_distance,
+                         sv.far_distance, sv.gamma_margin)
+
+    tasks = {}
+    if "S" in names:
+        J_qa = kin.camera_jacobian(q_a)
+        twist = inputs.twist if servo_ok else np.zeros(6)
+        weight = motion_weight(gamma, m) if sv.motion_distribution \
+            else None
+        tasks["S"] = servo_task(J_qa, twist, inputs.sigma, weight)
+    if "G" in names:
+        p_BG, J_BG = kin.arm_cog(q_a)
+        tasks["G"] = cog_task(p_BG, J_BG, roll, pitch, config.cog.gain)
+    if "L" in names:
+        tasks["L"] = joint_limit_task(q_a, kin.lower,
+                                      kin.upper,
+                                      config.joint_limits.gain)
+
+    # Safety (Eqs. 32–34) with hysteresis and smooth activation.
+    safety = state.safety
+    obstacle_distance = 0.0
+    activation = 0.0
+    result_off = None
+    if "I" in names:
+        sc = config.safety
+        if inputs.obstacles is not None:
+            d_o = obstacle_offset(inputs.obstacles)
+        else:
+            d_o = np.array([-1e3, 0.0, 0.0])  # none
+        obstacle_distance = math.sqrt(float(d_o @ d_o))
+        # Inactive: H = 0, so J_I H = 0 and no rate (Eq. 34).
+        off = Task("I", np.array([sc.gain * (sc.inflation_radius
+                                             - obstacle_distance)]),
+                   np.zeros((1, NUM_DOF)), np.zeros((1, 2)),
+                   np.zeros(1))
+        leaving = False
+        if safety.engaged and obstacle_distance >= sc.inflation_radius:
+            # Release test: does the motion without the safety task
+            # leave the obstacle (unilateral clamp)?
+            result_off = _solve(names, tasks, off, varpi, config, damping)
+            leaving = float(d_o @ result_off[0].velocity[:3]) >= 0.0
+        safety = update_safety(obstacle_distance, safety,
+                               sc.inflation_radius, sc.hysteresis,
+                               sc.activation_time, period,
+                               leaving, sc.engage_margin)
+        activation = smooth_activation(safety.ramp)
+        # Engaged, the task pushes out to r_I + m + b.
+        on = (safety_task(d_o, True,
+                          sc.inflation_radius + sc.engage_margin, sc.gain,
+                          sc.hysteresis, sc.axis_threshold, m)[0]
+              if activation > 0.0 else None)
+    else:
+        on = off = None
+
+    result_on = (_solve(names, tasks, on, varpi, config, damping)
+                 if activation > 0.0 else None)
+    if activation < 1.0 and result_off is None:
+        result_off = _solve(names, tasks, off, varpi, config, damping)
+    if activation <= 0.0:
+        qdot = result_off[0].velocity
+    elif activation >= 1.0:
+        qdot = result_on[0].velocity
+    else:
+        qdot = (activation * result_on[0].velocity
+                + (1.0 - activation) * result_off[0].velocity)
+    report = result_on if activation >= 0.5 else result_off
+
+    if acceleration_bound:
+        command, s_v, s_a = limit_command(qdot, state.command,
+                                          config.limits, period)
+    else:
+        lim = config.limits
+        s_v = velocity_scale(qdot, lim.max_linear_speed, lim.max_yaw_rate,
+                             lim.max_joint_speed)
+        command, s_a = qdot * s_v, 1.0
+    values = []
+    result, level_tasks = report
+    for task, level in zip(level_tasks, result.levels):
+        sv_values = level.singular_values.tolist()[:MAX_SINGULAR_VALUES]
+        error = (math.sqrt(float(task.error @ task.error))
+                 if task.name == "S" else float(task.error[0]))
+        values += [TASK_CODES[task.name], 1.0, error, level.rank,
+                   level.nullity] + sv_values + [0.0] * (
+                       MAX_SINGULAR_VALUES - len(sv_values))
+    values += [0.0] * (len(LEVEL_FIELDS) * (MAX_LEVELS
+                                             - len(level_tasks)))
+    values += [LAW_CODES[config.law], gamma, distance, obstacle_distance,
+               float(safety.engaged), activation, s_v, s_a,
+               float(servo_ok), 0.0]
+    diag = np.array(values)
+    # Each task's term N_{0|…|i−1} J_i^# σ̃_i (blended like q̇ during
+    # the safety ramp), for the actuator-velocities-per-task plots.
+    terms = np.zeros((len(TASK_VELOCITY_SLOTS), NUM_DOF))
+    for weight, solved in ((activation, result_on),
+                           (1.0 - activation, result_off)):
+        if solved is None or weight <= 0.0:
+            continue
+        for task, level in zip(solved[1], solved[0].levels):
+            terms[TASK_VELOCITY_SLOTS.index(task.name)] += (
+                weight * level.contribution)
+    terms = terms.reshape(-1)
+    if not math.isfinite(float(command.sum()) + float(diag.sum())
+                         + float(terms.sum())):
+        return None
+    return command, diag, safety, terms
+
+
+def _solve(names, tasks, safety, varpi, config, damping):
+    """The hierarchy (or weighted sum) for one safety variant; returns
+    (HierarchyResult, level tasks)."""
+    stack = []
+    for name in names:
+        stack.append(safety if name == "I" else tasks[name])
+    if config.law == "weighted_sum":
+        split = names.index("S") + 1
+        subtasks = stack[split:]
+        stack = stack[:split]
+        if subtasks:
+            w = {"G": config.weighted_sum.cog_weight,
+                 "L": config.weighted_sum.joint_limit_weight}
+            weights = [w[t.name] for t in subtasks]
+            stack.append(Task(
+                "Σ",
+                np.array([sum(wk * t.error[0]
+                              for wk, t in zip(weights, subtasks))]),
+                sum(wk * t.jacobian for wk, t in zip(weights, subtasks)),
+                np.zeros((1, 2)),
+                np.array([sum(wk * t.rate[0]
+                              for wk, t in zip(weights, subtasks))])))
+    return solve_stack(stack, config, varpi, damping), stack
 
 
 class TaskPriorityController(LeafSystem):
@@ -232,10 +462,6 @@ class TaskPriorityController(LeafSystem):
             raise ValueError(f"the model has {self._m} arm joints, the "
                              "controller needs 6")
         self._period = config.period
-        self._damping = (Damping(config.damping.threshold,
-                                 config.damping.max_damping)
-                         if config.damping.enabled else None)
-        self._tasks = list(config.tasks)
         self._k = num_obstacle_vectors
 
         self._camera_twist = self.DeclareVectorInputPort(
@@ -351,16 +577,14 @@ class TaskPriorityController(LeafSystem):
     # -- the update -----------------------------------------------------------
 
     def _diagnostics_template(self):
-        d = np.zeros(DIAGNOSTICS_SIZE)
-        d[MAX_LEVELS * len(LEVEL_FIELDS)] = LAW_CODES[self._config.law]
-        return d
+        return diagnostics_template(self._config)
 
-    def _read(self, context) -> _Inputs:
+    def _read(self, context) -> ControllerInputs:
         if self._obstacles.HasValue(context):
             obstacles = self._obstacles.Eval(context)
         else:
             obstacles = None
-        return _Inputs(
+        return ControllerInputs(
             twist=self._camera_twist.Eval(context),
             sigma=self._servo_error.Eval(context),
             control_points=self._control_points.Eval(context),
@@ -370,182 +594,19 @@ class TaskPriorityController(LeafSystem):
             q_a=self._arm_position.Eval(context),
             obstacles=obstacles)
 
-    @staticmethod
-    def _finite(inputs: _Inputs) -> bool:
-        total = (inputs.twist.sum() + inputs.sigma.sum()
-                 + inputs.control_points.sum() + inputs.status
-                 + inputs.attitude.sum() + inputs.gyro.sum()
-                 + inputs.q_a.sum())
-        if inputs.obstacles is not None:
-            total += inputs.obstacles.sum()
-        return bool(np.isfinite(total))
-
     def _update(self, context, discrete_state):
         previous = context.get_discrete_state(self._index).value()
         x = previous.copy()
-        inputs = self._read(context)
-        result = None
-        if self._finite(inputs):
-            try:
-                result = self._step(inputs, previous)
-            except (ValueError, np.linalg.LinAlgError, FloatingPointError):
-                result = None
-        if result is None:
-            x[self._s_cmd] = 0.0
-            x[self._s_fault] = 1.0
-            diag = self._diagnostics_template()
-            diag[-1] = 1.0
-            x[self._s_diag] = diag
-            x[self._s_terms] = 0.0
-        else:
-            command, diag, safety, terms = result
-            x[self._s_cmd] = command
-            x[self._s_fault] = 0.0
-            x[self._s_diag] = diag
-            x[self._s_engaged] = float(safety.engaged)
-            x[self._s_ramp] = safety.ramp
-            x[self._s_terms] = terms
+        state = ControllerState(
+            previous[self._s_cmd],
+            SafetyState(bool(previous[self._s_engaged] > 0.5),
+                        float(previous[self._s_ramp])))
+        out, new = controller_step(self._read(context), state, self._config,
+                                   self._kin)
+        x[self._s_cmd] = out.command
+        x[self._s_fault] = float(out.fault)
+        x[self._s_diag] = out.diagnostics
+        x[self._s_engaged] = float(new.safety.engaged)
+        x[self._s_ramp] = new.safety.ramp
+        x[self._s_terms] = out.task_velocities
         discrete_state.get_mutable_vector(self._index).SetFromVector(x)
-
-    def _step(self, inputs: _Inputs, previous):
-        """One control step; returns (command, diagnostics, safety state) or
-        None if anything came out non-finite."""
-        config = self._config
-        m = self._m
-        servo_ok = inputs.status == STATUS_OK
-        varpi = inputs.gyro[:2]
-        roll, pitch = float(inputs.attitude[0]), float(inputs.attitude[1])
-        q_a = inputs.q_a
-        names = self._tasks
-
-        # Motion distribution (Eqs. 17–19).
-        c_1 = inputs.control_points[:3]
-        distance = math.sqrt(float(c_1 @ c_1))
-        if not distance > 0.0:
-            distance = config.servo.default_distance
-        sv = config.servo
-        gamma = motion_gamma(distance, sv.gamma_min, sv.near_distance,
-                             sv.far_distance, sv.gamma_margin)
-
-        tasks = {}
-        if "S" in names:
-            J_qa = self._kin.camera_jacobian(q_a)
-            twist = inputs.twist if servo_ok else np.zeros(6)
-            weight = motion_weight(gamma, m) if sv.motion_distribution \
-                else None
-            tasks["S"] = servo_task(J_qa, twist, inputs.sigma, weight)
-        if "G" in names:
-            p_BG, J_BG = self._kin.arm_cog(q_a)
-            tasks["G"] = cog_task(p_BG, J_BG, roll, pitch, config.cog.gain)
-        if "L" in names:
-            tasks["L"] = joint_limit_task(q_a, self._kin.lower,
-                                          self._kin.upper,
-                                          config.joint_limits.gain)
-
-        # Safety (Eqs. 32–34) with hysteresis and smooth activation.
-        safety = SafetyState(bool(previous[self._s_engaged] > 0.5),
-                             float(previous[self._s_ramp]))
-        obstacle_distance = 0.0
-        activation = 0.0
-        result_off = None
-        if "I" in names:
-            sc = config.safety
-            if inputs.obstacles is not None:
-                d_o = obstacle_offset(inputs.obstacles)
-            else:
-                d_o = np.array([-1e3, 0.0, 0.0])  # none
-            obstacle_distance = math.sqrt(float(d_o @ d_o))
-            # Inactive: H = 0, so J_I H = 0 and no rate (Eq. 34).
-            off = Task("I", np.array([sc.gain * (sc.inflation_radius
-                                                 - obstacle_distance)]),
-                       np.zeros((1, NUM_DOF)), np.zeros((1, 2)),
-                       np.zeros(1))
-            leaving = False
-            if safety.engaged and obstacle_distance >= sc.inflation_radius:
-                # Release test: does the motion without the safety task
-                # leave the obstacle (unilateral clamp)?
-                result_off = self._solve(names, tasks, off, varpi)
-                leaving = float(d_o @ result_off[0].velocity[:3]) >= 0.0
-            safety = update_safety(obstacle_distance, safety,
-                                   sc.inflation_radius, sc.hysteresis,
-                                   sc.activation_time, self._period,
-                                   leaving, sc.engage_margin)
-            activation = smooth_activation(safety.ramp)
-            # Engaged, the task pushes out to r_I + m + b.
-            on = (safety_task(d_o, True,
-                              sc.inflation_radius + sc.engage_margin, sc.gain,
-                              sc.hysteresis, sc.axis_threshold, m)[0]
-                  if activation > 0.0 else None)
-        else:
-            on = off = None
-
-        result_on = (self._solve(names, tasks, on, varpi)
-                     if activation > 0.0 else None)
-        if activation < 1.0 and result_off is None:
-            result_off = self._solve(names, tasks, off, varpi)
-        if activation <= 0.0:
-            qdot = result_off[0].velocity
-        elif activation >= 1.0:
-            qdot = result_on[0].velocity
-        else:
-            qdot = (activation * result_on[0].velocity
-                    + (1.0 - activation) * result_off[0].velocity)
-        report = result_on if activation >= 0.5 else result_off
-
-        command, s_v, s_a = limit_command(qdot, previous[self._s_cmd],
-                                          config.limits, self._period)
-        values = []
-        result, level_tasks = report
-        for task, level in zip(level_tasks, result.levels):
-            sv_values = level.singular_values.tolist()[:MAX_SINGULAR_VALUES]
-            error = (math.sqrt(float(task.error @ task.error))
-                     if task.name == "S" else float(task.error[0]))
-            values += [TASK_CODES[task.name], 1.0, error, level.rank,
-                       level.nullity] + sv_values + [0.0] * (
-                           MAX_SINGULAR_VALUES - len(sv_values))
-        values += [0.0] * (len(LEVEL_FIELDS) * (MAX_LEVELS
-                                                 - len(level_tasks)))
-        values += [LAW_CODES[config.law], gamma, distance, obstacle_distance,
-                   float(safety.engaged), activation, s_v, s_a,
-                   float(servo_ok), 0.0]
-        diag = np.array(values)
-        # Each task's term N_{0|…|i−1} J_i^# σ̃_i (blended like q̇ during
-        # the safety ramp), for the actuator-velocities-per-task plots.
-        terms = np.zeros((len(TASK_VELOCITY_SLOTS), NUM_DOF))
-        for weight, solved in ((activation, result_on),
-                               (1.0 - activation, result_off)):
-            if solved is None or weight <= 0.0:
-                continue
-            for task, level in zip(solved[1], solved[0].levels):
-                terms[TASK_VELOCITY_SLOTS.index(task.name)] += (
-                    weight * level.contribution)
-        terms = terms.reshape(-1)
-        if not math.isfinite(float(command.sum()) + float(diag.sum())
-                             + float(terms.sum())):
-            return None
-        return command, diag, safety, terms
-
-    def _solve(self, names, tasks, safety, varpi):
-        """The hierarchy (or weighted sum) for one safety variant; returns
-        (HierarchyResult, level tasks)."""
-        config = self._config
-        stack = []
-        for name in names:
-            stack.append(safety if name == "I" else tasks[name])
-        if config.law == "weighted_sum":
-            split = names.index("S") + 1
-            subtasks = stack[split:]
-            stack = stack[:split]
-            if subtasks:
-                w = {"G": config.weighted_sum.cog_weight,
-                     "L": config.weighted_sum.joint_limit_weight}
-                weights = [w[t.name] for t in subtasks]
-                stack.append(Task(
-                    "Σ",
-                    np.array([sum(wk * t.error[0]
-                                  for wk, t in zip(weights, subtasks))]),
-                    sum(wk * t.jacobian for wk, t in zip(weights, subtasks)),
-                    np.zeros((1, 2)),
-                    np.array([sum(wk * t.rate[0]
-                                  for wk, t in zip(weights, subtasks))])))
-        return solve_stack(stack, config, varpi, self._damping), stack
