@@ -131,10 +131,14 @@ class RealtimeLoop:
     re-baselining on overruns (see the module docstring).
 
     ``on_period(k, stats)`` runs after each period and returns True to
-    stop."""
+    stop. ``clock``: the wall clock the lag is measured on (the one
+    Drake paces on, ``time.monotonic``; tests drive a fake simulator on a
+    fake clock)."""
 
-    def __init__(self, simulator, period: float, *, rebaseline: bool = True):
+    def __init__(self, simulator, period: float, *, rebaseline: bool = True,
+                 clock=time.monotonic):
         self.simulator = simulator
+        self.clock = clock
         self.period = float(period)
         self.rebaseline = rebaseline
         self.stats = LoopStats()
@@ -143,21 +147,22 @@ class RealtimeLoop:
         simulator = self.simulator
         simulator.set_target_realtime_rate(1.0)
         context = simulator.get_context()
-        start_wall = time.monotonic()
+        clock = self.clock
+        start_wall = clock()
         start_sim = context.get_time()
         simulator.ResetStatistics()
-        base_wall, base_sim = time.monotonic(), context.get_time()
+        base_wall, base_sim = clock(), context.get_time()
         k = 0
         while True:
             k += 1
             simulator.AdvanceTo(start_sim + k * self.period)
-            now = time.monotonic()
+            now = clock()
             t = context.get_time()
             lag = (now - base_wall) - (t - base_sim)
             self.stats.max_lag = max(self.stats.max_lag, lag)
             if self.rebaseline and lag > self.period:
                 simulator.ResetStatistics()
-                base_wall, base_sim = time.monotonic(), t
+                base_wall, base_sim = clock(), t
                 self.stats.overruns += 1
             self.stats.periods = k
             self.stats.wall_time = now - start_wall

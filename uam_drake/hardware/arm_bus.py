@@ -122,6 +122,7 @@ class DynamixelArmBus:
         self.watchdog = float(watchdog)
         self.period = 1.0 / float(rate)
         self._clock = clock
+        self._ticks = []                # cycle times of the last 1 s
         self._ids = [int(i) for i in config.ids]
         self._zero = np.asarray(config.zero_ticks, float)
         self._dir = np.asarray(config.directions, float)
@@ -329,44 +330,53 @@ class DynamixelArmBus:
         self.events.append((self._clock(), "servo bus watchdog re-armed "
                             "after a stall"))
 
-    def _loop(self):
+    def _tick(self, now: float):
+        """One cycle of the bus thread at ``now`` (the bus's clock): the
+        bus watchdog re-armed after a stall, the angles read, the newest
+        command (zero when older than the watchdog, held, or the angles
+        stale) limited and written, the cycle rate updated. Driven by
+        :meth:`_loop`, or by a test with its own clock."""
         n = len(self._ids)
+        if (self.config.mode == "velocity" and self._last_write is not None
+                and now - self._last_write > BUS_WATCHDOG):
+            self._rearm_watchdog()
+        self._read()
+        with self._lock:
+            command, t_command, held = (self._command, self._command_time,
+                                        self._held)
+            q = self._snapshot.q.copy()
+            read_age = (math.inf if self._read_time is None
+                        else now - self._read_time)
+        # A command moves the arm only on recent angles; the limit check
+        # looks ahead over the control period plus the angles' age (the
+        # arm may have moved that long since they were read).
+        fresh = (command is not None and t_command is not None
+                 and now - t_command <= self.watchdog and not held
+                 and read_age <= HEALTH_TIMEOUT)
+        qdot = command if fresh else np.zeros(n)
+        safe, blocked = limit_joint_velocities(
+            q, qdot, self.lower, self.upper,
+            self.horizon + (read_age if fresh else 0.0),
+            self.max_velocity)
+        if not fresh:
+            blocked[:] = False
+        self._send(safe, hold=held)
+        ticks = self._ticks
+        ticks.append(now)
+        while ticks[0] <= now - 1.0:
+            ticks.pop(0)
+        span = now - ticks[0]
+        with self._lock:
+            self._snapshot.blocked = int(np.sum(blocked))
+            self._snapshot.goal_velocity = safe
+            self._snapshot.rate = ((len(ticks) - 1) / span if span > 0
+                                   else 0.0)
+
+    def _loop(self):
         next_tick = self._clock()
-        ticks = []
+        self._ticks = []
         while not self._stop.is_set():
-            now = self._clock()
-            if (self.config.mode == "velocity" and self._last_write is not None
-                    and now - self._last_write > BUS_WATCHDOG):
-                self._rearm_watchdog()
-            self._read()
-            with self._lock:
-                command, t_command, held = (self._command, self._command_time,
-                                            self._held)
-                q = self._snapshot.q.copy()
-                read_age = (math.inf if self._read_time is None
-                            else now - self._read_time)
-            # A command moves the arm only on recent angles; the limit check
-            # looks ahead over the control period plus the angles' age (the
-            # arm may have moved that long since they were read).
-            fresh = (command is not None and t_command is not None
-                     and now - t_command <= self.watchdog and not held
-                     and read_age <= HEALTH_TIMEOUT)
-            qdot = command if fresh else np.zeros(n)
-            safe, blocked = limit_joint_velocities(
-                q, qdot, self.lower, self.upper,
-                self.horizon + (read_age if fresh else 0.0),
-                self.max_velocity)
-            if not fresh:
-                blocked[:] = False
-            self._send(safe, hold=held)
-            ticks.append(now)
-            ticks = [t for t in ticks if t > now - 1.0]
-            span = now - ticks[0]
-            with self._lock:
-                self._snapshot.blocked = int(np.sum(blocked))
-                self._snapshot.goal_velocity = safe
-                self._snapshot.rate = ((len(ticks) - 1) / span if span > 0
-                                       else 0.0)
+            self._tick(self._clock())
             next_tick += self.period
             delay = next_tick - self._clock()
             if delay < -self.period:

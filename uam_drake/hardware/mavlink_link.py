@@ -791,6 +791,7 @@ class AutopilotLink:
         self._stop = threading.Event()
         self._wake = threading.Event()      # a new command: send it now
         self._threads = []
+        self._next_heartbeat = None     # the send loop's heartbeat due
         self._start_time = clock()
         self._send_lock = threading.Lock()
         self._encoder = mavlink.MAVLink(None, config.source_system,
@@ -1245,66 +1246,89 @@ class AutopilotLink:
                                math.nan, math.nan, math.nan,
                                self._takeoff_altitude)
 
+    def _tick(self, now: float) -> tuple:
+        """One tick of the send loop at ``now`` (the link's clock): the
+        state machine stepped, its actions taken, unanswered commands sent
+        again, the heartbeat when due, the set-point (or zero) when
+        streaming. Returns (the chosen set-point, why zero: "" for the
+        command). Driven by :meth:`_send_loop`, or by a test with its own
+        clock."""
+        with self._lock:
+            old = self._state
+            state, actions = link_step(
+                old, self._observation(now), self.config,
+                takeoff_altitude=self._takeoff_altitude)
+            self._state = state
+            rpy = None if self._attitude is None else self._attitude[1]
+            sp, why = choose_setpoint(
+                state.phase, self._command, self._command_time, rpy, now,
+                self.config.setpoint_watchdog)
+            self._zero_reason = why
+        if state.phase != old.phase:
+            self._event(f"{LINK_PHASE_NAMES[old.phase]} → "
+                        f"{LINK_PHASE_NAMES[state.phase]}: "
+                        f"{state.reason}")
+        if (state.interval_requests == MAX_INTERVAL_REQUESTS
+                and old.interval_requests < MAX_INTERVAL_REQUESTS):
+            with self._lock:
+                rates = (self._attitude_rate.rate(now),
+                         self._position_rate.rate(now))
+            self._event(
+                f"ATTITUDE at {rates[0]:.0f} Hz and "
+                f"LOCAL_POSITION_NED at "
+                f"{rates[1]:.0f} Hz after "
+                f"{MAX_INTERVAL_REQUESTS} requests (asked: "
+                f"{self.config.attitude_rate:g}, "
+                f"{self.config.position_rate:g} Hz)")
+        for action in actions:
+            self._act(action)
+        for entry in self._service(now):
+            self._transmit(entry.command, entry.params,
+                           entry.confirmation)
+        if self._next_heartbeat is None or now >= self._next_heartbeat:
+            self._send_heartbeat()
+            self._next_heartbeat = (
+                now if self._next_heartbeat is None else self._next_heartbeat)
+            self._next_heartbeat = max(self._next_heartbeat
+                                       + HEARTBEAT_PERIOD,
+                                       now + 0.5 * HEARTBEAT_PERIOD)
+        if state.streaming and self._transport.peer is not None:
+            self._send_setpoint(sp)
+        return sp, why
+
+    def _next_tick(self, now: float, next_tick: float, commanded: bool,
+                   why: str) -> float:
+        """When the tick after the one at ``now`` is due (the link's clock):
+        a period after the previous one, or, right after a new command,
+        COMMAND_HOLDOFF periods after it; earlier when the command's
+        watchdog expires before (zero on time)."""
+        period = 1.0 / self.config.setpoint_rate
+        if commanded:
+            # The command stream paces the set-points; the periodic
+            # stream is the fallback (held off past the next command's
+            # jitter, so one command goes out once).
+            next_tick = now + COMMAND_HOLDOFF * period
+        else:
+            next_tick += period
+        if not why:
+            # A tick right when the watchdog expires (zero on time).
+            with self._lock:
+                expiry = (self._command_time
+                          + self.config.setpoint_watchdog + 1e-3)
+            if now < expiry < next_tick:
+                next_tick = expiry
+        return next_tick
+
     def _send_loop(self):
         period = 1.0 / self.config.setpoint_rate
         next_tick = self._clock()
-        next_heartbeat = next_tick
+        self._next_heartbeat = None
         commanded = False
         while not self._stop.is_set():
             now = self._clock()
-            with self._lock:
-                old = self._state
-                state, actions = link_step(
-                    old, self._observation(now), self.config,
-                    takeoff_altitude=self._takeoff_altitude)
-                self._state = state
-                rpy = None if self._attitude is None else self._attitude[1]
-                sp, why = choose_setpoint(
-                    state.phase, self._command, self._command_time, rpy, now,
-                    self.config.setpoint_watchdog)
-                self._zero_reason = why
-            if state.phase != old.phase:
-                self._event(f"{LINK_PHASE_NAMES[old.phase]} → "
-                            f"{LINK_PHASE_NAMES[state.phase]}: "
-                            f"{state.reason}")
-            if (state.interval_requests == MAX_INTERVAL_REQUESTS
-                    and old.interval_requests < MAX_INTERVAL_REQUESTS):
-                with self._lock:
-                    rates = (self._attitude_rate.rate(now),
-                             self._position_rate.rate(now))
-                self._event(
-                    f"ATTITUDE at {rates[0]:.0f} Hz and "
-                    f"LOCAL_POSITION_NED at "
-                    f"{rates[1]:.0f} Hz after "
-                    f"{MAX_INTERVAL_REQUESTS} requests (asked: "
-                    f"{self.config.attitude_rate:g}, "
-                    f"{self.config.position_rate:g} Hz)")
-            for action in actions:
-                self._act(action)
-            for entry in self._service(now):
-                self._transmit(entry.command, entry.params,
-                               entry.confirmation)
-            if now >= next_heartbeat:
-                self._send_heartbeat()
-                next_heartbeat = max(next_heartbeat + HEARTBEAT_PERIOD,
-                                     now + 0.5 * HEARTBEAT_PERIOD)
-            if state.streaming and self._transport.peer is not None:
-                self._send_setpoint(sp)
-            if commanded:
-                # The command stream paces the set-points; the periodic
-                # stream is the fallback (held off past the next command's
-                # jitter, so one command goes out once).
-                next_tick = now + COMMAND_HOLDOFF * period
-                commanded = False
-            else:
-                next_tick += period
-            if not why:
-                # A tick right when the watchdog expires (zero on time).
-                with self._lock:
-                    expiry = (self._command_time
-                              + self.config.setpoint_watchdog + 1e-3)
-                if now < expiry < next_tick:
-                    next_tick = expiry
+            _, why = self._tick(now)
+            next_tick = self._next_tick(now, next_tick, commanded, why)
+            commanded = False
             delay = next_tick - self._clock()
             if delay < -period:
                 next_tick = self._clock()   # overrun: no burst

@@ -194,12 +194,13 @@ def _default_table(servo_id: int) -> bytearray:
 class _Servo:
     """One servo's control table and bookkeeping."""
 
-    def __init__(self, servo_id: int, zero_ticks: int):
+    def __init__(self, servo_id: int, zero_ticks: int, clock=time.monotonic):
         self.id = servo_id
+        self._clock = clock
         self.table = _default_table(servo_id)
         self.set(dt.ADDR_PRESENT_POSITION, 4, zero_ticks)
         self.set(dt.ADDR_GOAL_POSITION, 4, zero_ticks)
-        self.last_contact = time.monotonic()
+        self.last_contact = clock()
         self.watchdog_tripped = False
 
     def get(self, addr, size, signed=True, table=None):
@@ -277,7 +278,7 @@ class _Servo:
         """(error, data) of a read."""
         if addr < 0 or size <= 0 or addr + size > dt.CONTROL_TABLE_SIZE:
             return ERR_ACCESS, b""
-        tick = int(time.monotonic() * 1000) % 32768
+        tick = int(self._clock() * 1000) % 32768
         self.set(ADDR_REALTIME_TICK, 2, tick)
         return 0, bytes(self.table[addr:addr + size])
 
@@ -306,6 +307,8 @@ class DynamixelBusServer:
         kinematic: integrate the goals into the present values in the
             server thread (a stand-alone bus for tests); the SITL leaves it
             off and feeds :meth:`set_present` from the simulation.
+        clock: the servos' clock [s] (bus watchdog, realtime tick, the
+            kinematic integration); ``time.monotonic`` by default.
 
     Attributes: ``device_path`` (the pseudo-terminal to open), ``stats``
     (dict: packets, replies, crc_errors, dropped_bytes).
@@ -315,7 +318,8 @@ class DynamixelBusServer:
     """
 
     def __init__(self, ids, zero_ticks=None, directions=None, *,
-                 kinematic: bool = False):
+                 kinematic: bool = False, clock=time.monotonic):
+        self._clock = clock
         self.ids = [int(i) for i in ids]
         if len(set(self.ids)) != len(self.ids) or not all(
                 0 <= i <= 252 for i in self.ids):
@@ -329,7 +333,7 @@ class DynamixelBusServer:
             raise ValueError("zero_ticks and directions need one entry per "
                              "id")
         self.kinematic = kinematic
-        self._servos = {i: _Servo(i, int(z))
+        self._servos = {i: _Servo(i, int(z), clock)
                         for i, z in zip(self.ids, self.zero_ticks)}
         self._lock = threading.Lock()
         self._running = threading.Event()
@@ -421,7 +425,7 @@ class DynamixelBusServer:
     def _serve(self):
         buf = bytearray()
         pending_since = None
-        last = time.monotonic()
+        last = self._clock()
         while self._running.is_set():
             try:
                 ready, _, _ = select.select([self._master], [], [], 0.005)
@@ -433,7 +437,7 @@ class DynamixelBusServer:
                 pass
             except OSError:
                 time.sleep(0.005)  # no client side yet or a hang-up
-            now = time.monotonic()
+            now = self._clock()
             if self.kinematic:
                 self._integrate(now - last)
             last = now
@@ -528,7 +532,7 @@ class DynamixelBusServer:
 
     def _handle(self, packet_id: int, inst: int, p: bytes) -> list:
         broadcast = packet_id == BROADCAST_ID
-        now = time.monotonic()
+        now = self._clock()
         if broadcast:
             targets = [self._servos[i] for i in sorted(self._servos)]
         elif packet_id in self._servos:
