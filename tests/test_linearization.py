@@ -4,7 +4,6 @@ closed-loop dynamics, the pieces against the station's and controller's own
 code, the Hurwitz verdict for good and bad gains, the Lyapunov equation and
 the SDP certificate."""
 
-import copy
 import math
 
 import numpy as np
@@ -125,46 +124,6 @@ def test_continuous_attitude_loop_matches_the_station_loop(scenario):
             rates, (np.array(new) - integrals) / dt, rtol=1e-9, atol=1e-9)
         saturated += all(r == 0.0 for r in rates)
     assert saturated > 0        # the anti-windup branch was exercised
-
-
-@pytest.mark.parametrize("tasks", [("S",), ("S", "G", "L")])
-def test_servo_law_is_the_controllers(scenario, setup, tasks):
-    """ServoLawMath.command equals TaskPriorityController's command for the
-    same inputs (near the goal, where the acceleration bound is idle)."""
-    from uam_drake.analysis.linearization import ServoLawMath
-    from uam_drake.control.task_priority import TaskPriorityController
-    from pydrake.math import RollPitchYaw
-    loop, eq, _, _ = setup
-    law = ServoLawMath(scenario, loop.layout, tasks)
-    config = copy.deepcopy(scenario.controller)
-    config.tasks = list(tasks)
-    controller = TaskPriorityController(config, kinematics=law.kin)
-    context = controller.CreateDefaultContext()
-    values = controller.AllocateDiscreteVariables()
-    lay = loop.layout
-    x = eq.x[loop.slices["plant"]].copy()
-    x[lay.p_WB] += [0.004, -0.003, 0.002]
-    x[lay.rpy] += [0.01, -0.008, 0.006]
-    x[lay.q_a] += 0.01
-    x[lay.w_WB] = [0.03, -0.02, 0.01]
-    step, c_C = law.servo_step(x)
-    R = RollPitchYaw(x[lay.rpy]).ToRotationMatrix().matrix()
-    for name, value in (("camera_twist", step.twist),
-                        ("servo_error", step.sigma),
-                        ("control_points_C", c_C.reshape(-1)),
-                        ("servo_status", [1.0]),
-                        ("base_attitude", x[lay.rpy]),
-                        ("base_angular_velocity", R.T @ x[lay.w_WB]),
-                        ("arm_position", x[lay.q_a])):
-        controller.GetInputPort(name).FixValue(context, np.asarray(value))
-    controller.CalcForcedDiscreteVariableUpdate(context, values)
-    context.SetDiscreteState(values)
-    reference = np.concatenate([
-        controller.get_base_velocity_command_output_port().Eval(context),
-        controller.get_arm_velocity_command_output_port().Eval(context)])
-    assert np.linalg.norm(reference) > 1e-3
-    np.testing.assert_allclose(law.command(x), reference, rtol=1e-10,
-                               atol=1e-12)
 
 
 def test_default_gains_hurwitz_on_the_transversal_dynamics(setup):

@@ -74,152 +74,34 @@ view for the estimator, checked on rays from the goal, reported as the
 largest camera position / orientation error from rest it contains.
 """
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd
-from pydrake.math import RigidTransform, RollPitchYaw, RollPitchYaw_
-import pydrake.math as dmath
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import MultibodyPlant, Propeller, PropellerInfo
-from pydrake.multibody.tree import (
-    RpyFloatingJoint, SpatialInertia, UnitInertia)
+from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import (
     BasicVector_, DiagramBuilder, LeafSystem_)
-from pydrake.systems.primitives import (
-    Demultiplexer, Integrator, Multiplexer, Saturation)
+from pydrake.systems.primitives import Demultiplexer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from uam_drake.plant.arm_servo import JointPd
-from uam_drake.plant.attitude_loop_math import (
-    AttitudeLoopGains, attitude_law, attitude_loop_gains,
-    mixer_matrix)
-from uam_drake.model import ARM_JOINTS, ROTORS, AddModel
-from uam_drake.plant.uam_plant import ROTOR_MOMENT_RATIO, ROTOR_SPIN
+from uam_drake.control.estimator import STATUS_OK
+from uam_drake.model import ARM_JOINTS
+# The continuous station's parts, re-exported for the analysis's users.
+from uam_drake.plant.attitude_loop import (  # noqa: F401
+    ContinuousAttitudeLoop, ContinuousAttitudeLoop_)
+from uam_drake.plant.attitude_loop_math import (  # noqa: F401
+    attitude_loop_gains, continuous_attitude_loop)
+from uam_drake.plant.station import AddPlantHalf
+from uam_drake.plant.uam_plant import (  # noqa: F401
+    BASE_JOINT, AddUamPlant, StateLayout)
 
 # Central-difference step of the controller's numerical derivative (the
 # controller reads angles [rad], positions [m] and rates [rad/s], all O(1)).
 FD_STEP = 1e-6
-BASE_JOINT = "base_rpy"
 COMMAND_SIZE = 10
-
-
-# ----------------------------------------------------------------------------
-# The attitude loop in continuous time, for any scalar type.
-
-def continuous_attitude_loop(R, w_W, v_W, command, integrals, mass: float,
-                             inertia, mixer_inverse,
-                             gains: AttitudeLoopGains):
-    """The station's cascaded loop in continuous time, on float or
-    AutoDiffXd scalars: the station's own law (``attitude_law``, the one
-    behind ``attitude_step``) with its integrators as states.
-
-    Args:
-        R: 3×3 R_WB; w_W, v_W: ω_WB and v_WB expressed in W;
-        command: [ν_x, ν_y, ν_z] in B and ω_z (finite);
-        integrals: [∫e_v (3, world), ∫e_R (2)].
-    Returns:
-        (rotor thrusts [4], integral rates [5]): the same thrusts as
-        ``attitude_step`` for the same state and integrals; the rates are
-        the errors it integrates (e_v, e_R), zero while a rotor saturates
-        and for an integral at its bound pushing outward (its
-        anti-windup).
-    """
-    g = gains
-    r = [[R[i][j] for j in range(3)] for i in range(3)]
-    f, errors, saturated = attitude_law(
-        r, w_W, v_W, command, integrals, mass, inertia, mixer_inverse, g,
-        ops=dmath)
-    rates = []
-    limits = (g.integral_limit,) * 3 + (g.attitude_integral_limit,) * 2
-    for value, error, lim in zip(integrals, errors, limits):
-        if saturated or (value >= lim and error > 0.0) or \
-                (value <= -lim and error < 0.0):
-            rates.append(0.0 * error)
-        else:
-            rates.append(error)
-    return f, rates
-
-
-@dataclass(frozen=True)
-class StateLayout:
-    """Where the UAM state's parts are in the plant's state vector."""
-
-    rpy: slice
-    p_WB: slice
-    q_a: slice
-    w_WB: slice
-    v_WB: slice
-    v_a: slice
-    size: int
-
-
-@TemplateSystem.define("ContinuousAttitudeLoop_", T_list=[float, AutoDiffXd])
-def ContinuousAttitudeLoop_(T):
-
-    class Impl(LeafSystem_[T]):
-        """The attitude loop in continuous time
-        (:func:`continuous_attitude_loop`).
-
-        .. pydrake_system::
-
-            name: ContinuousAttitudeLoop
-            input_ports:
-            - base_velocity_command
-            - uam_state
-            output_ports:
-            - rotor_thrusts
-
-        Continuous state: the integrals [∫e_v (3), ∫e_R (2)], starting at
-        ``initial_integrals``. ``rotor_thrusts`` (4) [N] has direct
-        feedthrough from both inputs.
-        """
-
-        def _construct(self, gains, mass, inertia, mixer_inverse, layout,
-                       initial_integrals, converter=None):
-            LeafSystem_[T].__init__(self, converter)
-            self.set_name("ContinuousAttitudeLoop")
-            self._args = (gains, mass, inertia, mixer_inverse, layout,
-                          initial_integrals)
-            self._gains, self._mass = gains, float(mass)
-            self._inertia = np.asarray(inertia, dtype=float).tolist()
-            self._mixer_inverse = np.asarray(mixer_inverse,
-                                             dtype=float).tolist()
-            self._layout = layout
-            self._command = self.DeclareVectorInputPort(
-                "base_velocity_command", BasicVector_[T](4))
-            self._state = self.DeclareVectorInputPort(
-                "uam_state", BasicVector_[T](layout.size))
-            self.DeclareContinuousState(BasicVector_[T](
-                np.asarray(initial_integrals, dtype=float)))
-            self.DeclareVectorOutputPort("rotor_thrusts", 4, self._calc)
-
-        def _construct_copy(self, other, converter=None):
-            Impl._construct(self, *other._args, converter=converter)
-
-        def _loop(self, context):
-            x = self._state.Eval(context)
-            lay = self._layout
-            R = RollPitchYaw_[T](x[lay.rpy]).ToRotationMatrix().matrix()
-            integrals = context.get_continuous_state_vector().CopyToVector()
-            return continuous_attitude_loop(
-                R, x[lay.w_WB], x[lay.v_WB], self._command.Eval(context),
-                integrals, self._mass, self._inertia, self._mixer_inverse,
-                self._gains)
-
-        def _calc(self, context, output):
-            output.SetFromVector(np.array(self._loop(context)[0]))
-
-        def DoCalcTimeDerivatives(self, context, derivatives):
-            derivatives.get_mutable_vector().SetFromVector(
-                np.array(self._loop(context)[1]))
-
-    return Impl
-
-
-ContinuousAttitudeLoop = ContinuousAttitudeLoop_[None]
 
 
 # ----------------------------------------------------------------------------
@@ -241,7 +123,6 @@ class ServoLawMath:
 
     def __init__(self, scenario, layout: StateLayout, tasks=("S",),
                  servo_gain=None):
-        from uam_drake.control.hierarchy import Damping
         from uam_drake.control.tasks import UamKinematics
         from uam_drake.vision.upnp import prepare_target
 
@@ -253,10 +134,8 @@ class ServoLawMath:
             raise ValueError(f"tasks must be a stack of S, G, L, got {tasks}")
         config = scenario.controller
         self.config = config
+        self._configs = {}
         self.kin = UamKinematics(config.model, config.payload_mass)
-        self.damping = (Damping(config.damping.threshold,
-                                config.damping.max_damping)
-                        if config.damping.enabled else None)
         servo = scenario.servo
         self.gain = servo.gain if servo_gain is None else float(servo_gain)
         self.p_T = scenario.target.Points(scenario.seed)
@@ -295,43 +174,35 @@ class ServoLawMath:
             max_angular_speed=servo.max_angular_speed), c_C
 
     def command(self, x, tasks=None) -> np.ndarray:
-        """q̇ = [ν_B (3), ω_z, q̇_a (6)] commanded at UAM state x."""
-        from uam_drake.control.task_priority import solve_stack, velocity_scale
-        from uam_drake.control.tasks import (
-            cog_task, joint_limit_task, motion_gamma, motion_weight,
-            servo_task)
+        """q̇ = [ν_B (3), ω_z, q̇_a (6)] commanded at UAM state x: the
+        controller's own step (``controller_step``) on the ideal
+        estimator's output and the state's attitude, gyro and arm
+        position, without the acceleration bound (continuous time).
+        Raises ValueError where the law is undefined (a controller
+        fault)."""
+        from uam_drake.control.task_priority import (
+            ControllerInputs, ControllerState, controller_step)
 
         x = np.asarray(x, dtype=float)
-        lay, config = self.layout, self.config
+        lay = self.layout
         names = self.tasks if tasks is None else tuple(tasks)
+        config = self._configs.get(names)
+        if config is None:
+            config = self._configs[names] = dataclasses.replace(
+                self.config, tasks=list(names))
         rpy = x[lay.rpy]
         R_WB = RollPitchYaw(rpy).ToRotationMatrix().matrix()
-        varpi = (R_WB.T @ x[lay.w_WB])[:2]
-        q_a = x[lay.q_a]
         step, c_C = self.servo_step(x)
-        sv = config.servo
-        distance = float(np.linalg.norm(c_C[0]))
-        gamma = motion_gamma(distance, sv.gamma_min, sv.near_distance,
-                             sv.far_distance, sv.gamma_margin)
-        stack = []
-        for name in names:
-            if name == "S":
-                stack.append(servo_task(
-                    self.kin.camera_jacobian(q_a), step.twist, step.sigma,
-                    motion_weight(gamma, self.kin.num_arm_joints)
-                    if sv.motion_distribution else None))
-            elif name == "G":
-                p_BG, J_BG = self.kin.arm_cog(q_a)
-                stack.append(cog_task(p_BG, J_BG, float(rpy[0]),
-                                      float(rpy[1]), config.cog.gain))
-            else:
-                stack.append(joint_limit_task(
-                    q_a, self.kin.lower, self.kin.upper,
-                    config.joint_limits.gain))
-        qdot = solve_stack(stack, config, varpi, self.damping).velocity
-        lim = config.limits
-        return qdot * velocity_scale(qdot, lim.max_linear_speed,
-                                     lim.max_yaw_rate, lim.max_joint_speed)
+        inputs = ControllerInputs(
+            twist=step.twist, sigma=step.sigma,
+            control_points=c_C.reshape(-1), status=STATUS_OK,
+            attitude=rpy, gyro=R_WB.T @ x[lay.w_WB], q_a=x[lay.q_a],
+            obstacles=None)
+        out, _ = controller_step(inputs, ControllerState(np.zeros(10)),
+                                 config, self.kin, acceleration_bound=False)
+        if out.fault:
+            raise ValueError("the controller faulted (law undefined)")
+        return out.command
 
     def command_jacobian(self, x, step: float = FD_STEP) -> np.ndarray:
         """∂q̇/∂x (10 × len(x)) by central differences of :meth:`command`
@@ -490,24 +361,6 @@ class ServoClosedLoop:
         return self.diagram.EvalTimeDerivatives(context).CopyToVector()
 
 
-def _layout(plant) -> StateLayout:
-    base = plant.GetJointByName(BASE_JOINT)
-    arm = [plant.GetJointByName(name) for name in ARM_JOINTS]
-    nq = plant.num_positions()
-    q0 = base.position_start()
-    v0 = nq + base.velocity_start()
-    qa = [j.position_start() for j in arm]
-    va = [nq + j.velocity_start() for j in arm]
-    if qa != list(range(qa[0], qa[0] + 6)) or \
-            va != list(range(va[0], va[0] + 6)):
-        raise RuntimeError("the arm joints are not contiguous in the state")
-    return StateLayout(rpy=slice(q0, q0 + 3), p_WB=slice(q0 + 3, q0 + 6),
-                       q_a=slice(qa[0], qa[0] + 6),
-                       w_WB=slice(v0, v0 + 3), v_WB=slice(v0 + 3, v0 + 6),
-                       v_a=slice(va[0], va[0] + 6),
-                       size=plant.num_multibody_states())
-
-
 def StateNames(loop: "ServoClosedLoop") -> list:
     """A name for every entry of the loop's continuous state vector."""
     lay = loop.layout
@@ -534,68 +387,13 @@ def MakeServoClosedLoop(scenario, *, tasks=("S",), servo_gain=None,
     rotors, attitude loop, arm servos and (``closed``) the servo law with
     the task stack ``tasks`` and the servo gain (default
     ``servo.gain``)."""
-    station = scenario.station
     builder = DiagramBuilder()
-    plant = builder.AddSystem(MultibodyPlant(0.0))
-    plant.set_name("plant")
-    (uam,) = AddModel(Parser(plant), station.uam_model)
-    base = plant.GetBodyByName("base_link", uam)
-    plant.AddJoint(RpyFloatingJoint(BASE_JOINT, plant.world_frame(),
-                                    base.body_frame()))
-    if station.payload_mass > 0.0:
-        payload = plant.AddRigidBody(
-            "payload", uam, SpatialInertia(
-                station.payload_mass, np.zeros(3),
-                UnitInertia.SolidSphere(0.01)))
-        plant.WeldFrames(plant.GetBodyByName("camera_link", uam).body_frame(),
-                         payload.body_frame())
-    plant.Finalize()
-    layout = _layout(plant)
-    context = plant.CreateDefaultContext()
-    mass = plant.CalcTotalMass(context)
-    rotor_poses = [plant.CalcRelativeTransform(
-        context, base.body_frame(),
-        plant.GetBodyByName(name, uam).body_frame()) for name in ROTORS]
-    propellers = builder.AddSystem(Propeller([
-        PropellerInfo(base.index(), X_BP, 1.0, spin * ROTOR_MOMENT_RATIO)
-        for X_BP, spin in zip(rotor_poses, ROTOR_SPIN)]))
-    builder.Connect(plant.get_body_poses_output_port(),
-                    propellers.get_body_poses_input_port())
-    builder.Connect(propellers.get_spatial_forces_output_port(),
-                    plant.get_applied_spatial_force_input_port())
-    mixer = mixer_matrix(np.array([X.translation() for X in rotor_poses]),
-                         ROTOR_SPIN, ROTOR_MOMENT_RATIO)
-    attitude = builder.AddSystem(ContinuousAttitudeLoop(
-        attitude_loop_gains(station.attitude_loop), mass,
-        base.default_rotational_inertia().CopyToFullMatrix3(),
-        np.linalg.inv(mixer), layout, np.zeros(5)))
-    builder.Connect(plant.get_state_output_port(),
-                    attitude.GetInputPort("uam_state"))
-    builder.Connect(attitude.GetOutputPort("rotor_thrusts"),
-                    propellers.get_command_input_port())
-
-    servo = station.arm_servo
+    parts = AddUamPlant(builder, scenario.station, continuous=True)
+    plant, layout = parts.plant, parts.layout
+    half = AddPlantHalf(builder, scenario.station, parts)
+    attitude, integrator = half.attitude, half.arm_reference
+    mass = half.mass
     m = len(ARM_JOINTS)
-    clip = builder.AddSystem(Saturation(np.full(m, -servo.max_velocity),
-                                        np.full(m, servo.max_velocity)))
-    integrator = builder.AddSystem(Integrator(m))
-    integrator.set_name("arm_reference")
-    builder.Connect(clip.get_output_port(), integrator.get_input_port())
-    reference = builder.AddSystem(Multiplexer([m, m]))
-    builder.Connect(integrator.get_output_port(), reference.get_input_port(0))
-    builder.Connect(clip.get_output_port(), reference.get_input_port(1))
-    effort = [plant.get_joint_actuator(i).effort_limit()
-              for i in plant.GetJointActuatorIndices(uam)]
-    pd = builder.AddSystem(JointPd(
-        servo.kp, servo.kd, num_joints=m, state_size=layout.size,
-        position_start=layout.q_a.start, velocity_start=layout.v_a.start,
-        effort_limits=effort))
-    builder.Connect(reference.get_output_port(),
-                    pd.GetInputPort("desired_state"))
-    builder.Connect(plant.get_state_output_port(),
-                    pd.GetInputPort("model_state"))
-    builder.Connect(pd.GetOutputPort("actuation"),
-                    plant.get_actuation_input_port())
 
     law = ServoLawMath(scenario, layout, tasks, servo_gain)
     if closed:
@@ -603,14 +401,13 @@ def MakeServoClosedLoop(scenario, *, tasks=("S",), servo_gain=None,
         builder.Connect(plant.get_state_output_port(),
                         controller.GetInputPort("uam_state"))
         builder.Connect(controller.GetOutputPort("base_velocity_command"),
-                        attitude.GetInputPort("base_velocity_command"))
+                        half.base_velocity_command)
         builder.Connect(controller.GetOutputPort("arm_velocity_command"),
-                        clip.get_input_port())
+                        half.arm_velocity_command)
     else:
         split = builder.AddSystem(Demultiplexer([4, m]))
-        builder.Connect(split.get_output_port(0),
-                        attitude.GetInputPort("base_velocity_command"))
-        builder.Connect(split.get_output_port(1), clip.get_input_port())
+        builder.Connect(split.get_output_port(0), half.base_velocity_command)
+        builder.Connect(split.get_output_port(1), half.arm_velocity_command)
         builder.ExportInput(split.get_input_port(), "command")
     diagram = builder.Build()
     diagram.set_name("servo_closed_loop" if closed else "servo_plant_half")
@@ -636,7 +433,7 @@ def MakeServoClosedLoop(scenario, *, tasks=("S",), servo_gain=None,
                            layout=layout, slices=slices, mass=float(mass),
                            closed=closed, attitude=attitude,
                            arm_integrator=integrator,
-                           pd_gains=(servo.kp, servo.kd))
+                           pd_gains=half.pd_gains)
 
 
 # ----------------------------------------------------------------------------

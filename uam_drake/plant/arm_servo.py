@@ -13,7 +13,8 @@ import math
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import Adder, MatrixGain, Saturation
+from pydrake.systems.primitives import (
+    Adder, Integrator, MatrixGain, Multiplexer, Saturation)
 
 from uam_drake.scenario import ArmServoConfig
 
@@ -158,3 +159,23 @@ class JointPd(Diagram):
         builder.ExportOutput(saturation.get_output_port(), "actuation")
         builder.BuildInto(self)
         self.set_name("JointPd")
+
+
+def AddContinuousArmServo(builder, config: ArmServoConfig, num_joints: int):
+    """The arm servos in continuous time (the continuous station's): the
+    velocity command clipped to ±max_velocity and integrated
+    (``Saturation`` → ``Integrator``, named "arm_reference") into the
+    reference [q_d; v_d] for the JointPd; the sampling, the acceleration
+    bound and the joint-limit braking of :func:`bounded_velocity_step` are
+    left out (inactive near the servo goal). Returns (the command input
+    port, the integrator, the desired-state output port)."""
+    m = num_joints
+    clip = builder.AddSystem(Saturation(np.full(m, -config.max_velocity),
+                                        np.full(m, config.max_velocity)))
+    integrator = builder.AddSystem(Integrator(m))
+    integrator.set_name("arm_reference")
+    builder.Connect(clip.get_output_port(), integrator.get_input_port())
+    reference = builder.AddSystem(Multiplexer([m, m]))
+    builder.Connect(integrator.get_output_port(), reference.get_input_port(0))
+    builder.Connect(clip.get_output_port(), reference.get_input_port(1))
+    return clip.get_input_port(), integrator, reference.get_output_port()

@@ -1,14 +1,20 @@
 """The quadrotor attitude loop as a discrete LeafSystem (500 Hz by default,
-``station.attitude_loop.period``).
+``station.attitude_loop.period``), or in continuous time for any scalar type
+(:class:`ContinuousAttitudeLoop_`, the continuous station's).
 
 The math is in :mod:`uam_drake.plant.attitude_loop_math`; this system only
 reads the plant state, keeps the integrators and writes rotor thrusts.
 """
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.autodiffutils import AutoDiffXd
+from pydrake.math import RollPitchYaw_
+from pydrake.systems.framework import (
+    BasicVector, BasicVector_, LeafSystem, LeafSystem_)
+from pydrake.systems.scalar_conversion import TemplateSystem
 
-from uam_drake.plant.attitude_loop_math import attitude_loop_gains, attitude_step
+from uam_drake.plant.attitude_loop_math import (
+    attitude_loop_gains, attitude_step, continuous_attitude_loop)
 from uam_drake.scenario import AttitudeLoopConfig
 
 
@@ -90,3 +96,69 @@ class AttitudeLoop(LeafSystem):
         discrete_state.get_mutable_vector(self._thrusts).SetFromVector(f)
         discrete_state.get_mutable_vector(self._integrals).SetFromVector(
             integrals)
+
+
+@TemplateSystem.define("ContinuousAttitudeLoop_", T_list=[float, AutoDiffXd])
+def ContinuousAttitudeLoop_(T):
+
+    class Impl(LeafSystem_[T]):
+        """The attitude loop in continuous time
+        (:func:`continuous_attitude_loop`).
+
+        .. pydrake_system::
+
+            name: ContinuousAttitudeLoop
+            input_ports:
+            - base_velocity_command
+            - uam_state
+            output_ports:
+            - rotor_thrusts
+
+        Continuous state: the integrals [∫e_v (3), ∫e_R (2)], starting at
+        ``initial_integrals``. ``rotor_thrusts`` (4) [N] has direct
+        feedthrough from both inputs.
+        """
+
+        def _construct(self, gains, mass, inertia, mixer_inverse, layout,
+                       initial_integrals, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self.set_name("ContinuousAttitudeLoop")
+            self._args = (gains, mass, inertia, mixer_inverse, layout,
+                          initial_integrals)
+            self._gains, self._mass = gains, float(mass)
+            self._inertia = np.asarray(inertia, dtype=float).tolist()
+            self._mixer_inverse = np.asarray(mixer_inverse,
+                                             dtype=float).tolist()
+            self._layout = layout
+            self._command = self.DeclareVectorInputPort(
+                "base_velocity_command", BasicVector_[T](4))
+            self._state = self.DeclareVectorInputPort(
+                "uam_state", BasicVector_[T](layout.size))
+            self.DeclareContinuousState(BasicVector_[T](
+                np.asarray(initial_integrals, dtype=float)))
+            self.DeclareVectorOutputPort("rotor_thrusts", 4, self._calc)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, *other._args, converter=converter)
+
+        def _loop(self, context):
+            x = self._state.Eval(context)
+            lay = self._layout
+            R = RollPitchYaw_[T](x[lay.rpy]).ToRotationMatrix().matrix()
+            integrals = context.get_continuous_state_vector().CopyToVector()
+            return continuous_attitude_loop(
+                R, x[lay.w_WB], x[lay.v_WB], self._command.Eval(context),
+                integrals, self._mass, self._inertia, self._mixer_inverse,
+                self._gains)
+
+        def _calc(self, context, output):
+            output.SetFromVector(np.array(self._loop(context)[0]))
+
+        def DoCalcTimeDerivatives(self, context, derivatives):
+            derivatives.get_mutable_vector().SetFromVector(
+                np.array(self._loop(context)[1]))
+
+    return Impl
+
+
+ContinuousAttitudeLoop = ContinuousAttitudeLoop_[None]

@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pydrake.math
 
 GRAVITY = 9.81
 
@@ -221,3 +222,37 @@ def attitude_step(x, nq: int, command, integrals, mass: float, inertia,
         iR0 = min(max(iR0 + eR0 * dt, -rlim), rlim)
         iR1 = min(max(iR1 + eR1 * dt, -rlim), rlim)
     return f, [ix, iy, iz, iR0, iR1]
+
+
+def continuous_attitude_loop(R, w_W, v_W, command, integrals, mass: float,
+                             inertia, mixer_inverse,
+                             gains: AttitudeLoopGains):
+    """The station's cascaded loop in continuous time, on float or
+    AutoDiffXd scalars: the station's own law (``attitude_law``, the one
+    behind ``attitude_step``) with its integrators as states.
+
+    Args:
+        R: 3×3 R_WB; w_W, v_W: ω_WB and v_WB expressed in W;
+        command: [ν_x, ν_y, ν_z] in B and ω_z (finite);
+        integrals: [∫e_v (3, world), ∫e_R (2)].
+    Returns:
+        (rotor thrusts [4], integral rates [5]): the same thrusts as
+        ``attitude_step`` for the same state and integrals; the rates are
+        the errors it integrates (e_v, e_R), zero while a rotor saturates
+        and for an integral at its bound pushing outward (its
+        anti-windup).
+    """
+    g = gains
+    r = [[R[i][j] for j in range(3)] for i in range(3)]
+    f, errors, saturated = attitude_law(
+        r, w_W, v_W, command, integrals, mass, inertia, mixer_inverse, g,
+        ops=pydrake.math)
+    rates = []
+    limits = (g.integral_limit,) * 3 + (g.attitude_integral_limit,) * 2
+    for value, error, lim in zip(integrals, errors, limits):
+        if saturated or (value >= lim and error > 0.0) or \
+                (value <= -lim and error < 0.0):
+            rates.append(0.0 * error)
+        else:
+            rates.append(error)
+    return f, rates

@@ -8,6 +8,8 @@ prefix (``ground_truth.uam_state``, ``ground_truth.camera_pose`` X_WC and
 the motion-capture feature source and for logging.
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
@@ -19,9 +21,9 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from uam_drake.contract import GROUND_TRUTH_PREFIX, ContractPorts
 from uam_drake.meshcat_server import StartMeshcat
-from uam_drake.plant.arm_servo import ArmServo, JointPd
-from uam_drake.plant.attitude_loop import AttitudeLoop
-from uam_drake.plant.attitude_loop_math import mixer_matrix
+from uam_drake.plant.arm_servo import AddContinuousArmServo, ArmServo, JointPd
+from uam_drake.plant.attitude_loop import AttitudeLoop, ContinuousAttitudeLoop
+from uam_drake.plant.attitude_loop_math import attitude_loop_gains, mixer_matrix
 from uam_drake.sensors.camera import AddUamCamera
 from uam_drake.sensors.station_sensors import ObstacleSensor, StationSensors
 from uam_drake.plant.uam_plant import (
@@ -53,75 +55,144 @@ class BodyPose(LeafSystem):
             (X.translation(), X.rotation().ToQuaternion().wxyz())))
 
 
-class UamStation(Diagram):
-    """The simulated station (``MakeUamStation(scenario)``).
+@dataclass
+class PlantHalf:
+    """Handles of :func:`AddPlantHalf`: the input ports
+    ``base_velocity_command`` (4) and ``arm_velocity_command`` (m), the
+    ``attitude`` loop and ``arm_servo`` systems (the continuous one's arm
+    reference integrator as ``arm_reference``), the ``mass`` the attitude
+    loop uses and the JointPd ``pd_gains`` (k_p, k_d)."""
 
-    Attributes: ``parts`` (UamPlant handles: plant, scene graph, model
-    instances, joint limits, initial state), ``meshcat`` and ``visualizer``
-    (None unless visualization is on)."""
+    base_velocity_command: object
+    arm_velocity_command: object
+    attitude: object
+    arm_servo: object
+    arm_reference: object
+    mass: float
+    pd_gains: tuple
 
-    def __init__(self, scenario: Scenario, meshcat: Meshcat = None):
-        super().__init__()
-        config = scenario.station
-        builder = DiagramBuilder()
-        parts: UamPlant = AddUamPlant(builder, config)
-        plant, uam = parts.plant, parts.uam
-        self.parts = parts
-        self.set_name("uam_station")
 
-        # Propellers on the base, thrust_ratio 1 (commands in N).
-        base = plant.GetBodyByName("base_link", uam)
-        propellers = builder.AddSystem(Propeller([
-            PropellerInfo(base.index(), X_BP, 1.0,
-                          spin * ROTOR_MOMENT_RATIO)
-            for X_BP, spin in zip(parts.rotor_poses_B, ROTOR_SPIN)]))
-        propellers.set_name("propellers")
-        builder.Connect(plant.get_body_poses_output_port(),
-                        propellers.get_body_poses_input_port())
-        builder.Connect(propellers.get_spatial_forces_output_port(),
-                        plant.get_applied_spatial_force_input_port())
+def AddPlantHalf(builder, config, parts: UamPlant) -> PlantHalf:
+    """The station's actuation on ``parts`` (from :func:`AddUamPlant`):
+    the propellers (Drake's Propeller, thrust along z_B, drag moment), the
+    attitude loop and the arm servos with their joint PD. Discrete (the
+    station's AttitudeLoop and ArmServo at their periods) or, for a
+    ``parts.continuous`` plant, in continuous time
+    (ContinuousAttitudeLoop, AddContinuousArmServo): the one builder of the
+    simulated station and of the model the linearization differentiates."""
+    plant, uam = parts.plant, parts.uam
+    continuous = parts.continuous
+    # Propellers on the base, thrust_ratio 1 (commands in N).
+    base = plant.GetBodyByName("base_link", uam)
+    propellers = builder.AddSystem(Propeller([
+        PropellerInfo(base.index(), X_BP, 1.0,
+                      spin * ROTOR_MOMENT_RATIO)
+        for X_BP, spin in zip(parts.rotor_poses_B, ROTOR_SPIN)]))
+    propellers.set_name("propellers")
+    builder.Connect(plant.get_body_poses_output_port(),
+                    propellers.get_body_poses_input_port())
+    builder.Connect(propellers.get_spatial_forces_output_port(),
+                    plant.get_applied_spatial_force_input_port())
+    # The continuous plant holds the UAM alone: its whole state.
+    state = (plant.get_state_output_port() if continuous
+             else plant.get_state_output_port(uam))
 
-        context = plant.CreateDefaultContext()
-        mass = plant.CalcTotalMass(context, [uam])
-        inertia = base.default_rotational_inertia().CopyToFullMatrix3()
-        positions = np.array([X.translation() for X in parts.rotor_poses_B])
-        mixer = mixer_matrix(positions, ROTOR_SPIN, ROTOR_MOMENT_RATIO)
-        m = len(parts.arm_joints)
+    context = plant.CreateDefaultContext()
+    mass = plant.CalcTotalMass(context, [uam])
+    inertia = base.default_rotational_inertia().CopyToFullMatrix3()
+    positions = np.array([X.translation() for X in parts.rotor_poses_B])
+    mixer = mixer_matrix(positions, ROTOR_SPIN, ROTOR_MOMENT_RATIO)
+    m = len(parts.arm_joints)
+    if continuous:
+        attitude = builder.AddSystem(ContinuousAttitudeLoop(
+            attitude_loop_gains(config.attitude_loop), mass, inertia,
+            np.linalg.inv(mixer), parts.layout, np.zeros(5)))
+        attitude_command = attitude.GetInputPort("base_velocity_command")
+        builder.Connect(state, attitude.GetInputPort("uam_state"))
+    else:
         X_WB = plant.EvalBodyPoseInWorld(context, base)
         p_BCm = X_WB.inverse().multiply(
             plant.CalcCenterOfMassPositionInWorld(context, [uam]))
         attitude = builder.AddSystem(AttitudeLoop(
             config.attitude_loop, mass=mass, inertia=inertia, mixer=mixer,
             num_arm_joints=m, p_BCm_initial=p_BCm))
-        builder.Connect(plant.get_state_output_port(uam),
-                        attitude.get_uam_state_input_port())
-        builder.Connect(attitude.GetOutputPort("rotor_thrusts"),
-                        propellers.get_command_input_port())
-        builder.ExportInput(attitude.get_base_velocity_command_input_port(),
-                            "base_velocity_command")
+        attitude_command = attitude.get_base_velocity_command_input_port()
+        builder.Connect(state, attitude.get_uam_state_input_port())
+    builder.Connect(attitude.GetOutputPort("rotor_thrusts"),
+                    propellers.get_command_input_port())
 
+    if continuous:
+        arm_command, reference, desired = AddContinuousArmServo(
+            builder, config.arm_servo, m)
+        servo = None
+        lay = parts.layout
+        size, q_start, v_start = lay.size, lay.q_a.start, lay.v_a.start
+    else:
         servo = builder.AddSystem(ArmServo(
             config.arm_servo, lower=parts.arm_lower, upper=parts.arm_upper,
             initial=parts.initial_arm_position,
             period=config.arm_servo.period))
-        effort = [plant.get_joint_actuator(i).effort_limit()
-                  for i in plant.GetJointActuatorIndices(uam)]
-        pd = builder.AddSystem(JointPd(
-            config.arm_servo.kp, config.arm_servo.kd, num_joints=m,
-            state_size=plant.num_multibody_states(uam),
-            position_start=7, velocity_start=7 + m + 6,
-            effort_limits=effort))
-        builder.Connect(servo.GetOutputPort("desired_state"),
-                        pd.GetInputPort("desired_state"))
-        builder.Connect(plant.get_state_output_port(uam),
-                        pd.GetInputPort("model_state"))
-        builder.Connect(pd.GetOutputPort("actuation"),
-                        plant.get_actuation_input_port(uam))
-        builder.ExportInput(servo.get_arm_velocity_command_input_port(),
+        arm_command = servo.get_arm_velocity_command_input_port()
+        desired = servo.GetOutputPort("desired_state")
+        reference = None
+        size, q_start, v_start = (plant.num_multibody_states(uam), 7,
+                                  7 + m + 6)
+    effort = [plant.get_joint_actuator(i).effort_limit()
+              for i in plant.GetJointActuatorIndices(uam)]
+    pd = builder.AddSystem(JointPd(
+        config.arm_servo.kp, config.arm_servo.kd, num_joints=m,
+        state_size=size, position_start=q_start, velocity_start=v_start,
+        effort_limits=effort))
+    builder.Connect(desired, pd.GetInputPort("desired_state"))
+    builder.Connect(state, pd.GetInputPort("model_state"))
+    builder.Connect(pd.GetOutputPort("actuation"),
+                    plant.get_actuation_input_port(uam))
+    return PlantHalf(base_velocity_command=attitude_command,
+                     arm_velocity_command=arm_command, attitude=attitude,
+                     arm_servo=servo, arm_reference=reference,
+                     mass=float(mass),
+                     pd_gains=(config.arm_servo.kp, config.arm_servo.kd))
+
+
+class UamStation(Diagram):
+    """The simulated station (``MakeUamStation(scenario)``).
+
+    Attributes: ``parts`` (UamPlant handles: plant, scene graph, model
+    instances, joint limits, initial state), ``half`` (PlantHalf),
+    ``meshcat`` and ``visualizer`` (None unless visualization is on).
+
+    ``continuous``: the station on the continuous plant of
+    :func:`AddUamPlant` with the continuous attitude loop and arm servos
+    (:func:`AddPlantHalf`), the model the linearization differentiates, for
+    simulating it through the contract: no camera image, no obstacle
+    sensor (``obstacle_vectors`` is not exported) and no visualization;
+    ``ground_truth.uam_state`` is then the plant's whole state in
+    ``parts.layout``. Float only (its sensors are Python systems)."""
+
+    def __init__(self, scenario: Scenario, meshcat: Meshcat = None, *,
+                 continuous: bool = False):
+        super().__init__()
+        config = scenario.station
+        builder = DiagramBuilder()
+        parts: UamPlant = AddUamPlant(builder, config, continuous=continuous)
+        plant, uam = parts.plant, parts.uam
+        self.parts = parts
+        self.set_name("uam_station")
+
+        half = AddPlantHalf(builder, config, parts)
+        builder.ExportInput(half.base_velocity_command,
+                            "base_velocity_command")
+        builder.ExportInput(half.arm_velocity_command,
                             "arm_velocity_command")
+        self.half = half
+        m = len(parts.arm_joints)
+        state = (plant.get_state_output_port() if continuous
+                 else plant.get_state_output_port(uam))
 
         intrinsics = scenario.camera
-        if config.render_camera:
+        if continuous:
+            pass
+        elif config.render_camera:
             camera = AddUamCamera(builder, parts.scene_graph, plant, uam,
                                   intrinsics, config.camera_rate)
             builder.ExportOutput(camera.get_output_port(), "camera.rgb_image")
@@ -131,22 +202,22 @@ class UamStation(Diagram):
             blank.set_name("camera_off")
             builder.ExportOutput(blank.get_output_port(), "camera.rgb_image")
 
-        sensors = builder.AddSystem(StationSensors(m))
-        builder.Connect(plant.get_state_output_port(uam),
-                        sensors.GetInputPort("uam_state"))
+        sensors = builder.AddSystem(StationSensors(m, parts.layout))
+        builder.Connect(state, sensors.GetInputPort("uam_state"))
         for name in ("base_attitude", "base_angular_velocity",
                      "base_position", "arm_position"):
             builder.ExportOutput(sensors.GetOutputPort(name), name)
 
-        obstacles = builder.AddSystem(ObstacleSensor(
-            parts.obstacle_ids, config.num_obstacle_vectors,
-            config.obstacle_range, m))
-        builder.Connect(parts.scene_graph.get_query_output_port(),
-                        obstacles.GetInputPort("query_object"))
-        builder.Connect(plant.get_state_output_port(uam),
-                        obstacles.GetInputPort("uam_state"))
-        builder.ExportOutput(obstacles.GetOutputPort("obstacle_vectors"),
-                             "obstacle_vectors")
+        if not continuous:
+            obstacles = builder.AddSystem(ObstacleSensor(
+                parts.obstacle_ids, config.num_obstacle_vectors,
+                config.obstacle_range, m))
+            builder.Connect(parts.scene_graph.get_query_output_port(),
+                            obstacles.GetInputPort("query_object"))
+            builder.Connect(plant.get_state_output_port(uam),
+                            obstacles.GetInputPort("uam_state"))
+            builder.ExportOutput(obstacles.GetOutputPort("obstacle_vectors"),
+                                 "obstacle_vectors")
 
         camera_pose = builder.AddSystem(BodyPose(
             plant.GetBodyByName("camera_link", uam).index()))
@@ -156,14 +227,13 @@ class UamStation(Diagram):
                              GROUND_TRUTH_PREFIX + "camera_pose")
         builder.ExportOutput(camera_pose.GetOutputPort("pose_vector"),
                              GROUND_TRUTH_PREFIX + "camera_pose_vector")
-        builder.ExportOutput(plant.get_state_output_port(uam),
-                             GROUND_TRUTH_PREFIX + "uam_state")
+        builder.ExportOutput(state, GROUND_TRUTH_PREFIX + "uam_state")
 
         self.meshcat = meshcat
         self.visualizer = None
-        if meshcat is None and config.meshcat:
+        if meshcat is None and config.meshcat and not continuous:
             self.meshcat = StartMeshcat(live=True)
-        if self.meshcat is not None:
+        if self.meshcat is not None and not continuous:
             self.visualizer = MeshcatVisualizer.AddToBuilder(
                 builder, parts.scene_graph, self.meshcat,
                 MeshcatVisualizerParams(publish_period=1.0 / 30.0))
@@ -191,7 +261,9 @@ class UamStation(Diagram):
         return ContractPorts(self)
 
 
-def MakeUamStation(scenario: Scenario, *, meshcat: Meshcat = None):
+def MakeUamStation(scenario: Scenario, *, meshcat: Meshcat = None,
+                   continuous: bool = False):
     """The simulated station of ``scenario`` (the hardware station with the
-    same contract is :class:`uam_drake.hardware.station.HardwareStation`)."""
-    return UamStation(scenario, meshcat)
+    same contract is :class:`uam_drake.hardware.station.HardwareStation`);
+    ``continuous``: the continuous-time model of it (see UamStation)."""
+    return UamStation(scenario, meshcat, continuous=continuous)

@@ -1,5 +1,7 @@
 """The station's MultibodyPlant: the floating UAM (quadrotor + arm), the
-target rig welded at its pose, a ground with contact and the obstacles."""
+target rig welded at its pose, a ground with contact and the obstacles; or
+(``continuous``) the UAM alone in a continuous plant, the model the
+linearization differentiates."""
 
 from dataclasses import dataclass, field
 
@@ -7,9 +9,9 @@ import numpy as np
 from pydrake.geometry import Box, Cylinder, Sphere
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import (
-    AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig)
+    AddMultibodyPlant, CoulombFriction, MultibodyPlant, MultibodyPlantConfig)
 from pydrake.multibody.parsing import Parser
-from pydrake.multibody.tree import SpatialInertia, UnitInertia
+from pydrake.multibody.tree import RpyFloatingJoint, SpatialInertia, UnitInertia
 
 from uam_drake.model import ARM_JOINTS, ROTORS, AddModel, InitialBasePose
 from uam_drake.scenario import StationConfig
@@ -18,6 +20,42 @@ from uam_drake.scenario import StationConfig
 # drag-to-thrust ratio [m] of the RotorS Pelican motor (models/uam.urdf).
 ROTOR_SPIN = np.array([1.0, -1.0, 1.0, -1.0])
 ROTOR_MOMENT_RATIO = 0.016
+# The continuous plant's base joint (roll, pitch, yaw, p_WB: no quaternion,
+# so no spurious zero eigenvalue from the unit-norm constraint).
+BASE_JOINT = "base_rpy"
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Where the UAM state's parts are in a plant's state vector."""
+
+    rpy: slice
+    p_WB: slice
+    q_a: slice
+    w_WB: slice
+    v_WB: slice
+    v_a: slice
+    size: int
+
+
+def RpyStateLayout(plant) -> StateLayout:
+    """The StateLayout of a continuous plant (:func:`AddUamPlant` with
+    ``continuous``): its base on the ``BASE_JOINT`` RpyFloatingJoint."""
+    base = plant.GetJointByName(BASE_JOINT)
+    arm = [plant.GetJointByName(name) for name in ARM_JOINTS]
+    nq = plant.num_positions()
+    q0 = base.position_start()
+    v0 = nq + base.velocity_start()
+    qa = [j.position_start() for j in arm]
+    va = [nq + j.velocity_start() for j in arm]
+    if qa != list(range(qa[0], qa[0] + 6)) or \
+            va != list(range(va[0], va[0] + 6)):
+        raise RuntimeError("the arm joints are not contiguous in the state")
+    return StateLayout(rpy=slice(q0, q0 + 3), p_WB=slice(q0 + 3, q0 + 6),
+                       q_a=slice(qa[0], qa[0] + 6),
+                       w_WB=slice(v0, v0 + 3), v_WB=slice(v0 + 3, v0 + 6),
+                       v_a=slice(va[0], va[0] + 6),
+                       size=plant.num_multibody_states())
 
 
 @dataclass
@@ -36,6 +74,8 @@ class UamPlant:
     X_WT: RigidTransform
     rotor_poses_B: list
     obstacle_ids: list = field(default_factory=list)
+    continuous: bool = False
+    layout: StateLayout = None
 
 
 def MidRangeArmPosition(lower, upper) -> np.ndarray:
@@ -53,28 +93,48 @@ def _shape(obstacle):
 
 
 
-def AddUamPlant(builder, config: StationConfig) -> UamPlant:
-    """Adds the plant and scene graph to ``builder`` and finalizes them."""
-    plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=config.time_step, contact_model="point",
-                             discrete_contact_approximation="lagged"), builder)
-    parser = Parser(plant)
-    (uam,) = AddModel(parser, config.uam_model)
-    (rig,) = AddModel(parser, config.target_model)
+def AddUamPlant(builder, config: StationConfig, *,
+                continuous: bool = False) -> UamPlant:
+    """Adds the plant and scene graph to ``builder`` and finalizes them.
+
+    ``continuous``: a continuous MultibodyPlant (time_step 0) of the UAM
+    alone (with the payload), its base on an RpyFloatingJoint, no scene
+    graph, target rig, ground, contact or obstacles (the servo happens in
+    the air); ``scene_graph`` and ``rig`` are then None and ``layout`` is
+    its StateLayout (the full plant state)."""
     X_WT = config.target_pose.ToRigidTransform()
-    rig_bodies = plant.GetBodyIndices(rig)
-    plant.WeldFrames(plant.world_frame(),
-                     plant.get_body(rig_bodies[0]).body_frame(), X_WT)
+    if continuous:
+        plant = builder.AddSystem(MultibodyPlant(0.0))
+        plant.set_name("plant")
+        scene_graph = rig = None
+        (uam,) = AddModel(Parser(plant), config.uam_model)
+        plant.AddJoint(RpyFloatingJoint(
+            BASE_JOINT, plant.world_frame(),
+            plant.GetBodyByName("base_link", uam).body_frame()))
+    else:
+        plant, scene_graph = AddMultibodyPlant(
+            MultibodyPlantConfig(time_step=config.time_step,
+                                 contact_model="point",
+                                 discrete_contact_approximation="lagged"),
+            builder)
+        parser = Parser(plant)
+        (uam,) = AddModel(parser, config.uam_model)
+        (rig,) = AddModel(parser, config.target_model)
+        rig_bodies = plant.GetBodyIndices(rig)
+        plant.WeldFrames(plant.world_frame(),
+                         plant.get_body(rig_bodies[0]).body_frame(), X_WT)
 
     world = plant.world_body()
     friction = CoulombFriction(1.0, 0.8)
-    ground = Box(20.0, 20.0, 1.0)
-    X_WG = RigidTransform([0.0, 0.0, -0.5])
-    plant.RegisterCollisionGeometry(world, X_WG, ground, "ground", friction)
-    plant.RegisterVisualGeometry(world, X_WG, ground, "ground",
-                                 np.array([0.55, 0.6, 0.55, 1.0]))
+    if not continuous:
+        ground = Box(20.0, 20.0, 1.0)
+        X_WG = RigidTransform([0.0, 0.0, -0.5])
+        plant.RegisterCollisionGeometry(world, X_WG, ground, "ground",
+                                        friction)
+        plant.RegisterVisualGeometry(world, X_WG, ground, "ground",
+                                     np.array([0.55, 0.6, 0.55, 1.0]))
     obstacle_ids = []
-    for i, obstacle in enumerate(config.obstacles):
+    for i, obstacle in enumerate([] if continuous else config.obstacles):
         X = obstacle.pose.ToRigidTransform()
         shape = _shape(obstacle)
         obstacle_ids.append(plant.RegisterCollisionGeometry(
@@ -105,7 +165,10 @@ def AddUamPlant(builder, config: StationConfig) -> UamPlant:
         joint.set_default_angle(q)
     X_WB = InitialBasePose(config)
     base = plant.GetBodyByName("base_link", uam)
-    plant.SetDefaultFloatingBaseBodyPose(base, X_WB)
+    if continuous:
+        plant.GetJointByName(BASE_JOINT).SetDefaultPose(X_WB)
+    else:
+        plant.SetDefaultFloatingBaseBodyPose(base, X_WB)
 
     context = plant.CreateDefaultContext()
     rotor_poses_B = [plant.CalcRelativeTransform(
@@ -114,7 +177,9 @@ def AddUamPlant(builder, config: StationConfig) -> UamPlant:
     return UamPlant(plant=plant, scene_graph=scene_graph, uam=uam, rig=rig,
                     arm_joints=arm_joints, arm_lower=lower, arm_upper=upper,
                     initial_arm_position=q_arm, X_WB_initial=X_WB, X_WT=X_WT,
-                    rotor_poses_B=rotor_poses_B, obstacle_ids=obstacle_ids)
+                    rotor_poses_B=rotor_poses_B, obstacle_ids=obstacle_ids,
+                    continuous=continuous,
+                    layout=RpyStateLayout(plant) if continuous else None)
 
 
 def BasePoseLookingAt(parts: UamPlant, p_W_aim, distance: float

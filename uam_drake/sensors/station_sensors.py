@@ -4,6 +4,7 @@ SceneGraph distance queries."""
 
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
+from pydrake.math import RollPitchYaw
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from uam_drake.contract import nearest_obstacle_vectors
@@ -31,35 +32,48 @@ class StationSensors(LeafSystem):
     [rad]. Direct feedthrough, evaluated when a sampled consumer reads it.
     """
 
-    def __init__(self, num_arm_joints: int):
+    def __init__(self, num_arm_joints: int, layout=None):
         super().__init__()
         self.set_name("StationSensors")
         m = num_arm_joints
         self._nq = 7 + m
         self._m = m
+        # The continuous station's state (a plant.uam_plant.StateLayout:
+        # roll-pitch-yaw base) instead of the quaternion floating base.
+        self._layout = layout
         self._state = self.DeclareVectorInputPort(
-            "uam_state", BasicVector(13 + 2 * m))
+            "uam_state", BasicVector(13 + 2 * m if layout is None
+                                     else layout.size))
         self.DeclareVectorOutputPort("base_attitude", 3, self._attitude)
         self.DeclareVectorOutputPort("base_angular_velocity", 3, self._gyro)
         self.DeclareVectorOutputPort("base_position", 3, self._position)
         self.DeclareVectorOutputPort("arm_position", m, self._arm)
 
     def _rotation(self, context):
-        return quaternion_to_rotation(self._state.Eval(context)[0:4])
+        x = self._state.Eval(context)
+        if self._layout is not None:
+            return RollPitchYaw(x[self._layout.rpy]).ToRotationMatrix(
+                ).matrix()
+        return quaternion_to_rotation(x[0:4])
 
     def _attitude(self, context, output):
         output.SetFromVector(roll_pitch_yaw(self._rotation(context)))
 
     def _gyro(self, context, output):
         x = self._state.Eval(context)
-        output.SetFromVector(self._rotation(context).T
-                             @ x[self._nq:self._nq + 3])
+        w = (x[self._nq:self._nq + 3] if self._layout is None
+             else x[self._layout.w_WB])
+        output.SetFromVector(self._rotation(context).T @ w)
 
     def _position(self, context, output):
-        output.SetFromVector(self._state.Eval(context)[4:7])
+        x = self._state.Eval(context)
+        output.SetFromVector(x[4:7] if self._layout is None
+                             else x[self._layout.p_WB])
 
     def _arm(self, context, output):
-        output.SetFromVector(self._state.Eval(context)[7:7 + self._m])
+        x = self._state.Eval(context)
+        output.SetFromVector(x[7:7 + self._m] if self._layout is None
+                             else x[self._layout.q_a])
 
 
 class ObstacleSensor(LeafSystem):
