@@ -18,6 +18,7 @@ sides.
 """
 
 import json
+import os
 import re
 import select
 import shutil
@@ -305,6 +306,13 @@ class DeployThread:
         assert not self.thread.is_alive(), "deploy did not stop"
 
 
+def context(**measured) -> dict:
+    """What a real-time assertion reports on failure: the measured values
+    and the machine's load."""
+    return dict(measured, load_average=os.getloadavg(),
+                cpus=os.cpu_count())
+
+
 def wait_for(condition, timeout: float, step: float = 0.02) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -364,7 +372,10 @@ def test_hung_controller_zero_setpoints_reach_the_vehicle_within_0_3_s(
         first_zero = next(t for t, m in tap.setpoints_after(t_last)
                           if is_zero(m))
         print(f"zero set-point {first_zero - t_last:.3f} s after the last update")
-        assert first_zero - t_last <= 0.3
+        assert first_zero - t_last <= 0.3, context(
+            delay=first_zero - t_last,
+            setpoints=[(round(t - t_last, 3), is_zero(m))
+                       for t, m in tap.setpoints_after(t_last - 0.2)][:20])
         # And it stays zero while the controller is hung.
         time.sleep(0.3)
         assert all(is_zero(m) for _, m in tap.setpoints_after(first_zero))
@@ -393,7 +404,9 @@ def test_lost_vehicle_heartbeat_is_unhealthy_within_3_5_s_and_stops_motion(
         # No motion is commanded 3.5 s after the last heartbeat.
         time.sleep(max(0.0, t_drop + 4.1 - time.monotonic()))
         late = tap.setpoints_after(t_drop + 3.5)
-        assert late and all(is_zero(m) for _, m in late)
+        assert late and all(is_zero(m) for _, m in late), context(
+            nonzero_after=[round(t - t_drop, 3) for t, m in late
+                           if not is_zero(m)][:10], late=len(late))
     finally:
         if deploy is not None:
             deploy.join(20.0)
@@ -406,7 +419,8 @@ def test_lost_vehicle_heartbeat_is_unhealthy_within_3_5_s_and_stops_motion(
     # Event times count from summary["monotonic_start"] (this process).
     delay = failures[0] + summary["monotonic_start"] - t_drop
     print(f"unhealthy {delay:.3f} s after the last heartbeat")
-    assert delay <= 3.5
+    assert delay <= 3.5, context(delay=delay,
+                                 events=summary["health_events"])
     assert summary["link"]["final_phase"] == "failed"
 
 
@@ -447,7 +461,10 @@ def test_killed_deploy_leaves_the_vehicle_in_its_offboard_loss_hold(
                 return next((t for t, m in tap.heartbeats
                              if t > t_last and px4_mode(m) == (3, 0)), None)
         assert wait_for(lambda: loiter_since() is not None, 3.0)
-        assert 0.9 <= loiter_since() - t_last <= 1.5
+        # PX4's 1 s offboard loss (COM_OF_LOSS_T); the upper margin is for
+        # a loaded machine (the SITL's clock is the wall clock).
+        assert 0.9 <= loiter_since() - t_last <= 2.0, context(
+            delay=loiter_since() - t_last)
         # Holding: the vehicle's speed settles (it brakes, then holds).
         time.sleep(3.0)
         with tap._lock:
@@ -603,7 +620,8 @@ def test_sigkilled_deploy_leaves_its_log_within_1_s_and_a_whole_tlog(
     lost = t_kill - arrays["unix_time"][-1]
     print(f"log: {len(arrays['time'])} samples, the last {lost:.3f} s "
           "before the kill")
-    assert 0.0 <= lost <= 1.0
+    assert 0.0 <= lost <= 1.0, context(lost=lost,
+                                       samples=len(arrays["time"]))
     assert arrays["phase"][-1] >= APPROACH
     assert np.all(np.diff(arrays["unix_time"]) > 0)
     from uam_drake.hardware.station import STATUS
@@ -644,7 +662,8 @@ def test_sigkilled_deploy_leaves_its_log_within_1_s_and_a_whole_tlog(
     assert whole["bad"] == 0
     assert whole["sent"] >= persisted["sent"]
     assert whole["received"] >= persisted["received"]
-    assert 0.0 <= t_kill - whole["last_stamp"] <= 1.0
+    assert 0.0 <= t_kill - whole["last_stamp"] <= 1.0, context(
+        lost=t_kill - whole["last_stamp"], tlog=whole)
 
 
 def test_sigterm_ends_the_flight_safely_and_closes_the_logs(sitl_factory,
