@@ -14,7 +14,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import ImageRgba8U
 
-from uam_drake.scenario import CameraIntrinsics
+from uam_drake.vision.config import CameraIntrinsics
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.marker_detector import detect_features, make_detector
 from uam_drake.sensors.rig_camera import RigRenderer

@@ -28,7 +28,7 @@ from uam_drake.sitl.dynamixel_server import DynamixelBusServer
 try:
     from uam_drake.hardware.config import ArmBusConfig
 except ImportError:
-    from uam_drake.scenario import ArmBusConfig
+    from uam_drake.hardware.config import ArmBusConfig
 
 IDS = [1, 2, 3, 4, 5, 6]
 LOWER = np.array([-2.0, -1.0, -2.5, -2.0, -2.0, -3.0])

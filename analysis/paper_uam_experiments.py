@@ -118,7 +118,8 @@ def Fig3Cases(features, far_distance=2.2, start_x=-1.0):
     servo, its goal and the approach stay outside the 0.5 m inflation
     radius. Returns ([without, with obstacle] cases, obstacle p_W)."""
     from uam_drake.plant.uam_plant import BasePoseLookingAt
-    from uam_drake.scenario import ObstacleConfig, Pose
+    from uam_drake.geometry import Pose
+    from uam_drake.plant.config import ObstacleConfig
     from uam_drake.plant.station import MakeUamStation
     probe = _base(features)
     probe.station.render_camera = False

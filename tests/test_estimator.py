@@ -7,7 +7,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from uam_drake.control.estimator import (
     STATUS_INVALID_FEATURES, STATUS_OK, ClassicalIbvs, UibvsEstimator)
-from uam_drake.scenario import ServoConfig
+from uam_drake.control.config import ServoConfig
 from uam_drake.vision.image_jacobian import image_jacobian, project
 from uam_drake.vision.upnp import prepare_target
 
@@ -37,6 +37,9 @@ def _step(system, features, valid=1.0, visibility=None):
                          "control_points_C", "focal_length", "status")}
 
 
+PERIOD = 0.1                  # the paper's camera period [s]
+
+
 def _config(**kwargs):
     config = ServoConfig(refine=False, focal_filter=False,
                          assumed_focal_length=960.0)
@@ -50,7 +53,8 @@ def test_uibvs_outputs_match_hand_computation():
     X_CT = _X_CT()
     uv = project(X_CT.multiply(p_T.T).T, ALPHA, PP)
     config = _config(gain=0.3)
-    out = _step(UibvsEstimator(p_T, PP, config), uv.reshape(-1))
+    out = _step(UibvsEstimator(p_T, PP, period=PERIOD,
+                               config=config), uv.reshape(-1))
     c_T = prepare_target(p_T).control_points_T
     c_C = X_CT.multiply(c_T.T).T
     X_CdT = config.desired_camera_pose.ToRigidTransform().inverse()
@@ -81,8 +85,10 @@ def test_uibvs_uses_visible_subset_only():
     visibility[:6] = 0.0
     garbage = uv.copy()
     garbage[:6] = 1e4  # unseen points carry junk
-    full = _step(UibvsEstimator(p_T, PP, _config()), uv.reshape(-1))
-    part = _step(UibvsEstimator(p_T, PP, _config()), garbage.reshape(-1),
+    full = _step(UibvsEstimator(p_T, PP, period=PERIOD,
+                                config=_config()), uv.reshape(-1))
+    part = _step(UibvsEstimator(p_T, PP, period=PERIOD,
+                                config=_config()), garbage.reshape(-1),
                  visibility=visibility)
     np.testing.assert_allclose(part["camera_twist"], full["camera_twist"],
                                atol=1e-9)
@@ -112,7 +118,8 @@ def test_bad_features_give_zero_twist_and_flag(system_type, case):
     elif case == "garbage":
         uv = np.random.default_rng(0).uniform(-1e5, 1e5, 40)
     config = _config(classical_depth="pnp")
-    out = _step(system_type(p_T, PP, config), uv, valid, visibility)
+    out = _step(system_type(p_T, PP, period=PERIOD,
+                            config=config), uv, valid, visibility)
     for value in out.values():
         assert np.all(np.isfinite(value))
     if out["status"][0] != STATUS_OK:
@@ -131,7 +138,8 @@ def test_classical_outputs_match_hand_computation():
     uv = project(p_C, ALPHA, PP)
     config = _config(method="classical", classical_depth="desired", gain=0.2,
                      max_linear_speed=100.0, max_angular_speed=100.0)
-    out = _step(ClassicalIbvs(p_T, PP, config), uv.reshape(-1))
+    out = _step(ClassicalIbvs(p_T, PP, period=PERIOD,
+                              config=config), uv.reshape(-1))
     alpha0 = config.assumed_focal_length
     X_CdT = config.desired_camera_pose.ToRigidTransform().inverse()
     p_Cd = X_CdT.multiply(p_T.T).T
@@ -156,7 +164,8 @@ def test_classical_outputs_match_hand_computation():
 def test_classical_true_depth_needs_port():
     p_T = _target()
     uv = project(_X_CT().multiply(p_T.T).T, ALPHA, PP).reshape(-1)
-    system = ClassicalIbvs(p_T, PP, _config(method="classical",
+    system = ClassicalIbvs(p_T, PP, period=PERIOD,
+                           config=_config(method="classical",
                                              classical_depth="ground_truth"))
     with pytest.raises(RuntimeError, match="depths"):
         _step(system, uv)
@@ -164,16 +173,19 @@ def test_classical_true_depth_needs_port():
 
 def test_teach_needs_desired_features():
     with pytest.raises(ValueError, match="teach"):
-        UibvsEstimator(_target(), PP, _config(desired_features="teach"))
+        UibvsEstimator(_target(), PP, period=PERIOD,
+                               config=_config(desired_features="teach"))
     with pytest.raises(ValueError, match="teach"):
-        ClassicalIbvs(_target(), PP, _config(desired_features="teach"))
+        ClassicalIbvs(_target(), PP, period=PERIOD,
+                              config=_config(desired_features="teach"))
 
 
 def test_filter_state_moves_toward_measurement():
     p_T = _target()
     uv = project(_X_CT().multiply(p_T.T).T, ALPHA, PP)
     config = _config(focal_filter=True)
-    out = _step(UibvsEstimator(p_T, PP, config), uv.reshape(-1))
+    out = _step(UibvsEstimator(p_T, PP, period=PERIOD,
+                               config=config), uv.reshape(-1))
     # Prior 960 ± 480, measurement 800 ± 24: the estimate lands near 800.
     assert 800.0 < out["focal_length"][0] < 802.0
 

@@ -8,7 +8,9 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from uam_drake.free_camera.diagram import FreeCamera, RunFreeCamera
 from uam_drake.geometry import pose_to_vector, vector_to_pose
 from uam_drake.geometry import pose_error
-from uam_drake.scenario import CameraIntrinsics, LoadScenario, NoiseConfig
+from uam_drake.scenario import LoadScenario
+from uam_drake.sensors.config import NoiseConfig
+from uam_drake.vision.config import CameraIntrinsics
 from uam_drake.sensors.ground_truth import GroundTruthFeatures
 
 

@@ -35,9 +35,9 @@ from uam_drake.deploy.deploy import (
 from uam_drake.hardware.mavlink_transport import ParseConnection
 from uam_drake.hardware.obstacles import obstacle_vectors
 from uam_drake.hardware.station import STATUS, HardwareStation
-from uam_drake.scenario import (
-    ArmBusConfig, CameraCaptureConfig, LoadScenario, MavlinkConfig,
-    ScenarioDirectory, ScenarioError)
+from uam_drake.hardware.config import (
+    ArmBusConfig, CameraCaptureConfig, MavlinkConfig)
+from uam_drake.scenario import LoadScenario, ScenarioDirectory, ScenarioError
 from uam_drake.plant.station import MakeUamStation
 
 PX4_OFFBOARD = 6 << 16

@@ -2,7 +2,9 @@
 (lazy ones inside functions included) points down.
 
 - bottom: contract, model, geometry, errors, logfile, meshcat_server;
-- configuration: scenario (it aggregates the layers' configuration types);
+- configuration: scenario (it aggregates the layers' configuration types,
+  each in its layer's ``config`` module, which imports only the bottom,
+  other ``config`` modules and its own layer);
 - middle: plant (the simulated station), sensors (simulated sensors),
   vision (perception), control, hardware (drivers and HardwareStation);
 - applications: mission, free_camera, deploy, sitl (and log_columns, the
@@ -30,6 +32,7 @@ RULES = [
 BOTTOM = ("contract", "model", "geometry", "errors", "logfile",
           "meshcat_server")
 TOP = ("cli", "analysis")
+CONFIG = ("config", "controller_config")
 
 
 def _modules(package: Path) -> dict:
@@ -121,6 +124,27 @@ def Breaks(graph: dict) -> list:
                 out.append((a, b, "the library never imports cli or "
                                   "analysis"))
     return out
+
+
+def ConfigBreaks(graph: dict) -> list:
+    """(importer, imported) of every import of a layer's configuration
+    module that is neither the bottom, another configuration module nor its
+    own layer."""
+    out = []
+    for a, targets in sorted(graph.items()):
+        if a.split(".")[-1] not in CONFIG or _layer(a) in BOTTOM:
+            continue
+        for b in sorted(targets):
+            if not (_layer(b) in BOTTOM or b.split(".")[-1] in CONFIG
+                    or _layer(b) == _layer(a)):
+                out.append((a, b))
+    return out
+
+
+def test_configuration_modules_import_only_the_bottom_and_configuration():
+    graph = ImportGraph()
+    assert "uam_drake.plant.config" in graph
+    assert ConfigBreaks(graph) == []
 
 
 def test_the_package_has_no_import_cycle():

@@ -7,11 +7,11 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from uam_drake.control import mission as m
-from uam_drake.scenario import MissionConfig, SuccessCriteria
+from uam_drake.control.config import MissionConfig, SuccessCriteria
 
 CONFIG = MissionConfig(takeoff_altitude=1.0, waypoints=[[1.0, 0.0, 1.2]],
                        in_view_frames=3, converged_frames=2,
-                       lost_timeout=0.2, servo_timeout=10.0, period=0.05)
+                       lost_timeout=0.2, servo_timeout=10.0)
 CRITERIA = SuccessCriteria()
 START = m.MissionState(start_z=0.21)
 
@@ -21,7 +21,7 @@ def step(state, p=(0, 0, 0.21), rpy=(0, 0, 0), ok=False, error=None,
     return m.mission_step(state, t=t, p_WB=np.array(p), rpy=np.array(rpy),
                           servo_ok=ok, camera_error=error,
                           controller_ok=controller_ok, config=CONFIG,
-                          criteria=CRITERIA)
+                          criteria=CRITERIA, period=0.05)
 
 
 def test_takeoff_then_approach_then_servo():
@@ -162,7 +162,8 @@ def test_supervisor_filters_its_approach_command_with_fixed_inputs():
     safety = SafetyTaskConfig(activation_time=0.0)
     sup = m.MissionSupervisor(
         config, SuccessCriteria(), desired_control_points_C=np.ones((4, 3)),
-        initial_position=[0.0, 0.0, 0.2], initial_yaw=0.0, safety=safety)
+        initial_position=[0.0, 0.0, 0.2], initial_yaw=0.0, period=0.05,
+        safety=safety)
     context = sup.CreateDefaultContext()
     for name, value in (("base_position", [0.0, 0.0, 0.2]),
                         ("base_attitude", [0.0, 0.0, 0.0]),

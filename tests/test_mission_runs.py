@@ -88,12 +88,22 @@ def test_two_pixel_noise_converges():
                                      {"noise": {"pixel_std": 2.0}})))
 
 
-def test_mismatched_periods_are_a_clear_error():
+def test_the_camera_rate_sets_every_period():
+    """One camera period: the feature source, estimator, controller,
+    supervisor and loggers all run at 1/station.camera_rate, and the file
+    keys that used to repeat it are refused with a pointer to it."""
     from uam_drake.mission.diagram import MakeMissionDiagram
     from uam_drake.scenario import ScenarioError
     scenario = LoadScenario()
-    scenario.station.camera_rate = 30.0
-    with pytest.raises(ScenarioError, match="servo.period"):
-        MakeMissionDiagram(scenario)
-    with pytest.raises(ScenarioError, match="servo.period"):
-        MakeMissionDiagram(LoadScenario("free_camera.yaml"))
+    scenario.station.camera_rate = 25.0
+    half = MakeMissionDiagram(scenario).half
+    for system in (half.features, half.estimator, half.controller,
+                   half.supervisor):
+        periods = {e.period_sec() for e in
+                   system.GetPeriodicEvents().keys()}
+        assert periods == {0.04}, system.get_name()
+    for key in ("servo.period", "controller.period", "mission.period"):
+        section, name = key.split(".")
+        with pytest.raises(ScenarioError,
+                           match=f"'{key}'.*station.camera_rate"):
+            LoadScenario(text=f"{section}: {{{name}: 0.05}}")

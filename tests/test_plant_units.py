@@ -12,7 +12,7 @@ from uam_drake.plant.attitude_loop_math import (
     AttitudeLoopGains, attitude_step, mixer_matrix, quaternion_to_rotation,
     roll_pitch_yaw)
 from uam_drake.contract import nearest_obstacle_vectors
-from uam_drake.scenario import ArmServoConfig
+from uam_drake.plant.config import ArmServoConfig
 
 ROTORS = [(0.21, 0, 0.05), (0, 0.21, 0.05), (-0.21, 0, 0.05),
           (0, -0.21, 0.05)]

@@ -18,13 +18,13 @@ def test_default_is_the_mission_and_the_free_camera_has_the_paper_settings():
     assert scenario.target.kind == "rig"
     free = LoadScenario("free_camera.yaml")
     assert free.servo.gain == 0.125
-    assert free.servo.period == 0.1
+    assert free.FreeCameraPeriod() == 0.1
 
 
 def test_text_overrides_only_given_keys():
     scenario = LoadScenario(text="servo: {gain: 0.5}")
     assert scenario.servo.gain == 0.5
-    assert scenario.servo.period == Scenario().servo.period
+    assert scenario.servo.method == Scenario().servo.method
 
 
 @pytest.mark.parametrize("text, key", [

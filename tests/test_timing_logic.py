@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from uam_drake.deploy.deploy import RealtimeLoop
 from uam_drake.hardware import mavlink_link as ml
 from uam_drake.hardware.arm_bus import HEALTH_TIMEOUT, DynamixelArmBus
-from uam_drake.scenario import ArmBusConfig, MavlinkConfig
+from uam_drake.hardware.config import ArmBusConfig, MavlinkConfig
 from uam_drake.sitl import dynamixel_server as sitl
 
 PX4_OFFBOARD = 6 << 16

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from conftest import random_scene
-from uam_drake.scenario import FocalFilterConfig
+from uam_drake.vision.config import FocalFilterConfig
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.upnp import (
     FocalFilterState, fit_rigid_transform, focal_filter_init, focal_filter_update, prepare_target,

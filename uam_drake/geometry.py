@@ -1,10 +1,15 @@
 """Small rigid-body helpers in plain numpy: skew matrices, the SO(3) and
 SE(3) exponentials, and pose errors. Drake's RigidTransform and
-RotationMatrix carry poses everywhere else."""
+RotationMatrix carry poses everywhere else; :class:`Pose` is the pose of
+the configuration files."""
+
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+
+from uam_drake.errors import Require
 
 
 def skew(w) -> np.ndarray:
@@ -61,3 +66,27 @@ def vector_to_pose(x) -> RigidTransform:
     q = q / np.linalg.norm(q)
     return RigidTransform(RotationMatrix(Quaternion(q)),
                           np.asarray(x[:3], dtype=float))
+
+
+@dataclass
+class Pose:
+    """A rigid pose: translation [m] and roll-pitch-yaw [deg] (Drake's
+    RollPitchYaw, extrinsic X-Y-Z: R = Rz(yaw) Ry(pitch) Rx(roll))."""
+
+    # Position of the child frame's origin in the parent frame [m].
+    translation: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # Orientation as roll, pitch, yaw [deg].
+    rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    def ToRigidTransform(self) -> RigidTransform:
+        return RigidTransform(RollPitchYaw(np.deg2rad(self.rpy_deg)),
+                              np.asarray(self.translation, dtype=float))
+
+
+def CheckPose(pose: Pose, key: str):
+    """Raises ScenarioError naming ``key.translation`` or ``key.rpy_deg``
+    unless both have 3 entries."""
+    Require(len(pose.translation) == 3, f"{key}.translation",
+            f"needs 3 entries, got {len(pose.translation)}")
+    Require(len(pose.rpy_deg) == 3, f"{key}.rpy_deg",
+            f"needs 3 entries, got {len(pose.rpy_deg)}")

@@ -17,7 +17,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from uam_drake.control.estimator import UibvsEstimator
 from uam_drake.control.uibvs import uibvs_step
-from uam_drake.scenario import ServoConfig
+from uam_drake.control.config import ServoConfig
 from uam_drake.vision.image_jacobian import image_jacobian, project
 from uam_drake.vision.upnp import prepare_target, refine_upnp, solve_upnp
 
@@ -41,7 +41,7 @@ def _time(function, repeats):
 def _estimator_step(p_T, uv, refine, focal_filter):
     config = ServoConfig(refine=refine, focal_filter=focal_filter,
                          assumed_focal_length=960.0)
-    system = UibvsEstimator(p_T, PP, config)
+    system = UibvsEstimator(p_T, PP, config, period=0.1)
     context = system.CreateDefaultContext()
     system.get_features_input_port().FixValue(context, uv.reshape(-1))
     system.get_features_valid_input_port().FixValue(context, [1.0])

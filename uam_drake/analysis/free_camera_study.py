@@ -34,7 +34,8 @@ from tqdm import tqdm  # noqa: E402
 
 from uam_drake.free_camera.outputs import PlotImageTrajectories  # noqa: E402
 from uam_drake.free_camera.diagram import RunFreeCamera  # noqa: E402
-from uam_drake.scenario import LoadScenario, Pose, Scenario  # noqa: E402
+from uam_drake.geometry import Pose  # noqa: E402
+from uam_drake.scenario import LoadScenario, Scenario  # noqa: E402
 from uam_drake.sensors.ground_truth import observe_points  # noqa: E402
 from uam_drake.vision.image_jacobian import project  # noqa: E402
 from uam_drake.vision.upnp import (  # noqa: E402
@@ -61,7 +62,7 @@ def PaperScenario() -> Scenario:
     """The default scenario with the paper's Sec. V-A settings."""
     scenario = LoadScenario("free_camera.yaml")
     scenario.servo.gain = 0.125
-    scenario.servo.period = 0.1
+    scenario.free_camera.camera_rate = 10.0
     scenario.free_camera.duration = 50.0
     scenario.noise.pixel_std = 0.0
     scenario.servo.assumed_focal_length = scenario.camera.focal_length
@@ -256,7 +257,7 @@ def FocalAccuracyExperiment(scenes: int = 200, frames: int = 50,
             if k == 0:
                 errors["raw"].append(abs(raw.focal_length / alpha - 1))
                 errors["refined"].append(abs(refined.focal_length / alpha - 1))
-            kwargs = dict(dt=base.servo.period, config=f)
+            kwargs = dict(dt=base.FreeCameraPeriod(), config=f)
             states["refined_filtered"] = focal_filter_update(
                 states["refined_filtered"], refined.focal_length,
                 refined.focal_variance, **kwargs)

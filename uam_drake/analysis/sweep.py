@@ -17,7 +17,8 @@ import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 from tqdm import tqdm
 
-from uam_drake.scenario import Pose, Scenario
+from uam_drake.geometry import Pose
+from uam_drake.scenario import Scenario
 
 # Summary fields aggregated in the table.
 METRICS = ("time_to_target", "final_position_error",
@@ -124,7 +125,7 @@ def RandomMission(base: Scenario, seed: int, obstacle: bool = False
             rng, start[:2], waypoint[:2], [start[:2], waypoint[:2],
                                            X_WB_goal.translation()[:2]],
             clear)
-        from uam_drake.scenario import ObstacleConfig
+        from uam_drake.plant.config import ObstacleConfig
         scenario.station.obstacles = list(base.station.obstacles) + [
             ObstacleConfig(shape="cylinder", size=[0.03, 3.0], pose=Pose(
                 translation=[float(p_obstacle[0]), float(p_obstacle[1]),

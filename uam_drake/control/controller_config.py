@@ -4,7 +4,7 @@
 A :class:`TaskPriorityConfig` dataclass tree of plain types, loadable with
 ``yaml_load_typed``; every field carries its unit and meaning in the comment
 beside it. :func:`ValidateTaskPriorityConfig` checks ranges and choices and
-raises :class:`uam_drake.scenario.ScenarioError` naming the key (for example
+raises :class:`uam_drake.errors.ScenarioError` naming the key (for example
 ``'controller.tasks'``).
 
 Task names: ``I`` safety (inflation radius, Eqs. 32–34), ``S`` visual servo
@@ -17,7 +17,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from uam_drake.errors import ScenarioError
+from uam_drake.errors import Require, ScenarioError
 
 TASK_NAMES = ("I", "S", "G", "L")
 LAWS = ("hierarchical", "weighted_sum")
@@ -150,8 +150,9 @@ class DampingConfig:
 class TaskPriorityConfig:
     """The task-priority controller (Eqs. 20–45)."""
 
-    # Update period [s]: the camera period (the station camera runs at
-    # 20 Hz).
+    # Update period [s] of the controller on its own. In a scenario it is
+    # not a key: it follows from the camera rate (1/station.camera_rate,
+    # set by LoadScenario and by AddControllerHalf).
     period: float = 0.05
     # "hierarchical" (Eq. 30 / 24) or "weighted_sum" (ref. [28] baseline:
     # the tasks after S summed into one secondary task).
@@ -188,13 +189,8 @@ class TaskPriorityConfig:
     damping: DampingConfig = field(default_factory=DampingConfig)
 
 
-def _require(condition, key, message):
-    if not condition:
-        raise ScenarioError(f"'{key}': {message}")
-
-
 def _positive(value, key):
-    _require(value > 0, key, f"must be positive, got {value}")
+    Require(value > 0, key, f"must be positive, got {value}")
 
 
 def _check_finite(node, key):
@@ -217,64 +213,64 @@ def ValidateTaskPriorityConfig(config: TaskPriorityConfig,
     p = prefix
     _check_finite(config, p)
     _positive(config.period, f"{p}.period")
-    _require(config.law in LAWS, f"{p}.law",
-             f"must be one of {', '.join(LAWS)}, got '{config.law}'")
+    Require(config.law in LAWS, f"{p}.law",
+            f"must be one of {', '.join(LAWS)}, got '{config.law}'")
     tasks = list(config.tasks)
-    _require(len(tasks) > 0, f"{p}.tasks", "needs at least one task")
+    Require(len(tasks) > 0, f"{p}.tasks", "needs at least one task")
     for i, name in enumerate(tasks):
-        _require(name in TASK_NAMES, f"{p}.tasks[{i}]",
-                 f"must be one of {', '.join(TASK_NAMES)}, got '{name}'")
-    _require(len(set(tasks)) == len(tasks), f"{p}.tasks",
-             f"names must be distinct, got {tasks}")
+        Require(name in TASK_NAMES, f"{p}.tasks[{i}]",
+                f"must be one of {', '.join(TASK_NAMES)}, got '{name}'")
+    Require(len(set(tasks)) == len(tasks), f"{p}.tasks",
+            f"names must be distinct, got {tasks}")
     if config.law == "weighted_sum":
-        _require("S" in tasks, f"{p}.tasks",
-                 "the weighted-sum law needs the servo task S")
+        Require("S" in tasks, f"{p}.tasks",
+                "the weighted-sum law needs the servo task S")
         after = tasks[tasks.index("S") + 1:]
-        _require(all(t in ("G", "L") for t in after), f"{p}.tasks",
-                 "with the weighted-sum law only G and L may follow S "
-                 f"(they form the summed secondary task), got {tasks}")
-    _require(config.compensation in COMPENSATIONS, f"{p}.compensation",
-             f"must be one of {', '.join(COMPENSATIONS)}, got "
-             f"'{config.compensation}'")
-    _require(0 < config.rank_tolerance < 1, f"{p}.rank_tolerance",
-             f"must be in (0, 1), got {config.rank_tolerance}")
-    _require(isinstance(config.model, str) and config.model != "",
-             f"{p}.model", "must name a model file or package:// URL")
-    _require(config.payload_mass >= 0, f"{p}.payload_mass",
-             f"must be ≥ 0 kg, got {config.payload_mass}")
+        Require(all(t in ("G", "L") for t in after), f"{p}.tasks",
+                "with the weighted-sum law only G and L may follow S "
+                f"(they form the summed secondary task), got {tasks}")
+    Require(config.compensation in COMPENSATIONS, f"{p}.compensation",
+            f"must be one of {', '.join(COMPENSATIONS)}, got "
+            f"'{config.compensation}'")
+    Require(0 < config.rank_tolerance < 1, f"{p}.rank_tolerance",
+            f"must be in (0, 1), got {config.rank_tolerance}")
+    Require(isinstance(config.model, str) and config.model != "",
+            f"{p}.model", "must name a model file or package:// URL")
+    Require(config.payload_mass >= 0, f"{p}.payload_mass",
+            f"must be ≥ 0 kg, got {config.payload_mass}")
 
     s = config.safety
     _positive(s.inflation_radius, f"{p}.safety.inflation_radius")
     _positive(s.gain, f"{p}.safety.gain")
-    _require(s.hysteresis >= 0, f"{p}.safety.hysteresis",
-             f"must be ≥ 0 m, got {s.hysteresis}")
-    _require(s.engage_margin >= 0, f"{p}.safety.engage_margin",
-             f"must be ≥ 0 m, got {s.engage_margin}")
-    _require(s.activation_time >= 0, f"{p}.safety.activation_time",
-             f"must be ≥ 0 s, got {s.activation_time}")
-    _require(0 <= s.axis_threshold < s.inflation_radius,
-             f"{p}.safety.axis_threshold",
-             "must be in [0, inflation_radius) m, got "
-             f"{s.axis_threshold}")
+    Require(s.hysteresis >= 0, f"{p}.safety.hysteresis",
+            f"must be ≥ 0 m, got {s.hysteresis}")
+    Require(s.engage_margin >= 0, f"{p}.safety.engage_margin",
+            f"must be ≥ 0 m, got {s.engage_margin}")
+    Require(s.activation_time >= 0, f"{p}.safety.activation_time",
+            f"must be ≥ 0 s, got {s.activation_time}")
+    Require(0 <= s.axis_threshold < s.inflation_radius,
+            f"{p}.safety.axis_threshold",
+            "must be in [0, inflation_radius) m, got "
+            f"{s.axis_threshold}")
 
     v = config.servo
-    _require(0 < v.gamma_min < 1, f"{p}.servo.gamma_min",
-             f"must be in (0, 1), got {v.gamma_min}")
+    Require(0 < v.gamma_min < 1, f"{p}.servo.gamma_min",
+            f"must be in (0, 1), got {v.gamma_min}")
     _positive(v.near_distance, f"{p}.servo.near_distance")
-    _require(v.far_distance > v.near_distance, f"{p}.servo.far_distance",
-             f"must exceed near_distance ({v.near_distance} m), got "
-             f"{v.far_distance}")
-    _require(0 < v.gamma_margin < 1 - v.gamma_min, f"{p}.servo.gamma_margin",
-             f"must be in (0, 1 − gamma_min), got {v.gamma_margin}")
+    Require(v.far_distance > v.near_distance, f"{p}.servo.far_distance",
+            f"must exceed near_distance ({v.near_distance} m), got "
+            f"{v.far_distance}")
+    Require(0 < v.gamma_margin < 1 - v.gamma_min, f"{p}.servo.gamma_margin",
+            f"must be in (0, 1 − gamma_min), got {v.gamma_margin}")
     _positive(v.default_distance, f"{p}.servo.default_distance")
 
     _positive(config.cog.gain, f"{p}.cog.gain")
     _positive(config.joint_limits.gain, f"{p}.joint_limits.gain")
     w = config.weighted_sum
-    _require(w.cog_weight >= 0, f"{p}.weighted_sum.cog_weight",
-             f"must be ≥ 0, got {w.cog_weight}")
-    _require(w.joint_limit_weight >= 0, f"{p}.weighted_sum.joint_limit_weight",
-             f"must be ≥ 0, got {w.joint_limit_weight}")
+    Require(w.cog_weight >= 0, f"{p}.weighted_sum.cog_weight",
+            f"must be ≥ 0, got {w.cog_weight}")
+    Require(w.joint_limit_weight >= 0, f"{p}.weighted_sum.joint_limit_weight",
+            f"must be ≥ 0, got {w.joint_limit_weight}")
 
     lim = config.limits
     for name in ("max_linear_speed", "max_yaw_rate", "max_joint_speed",
@@ -284,6 +280,6 @@ def ValidateTaskPriorityConfig(config: TaskPriorityConfig,
 
     d = config.damping
     _positive(d.threshold, f"{p}.damping.threshold")
-    _require(d.max_damping >= 0, f"{p}.damping.max_damping",
-             f"must be ≥ 0, got {d.max_damping}")
+    Require(d.max_damping >= 0, f"{p}.damping.max_damping",
+            f"must be ≥ 0, got {d.max_damping}")
     return config

@@ -13,7 +13,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from uam_drake.control.uibvs import (
     ServoSingularError, classical_ibvs_step, rescale_to_focal, uibvs_step)
-from uam_drake.scenario import ServoConfig
+from uam_drake.control.config import ServoConfig
 from uam_drake.vision.upnp import (
     FocalFilterState, UpnpTarget, focal_filter_init, focal_filter_update,
     prepare_target, refine_upnp, solve_upnp, subset_target)
@@ -57,13 +57,13 @@ class _ServoEstimatorBase(LeafSystem):
 
     def __init__(self, p_T, principal_point, config: ServoConfig,
                  error_size: int, initial_focal_length: float,
-                 offset: float = 0.0):
+                 offset: float = 0.0, *, period: float):
         super().__init__()
         self._target = prepare_target(p_T)
         self._n = self._target.p_T.shape[0]
         self._pp = np.asarray(principal_point, dtype=float).reshape(2)
         self._config = config
-        self._period = config.period
+        self._period = float(period)
         X_TCd = config.desired_camera_pose.ToRigidTransform()
         self._X_CdT = X_TCd.inverse()
         self._subsets = {}
@@ -176,18 +176,20 @@ class UibvsEstimator(_ServoEstimatorBase):
     Args:
         p_T: (N, 3) target points in T [m].
         principal_point: (u0, v0) [px].
-        config: the scenario's servo section (gain, period, desired pose,
+        config: the scenario's servo section (gain, desired pose,
             refinement and filter switches; ``assumed_focal_length`` is α̂'s
             initial value).
         desired_features: (8,) taught s* (when ``config.desired_features`` is
             "teach"); otherwise None.
+        period: the update period [s], the camera period.
     """
 
     def __init__(self, p_T, principal_point, config: ServoConfig,
-                 desired_features=None, offset: float = 0.0):
+                 desired_features=None, offset: float = 0.0, *,
+                 period: float):
         super().__init__(p_T, principal_point, config, error_size=8,
                          initial_focal_length=config.assumed_focal_length,
-                         offset=offset)
+                         offset=offset, period=period)
         self.set_name("UibvsEstimator")
         if config.desired_features == "teach":
             if desired_features is None:
@@ -276,12 +278,13 @@ class ClassicalIbvs(_ServoEstimatorBase):
     """
 
     def __init__(self, p_T, principal_point, config: ServoConfig,
-                 desired_features=None, offset: float = 0.0):
+                 desired_features=None, offset: float = 0.0, *,
+                 period: float):
         n = np.asarray(p_T).shape[0] if not isinstance(p_T, UpnpTarget) \
             else p_T.p_T.shape[0]
         super().__init__(p_T, principal_point, config, error_size=2 * n,
                          initial_focal_length=config.assumed_focal_length,
-                         offset=offset)
+                         offset=offset, period=period)
         self.set_name("ClassicalIbvs")
         self._alpha0 = config.assumed_focal_length
         self._depths = self.DeclareVectorInputPort("depths", BasicVector(n))
@@ -368,14 +371,15 @@ class ClassicalIbvs(_ServoEstimatorBase):
 
 
 def MakeServoEstimator(p_T, principal_point, config: ServoConfig,
-                       desired_features=None, offset: float = 0.0):
-    """The estimator the scenario asks for (``config.method``); ``offset``
-    [s] shifts its periodic update (to run just after its feature source
-    within the same frame)."""
+                       desired_features=None, offset: float = 0.0, *,
+                       period: float):
+    """The estimator the scenario asks for (``config.method``), periodic at
+    ``period`` [s] (the camera period); ``offset`` [s] shifts its periodic
+    update (to run just after its feature source within the same frame)."""
     if config.method == "uibvs":
         return UibvsEstimator(p_T, principal_point, config, desired_features,
-                              offset)
+                              offset, period=period)
     if config.method == "classical":
         return ClassicalIbvs(p_T, principal_point, config, desired_features,
-                             offset)
+                             offset, period=period)
     raise ValueError(f"unknown servo.method '{config.method}'")

@@ -21,7 +21,7 @@ from uam_drake.control.hierarchy import solve_hierarchy
 from uam_drake.control.tasks import (
     SafetyState, obstacle_offset, safety_task, smooth_activation,
     update_safety)
-from uam_drake.scenario import MissionConfig, SuccessCriteria
+from uam_drake.control.config import MissionConfig, SuccessCriteria
 from uam_drake.vision.upnp import fit_rigid_transform
 
 TAKEOFF, APPROACH, SERVO, HOLD, LAND, LANDED = range(6)
@@ -107,11 +107,12 @@ def hold_command(p_WB, rpy, target, yaw_target, config: MissionConfig):
 
 def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
                  camera_error, controller_ok: bool, config: MissionConfig,
-                 criteria: SuccessCriteria):
+                 criteria: SuccessCriteria, period: float):
     """One supervisor step: the new state and whether the controller's
     commands pass through (servo phase). ``camera_error`` is the estimated
-    (position, orientation) error or None when unknown."""
-    dt = config.period
+    (position, orientation) error or None when unknown; ``period`` [s] is
+    the supervisor's (the camera period)."""
+    dt = period
     s = state
     if s.phase == TAKEOFF:
         if p_WB[2] >= s.start_z + config.takeoff_altitude - 0.05:
@@ -261,18 +262,20 @@ class MissionSupervisor(LeafSystem):
     outside the servo), ``phase`` (1; see PHASE_NAMES), ``mission_state``
     (the MissionState vector) and ``camera_error_estimate`` (2: position
     [m], orientation [rad], from the control points). Discrete, periodic at
-    ``config.period`` with ``offset`` (set it just after the controller's
-    tick so its fresh command passes through within the same frame).
+    ``period`` [s] (the camera period) with ``offset`` (set it just after
+    the controller's tick so its fresh command passes through within the
+    same frame).
     """
 
     def __init__(self, config: MissionConfig, criteria: SuccessCriteria, *,
                  desired_control_points_C, initial_position,
-                 initial_yaw: float, offset: float = 0.0,
+                 initial_yaw: float, period: float, offset: float = 0.0,
                  safety: SafetyTaskConfig = None,
                  num_obstacle_vectors: int = 1):
         super().__init__()
         self.set_name("MissionSupervisor")
         self._config = config
+        self._period = float(period)
         self._criteria = criteria
         self._desired = np.asarray(desired_control_points_C, dtype=float)
         self._position = self.DeclareVectorInputPort("base_position",
@@ -323,7 +326,7 @@ class MissionSupervisor(LeafSystem):
             prerequisites_of_calc={self.discrete_state_ticket(self._state)})
         self.DeclareStateOutputPort("mission_state", self._state)
         self.DeclareStateOutputPort("camera_error_estimate", self._error)
-        self.DeclarePeriodicDiscreteUpdateEvent(config.period, offset,
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, offset,
                                                 self._update)
         self.DeclareForcedDiscreteUpdateEvent(self._update)
 
@@ -346,7 +349,8 @@ class MissionSupervisor(LeafSystem):
         state = mission_step(state, t=context.get_time(), p_WB=p_WB, rpy=rpy,
                              servo_ok=servo_ok, camera_error=error,
                              controller_ok=controller_ok,
-                             config=self._config, criteria=self._criteria)
+                             config=self._config, criteria=self._criteria,
+                             period=self._period)
         if state.phase == SERVO:
             base = self._base.Eval(context)
             arm = self._arm.Eval(context)
@@ -361,7 +365,7 @@ class MissionSupervisor(LeafSystem):
                 if np.all(np.isfinite(vectors)):
                     base, safety, _ = safety_filter(
                         base, vectors, SafetyState(bool(x[0] > 0.5), x[1]),
-                        self._safety, self._config.period)
+                        self._safety, self._period)
                     discrete_state.get_mutable_vector(
                         self._safety_state).SetFromVector(
                             [float(safety.engaged), safety.ramp])

@@ -1,7 +1,7 @@
 """The free-camera experiment of the paper's Sec. V-A: a fully actuated
 6-DoF kinematic camera servoed by UIBVS or classical IBVS.
 
-Diagram (all discrete, at ``servo.period``)::
+Diagram (all discrete, at the camera period 1/``free_camera.camera_rate``)::
 
     FreeCamera ──camera_pose──▶ GroundTruthFeatures ──features──▶ estimator
         ▲                                                            │
@@ -22,7 +22,8 @@ from pydrake.systems.primitives import LogVectorOutput
 from uam_drake.control.estimator import STATUS_OK, MakeServoEstimator
 from uam_drake.geometry import exp_se3, pose_error
 from uam_drake.geometry import pose_to_vector, vector_to_pose
-from uam_drake.scenario import NoiseConfig, Scenario
+from uam_drake.scenario import Scenario
+from uam_drake.sensors.config import NoiseConfig
 from uam_drake.sensors.feature_sources import AddFreeCameraFeatureSource
 from uam_drake.sensors.ground_truth import GroundTruthFeatures
 from uam_drake.vision.image_jacobian import project
@@ -115,16 +116,17 @@ def MakeFreeCameraDiagram(scenario: Scenario) -> FreeCameraDiagram:
     GroundTruthFeatures of the same points is logged too (``features`` and
     ``features_true``), so detection errors can be measured in the loop."""
     servo = scenario.servo
+    period = scenario.FreeCameraPeriod()
     builder = DiagramBuilder()
     X_WC0 = scenario.free_camera.initial_pose.ToRigidTransform()
-    camera = builder.AddSystem(FreeCamera(X_WC0, servo.period))
+    camera = builder.AddSystem(FreeCamera(X_WC0, period))
     source = AddFreeCameraFeatureSource(builder, scenario)
     p_T = source.p_T
     features = source.system
     desired = (taught_features(scenario, p_T)
                if servo.desired_features == "teach" else None)
     estimator = builder.AddSystem(MakeServoEstimator(
-        p_T, scenario.camera.principal_point, servo, desired))
+        p_T, scenario.camera.principal_point, servo, desired, period=period))
     builder.Connect(camera.GetOutputPort("camera_pose"),
                     source.camera_pose_input)
     for name in ("features", "features_valid", "visibility"):
@@ -134,7 +136,7 @@ def MakeFreeCameraDiagram(scenario: Scenario) -> FreeCameraDiagram:
     if scenario.vision.feature_source != "ground_truth":
         truth = builder.AddSystem(GroundTruthFeatures(
             p_T, scenario.camera, NoiseConfig(pixel_std=0.0),
-            period=servo.period, seed=scenario.seed))
+            period=period, seed=scenario.seed))
         truth.set_name("features_true")
         builder.Connect(camera.GetOutputPort("camera_pose"),
                         truth.GetInputPort("camera_pose"))
@@ -157,7 +159,7 @@ def MakeFreeCameraDiagram(scenario: Scenario) -> FreeCameraDiagram:
     if source.zoom is not None:
         ports.append(("zoom", source.zoom.GetOutputPort("zoom_factor")))
     for name, port in ports:
-        loggers[name] = LogVectorOutput(port, builder, servo.period)
+        loggers[name] = LogVectorOutput(port, builder, period)
     diagram = builder.Build()
     diagram.set_name("free_camera")
     return FreeCameraDiagram(diagram, camera, features, estimator, loggers,

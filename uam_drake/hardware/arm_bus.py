@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uam_drake.hardware import dynamixel_table as dt
-from uam_drake.scenario import ArmBusConfig
+from uam_drake.hardware.config import ArmBusConfig
 
 ADDR_BUS_WATCHDOG = 98
 BUS_WATCHDOG = 0.2          # [s] the servos' own watchdog (velocity mode)

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from uam_drake.scenario import CameraCaptureConfig
+from uam_drake.hardware.config import CameraCaptureConfig
 
 REOPEN_DELAY = 1.0      # [s]
 STALE_TIMEOUT = 1.0     # [s] without a new frame → unhealthy

@@ -82,7 +82,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from uam_drake.hardware import frames
 from uam_drake.hardware.mavlink_transport import OpenTransport
-from uam_drake.scenario import MavlinkConfig
+from uam_drake.hardware.config import MavlinkConfig
 
 CONNECTING, PREFLIGHT, ENGAGING, ENGAGED, DISENGAGED, FAILED = range(6)
 LINK_PHASE_NAMES = ("connecting", "preflight", "engaging", "engaged",

@@ -8,7 +8,7 @@ the simulated station and loggers; ``RunMission`` simulates it.
 Timing: the offsets within a camera period of :mod:`uam_drake.contract`.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -41,32 +41,31 @@ class ControllerHalf:
 
 
 def CheckMissionPeriods(scenario: Scenario):
-    """The controller half runs at the camera period: ``servo.period``,
-    ``controller.period`` and ``mission.period`` must all equal
-    1/``station.camera_rate``. Raises ScenarioError naming the keys."""
+    """The controller half runs at one period, the station camera's
+    (:meth:`Scenario.MissionPeriod`); its update offsets within a frame
+    must fit in it. Raises ScenarioError naming ``station.camera_rate``."""
     from uam_drake.errors import ScenarioError
-    camera = 1.0 / scenario.station.camera_rate
-    for key, value in (("servo.period", scenario.servo.period),
-                       ("controller.period", scenario.controller.period),
-                       ("mission.period", scenario.mission.period)):
-        if abs(value - camera) > 1e-9:
-            raise ScenarioError(
-                f"'{key}': the mission runs at the camera period "
-                f"1/station.camera_rate = {camera:g} s, got {value:g} s")
+    period = scenario.MissionPeriod()
+    if not SUPERVISOR_OFFSET < period:
+        raise ScenarioError(
+            f"'station.camera_rate': the controller half's update offsets "
+            f"(up to {SUPERVISOR_OFFSET:g} s) must fit in the camera period, "
+            f"got {period:g} s")
 
 
 def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
     """Adds the feature source, the estimator, the task-priority controller
     and the mission supervisor, and connects them to ``station``'s contract
     ports (the ground-truth source also reads
-    ``ground_truth.camera_pose``). The periods must agree
-    (:func:`CheckMissionPeriods`)."""
+    ``ground_truth.camera_pose``). Every system runs at the camera period,
+    1/``station.camera_rate`` (:func:`CheckMissionPeriods`)."""
     CheckMissionPeriods(scenario)
+    period = scenario.MissionPeriod()
     servo = scenario.servo
     if scenario.vision.feature_source == "ground_truth":
         p_T = scenario.target.Points(scenario.seed)
         features = builder.AddSystem(GroundTruthFeatures(
-            p_T, scenario.camera, scenario.noise, period=servo.period,
+            p_T, scenario.camera, scenario.noise, period=period,
             seed=scenario.seed,
             X_WT=scenario.station.target_pose.ToRigidTransform()))
         builder.Connect(station.GetOutputPort("ground_truth.camera_pose"),
@@ -74,7 +73,7 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
     else:
         source = AddImageFeatureSource(
             builder, scenario, station.GetOutputPort("camera.rgb_image"),
-            offset=DETECTOR_OFFSET)
+            period=period, offset=DETECTOR_OFFSET)
         features, p_T = source.system, source.p_T
     vision = scenario.vision
     if vision.occlusion_start >= 0.0 and vision.occlusion_duration > 0.0:
@@ -86,7 +85,8 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
                             occlusion.GetInputPort(name))
         features = occlusion
     estimator = builder.AddSystem(MakeServoEstimator(
-        p_T, scenario.camera.principal_point, servo, offset=ESTIMATOR_OFFSET))
+        p_T, scenario.camera.principal_point, servo, offset=ESTIMATOR_OFFSET,
+        period=period))
     for name in ("features", "features_valid", "visibility"):
         builder.Connect(features.GetOutputPort(name),
                         estimator.GetInputPort(name))
@@ -94,7 +94,7 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
         raise ValueError("the mission flies UIBVS; classical IBVS is for the "
                          "free-camera experiment")
     controller = builder.AddSystem(TaskPriorityController(
-        scenario.controller,
+        replace(scenario.controller, period=period),
         num_obstacle_vectors=scenario.station.num_obstacle_vectors,
         offset=CONTROLLER_OFFSET))
     for name, port in (("camera_twist", "camera_twist"),
@@ -119,7 +119,7 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
         desired_control_points_C=X_CdT.multiply(c_T.T).T,
         initial_position=X_WB0.translation(),
         initial_yaw=RollPitchYaw(X_WB0.rotation()).yaw_angle(),
-        offset=SUPERVISOR_OFFSET,
+        period=period, offset=SUPERVISOR_OFFSET,
         safety=(scenario.controller.safety if "I" in scenario.controller.tasks
                 else None),
         num_obstacle_vectors=scenario.station.num_obstacle_vectors))
@@ -160,7 +160,7 @@ def MakeMissionDiagram(scenario: Scenario, *, meshcat=None) -> MissionDiagram:
     builder = DiagramBuilder()
     station = builder.AddSystem(MakeUamStation(scenario, meshcat=meshcat))
     half = AddControllerHalf(builder, scenario, station)
-    period = scenario.servo.period
+    period = scenario.MissionPeriod()
     loggers = {}
     for name, port in (
             ("state", station.GetOutputPort("ground_truth.uam_state")),

@@ -16,7 +16,7 @@ from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, Leaf
 from pydrake.systems.primitives import (
     Adder, Integrator, MatrixGain, Multiplexer, Saturation)
 
-from uam_drake.scenario import ArmServoConfig
+from uam_drake.plant.config import ArmServoConfig
 
 
 def bounded_velocity_step(q, v, v_command, lower, upper, max_velocity,

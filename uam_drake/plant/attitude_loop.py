@@ -15,7 +15,7 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 from uam_drake.plant.attitude_loop_math import (
     attitude_loop_gains, attitude_step, continuous_attitude_loop)
-from uam_drake.scenario import AttitudeLoopConfig
+from uam_drake.plant.config import AttitudeLoopConfig
 
 
 class AttitudeLoop(LeafSystem):

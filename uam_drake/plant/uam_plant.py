@@ -14,7 +14,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.tree import RpyFloatingJoint, SpatialInertia, UnitInertia
 
 from uam_drake.model import ARM_JOINTS, ROTORS, AddModel, InitialBasePose
-from uam_drake.scenario import StationConfig
+from uam_drake.plant.config import StationConfig
 
 # Yaw-moment sign of each rotor's drag (+ for CW seen from above) and the
 # drag-to-thrust ratio [m] of the RotorS Pelican motor (models/uam.urdf).

@@ -14,7 +14,6 @@ vision:
   corner_refinement: edges
 servo:
   method: uibvs
-  period: 0.05                 # the camera's 20 Hz
   gain: 0.3
   assumed_focal_length: 960.0  # a 20 % initialization error
   # The camera pose reached from a level hover with the arm at mid-range,
@@ -25,14 +24,12 @@ servo:
 station:
   start: landed
   target_pose: {translation: [1.6, 0.0, 0.0], rpy_deg: [0.0, 0.0, 180.0]}
-  camera_rate: 20.0
+  camera_rate: 20.0            # the one rate of the controller half
 mission:
   takeoff_altitude: 1.0
   # The rig in view from 1.0 m along the optical axis.
   waypoints: [[0.91, -0.051, 1.081]]
   waypoint_yaw_deg: [30.99]
-  period: 0.05
 controller:
-  period: 0.05
   tasks: [I, S, G, L]
   law: hierarchical

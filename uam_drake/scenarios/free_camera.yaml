@@ -17,7 +17,6 @@ noise:
 servo:
   method: uibvs
   gain: 0.125
-  period: 0.1
   assumed_focal_length: 960.0  # a 20 % initialization error
   desired_camera_pose: {translation: [0.0, 0.0, 0.5], rpy_deg: [180.0, 0.0, 0.0]}
   desired_features: reproject
@@ -29,3 +28,4 @@ success:
 free_camera:
   initial_pose: {translation: [0.15, -0.1, 0.85], rpy_deg: [-170.0, 8.0, 35.0]}
   duration: 50.0
+  camera_rate: 10.0            # the servo period 0.1 s of the paper

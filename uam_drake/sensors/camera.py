@@ -19,7 +19,7 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import CameraInfo, ImageRgba8U, RgbdSensor
 
-from uam_drake.scenario import CameraIntrinsics
+from uam_drake.vision.config import CameraIntrinsics
 
 RENDERER = "uam_drake_vtk"
 

@@ -39,11 +39,13 @@ class FeatureSource:
 
 
 def AddImageFeatureSource(builder, scenario: Scenario, image_port, *,
+                          period: float,
                           offset: float = 0.0) -> FeatureSource:
     """Detector ("rendered") or planar-marker features on ``image_port``
-    (ImageRgba8U), behind a ZoomLens when ``vision.zoom`` asks for one;
-    ``offset`` [s] shifts the detector's periodic update (so it reads the
-    frame the camera took at the same tick)."""
+    (ImageRgba8U), behind a ZoomLens when ``vision.zoom`` asks for one,
+    periodic at ``period`` [s] (the camera period); ``offset`` [s] shifts
+    the detector's periodic update (so it reads the frame the camera took
+    at the same tick)."""
     vision = scenario.vision
     camera = scenario.camera
     zoom = None
@@ -52,7 +54,6 @@ def AddImageFeatureSource(builder, scenario: Scenario, image_port, *,
                                           camera.width, camera.height))
         builder.Connect(image_port, zoom.GetInputPort("rgb_image"))
         image_port = zoom.GetOutputPort("rgb_image")
-    period = scenario.servo.period
     if vision.feature_source == "rendered":
         system = builder.AddSystem(MarkerDetector(
             width=camera.width, height=camera.height, period=period,
@@ -75,17 +76,20 @@ def AddImageFeatureSource(builder, scenario: Scenario, image_port, *,
 def AddFreeCameraFeatureSource(builder, scenario: Scenario,
                                X_WT: RigidTransform = None) -> FeatureSource:
     """The scenario's feature source for a free-flying camera: ground truth,
-    or a rendered camera looking at the rig (at X_WT) into the detector."""
+    or a rendered camera looking at the rig (at X_WT) into the detector, at
+    the free camera's period."""
+    period = scenario.FreeCameraPeriod()
     if scenario.vision.feature_source == "ground_truth":
         p_T = scenario.target.Points(scenario.seed)
         system = builder.AddSystem(GroundTruthFeatures(
             p_T, scenario.camera, scenario.noise,
-            period=scenario.servo.period, seed=scenario.seed, X_WT=X_WT))
+            period=period, seed=scenario.seed, X_WT=X_WT))
         return FeatureSource(system=system, p_T=p_T,
                              camera_pose_input=system.GetInputPort(
                                  "camera_pose"))
     frame, image = AddRigCamera(builder, scenario.camera,
-                                rate=1.0 / scenario.servo.period, X_WT=X_WT)
-    source = AddImageFeatureSource(builder, scenario, image)
+                                rate=scenario.free_camera.camera_rate,
+                                X_WT=X_WT)
+    source = AddImageFeatureSource(builder, scenario, image, period=period)
     source.camera_pose_input = frame.GetInputPort("camera_pose")
     return source

@@ -8,7 +8,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
-from uam_drake.scenario import CameraIntrinsics, NoiseConfig
+from uam_drake.sensors.config import NoiseConfig
+from uam_drake.vision.config import CameraIntrinsics
 from uam_drake.vision.upnp import MIN_POINTS, control_points
 
 # Points nearer than this to the camera plane count as not visible [m].

@@ -22,7 +22,7 @@ from pydrake.systems.sensors import ImageRgba8U, RgbdSensor
 
 from uam_drake.model import ConfigureParser
 from uam_drake.sensors.camera import MakeCameraInfo
-from uam_drake.scenario import CameraIntrinsics
+from uam_drake.vision.config import CameraIntrinsics
 
 RENDERER = "rig_camera_vtk"
 RIG_URL = "package://uam_drake/target_rig.sdf"

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from uam_drake.geometry import exp_so3
-from uam_drake.scenario import FocalFilterConfig
+from uam_drake.vision.config import FocalFilterConfig
 
 # Relative spread below which a point set counts as planar / collinear: the
 # ratio of the smallest (middle) to the largest principal standard deviation.

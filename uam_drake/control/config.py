@@ -1,0 +1,150 @@
+"""Configuration of the servo law, the success thresholds and the mission
+supervisor (the task-priority controller's is in :mod:`.controller_config`).
+Every field carries its unit and meaning in the comment beside it; the
+``Validate*`` functions raise ScenarioError naming the key. The periods are
+not here: every system of the controller half runs at the camera period.
+Imports only the bottom of the package and the configuration of perception.
+
+Frames: T target, C camera optical frame. Poses are written ``X_TC`` = pose
+of C in T."""
+
+from dataclasses import dataclass, field
+
+from uam_drake.errors import Require
+from uam_drake.geometry import CheckPose, Pose
+from uam_drake.vision.config import (
+    FocalFilterConfig, ValidateFocalFilterConfig)
+
+
+@dataclass
+class ServoConfig:
+    """The image-based servo law v_c = −Λ J⁺ e (Eq. 9). It runs at the
+    camera period (1/``station.camera_rate`` in a mission,
+    1/``free_camera.camera_rate`` in the free-camera experiment)."""
+
+    # "uibvs": uncalibrated (UPnP + Eq. 8); "classical": classical IBVS
+    # with the fixed focal length `assumed_focal_length`.
+    method: str = "uibvs"
+    # Λ_S = gain · I [1/s] (the paper's Sec. V-A uses 0.125).
+    gain: float = 0.125
+    # α0 [px]: classical IBVS's fixed focal length, and UIBVS's initial
+    # value of α̂ (s* starts from it; the filter starts from it).
+    assumed_focal_length: float = 800.0
+    # Desired camera pose X_TCd: pose of the camera in the target frame at
+    # the goal.
+    desired_camera_pose: Pose = field(default_factory=lambda: Pose(
+        translation=[0.0, 0.0, 0.5], rpy_deg=[180.0, 0.0, 0.0]))
+    # "reproject": s* is the desired pose projected with the current α̂
+    # (α0 for classical IBVS), as in the paper; "teach": s* is the image
+    # the real camera sees at the desired pose (teach-by-showing).
+    desired_features: str = "reproject"
+    # Classical IBVS depth in its interaction matrix: "pnp" (calibrated PnP
+    # with α0), "ground_truth" (ground-truth depths), or "desired" (depths at the
+    # desired pose, constant).
+    classical_depth: str = "pnp"
+    # Gauss–Newton refinement of (pose, α) after UPnP (beyond the paper).
+    refine: bool = True
+    # Kalman filter on α̂ (beyond the paper).
+    focal_filter: bool = True
+    # Parameters of the focal-length filter.
+    filter: FocalFilterConfig = field(default_factory=FocalFilterConfig)
+    # Linear speed limit on the commanded camera twist [m/s]; the whole
+    # twist is scaled (direction kept) to respect both limits.
+    max_linear_speed: float = 1.0
+    # Angular speed limit on the commanded camera twist [rad/s].
+    max_angular_speed: float = 1.0
+
+
+@dataclass
+class SuccessCriteria:
+    """When a servo counts as converged (the paper: 5 cm and 0.026 rad)."""
+
+    # Camera position error to the desired pose [m].
+    position_tolerance: float = 0.05
+    # Camera orientation error (angle of R_CdC) [rad].
+    orientation_tolerance: float = 0.026
+
+
+@dataclass
+class MissionConfig:
+    """The mission supervisor (uam_drake.control.mission): take-off →
+    approach along waypoints until the target is in view → servo until the
+    camera-pose error is under the success thresholds → land. It runs at the camera period
+    (1/``station.camera_rate``)."""
+
+    # Take-off altitude of B above the start [m].
+    takeoff_altitude: float = 1.0
+    # Approach waypoints p_WB [m], flown in order after take-off; the
+    # servo may start as soon as the target is in view.
+    waypoints: list[list[float]] = field(default_factory=list)
+    # Heading at the waypoints [deg]; empty: keep the start heading.
+    waypoint_yaw_deg: list[float] = field(default_factory=list)
+    # Largest speed of the take-off, approach and hold phases [m/s].
+    cruise_speed: float = 0.4
+    # Position gain of those phases [1/s].
+    position_gain: float = 0.8
+    # Heading gain [1/s].
+    yaw_gain: float = 1.0
+    # A waypoint is reached within this distance [m].
+    waypoint_tolerance: float = 0.1
+    # Consecutive valid frames that make the target "in view".
+    in_view_frames: int = 3
+    # Consecutive frames under the success thresholds that end the servo.
+    converged_frames: int = 10
+    # The servo ends when the *estimated* error is under this fraction of
+    # the success thresholds (a margin for the estimate's own error).
+    convergence_margin: float = 0.8
+    # Marker lost during the servo: hold, and abort (land) after this [s].
+    lost_timeout: float = 5.0
+    # The servo gives up (lands, unsuccessful) after this long [s].
+    servo_timeout: float = 120.0
+    # Landing descent speed [m/s].
+    landing_speed: float = 0.3
+
+
+def ValidateServoConfig(v: ServoConfig, p: str = "servo"):
+    Require(v.method in ("uibvs", "classical"), f"{p}.method",
+            f"must be 'uibvs' or 'classical', got '{v.method}'")
+    Require(v.gain > 0, f"{p}.gain", f"must be positive, got {v.gain}")
+    Require(v.assumed_focal_length > 0, f"{p}.assumed_focal_length",
+            "must be positive")
+    CheckPose(v.desired_camera_pose, f"{p}.desired_camera_pose")
+    Require(v.desired_features in ("reproject", "teach"),
+            f"{p}.desired_features",
+            f"must be 'reproject' or 'teach', got '{v.desired_features}'")
+    Require(v.classical_depth in ("pnp", "ground_truth", "desired"),
+            f"{p}.classical_depth",
+            f"must be 'pnp', 'ground_truth' or 'desired', got "
+            f"'{v.classical_depth}'")
+    Require(v.max_linear_speed > 0, f"{p}.max_linear_speed",
+            "must be positive")
+    Require(v.max_angular_speed > 0, f"{p}.max_angular_speed",
+            "must be positive")
+    ValidateFocalFilterConfig(v.filter, f"{p}.filter")
+
+
+def ValidateSuccessCriteria(s: SuccessCriteria, p: str = "success"):
+    Require(s.position_tolerance > 0, f"{p}.position_tolerance",
+            "must be positive")
+    Require(s.orientation_tolerance > 0, f"{p}.orientation_tolerance",
+            "must be positive")
+
+
+def ValidateMissionConfig(m: MissionConfig, p: str = "mission"):
+    Require(m.takeoff_altitude > 0, f"{p}.takeoff_altitude",
+            "must be positive")
+    for i, w in enumerate(m.waypoints):
+        Require(len(w) == 3, f"{p}.waypoints[{i}]",
+                f"needs 3 entries [m], got {len(w)}")
+    Require(len(m.waypoint_yaw_deg) in (0, len(m.waypoints)),
+            f"{p}.waypoint_yaw_deg",
+            "needs one heading per waypoint, or none")
+    for name in ("cruise_speed", "position_gain", "yaw_gain",
+                 "waypoint_tolerance", "lost_timeout", "servo_timeout",
+                 "landing_speed"):
+        Require(getattr(m, name) > 0, f"{p}.{name}", "must be positive")
+    Require(m.in_view_frames >= 1, f"{p}.in_view_frames", "must be ≥ 1")
+    Require(0 < m.convergence_margin <= 1, f"{p}.convergence_margin",
+            "must be in (0, 1]")
+    Require(m.converged_frames >= 1, f"{p}.converged_frames",
+            "must be ≥ 1")

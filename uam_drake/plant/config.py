@@ -1,0 +1,190 @@
+"""Configuration of the simulated UAM station
+(:func:`uam_drake.plant.station.MakeUamStation`): the models, the start, the
+camera rate, the obstacles, the attitude loop and the arm servos. Every
+field carries its unit and meaning in the comment beside it;
+:func:`ValidateStationConfig` raises ScenarioError naming the key. Imports
+only the bottom of the package."""
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from uam_drake.errors import Require, ScenarioError
+from uam_drake.geometry import CheckPose, Pose
+
+
+@dataclass
+class ObstacleConfig:
+    """A static obstacle (collision and visual geometry welded to W)."""
+
+    # "box", "sphere" or "cylinder" (axis along the pose's z).
+    shape: str = "cylinder"
+    # box: [x, y, z] sizes; sphere: [radius]; cylinder: [radius, length] [m].
+    size: list[float] = field(default_factory=lambda: [0.05, 2.0])
+    # Pose of the shape's centre in W.
+    pose: Pose = field(default_factory=lambda: Pose(
+        translation=[1.0, 0.2, 1.0]))
+
+
+@dataclass
+class AttitudeLoopConfig:
+    """The quadrotor's cascaded loop: body velocity ν_B and yaw rate → thrust
+    and attitude set-points → rotor thrusts (uam_drake.plant.attitude_loop)."""
+
+    # Update period [s] (500 Hz; at 1 kHz the station's responses —
+    # hover drift, velocity and yaw-rate steps, arm disturbance — agree to
+    # 3 digits, see analysis/results/station_characterization.json, at
+    # 1.5× the cost).
+    period: float = 0.002
+    # Velocity-loop proportional gain per world axis x, y, z [1/s].
+    velocity_kp: list[float] = field(default_factory=lambda: [2.5, 2.5, 4.0])
+    # Velocity-loop integral gain per world axis [1/s²].
+    velocity_ki: list[float] = field(default_factory=lambda: [1.0, 1.0, 2.0])
+    # Bound on each component of the velocity-error integral [m].
+    integral_limit: float = 1.0
+    # Roll/pitch attitude stiffness [N m/rad].
+    attitude_kp: float = 1.5
+    # Roll/pitch rate damping [N m s/rad].
+    attitude_kd: float = 0.2
+    # Roll/pitch attitude integral gain [N m/(rad s)] (rejects the arm's
+    # CoG torque).
+    attitude_ki: float = 1.0
+    # Yaw-rate gain [N m s/rad].
+    yaw_rate_kp: float = 0.15
+    # Largest tilt of the thrust from the vertical [deg].
+    max_tilt_deg: float = 25.0
+    # Largest thrust of one rotor [N] (RotorS Pelican motor: 7 N).
+    max_rotor_thrust: float = 7.0
+    # Smallest total thrust the velocity loop asks for [N].
+    min_thrust: float = 1.0
+
+
+@dataclass
+class ArmServoConfig:
+    """The arm joint servos: the velocity command integrated under bounds,
+    tracked by the plant's PD-controlled actuators at the plant step."""
+
+    # Bound on each joint's velocity [rad/s] (the model's limit is 2).
+    max_velocity: float = 1.0
+    # Bound on each joint's acceleration [rad/s²].
+    max_acceleration: float = 4.0
+    # Update period of the bounded integrator [s] (the joint PD runs at
+    # the plant step; 5 ms keeps the reference smooth at a fifth of the
+    # Python cost of 1 kHz).
+    period: float = 0.005
+    # PD stiffness of every joint actuator [N m/rad].
+    kp: float = 20.0
+    # PD damping of every joint actuator [N m s/rad].
+    kd: float = 0.25
+
+
+@dataclass
+class StationConfig:
+    """The simulated UAM station (uam_drake.plant.station.MakeUamStation)."""
+
+    # The UAM model (package://uam_drake/... or a file path).
+    uam_model: str = "package://uam_drake/uam.urdf"
+    # The target rig model.
+    target_model: str = "package://uam_drake/target_rig.sdf"
+    # MultibodyPlant discrete step [s] (2 ms: the same responses as 1 ms
+    # to 3 digits, 1.5× faster).
+    time_step: float = 0.002
+    # "landed": on its feet on the ground; "hovering": at
+    # `initial_base_position` with hover thrust.
+    start: str = "landed"
+    # Initial base position p_WB [m] (z is ignored when landed).
+    initial_base_position: list[float] = field(
+        default_factory=lambda: [0.0, 0.0, 1.0])
+    # Initial heading (yaw of B in W) [deg].
+    initial_yaw_deg: float = 0.0
+    # Initial arm joints q_a [deg]; empty for the mid-range pose.
+    initial_arm_position_deg: list[float] = field(default_factory=list)
+    # Extra point mass at the camera (a payload or gripper) [kg].
+    payload_mass: float = 0.0
+    # Pose of the target rig frame T in W.
+    target_pose: Pose = field(default_factory=lambda: Pose(
+        translation=[1.6, 0.0, 0.0], rpy_deg=[0.0, 0.0, 180.0]))
+    # Camera frame rate [Hz] (the intrinsics are `camera`): the one rate of
+    # the mission's controller half (feature source, estimator,
+    # task-priority controller and supervisor run at its period).
+    camera_rate: float = 20.0
+    # Render the camera (off: `camera.rgb_image` is a blank image; for
+    # ground-truth features and fast runs).
+    render_camera: bool = True
+    # Static obstacles.
+    obstacles: list[ObstacleConfig] = field(default_factory=list)
+    # Number k of nearest-obstacle vectors on `obstacle_vectors`.
+    num_obstacle_vectors: int = 1
+    # Obstacle distances beyond this are reported as "none" [m].
+    obstacle_range: float = 5.0
+    # The attitude loop.
+    attitude_loop: AttitudeLoopConfig = field(
+        default_factory=AttitudeLoopConfig)
+    # The arm servos.
+    arm_servo: ArmServoConfig = field(default_factory=ArmServoConfig)
+    # Show the simulation in Meshcat.
+    meshcat: bool = False
+
+
+def CheckModel(url: str, key: str):
+    """Raises ScenarioError naming ``key`` unless ``url`` (package:// or a
+    path) names an existing file."""
+    try:
+        from uam_drake.model import ResolveModelUrl
+        path = Path(ResolveModelUrl(url)) if url.startswith("package://") \
+            else Path(url)
+    except Exception as e:  # Drake raises for an unknown package
+        raise ScenarioError(f"'{key}': cannot resolve '{url}': {e}") from None
+    Require(path.is_file(), key, f"model file '{url}' does not exist")
+
+
+def ValidateStationConfig(st: StationConfig, p: str = "station"):
+    CheckModel(st.uam_model, f"{p}.uam_model")
+    CheckModel(st.target_model, f"{p}.target_model")
+    Require(0 < st.time_step <= 0.01, f"{p}.time_step",
+            f"must be in (0, 0.01] s, got {st.time_step}")
+    Require(st.start in ("landed", "hovering"), f"{p}.start",
+            f"must be 'landed' or 'hovering', got '{st.start}'")
+    Require(len(st.initial_base_position) == 3,
+            f"{p}.initial_base_position", "needs 3 entries [m]")
+    Require(len(st.initial_arm_position_deg) in (0, 6),
+            f"{p}.initial_arm_position_deg",
+            "needs 6 entries [deg] or none (mid-range)")
+    Require(st.payload_mass >= 0, f"{p}.payload_mass",
+            f"must be ≥ 0 kg, got {st.payload_mass}")
+    CheckPose(st.target_pose, f"{p}.target_pose")
+    Require(st.camera_rate > 0, f"{p}.camera_rate", "must be positive")
+    Require(st.num_obstacle_vectors >= 1, f"{p}.num_obstacle_vectors",
+            "must be ≥ 1")
+    Require(st.obstacle_range > 0, f"{p}.obstacle_range",
+            "must be positive")
+    sizes = dict(box=3, sphere=1, cylinder=2)
+    for i, obstacle in enumerate(st.obstacles):
+        key = f"{p}.obstacles[{i}]"
+        Require(obstacle.shape in sizes, f"{key}.shape",
+                f"must be box, sphere or cylinder, got '{obstacle.shape}'")
+        Require(len(obstacle.size) == sizes[obstacle.shape]
+                and min(obstacle.size) > 0, f"{key}.size",
+                f"a {obstacle.shape} needs {sizes[obstacle.shape]} "
+                "positive sizes [m]")
+        CheckPose(obstacle.pose, f"{key}.pose")
+    a = st.attitude_loop
+    Require(0 < a.period <= 0.01, f"{p}.attitude_loop.period",
+            "must be in (0, 0.01] s")
+    for name in ("velocity_kp", "velocity_ki"):
+        values = getattr(a, name)
+        Require(len(values) == 3 and min(values) >= 0,
+                f"{p}.attitude_loop.{name}", "needs 3 entries ≥ 0")
+    for name in ("attitude_kp", "attitude_kd", "yaw_rate_kp",
+                 "max_rotor_thrust", "min_thrust", "integral_limit"):
+        Require(getattr(a, name) > 0, f"{p}.attitude_loop.{name}",
+                "must be positive")
+    Require(a.attitude_ki >= 0, f"{p}.attitude_loop.attitude_ki",
+            "must be ≥ 0")
+    Require(0 < a.max_tilt_deg < 80, f"{p}.attitude_loop.max_tilt_deg",
+            "must be in (0, 80) deg")
+    s = st.arm_servo
+    Require(st.time_step <= s.period <= 0.05, f"{p}.arm_servo.period",
+            f"must be between {p}.time_step and 0.05 s")
+    for name in ("max_velocity", "max_acceleration", "kp", "kd"):
+        Require(getattr(s, name) > 0, f"{p}.arm_servo.{name}",
+                "must be positive")

@@ -1,0 +1,120 @@
+"""Configuration of perception: the true camera, the target points and the
+focal-length filter. Every field carries its unit and meaning in the comment
+beside it; the ``Validate*`` functions raise ScenarioError naming the key
+(``prefix.field``). Imports only the bottom of the package.
+
+Frames: T target, C camera optical frame (z out of the lens, x right,
+y down)."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uam_drake.errors import Require
+
+
+@dataclass
+class CameraIntrinsics:
+    """The true camera. Only the simulated camera reads this; the
+    uncalibrated controller never does (it knows only the principal point)."""
+
+    # Image width [px].
+    width: int = 640
+    # Image height [px].
+    height: int = 480
+    # True focal length α [px] (a 10 mm lens on 12.5 µm pixels, as in
+    # the paper's Sec. V-A).
+    focal_length: float = 800.0
+    # Principal point (u0, v0) [px], known to the controller.
+    principal_point: list[float] = field(
+        default_factory=lambda: [319.5, 239.5])
+
+
+@dataclass
+class TargetConfig:
+    """The 3-D target points (non-planar; uncalibrated PnP needs ≥ 6)."""
+
+    # "random": `num_points` points uniform in a box of half extents
+    # `half_extent` about T's origin, drawn from the scenario seed (the
+    # paper's "random set of target features"); "points": use `points`;
+    # "rig": the corners of the ArUco target rig (uam_drake.vision.target).
+    kind: str = "random"
+    # Number of random points (≥ 6).
+    num_points: int = 20
+    # Half extents of the random-point box along T's x, y, z [m].
+    half_extent: list[float] = field(default_factory=lambda: [0.1, 0.1, 0.1])
+    # Explicit points in T [m] for kind "points"; one [x, y, z] per point.
+    points: list[list[float]] = field(default_factory=list)
+
+    def Points(self, seed: int) -> np.ndarray:
+        """Returns the (N, 3) target points in T [m]."""
+        if self.kind == "points":
+            return np.asarray(self.points, dtype=float).reshape(-1, 3)
+        if self.kind == "rig":
+            from uam_drake.vision.target import RigPoints
+            return RigPoints()
+        rng = np.random.default_rng([seed, 0x7A67])
+        return rng.uniform(-1.0, 1.0, (self.num_points, 3)) * np.asarray(
+            self.half_extent, dtype=float)
+
+
+@dataclass
+class FocalFilterConfig:
+    """The scalar Kalman filter on α with innovation gating (beyond the
+    paper); see uam_drake.vision.upnp.FocalLengthFilter."""
+
+    # Initial standard deviation of α̂, as a fraction of the initial value.
+    initial_std_fraction: float = 0.5
+    # Floor of the random-walk standard deviation of α per √s, as a
+    # fraction of α (the adapted value takes over when α truly varies).
+    process_std_fraction: float = 0.002
+    # Rate of the covariance-matching adaptation of the process noise, in
+    # (0, 1]; 0 switches the adaptation off.
+    adapt_rate: float = 0.2
+    # Measurement standard deviation as a fraction of α, used when the
+    # refinement gives no covariance.
+    measurement_std_fraction: float = 0.03
+    # Innovations beyond this many standard deviations are rejected.
+    gate_sigma: float = 4.0
+    # After this many consecutive rejections the filter re-initializes on the
+    # newest measurement (follows a genuine step such as a zoom).
+    reset_after: int = 3
+
+
+def ValidateCameraIntrinsics(c: CameraIntrinsics, p: str = "camera"):
+    Require(c.width > 0, f"{p}.width", f"must be positive, got {c.width}")
+    Require(c.height > 0, f"{p}.height",
+            f"must be positive, got {c.height}")
+    Require(c.focal_length > 0, f"{p}.focal_length",
+            f"must be positive, got {c.focal_length}")
+    Require(len(c.principal_point) == 2, f"{p}.principal_point",
+            "needs 2 entries (u0, v0)")
+
+
+def ValidateTargetConfig(t: TargetConfig, p: str = "target"):
+    Require(t.kind in ("random", "points", "rig"), f"{p}.kind",
+            f"must be 'random', 'points' or 'rig', got '{t.kind}'")
+    if t.kind == "random":
+        Require(t.num_points >= 6, f"{p}.num_points",
+                f"uncalibrated PnP needs at least 6 points, "
+                f"got {t.num_points}")
+        Require(len(t.half_extent) == 3 and min(t.half_extent) > 0,
+                f"{p}.half_extent", "needs 3 positive entries [m]")
+    elif t.kind == "points":
+        Require(len(t.points) >= 6, f"{p}.points",
+                f"needs at least 6 points, got {len(t.points)}")
+        for i, point in enumerate(t.points):
+            Require(len(point) == 3, f"{p}.points[{i}]",
+                    f"needs 3 entries, got {len(point)}")
+
+
+def ValidateFocalFilterConfig(f: FocalFilterConfig, p: str = "servo.filter"):
+    Require(f.initial_std_fraction > 0, f"{p}.initial_std_fraction",
+            "must be positive")
+    Require(f.process_std_fraction >= 0, f"{p}.process_std_fraction",
+            "must be ≥ 0")
+    Require(f.measurement_std_fraction > 0, f"{p}.measurement_std_fraction",
+            "must be positive")
+    Require(0 <= f.adapt_rate <= 1, f"{p}.adapt_rate", "must be in [0, 1]")
+    Require(f.gate_sigma > 0, f"{p}.gate_sigma", "must be positive")
+    Require(f.reset_after >= 1, f"{p}.reset_after", "must be ≥ 1")
