@@ -25,7 +25,7 @@ GRAVITY = 9.81
 
 @dataclass(frozen=True)
 class AttitudeLoopGains:
-    """Gains and limits; see uam_drake.scenario.AttitudeLoopConfig."""
+    """Gains and limits; see uam_drake.plant.config.AttitudeLoopConfig."""
 
     velocity_kp: tuple           # (3,) [1/s] per world axis (x, y, z)
     velocity_ki: tuple           # (3,) [1/s²]
