@@ -99,9 +99,8 @@ def test_the_camera_rate_sets_every_period():
     half = MakeMissionDiagram(scenario).half
     for system in (half.features, half.estimator, half.controller,
                    half.supervisor):
-        periods = {e.period_sec() for e in
-                   system.GetPeriodicEvents().keys()}
-        assert periods == {0.04}, system.get_name()
+        timing = system.GetUniquePeriodicDiscreteUpdateAttribute()
+        assert timing.period_sec() == 0.04, system.get_name()
     for key in ("servo.period", "controller.period", "mission.period"):
         section, name = key.split(".")
         with pytest.raises(ScenarioError,
