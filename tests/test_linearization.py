@@ -2,7 +2,8 @@
 linearization): Drake's Linearize against finite differences of the
 closed-loop dynamics, the pieces against the station's and controller's own
 code, the Hurwitz verdict for good and bad gains, the Lyapunov equation and
-the SDP certificate."""
+the SDP certificate; the linearization's model (the law sampled and held)
+against the simulated station and the TaskPriorityController diagram."""
 
 import math
 
@@ -220,3 +221,258 @@ def test_sampled_loop_matches_the_hand_formula():
                     T, tau)
     np.testing.assert_allclose(M, [[1 - k * (T - tau), tau], [-k, 0.0]],
                                atol=1e-12)
+
+
+# ----------------------------------------------------------------------------
+# The linearization's model against the simulated station and controller.
+
+def _ideal_estimator(scenario):
+    """A direct-feedthrough stand-in for features + UibvsEstimator: the
+    exact control points c_C = X_CT c_T from the station's
+    ``ground_truth.camera_pose`` (X_WC of the station plant's camera_link)
+    and the project's uibvs_step with the true focal length; status OK.
+    Ports named as the estimator's, so the controller is wired as in
+    AddControllerHalf."""
+    from pydrake.common.value import AbstractValue
+    from pydrake.math import RigidTransform
+    from pydrake.systems.framework import LeafSystem
+
+    from uam_drake.control.estimator import STATUS_OK
+    from uam_drake.control.uibvs import uibvs_step
+    from uam_drake.vision.upnp import prepare_target
+
+    class IdealEstimator(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.set_name("IdealEstimator")
+            p_T = scenario.target.Points(scenario.seed)
+            self._c_T = prepare_target(p_T).control_points_T
+            self._X_WT = scenario.station.target_pose.ToRigidTransform()
+            X_CdT = scenario.servo.desired_camera_pose.ToRigidTransform(
+                ).inverse()
+            self._desired = X_CdT.multiply(self._c_T.T).T
+            self._pose = self.DeclareAbstractInputPort(
+                "camera_pose", AbstractValue.Make(RigidTransform()))
+            for name, size, get in (
+                    ("camera_twist", 6, lambda s, c: s.twist),
+                    ("servo_error", 6, lambda s, c: s.sigma),
+                    ("control_points_C", 12, lambda s, c: c.reshape(-1)),
+                    ("status", 1, lambda s, c: [STATUS_OK])):
+                self.DeclareVectorOutputPort(
+                    name, size,
+                    lambda context, out, get=get: out.SetFromVector(
+                        get(*self._step(context))))
+
+        def _step(self, context):
+            X_CT = self._pose.Eval(context).inverse().multiply(self._X_WT)
+            c_C = X_CT.multiply(self._c_T.T).T
+            servo = scenario.servo
+            return uibvs_step(
+                c_C, scenario.camera.focal_length,
+                np.asarray(scenario.camera.principal_point, dtype=float),
+                desired_control_points_C=self._desired, gain=servo.gain,
+                max_linear_speed=servo.max_linear_speed,
+                max_angular_speed=servo.max_angular_speed), c_C
+
+    return IdealEstimator()
+
+
+def _station_and_controller(scenario, config):
+    """Path B's diagram: MakeUamStation(continuous=True), the ideal
+    estimator on its ground_truth.camera_pose, the real
+    TaskPriorityController (period config.period, offset 0) on the
+    estimator's and the station's sensor ports, its commands into the
+    station. Returns (diagram, station, controller)."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from uam_drake.control.task_priority import TaskPriorityController
+    from uam_drake.plant.station import MakeUamStation
+    builder = DiagramBuilder()
+    station = builder.AddSystem(MakeUamStation(scenario, continuous=True))
+    estimator = builder.AddSystem(_ideal_estimator(scenario))
+    controller = builder.AddSystem(TaskPriorityController(config, offset=0.0))
+    builder.Connect(station.GetOutputPort("ground_truth.camera_pose"),
+                    estimator.GetInputPort("camera_pose"))
+    for name, port in (("camera_twist", "camera_twist"),
+                       ("servo_error", "servo_error"),
+                       ("control_points_C", "control_points_C"),
+                       ("servo_status", "status")):
+        builder.Connect(estimator.GetOutputPort(port),
+                        controller.GetInputPort(name))
+    for name in ("base_attitude", "base_angular_velocity", "arm_position"):
+        builder.Connect(station.GetOutputPort(name),
+                        controller.GetInputPort(name))
+    for name in ("base_velocity_command", "arm_velocity_command"):
+        builder.Connect(controller.GetOutputPort(name),
+                        station.GetInputPort(name))
+    return builder.Build(), station, controller
+
+
+# Both paths' integrators, error-controlled to this accuracy.
+_ACCURACY = 1e-10
+
+
+def _simulate_path_a(half, x0, period, samples):
+    """The linearization's plant half (MakeServoClosedLoop(closed=False))
+    with ServoLawMath.command sampled at t_k = k·period from the state and
+    held (zero-order hold) to t_{k+1}; Drake's RK5. Returns the states at
+    the t_k (loop layout) and the commands."""
+    from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+    simulator = Simulator(half.diagram)
+    ResetIntegratorFromFlags(simulator, "runge_kutta5", period)
+    simulator.get_mutable_integrator().set_target_accuracy(_ACCURACY)
+    context = simulator.get_mutable_context()
+    context.SetContinuousState(x0)
+    port = half.diagram.get_input_port(0)
+    port.FixValue(context, np.zeros(COMMAND_SIZE))
+    plant = half.slices["plant"]
+    states, commands = [], []
+    for k in range(samples + 1):
+        simulator.AdvanceTo(k * period)
+        x = context.get_continuous_state_vector().CopyToVector()
+        states.append(x)
+        commands.append(half.law.command(x[plant]))
+        port.FixValue(context, commands[-1])
+    return np.array(states), np.array(commands)
+
+
+def _simulate_path_b(scenario, config, half, x0, period, samples):
+    """Path B from x0 (given in the loop's layout, mapped by subsystem);
+    Drake's default RK3. Returns the states at the t_k (in the loop's
+    layout), the commands the controller computed at the t_k, its
+    acceleration scales and faults."""
+    from pydrake.systems.analysis import Simulator
+
+    from uam_drake.control.task_priority import UnpackDiagnostics
+    diagram, station, controller = _station_and_controller(scenario, config)
+    simulator = Simulator(diagram)
+    simulator.get_mutable_integrator().set_target_accuracy(_ACCURACY)
+    context = simulator.get_mutable_context()
+    parts = ((station.parts.plant, half.slices["plant"]),
+             (station.half.attitude, half.slices["integrals"]),
+             (station.half.arm_reference, half.slices["arm_reference"]))
+    assert context.num_continuous_states() == x0.size
+    for system, part in parts:
+        system.GetMyMutableContextFromRoot(context).SetContinuousState(
+            x0[part])
+    c_ctrl = controller.GetMyContextFromRoot(context)
+    states, commands, scales, faults = [], [], [], []
+    for k in range(samples + 1):
+        simulator.AdvanceTo(k * period)
+        x = np.zeros(x0.size)
+        for system, part in parts:
+            x[part] = system.GetMyContextFromRoot(
+                context).get_continuous_state_vector().CopyToVector()
+        states.append(x)
+        if k > 0:       # the update at t_{k-1}, held over [t_{k-1}, t_k)
+            commands.append(np.concatenate((
+                controller.GetOutputPort("base_velocity_command").Eval(
+                    c_ctrl),
+                controller.GetOutputPort("arm_velocity_command").Eval(
+                    c_ctrl))))
+            diagnostics = UnpackDiagnostics(
+                controller.get_diagnostics_output_port().Eval(c_ctrl))
+            scales.append(diagnostics["acceleration_scale"])
+            faults.append(controller.get_fault_output_port().Eval(
+                c_ctrl)[0])
+    return (np.array(states), np.array(commands), np.array(scales),
+            np.array(faults))
+
+
+def test_linearized_model_equals_the_station_and_controller(scenario):
+    """The linearization's model and the simulated station + controller
+    diagram give the same trajectory, to 1e-6, for 3 s (60 controller
+    samples) from a start 4.6 cm / 2.7° off the servo goal (issue 14).
+
+    Path A, the linearization's model: the plant half of
+    MakeServoClosedLoop(closed=False) (AddUamPlant(continuous=True) +
+    AddPlantHalf) driven by ServoLawMath.command — the ideal estimator on
+    the camera pose from the controller's kinematics (UamKinematics, its
+    own MultibodyPlant of controller.model), attitude and gyro straight
+    from the RPY state, controller_step without the acceleration bound —
+    sampled at t_k = k·h (h = controller.period) and held to t_{k+1} in
+    the test's loop (FixValue), integrated with RK5.
+
+    Path B, the independent one: MakeUamStation(continuous=True) (its
+    Diagram, exported ports, StationSensors' conversions: roll-pitch-yaw
+    through the rotation matrix, the gyro in B), an ideal estimator fed
+    by the station's ground_truth.camera_pose (the station plant's
+    camera_link pose, BodyPose on body_poses), and the real
+    TaskPriorityController LeafSystem wired by port names (its port
+    reads, discrete state, periodic event at offset 0 with its own
+    period, the command held as its state, the acceleration bound ON),
+    integrated with Drake's default RK3. The controller runs the
+    linearization's task stack (tasks = [S], the scenario's other
+    settings as they are); the acceleration bound is asserted inactive
+    (scale exactly 1 at every sample), so both paths apply the same law.
+
+    Shared: the builders of the continuous plant and its half
+    (AddUamPlant, AddPlantHalf), controller_step and uibvs_step, the
+    scenario. So this checks the linearization's plumbing and
+    conversions, not the physics or the law's math (tested elsewhere).
+
+    Tolerance: the two paths realize the same sampled-data trajectory,
+    so what separates them is each integrator's error (accuracy 1e-10,
+    RK5 against RK3: measured 1.2e-9 over the run; with the same
+    integrator in both it is round-off, ~1e-12) and the round-off of the
+    independent conversions. 1e-6 is ~1000× that and well below any
+    modelling difference (measured, each in one path only): a 0.1 %
+    change of one gain moves the trajectory by 1e-5–2.4e-5 (servo gain
+    2.4e-5, the attitude loop's x velocity P gain 1.0e-5, the arm PD's
+    k_p 9.8e-6), the camera frame 0.1 mm off by 4.8e-5, the controller
+    sampled 1 ms late by 8.6e-5 or at 50.1 ms by 5.0e-5, the gyro taken
+    in W instead of B by 3.5e-3; the trajectory itself travels 2.4e-2.
+    The servo gain ×1.001 in path A is checked here to miss by more than
+    10× the tolerance."""
+    import dataclasses
+
+    from uam_drake.analysis.linearization import (
+        SolveGoalConfiguration, TrimState)
+    tolerance = 1e-6
+    duration = 3.0
+    period = scenario.controller.period
+    samples = int(round(duration / period))
+    half = MakeServoClosedLoop(scenario, closed=False)
+    law = half.law
+    plant = half.slices["plant"]
+
+    # The start: at rest (integrators and PD references trimmed for zero
+    # command) at the goal configuration plus an offset of the base and
+    # the arm.
+    z_goal, _ = SolveGoalConfiguration(law)
+    dz = np.concatenate(([0.03, -0.02, 0.02], np.deg2rad([4.0]),
+                         np.deg2rad([4.0, -4.0, 3.0, 4.0, -3.0, 4.0])))
+    x0, residual = TrimState(half, z_goal + dz)
+    assert residual < 1e-9
+    e0 = law.camera_error(x0[plant])
+    assert 0.02 < np.linalg.norm(e0[:3]) < 0.05
+    assert np.deg2rad(2.0) < np.linalg.norm(e0[3:]) < np.deg2rad(5.0)
+
+    config = dataclasses.replace(scenario.controller, tasks=list(law.tasks))
+    x_a, u_a = _simulate_path_a(half, x0, period, samples)
+    x_b, u_b, acceleration_scale, faults = _simulate_path_b(
+        scenario, config, half, x0, period, samples)
+
+    assert np.all(faults == 0.0)
+    assert np.all(acceleration_scale == 1.0)   # the bound never acts
+    # The run is not trivial: the loop moves and the error comes down.
+    travel = np.max(np.abs(x_a - x_a[0]))
+    assert travel > 1e-2
+    e_end = law.camera_error(x_a[-1][plant])
+    assert np.linalg.norm(e_end[:3]) < 0.5 * np.linalg.norm(e0[:3])
+
+    state_error = np.max(np.abs(x_a - x_b))
+    command_error = np.max(np.abs(u_a[:-1] - u_b))
+    worst = np.unravel_index(np.argmax(np.abs(x_a - x_b)), x_a.shape)
+    assert state_error <= tolerance, (
+        f"trajectories differ by {state_error:.3g} (state entry "
+        f"{worst[1]} at t = {worst[0] * period:.2f} s); travel "
+        f"{travel:.3g}")
+    assert command_error <= tolerance, (
+        f"commands differ by {command_error:.3g}")
+
+    # The tolerance sees a 0.1 % change of one gain.
+    detuned = MakeServoClosedLoop(scenario, closed=False,
+                                  servo_gain=1.001 * scenario.servo.gain)
+    x_d, _ = _simulate_path_a(detuned, x0, period, samples)
+    assert np.max(np.abs(x_d - x_b)) > 10.0 * tolerance
