@@ -51,8 +51,9 @@ from uam_drake.vision.config import (
     CameraIntrinsics, TargetConfig, ValidateCameraIntrinsics,
     ValidateTargetConfig)
 
-__all__ = ["LoadScenario", "Scenario", "ScenarioError", "ScenarioDirectory",
-           "ShippedScenarios", "ValidateScenario", "WithFeatureSource"]
+__all__ = ["LoadScenario", "Scenario", "ScenarioData", "ScenarioError",
+           "ScenarioDirectory", "ShippedScenarios", "ValidateScenario",
+           "WithFeatureSource"]
 
 DEFAULT_SCENARIO = "default.yaml"
 
@@ -259,6 +260,17 @@ def _ParseScenario(text: str) -> Scenario:
     if data is None:
         data = {}
     return ValidateScenario(_Build(Scenario, data, "", Scenario()))
+
+
+def ScenarioData(scenario: Scenario) -> dict:
+    """``scenario`` as the plain nested dict a scenario file holds
+    (``LoadScenario(text=yaml.safe_dump(ScenarioData(s)))`` gives ``s``
+    back): every field, except the periods the camera rate sets."""
+    data = dataclasses.asdict(scenario)
+    for key in _CAMERA_PERIOD_KEYS:
+        section, name = key.split(".")
+        data[section].pop(name, None)
+    return data
 
 
 def WithFeatureSource(scenario: Scenario, feature_source: str = None

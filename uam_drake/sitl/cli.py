@@ -99,9 +99,9 @@ def HardwareScenarioYaml(scenario, hardware: dict) -> str:
     """The YAML of ``scenario`` with its ``hardware`` section updated by
     ``hardware`` (nested dict), loadable by ``LoadScenario``."""
     import yaml
-    from pydrake.common.yaml import yaml_dump_typed
+    from uam_drake.scenario import ScenarioData
 
-    data = yaml.safe_load(yaml_dump_typed(scenario))
+    data = ScenarioData(scenario)
     section = data.setdefault("hardware", {})
     for key, values in hardware.items():
         section.setdefault(key, {}).update(values)
