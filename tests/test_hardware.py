@@ -1,4 +1,4 @@
-"""The hardware station (issue 8): port parity with the simulated station,
+"""The hardware station: port parity with the simulated station,
 the autopilot link (state machine, set-points, failsafes, fuzzing) against
 a scripted fake autopilot on loopback UDP, the arm bus against the SITL's
 Dynamixel emulator, the frame grabber on generated files, the station's

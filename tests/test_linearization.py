@@ -382,7 +382,7 @@ def _simulate_path_b(scenario, config, half, x0, period, samples):
 def test_linearized_model_equals_the_station_and_controller(scenario):
     """The linearization's model and the simulated station + controller
     diagram give the same trajectory, to 1e-6, for 3 s (60 controller
-    samples) from a start 4.6 cm / 2.7° off the servo goal (issue 14).
+    samples) from a start 4.6 cm / 2.7° off the servo goal.
 
     Path A, the linearization's model: the plant half of
     MakeServoClosedLoop(closed=False) (AddUamPlant(continuous=True) +
@@ -430,7 +430,7 @@ def test_linearized_model_equals_the_station_and_controller(scenario):
         SolveGoalConfiguration, TrimState)
     tolerance = 1e-6
     duration = 3.0
-    period = scenario.controller.period
+    period = scenario.MissionPeriod()
     samples = int(round(duration / period))
     half = MakeServoClosedLoop(scenario, closed=False)
     law = half.law

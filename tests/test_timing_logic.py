@@ -1,4 +1,4 @@
-"""The hardware path's timing logic on simulated time (issue 14): the
+"""The hardware path's timing logic on simulated time: the
 link's heartbeat-loss and stale-ATTITUDE failsafes, its set-point watchdog
 and pacing, its rate estimates; the arm bus's command watchdog, stale-angle
 zeroing and cycle rate; the real-time loop's re-baselining. Every clock

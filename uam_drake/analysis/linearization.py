@@ -1,5 +1,5 @@
 """The servo closed loop with the plant in it, linearized with Drake's
-``Linearize`` about the servo equilibrium (issue 7, beyond Eq. 29): its
+``Linearize`` about the servo equilibrium (beyond Eq. 29): its
 eigenvalues, a quadratic Lyapunov function from
 ``RealContinuousLyapunovEquation``, a Lyapunov certificate with a decay
 rate searched as an SDP with ``MathematicalProgram``, a sampled estimate
@@ -1183,7 +1183,7 @@ def AnalyzeLinearization(scenario, *, rays: int = 100, seed: int = 0,
     K[:, plant] = law.command_jacobian(eq.x[plant])
     composition = float(np.max(np.abs(A - (open_loop.A() + open_loop.B() @ K)))
                         / np.max(np.abs(A)))
-    period = scenario.controller.period
+    period = scenario.MissionPeriod()
     delay = SUPERVISOR_OFFSET
     sampled = SampledLoop(open_loop.A(), open_loop.B(), K, period, delay)
     mu = np.linalg.eigvals(sampled)
