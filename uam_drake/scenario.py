@@ -15,10 +15,11 @@ that read it:
 - ``uam_drake.geometry``: Pose.
 
 A scenario file is YAML whose keys mirror these dataclasses; anything not
-given keeps its default. :func:`LoadScenario` parses a file once
-(``yaml.safe_load``) and builds the dataclasses from that tree in one typed
-walk: unknown keys, values of the wrong type and values out of range fail
-with a message that names the key (for example ``servo.gain``).
+given keeps its default. :func:`LoadScenario` parses a file once, with
+Drake's ``yaml_load_typed``; unknown keys, values of the wrong type and
+values out of range fail with a message that names the key (for example
+``servo.gain``) — for a file ``yaml_load_typed`` refuses, whose messages
+name no key, a second look on that error path finds it.
 
 One camera period: every system of a mission's controller half runs at
 1/``station.camera_rate`` (the free camera at 1/``free_camera.camera_rate``);
@@ -27,6 +28,7 @@ no other key sets it.
 
 import copy
 import dataclasses
+import math
 import typing
 from dataclasses import dataclass, field
 from importlib.resources import files
@@ -34,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from pydrake.common.yaml import yaml_load_typed
 
 from uam_drake.control.config import (
     MissionConfig, ServoConfig, SuccessCriteria, ValidateMissionConfig,
@@ -118,7 +121,8 @@ class Scenario:
 def _Build(schema, data, path: str, target):
     """Merges the parsed YAML mapping ``data`` into ``target`` (an instance
     of the dataclass ``schema``, changed in place), raising ScenarioError
-    naming the first unknown key or mistyped value."""
+    naming the first unknown key or mistyped value (the diagnosis of a text
+    ``yaml_load_typed`` refused)."""
     hints = typing.get_type_hints(schema)
     if not isinstance(data, dict):
         raise ScenarioError(
@@ -249,6 +253,33 @@ def LoadScenario(filename=None, *, text: str = None) -> Scenario:
 
 
 def _ParseScenario(text: str) -> Scenario:
+    """The scenario of YAML ``text``: parsed once, by ``yaml_load_typed``
+    (keys not given keep the defaults of ``Scenario()``). Its messages do
+    not name the key, so a text it refuses is diagnosed again on that path
+    alone (:func:`_Diagnose`)."""
+    defaults = Scenario()
+    # TaskPriorityConfig keeps a period field (the controller reads it) that
+    # the camera rate sets: a NaN default tells whether a file gave it.
+    defaults.controller.period = math.nan
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=text or "{}",
+                                   defaults=defaults)
+    except Exception as e:            # noqa: BLE001 — any refusal
+        scenario = _Diagnose(text, e)
+    if not math.isnan(scenario.controller.period):
+        key = "controller.period"
+        raise ScenarioError(f"'{key}': is the camera period, not a key: set "
+                            f"{_CAMERA_PERIOD_KEYS[key]} [Hz] instead")
+    scenario.controller.period = scenario.MissionPeriod()
+    _CheckFinite(scenario, "")
+    return ValidateScenario(scenario)
+
+
+def _Diagnose(text: str, error: Exception) -> Scenario:
+    """Why ``yaml_load_typed`` refused ``text``, as a ScenarioError naming
+    the line (bad YAML) or the key (unknown key, wrong type): the text is
+    parsed with ``yaml.safe_load`` and walked against the schema. Returns
+    the defaults for a document that holds nothing (only comments)."""
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
@@ -257,9 +288,26 @@ def _ParseScenario(text: str) -> Scenario:
                  if mark is not None else "")
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
         raise ScenarioError(f"{where}not valid YAML: {problem}") from None
-    if data is None:
-        data = {}
-    return ValidateScenario(_Build(Scenario, data, "", Scenario()))
+    if data is None:                  # only comments: the defaults
+        scenario = Scenario()
+        scenario.controller.period = math.nan
+        return scenario
+    _Build(Scenario, data, "", Scenario())
+    raise ScenarioError(" ".join(str(error).split())) from None
+
+
+def _CheckFinite(value, path: str):
+    """Every number of the loaded scenario is finite (ScenarioError naming
+    the key)."""
+    if dataclasses.is_dataclass(value):
+        for f in dataclasses.fields(value):
+            _CheckFinite(getattr(value, f.name),
+                         f"{path}.{f.name}" if path else f.name)
+    elif isinstance(value, list):
+        for i, item in enumerate(value):
+            _CheckFinite(item, f"{path}[{i}]")
+    elif isinstance(value, float) and not np.isfinite(value):
+        raise ScenarioError(f"'{path}': must be finite, got {value!r}")
 
 
 def ScenarioData(scenario: Scenario) -> dict:
