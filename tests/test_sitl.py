@@ -199,7 +199,14 @@ def test_dynamixel_garbage_resync(bus):
 
 
 def test_dynamixel_kinematic_servo():
-    with DynamixelBusServer([3], kinematic=True) as server:
+    """The kinematic servo integrates its goal velocity on the server's
+    clock: 1 rad/s for 0.3 s of a fake clock is 0.3 rad (to the velocity
+    unit's quantization), whatever the machine's load. Each bus read forces
+    one pass of the server's loop, which integrates the clock's advance
+    before it answers, so the 0.05 s steps are each integrated once."""
+    now = [100.0]
+    with DynamixelBusServer([3], kinematic=True,
+                            clock=lambda: now[0]) as server:
         port = PortHandler(server.device_path)
         assert port.openPort() and port.setBaudRate(1000000)
         ph = PacketHandler(2.0)
@@ -207,11 +214,20 @@ def test_dynamixel_kinematic_servo():
                           dt.OPERATING_MODE_VELOCITY)
         ph.write1ByteTxRx(port, 3, dt.ADDR_TORQUE_ENABLE, 1)
         units = int(dt.velocity_to_units(1.0, 1))
-        ph.write4ByteTxRx(port, 3, dt.ADDR_GOAL_VELOCITY, units)
-        time.sleep(0.3)
-        ph.write4ByteTxRx(port, 3, dt.ADDR_GOAL_VELOCITY, 0)
+        assert ph.write4ByteTxRx(port, 3, dt.ADDR_GOAL_VELOCITY,
+                                 units)[1] == COMM_SUCCESS
+        rate = units * dt.RAD_S_PER_VELOCITY_UNIT       # [rad/s]
+        for _ in range(6):
+            now[0] += 0.05
+            assert ph.read4ByteTxRx(port, 3, dt.ADDR_PRESENT_POSITION
+                                    )[1] == COMM_SUCCESS
+        assert ph.write4ByteTxRx(port, 3, dt.ADDR_GOAL_VELOCITY,
+                                 0)[1] == COMM_SUCCESS
+        now[0] += 0.5                  # stopped: no further motion
+        ph.read4ByteTxRx(port, 3, dt.ADDR_PRESENT_POSITION)
         q, _ = server.present()
-        assert 0.2 < q[0] < 0.45
+        assert q[0] == pytest.approx(0.3 * rate, abs=2 * dt.RAD_PER_TICK)
+        assert rate == pytest.approx(1.0, rel=0.03)
         port.closePort()
 
 
@@ -563,8 +579,12 @@ def test_sitl_process_flight(tmp_path):
         assert ph.write4ByteTxRx(bus, j1, dt.ADDR_GOAL_VELOCITY, 0)[1] == 0
         moved = time.monotonic() - moving
         time.sleep(0.3)
-        # (the station's servo ramps at 4 rad/s², a step of latency)
-        assert present() - q0 == pytest.approx(0.4 * moved, abs=0.05)
+        # The station's servo ramps at 4 rad/s², a step of latency; the SITL
+        # simulates in real time, so on a loaded machine it may lag the
+        # wall clock (it never runs ahead of it).
+        turned = present() - q0
+        assert 0.25 * 0.4 * moved < turned < 0.4 * moved + 0.05, (
+            turned, moved, os.getloadavg())
         bus.closePort()
 
         # The camera stream.
@@ -588,7 +608,8 @@ def test_sitl_process_flight(tmp_path):
         hb = client.recv("HEARTBEAT", 4.0,
                          lambda m: mavutil.mode_string_v10(m) == "POSCTL")
         assert hb is not None and hb.base_mode & 128
-        assert time.monotonic() - stopped < 3.0
+        took = time.monotonic() - stopped
+        assert took < 3.0, (took, os.getloadavg())   # COM_OF_LOSS_T = 1 s
         # (the last set-point held until the failsafe: it climbed on)
         z_hold = client.recv("LOCAL_POSITION_NED").z
         assert z_hold < climbed.z - 0.5

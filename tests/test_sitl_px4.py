@@ -5,6 +5,7 @@ kinematic stand-in of the station from test_sitl.py. Every wait bounded;
 the timing margins are wide (a loaded 2-core machine)."""
 
 import math
+import os
 import socket
 import struct
 import time
@@ -605,7 +606,12 @@ def test_wire_common_client_sequence(px4_vehicle):
                   lambda m: mavutil.mode_string_v10(m) == "POSCTL")
     assert hb is not None and hb.base_mode & 128
     assert hb.system_status == mavlink.MAV_STATE_CRITICAL
-    assert 0.9 <= time.monotonic() - stopped <= 3.0
+    took = time.monotonic() - stopped
+    # COM_OF_LOSS_T is 1 s on the vehicle's clock (the exact timing is
+    # test_rule_offboard_loss_position_mode_and_back's, on an injected
+    # clock); here only that it comes, not early, on a possibly loaded
+    # machine.
+    assert 0.9 <= took <= 3.0, (took, os.getloadavg())
     api.stream(0.3, vz=0.0)
     assert api.recv("HEARTBEAT", 3.0, lambda m: mavutil.mode_string_v10(
         m) == "OFFBOARD") is not None

@@ -530,29 +530,8 @@ class TaskPriorityController(LeafSystem):
     def config(self) -> TaskPriorityConfig:
         return self._config
 
-    def get_camera_twist_input_port(self):
-        return self._camera_twist
-
-    def get_servo_error_input_port(self):
-        return self._servo_error
-
-    def get_control_points_input_port(self):
-        return self._control_points
-
-    def get_servo_status_input_port(self):
-        return self._servo_status
-
-    def get_base_attitude_input_port(self):
-        return self._attitude
-
-    def get_base_angular_velocity_input_port(self):
-        return self._gyro
-
     def get_arm_position_input_port(self):
         return self._arm_position
-
-    def get_obstacle_vectors_input_port(self):
-        return self._obstacles
 
     def get_base_velocity_command_output_port(self):
         return self._base_command
