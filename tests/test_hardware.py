@@ -1551,6 +1551,40 @@ def test_grabber_replays_a_video_file_paced_newest_only(tmp_path):
         grabber.stop()
 
 
+def test_grabber_replay_keeps_an_absolute_schedule_on_its_clock(tmp_path):
+    """The replay's pacing on a fake clock: each frame is due at start + k
+    periods; a late wake-up (0.12 s at the 5th frame, 2.4 periods) skips
+    the 2 whole frames it missed instead of bursting or drifting, so the 20
+    frames of a 20 fps file end exactly at 1.0 s with 18 published and 2
+    dropped."""
+    path = str(tmp_path / "replay.avi")
+    writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 20.0,
+                             (64, 48))
+    for f in _frames(20):
+        writer.write(f)
+    writer.release()
+    now, waits = [0.0], []
+
+    def wait(timeout):
+        waits.append(timeout)
+        now[0] += timeout + (0.12 if len(waits) == 5 else 0.0)
+        return False
+    grabber = FrameGrabber(CameraCaptureConfig(source=path), 64, 48,
+                           clock=lambda: now[0], wait=wait)
+    grabber.start()
+    try:
+        assert wait_for(lambda: grabber.latest().eof, 10.0), grabber.events
+        end = grabber.latest()
+    finally:
+        grabber.stop()
+    assert (end.index, end.dropped) == (18, 2)
+    assert now[0] == pytest.approx(1.0, abs=1e-9)
+    assert waits[:5] == pytest.approx([0.05] * 5, abs=1e-9)
+    # After the skip the next frame is due at 8 periods: 0.40 - 0.37 s.
+    assert waits[5] == pytest.approx(0.03, abs=1e-9)
+    assert waits[6:] == pytest.approx([0.05] * (len(waits) - 6), abs=1e-9)
+
+
 def test_grabber_image_sequence_loops_at_the_camera_rate(tmp_path):
     for i, f in enumerate(_frames(5)):
         cv2.imwrite(str(tmp_path / f"f_{i:03d}.png"), f)

@@ -92,10 +92,16 @@ class FrameGrabber:
         width, height: the expected image size [px].
         default_fps: the replay rate of an image sequence when
             ``config.fps`` is 0 (the camera rate).
+        clock: the time [s] of frame stamps, ages and the replay schedule
+            (``time.monotonic`` by default).
+        wait: the replay's pacing wait, ``wait(timeout) -> stop`` (default:
+            the stop event's wait); a test with a fake clock passes one
+            that advances it.
     """
 
     def __init__(self, config: CameraCaptureConfig, width: int, height: int,
-                 *, default_fps: float = 20.0, clock=time.monotonic):
+                 *, default_fps: float = 20.0, clock=time.monotonic,
+                 wait=None):
         self.config = config
         self.width, self.height = int(width), int(height)
         self.kind = source_kind(config.source)
@@ -103,6 +109,9 @@ class FrameGrabber:
         self._clock = clock
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        # The replay's pacing wait: (timeout [s]) -> True to stop. With a
+        # fake ``clock`` a test passes a ``wait`` that advances it.
+        self._wait = wait or self._stop.wait
         self._thread = None
         self._capture = None
         self._frame = None
@@ -268,7 +277,7 @@ class FrameGrabber:
         frame_number = 1        # the first frame went out at start
         while not self._stop.is_set():
             due = start + frame_number * period
-            if self._stop.wait(max(0.0, due - self._clock())):
+            if self._wait(max(0.0, due - self._clock())):
                 break
             # Behind by whole frames: skip them (a live camera drops them).
             behind = int((self._clock() - due) / period)
