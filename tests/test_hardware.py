@@ -2144,3 +2144,28 @@ def test_cli_deploy_reports_a_failed_start(tmp_path, capsys):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert "no-such-tty" in summary["start_error"]
     assert summary["exit_code"] == 2
+
+
+def test_slow_velocity_goals_average_to_the_rate_instead_of_rounding_to_zero():
+    """0.008 rad/s is a third of the X series' velocity unit (0.024 rad/s):
+    rounded, every write is 0 and the joint never moves (the servo stalls
+    just short of its goal); dithered, the units written over 300 writes
+    average to the rate, each write stays within one unit of it, and a zero
+    rate writes exactly 0."""
+    from uam_drake.hardware import dynamixel_table as dt
+    qdot = np.array([0.008, -0.008, 0.0, 0.05, -0.3, 0.012])
+    directions = np.array([1, -1, 1, 1, -1, 1])
+    assert np.count_nonzero(dt.velocity_to_units(qdot, directions)[:2]) == 0
+    residual = np.zeros(6)
+    written = []
+    for _ in range(300):
+        units, residual = dt.velocity_to_units_dithered(qdot, directions,
+                                                        residual)
+        written.append(units)
+        assert np.all(np.abs(residual) <= 0.5)
+    written = np.array(written)
+    mean_rate = dt.units_to_velocity(written.mean(axis=0), directions)
+    assert mean_rate == pytest.approx(qdot, abs=1e-4)
+    exact = directions * qdot / dt.RAD_S_PER_VELOCITY_UNIT
+    assert np.all(np.abs(written - exact) <= 1.0)
+    assert np.all(written[:, 2] == 0)

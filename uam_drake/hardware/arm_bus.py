@@ -137,6 +137,7 @@ class DynamixelArmBus:
         self._read_time = None
         self._goal = None               # position mode [rad]
         self._goal_frozen = False
+        self._residual = None           # velocity mode: sub-unit carry
         self._last_write = None
         self.events = []
         self.errors = []
@@ -297,7 +298,10 @@ class DynamixelArmBus:
     def _send(self, qdot, hold: bool = False):
         """One goal write of rates ``qdot`` (already limited)."""
         if self.config.mode == "velocity":
-            values = dt.velocity_to_units(qdot, self._dir)
+            if hold or self._residual is None:
+                self._residual = np.zeros(len(self._ids))
+            values, self._residual = dt.velocity_to_units_dithered(
+                qdot, self._dir, self._residual)
         else:
             q = self._snapshot.q
             if ((hold and not self._goal_frozen) or self._goal is None

@@ -53,6 +53,22 @@ def velocity_to_units(qdot, directions) -> np.ndarray:
                    / RAD_S_PER_VELOCITY_UNIT).astype(np.int64)
 
 
+def velocity_to_units_dithered(qdot, directions, residual):
+    """Goal-velocity units of joint rates [rad/s] whose *average* over
+    successive writes is the rate: the part below one unit (0.229 rpm,
+    0.024 rad/s, the X series' resolution) carries over to the next write
+    (first-order error feedback), so a slow rate is not rounded to a
+    standstill. Returns (units (int), the new residual in units, each in
+    [-0.5, 0.5]); a zero rate writes 0 and clears its residual."""
+    exact = (np.asarray(directions, float) * np.asarray(qdot, float)
+             / RAD_S_PER_VELOCITY_UNIT)
+    wanted = exact + np.asarray(residual, float)
+    units = np.rint(wanted).astype(np.int64)
+    left = np.where(exact == 0.0, 0.0, wanted - units)
+    units = np.where(exact == 0.0, 0, units)
+    return units, left
+
+
 def units_to_velocity(units, directions) -> np.ndarray:
     """Joint rates [rad/s] from present-velocity units."""
     return (np.asarray(directions, float) * np.asarray(units, float)
