@@ -316,10 +316,10 @@ class KinematicPlant:
 class Client:
     """A pymavlink ground-station client listening on a free port."""
 
-    def __init__(self, port, source_component=190):
+    def __init__(self, port, source_component=190, **connection):
         self.link = mavutil.mavlink_connection(
             f"udpin:127.0.0.1:{port}", source_system=255,
-            source_component=source_component)
+            source_component=source_component, **connection)
 
     def recv(self, kind, timeout=2.0, condition=lambda m: True):
         end = time.monotonic() + timeout
@@ -331,9 +331,9 @@ class Client:
                 return m
         return None
 
-    def command(self, command, *params, timeout=2.0):
+    def command(self, command, *params, timeout=2.0, target=(1, 1)):
         params = list(params) + [0.0] * (7 - len(params))
-        self.link.mav.command_long_send(1, 1, command, 0, *params)
+        self.link.mav.command_long_send(*target, command, 0, *params)
         ack = self.recv("COMMAND_ACK", timeout,
                         lambda m: m.command == command)
         return None if ack is None else ack.result

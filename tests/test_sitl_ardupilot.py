@@ -593,19 +593,13 @@ def test_sqrt_controller():
 # Over loopback: MavlinkVehicle with the ArduCopter commander, a pymavlink
 # client, a kinematic plant in real time.
 
-import socket  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from test_sitl import Client as SitlClient, free_udp_port  # noqa: E402
 from uam_drake.sitl.vehicle import MavlinkVehicle  # noqa: E402
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class RealTimePlant:
@@ -644,29 +638,19 @@ class RealTimePlant:
         self._thread.join(2.0)
 
 
-class Client:
-    """A ground station (system 255) listening where the vehicle sends."""
+class Client(SitlClient):
+    """A ground station (system 255) listening where the vehicle sends,
+    with ArduPilot's dialect and this file's longer waits."""
 
     def __init__(self, port):
-        self.link = mavutil.mavlink_connection(
-            f"udpin:127.0.0.1:{port}", source_system=255,
-            source_component=190, dialect="ardupilotmega")
+        super().__init__(port, dialect="ardupilotmega")
 
     def recv(self, kind, timeout=3.0, condition=lambda m: True):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            m = self.link.recv_match(type=kind, blocking=True, timeout=max(
-                end - time.monotonic(), 0.01))
-            if m is not None and condition(m):
-                return m
-        return None
+        return super().recv(kind, timeout, condition)
 
     def command(self, command, *params, timeout=3.0, target=(1, 1)):
-        params = list(params) + [0.0] * (7 - len(params))
-        self.link.mav.command_long_send(*target, command, 0, *params)
-        ack = self.recv("COMMAND_ACK", timeout,
-                        lambda m: m.command == command)
-        return None if ack is None else ack.result
+        return super().command(command, *params, timeout=timeout,
+                               target=target)
 
     def setpoint(self, vx=0.0, vy=0.0, vz=0.0, yaw_rate=0.0,
                  frame=mavlink.MAV_FRAME_BODY_NED, mask=VEL_YAWRATE):
@@ -676,13 +660,6 @@ class Client:
     def request(self, message_id, hz):
         return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                             message_id, 1e6 / hz)
-
-    def drain(self):
-        while self.link.recv_match(blocking=False) is not None:
-            pass
-
-    def close(self):
-        self.link.close()
 
 
 @pytest.fixture

@@ -86,7 +86,7 @@ from uam_drake.hardware.frames import heading_ned_to_body_command
 # The shared pieces of the PX4 personality: the state, the station's
 # ground commands, the MAVLink constants and the small helpers.
 from uam_drake.sitl.px4 import (  # noqa: F401 (re-exported constants)
-    DISARMED_COMMAND, GROUND_COMMAND, FORCE_ARM_MAGIC,
+    StatusTextQueue, DISARMED_COMMAND, GROUND_COMMAND, FORCE_ARM_MAGIC,
     IGNORE_VX, IGNORE_VY, IGNORE_VZ, IGNORE_X, IGNORE_Y, IGNORE_Z,
     IGNORE_YAW, IGNORE_YAW_RATE,
     MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED, MAV_FRAME_LOCAL_NED,
@@ -271,7 +271,7 @@ class _PositionController:
         return self.v_desired + POS_P * error
 
 
-class ArduCopterCommander:
+class ArduCopterCommander(StatusTextQueue):
     """The ArduCopter flight logic (see the module docstring). Thread-safe
     like :class:`uam_drake.sitl.px4.Px4Commander`.
 
@@ -383,16 +383,6 @@ class ArduCopterCommander:
                 and not self._takeoff_complete):
             return MAV_LANDED_STATE_TAKEOFF
         return MAV_LANDED_STATE_IN_AIR
-
-    def pop_messages(self) -> list:
-        """(severity, text) STATUSTEXTs queued since the last call."""
-        with self._lock:
-            messages, self._messages = self._messages, []
-        return messages
-
-    def _say(self, severity, text):
-        self._messages.append((severity, text))
-        del self._messages[:-32]
 
     @property
     def system_id(self) -> int:

@@ -359,7 +359,22 @@ class _Setpoint:
         return bool(np.isfinite(self.acceleration).any())
 
 
-class Px4Commander:
+class StatusTextQueue:
+    """The STATUSTEXTs a commander queues for its MAVLink endpoint (the
+    newest 32 are kept); the commander owns ``_lock`` and ``_messages``."""
+
+    def pop_messages(self) -> list:
+        """(severity, text) STATUSTEXTs queued since the last call."""
+        with self._lock:
+            messages, self._messages = self._messages, []
+        return messages
+
+    def _say(self, severity, text):
+        self._messages.append((severity, text))
+        del self._messages[:-32]
+
+
+class Px4Commander(StatusTextQueue):
     """PX4's commander rules (see the module docstring and
     docs/sitl_px4.md). Thread-safe: the MAVLink thread calls
     :meth:`handle_command`, :meth:`handle_set_mode`, :meth:`handle_setpoint`
@@ -554,16 +569,6 @@ class Px4Commander:
                     middleware_custom_version=[0] * 8,
                     os_custom_version=[0] * 8, vendor_id=0, product_id=0,
                     uid=0x5D11 + self.system_id - 1)
-
-    def pop_messages(self) -> list:
-        """(severity, text) STATUSTEXTs queued since the last call."""
-        with self._lock:
-            messages, self._messages = self._messages, []
-        return messages
-
-    def _say(self, severity, text):
-        self._messages.append((severity, text))
-        del self._messages[:-32]
 
     # -- health and arming checks ---------------------------------------------
     def offboard_available(self, now: float) -> bool:
