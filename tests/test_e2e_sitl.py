@@ -18,6 +18,7 @@ sides.
 """
 
 import json
+import math
 import os
 import re
 import select
@@ -431,6 +432,33 @@ def px4_mode(heartbeat) -> tuple:
             (heartbeat.custom_mode >> 24) & 0xFF)
 
 
+def launch_deploy_process(sitl_factory, tap, companion_port, tmp_path,
+                          autopilot):
+    """A SITL (``autopilot``, no rendering) sending to ``tap``, and
+    ``uam-drake deploy`` as a subprocess listening behind it; returns
+    (the process, its start time)."""
+    sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0,
+                        autopilot=autopilot)
+    routed = reroute(sitl.hardware_file, companion_port,
+                     tmp_path / "routed.yaml")
+    started = time.monotonic()
+    deploy = subprocess.Popen(
+        cli("deploy", routed, "--duration", 40, "--out",
+            tmp_path / "deploy", "--quiet"),
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return deploy, started
+
+
+def recent_speed(tap, window: float = 0.5) -> float:
+    """The vehicle's largest |vx| + |vy| + |vz| [m/s] over the last
+    ``window`` of LOCAL_POSITION_NED through ``tap`` (inf if none)."""
+    with tap._lock:
+        recent = [m for t, m in tap.positions
+                  if t > time.monotonic() - window]
+    return max((abs(m.vx) + abs(m.vy) + abs(m.vz) for m in recent),
+               default=math.inf)
+
+
 def test_killed_deploy_leaves_the_vehicle_in_its_offboard_loss_hold(
         sitl_factory, tmp_path):
     """SIGKILL of the whole deploy process mid-climb: nothing can send a
@@ -441,14 +469,8 @@ def test_killed_deploy_leaves_the_vehicle_in_its_offboard_loss_hold(
     tap = MavlinkTap(companion_port)
     deploy = None
     try:
-        sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0)
-        routed = reroute(sitl.hardware_file, companion_port,
-                         tmp_path / "routed.yaml")
-        started = time.monotonic()
-        deploy = subprocess.Popen(
-            cli("deploy", routed, "--duration", 40, "--out",
-                tmp_path / "deploy", "--quiet"),
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deploy, started = launch_deploy_process(
+            sitl_factory, tap, companion_port, tmp_path, "px4")
         assert wait_for(lambda: climbing(tap, started), 30.0)
         with tap._lock:
             assert px4_mode(tap.heartbeats[-1][1]) == (6, 0)   # OFFBOARD
@@ -467,10 +489,7 @@ def test_killed_deploy_leaves_the_vehicle_in_its_offboard_loss_hold(
             delay=loiter_since() - t_last)
         # Holding: the vehicle's speed settles (it brakes, then holds).
         time.sleep(3.0)
-        with tap._lock:
-            recent = [m for t, m in tap.positions if t > time.monotonic() - 0.5]
-        assert recent
-        assert max(abs(m.vx) + abs(m.vy) + abs(m.vz) for m in recent) < 0.1
+        assert recent_speed(tap) < 0.1
     finally:
         if deploy is not None and deploy.poll() is None:
             deploy.kill()
@@ -490,15 +509,8 @@ def test_killed_deploy_leaves_the_ardupilot_vehicle_braking_to_a_hold(
     tap = MavlinkTap(companion_port)
     deploy = None
     try:
-        sitl = sitl_factory(tap.vehicle_port, render=False, duration=60.0,
-                            autopilot="ardupilot")
-        routed = reroute(sitl.hardware_file, companion_port,
-                         tmp_path / "routed.yaml")
-        started = time.monotonic()
-        deploy = subprocess.Popen(
-            cli("deploy", routed, "--duration", 40, "--out",
-                tmp_path / "deploy", "--quiet"),
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deploy, started = launch_deploy_process(
+            sitl_factory, tap, companion_port, tmp_path, "ardupilot")
 
         def moving_fast():
             with tap._lock:
@@ -512,11 +524,8 @@ def test_killed_deploy_leaves_the_ardupilot_vehicle_braking_to_a_hold(
         time.sleep(max(0.0, t_last + timeout + 4.0 - time.monotonic()))
         with tap._lock:
             modes = {m.custom_mode for t, m in tap.heartbeats if t > t_last}
-            recent = [m for t, m in tap.positions
-                      if t > time.monotonic() - 0.5]
         assert modes == {4}, modes                      # still GUIDED
-        assert recent
-        assert max(abs(m.vx) + abs(m.vy) + abs(m.vz) for m in recent) < 0.1
+        assert recent_speed(tap) < 0.1
     finally:
         if deploy is not None and deploy.poll() is None:
             deploy.kill()

@@ -61,7 +61,7 @@ class AttitudeLoopConfig:
 @dataclass
 class ArmServoConfig:
     """The arm joint servos: the velocity command integrated under bounds,
-    tracked by the plant's PD-controlled actuators at the plant step."""
+    tracked by the explicit joint PD at the plant step."""
 
     # Bound on each joint's velocity [rad/s] (the model's limit is 2).
     max_velocity: float = 1.0
