@@ -40,6 +40,7 @@ from pathlib import Path
 
 from uam_drake import __version__
 from uam_drake.errors import ScenarioError, UsageError
+from uam_drake.logfile import JsonDefault
 
 PROG = "uam-drake"
 # Exit codes of every verb.
@@ -81,18 +82,9 @@ def ConfigureLogging(level: str = "info"):
 
 def _print_result(data: dict):
     """The verb's result on stdout, as JSON (nothing else goes there)."""
-    sys.stdout.write(json.dumps(data, indent=2, default=_json_default)
+    sys.stdout.write(json.dumps(data, indent=2, default=JsonDefault)
                      + "\n")
     sys.stdout.flush()
-
-
-def _json_default(value):
-    import numpy as np
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
 
 
 def _out_dir(path) -> Path:

@@ -452,3 +452,14 @@ def ReadLog(path) -> tuple:
         arrays, columns, _ = ReadChunks(path / CHUNK_DIR)
         return arrays, columns
     raise FileNotFoundError(f"no log in {path} (log.npz or {CHUNK_DIR}/)")
+
+
+def JsonDefault(value):
+    """``json.dumps(..., default=JsonDefault)`` for the summaries: numpy
+    scalars as numbers or booleans, arrays as lists, anything else as its
+    string."""
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)

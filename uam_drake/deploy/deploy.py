@@ -82,6 +82,7 @@ from pathlib import Path
 import numpy as np
 
 from uam_drake.errors import ScenarioError
+from uam_drake.logfile import JsonDefault
 from uam_drake.scenario import Scenario
 
 # The files of one run in its output folder.
@@ -710,13 +711,5 @@ def _write(summary: dict, out):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / (SUMMARY_FILE + ".tmp")
-    tmp.write_text(json.dumps(summary, indent=2, default=_json_default))
+    tmp.write_text(json.dumps(summary, indent=2, default=JsonDefault))
     os.replace(tmp, out / SUMMARY_FILE)
-
-
-def _json_default(value):
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
