@@ -26,7 +26,6 @@ One camera period: every system of a mission's controller half runs at
 no other key sets it.
 """
 
-import copy
 import dataclasses
 import math
 import typing
@@ -118,11 +117,10 @@ class Scenario:
 # ----------------------------------------------------------------------------
 # Loading and validation.
 
-def _Build(schema, data, path: str, target):
-    """Merges the parsed YAML mapping ``data`` into ``target`` (an instance
-    of the dataclass ``schema``, changed in place), raising ScenarioError
-    naming the first unknown key or mistyped value (the diagnosis of a text
-    ``yaml_load_typed`` refused)."""
+def _Check(schema, data, path: str):
+    """Walks parsed YAML ``data`` against the dataclass ``schema``, raising
+    ScenarioError naming the first unknown key or mistyped value (the
+    diagnosis of a text ``yaml_load_typed`` refused)."""
     hints = typing.get_type_hints(schema)
     if not isinstance(data, dict):
         raise ScenarioError(
@@ -139,45 +137,33 @@ def _Build(schema, data, path: str, target):
             raise ScenarioError(
                 f"unknown key '{where}' (known keys of {schema.__name__}: "
                 f"{', '.join(sorted(names))})")
-        setattr(target, key,
-                _Value(hints[key], value, where, getattr(target, key)))
-    return target
+        _CheckValue(hints[key], value, where)
 
 
-def _Value(kind, value, where, current=None):
-    """The value of type ``kind`` at ``where`` from parsed YAML (a
-    dataclass merges into ``current``, as ``yaml_load_typed`` does)."""
-    origin = typing.get_origin(kind)
+def _CheckValue(kind, value, where):
     if dataclasses.is_dataclass(kind):
-        target = copy.deepcopy(current) if current is not None else kind()
-        return _Build(kind, value, where, target)
-    if origin is list:
+        _Check(kind, value, where)
+    elif typing.get_origin(kind) is list:
         if not isinstance(value, list):
             raise ScenarioError(f"'{where}': expected a list, got {value!r}")
         (item,) = typing.get_args(kind)
-        return [_Value(item, v, f"{where}[{i}]") for i, v in enumerate(value)]
-    if kind is bool:
+        for i, v in enumerate(value):
+            _CheckValue(item, v, f"{where}[{i}]")
+    elif kind is bool:
         if not isinstance(value, bool):
             raise ScenarioError(f"'{where}': expected true or false, "
                                 f"got {value!r}")
-        return value
-    if kind is int:
+    elif kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ScenarioError(f"'{where}': expected an integer, "
                                 f"got {value!r}")
-        return value
-    if kind is float:
+    elif kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ScenarioError(f"'{where}': expected a number, got {value!r}")
-        if not np.isfinite(value):
-            raise ScenarioError(f"'{where}': must be finite, got {value!r}")
-        return float(value)
-    if kind is str:
+    elif kind is str:
         if not isinstance(value, str):
             raise ScenarioError(f"'{where}': expected a string, "
                                 f"got {value!r}")
-        return value
-    raise TypeError(f"'{where}': the scenario loader does not handle {kind}")
 
 
 def ValidateScenario(s: Scenario) -> Scenario:
@@ -292,7 +278,7 @@ def _Diagnose(text: str, error: Exception) -> Scenario:
         scenario = Scenario()
         scenario.controller.period = math.nan
         return scenario
-    _Build(Scenario, data, "", Scenario())
+    _Check(Scenario, data, "")
     raise ScenarioError(" ".join(str(error).split())) from None
 
 
