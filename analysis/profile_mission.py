@@ -1,0 +1,223 @@
+"""Where a mission's wall time goes: a ground-truth and a rendered default
+mission, each run once untimed (warm-up), once timed and once under
+cProfile; writes JSON and a Markdown table.
+
+    python analysis/profile_mission.py [--out analysis/results/profile]
+
+For each mission it reports the wall time of the diagram build, of the
+simulation and of the result's post-processing, and splits the simulation
+by who spends it: every Python callback that Drake's simulator calls
+(a LeafSystem's update or output function) is charged with its cumulative
+time, grouped by its module; what remains inside ``Simulator.AdvanceTo`` is
+Drake's own C++ (the MultibodyPlant step with its contact solve, the scene
+graph, rendering, the loggers and primitives). cProfile slows Python down
+more than C++, so the shares are of the profiled run; the unprofiled wall
+time is reported beside them.
+
+Two measurements split the C++ part further: one discrete plant step of the
+station's MultibodyPlant alone (no Python systems) in the air and resting
+on its feet, and one 640×480 render of the on-arm camera.
+"""
+
+import argparse
+import cProfile
+import json
+import platform
+import pstats
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from uam_drake.mission.diagram import MakeMissionDiagram, RunMission
+from uam_drake.scenario import LoadScenario, WithFeatureSource
+
+
+def _group(filename: str, name: str) -> str:
+    """The module (``uam_drake/...`` path without .py) or library a
+    callback belongs to."""
+    if "/uam_drake/" in filename:
+        return filename.split("/uam_drake/", 1)[1].removesuffix(".py")
+    if "pydrake" in filename or "pydrake" in name:
+        return "pydrake (Python side)"
+    return filename.rsplit("/", 1)[-1] or name
+
+
+def _callbacks(stats: pstats.Stats) -> tuple:
+    """(C++ self time of AdvanceTo [s], {module: (calls, seconds)}) from the
+    profile: every function called directly by AdvanceTo is a callback."""
+    advance = [f for f in stats.stats if f[2].endswith("AdvanceTo>")
+               or f[2] == "<built-in method pydrake.systems.analysis.AdvanceTo>"]
+    cpp_self = sum(stats.stats[f][2] for f in advance)
+    groups = defaultdict(lambda: [0, 0.0])
+    for func, (_, _, _, _, callers) in stats.stats.items():
+        for caller in advance:
+            if caller in callers:
+                calls, _, _, cumulative = callers[caller][:4]
+                group = _group(func[0], func[2])
+                groups[group][0] += calls
+                groups[group][1] += cumulative
+    return cpp_self, {k: tuple(v) for k, v in groups.items()}
+
+
+def ProfileMission(features: str) -> dict:
+    scenario = WithFeatureSource(LoadScenario(), features)
+    RunMission(scenario)                       # warm-up (VTK, imports)
+    start = time.perf_counter()
+    MakeMissionDiagram(scenario)
+    build = time.perf_counter() - start
+    start = time.perf_counter()
+    result = RunMission(scenario)
+    total = time.perf_counter() - start
+    simulated = float(result.time[-1])
+    profiler = cProfile.Profile()
+    profiler.enable()
+    RunMission(scenario)
+    profiler.disable()
+    stats = pstats.Stats(profiler)
+    advance = [f for f in stats.stats if "AdvanceTo" in f[2]]
+    simulate_profiled = sum(stats.stats[f][3] for f in advance)
+    cpp_self, groups = _callbacks(stats)
+    rows = sorted(groups.items(), key=lambda kv: -kv[1][1])
+    share = {"Drake C++ (plant, contact, geometry, rendering, loggers)":
+             dict(calls=None, seconds=cpp_self,
+                  share=cpp_self / simulate_profiled)}
+    for name, (calls, seconds) in rows:
+        share[name] = dict(calls=int(calls), seconds=seconds,
+                           us_per_call=1e6 * seconds / max(calls, 1),
+                           share=seconds / simulate_profiled)
+    return dict(features=features, simulated_seconds=simulated,
+                wall_seconds=total, build_seconds=build,
+                real_time_factor=simulated / total,
+                profiled_simulate_seconds=simulate_profiled,
+                profile=share)
+
+
+def PlantStep() -> dict:
+    """µs per discrete step of the station's MultibodyPlant alone, in the
+    air (vertical force balancing gravity) and resting on the ground."""
+    from pydrake.multibody.math import SpatialForce
+    from pydrake.multibody.plant import ExternallyAppliedSpatialForce
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from uam_drake.plant.uam_plant import AddUamPlant
+    out = {}
+    for case, start, lift in (("airborne", "hovering", 1.0),
+                              ("on_ground", "landed", 0.0)):
+        scenario = LoadScenario(text=f"station: {{start: {start}}}")
+        builder = DiagramBuilder()
+        parts = AddUamPlant(builder, scenario.station)
+        plant = parts.plant
+        diagram = builder.Build()
+        simulator = Simulator(diagram)
+        context = plant.GetMyMutableContextFromRoot(
+            simulator.get_mutable_context())
+        plant.get_actuation_input_port().FixValue(
+            context, np.zeros(plant.num_actuated_dofs()))
+        force = ExternallyAppliedSpatialForce()
+        base = plant.GetBodyByName("base_link")
+        force.body_index = base.index()
+        # At the centre of mass of the whole UAM, so it hovers level.
+        force.p_BoBq_B = plant.CalcCenterOfMassPositionInWorld(
+            context, [parts.uam]) - plant.EvalBodyPoseInWorld(
+                context, base).translation()
+        force.F_Bq_W = SpatialForce(np.zeros(3), [
+            0, 0, lift * 9.81 * plant.CalcTotalMass(context, [parts.uam])])
+        plant.get_applied_spatial_force_input_port().FixValue(
+            context, [force])
+        simulator.AdvanceTo(0.2)
+        steps = 2000
+        start_time = time.perf_counter()
+        simulator.AdvanceTo(0.2 + steps * scenario.station.time_step)
+        seconds = time.perf_counter() - start_time
+        contacts = plant.get_contact_results_output_port().Eval(
+            context).num_point_pair_contacts()
+        out[case] = dict(us_per_step=1e6 * seconds / steps,
+                         contacts_at_end=int(contacts))
+    return out
+
+
+def RenderFrame() -> dict:
+    """ms per 640×480 render of the station's camera (the RgbdSensor's
+    colour image, re-rendered after each small move of the base)."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.sensors import RgbdSensor
+
+    from uam_drake.plant.station import MakeUamStation
+    scenario = LoadScenario(text="station: {start: hovering}")
+    station = MakeUamStation(scenario)
+    simulator = Simulator(station)
+    context = simulator.get_mutable_context()
+    for name in ("base_velocity_command", "arm_velocity_command"):
+        port = station.GetInputPort(name)
+        port.FixValue(context, np.zeros(port.size()))
+    (sensor,) = [s for s in station.GetSystems() if isinstance(s, RgbdSensor)]
+    sensor_context = sensor.GetMyContextFromRoot(context)
+    image = sensor.color_image_output_port()
+    image.Eval(sensor_context)
+    plant = station.parts.plant
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    q = plant.GetPositions(plant_context)
+    samples = []
+    for _ in range(60):
+        q[6] += 1e-4
+        plant.SetPositions(plant_context, q)
+        start = time.perf_counter()
+        image.Eval(sensor_context)
+        samples.append(time.perf_counter() - start)
+    return dict(ms_per_frame=1e3 * float(np.median(samples)))
+
+
+def _markdown(results: dict) -> str:
+    lines = ["# Mission profile", "",
+             f"Machine: Python {results['machine']['python']}, "
+             f"{results['machine']['system']}.", ""]
+    for m in results["missions"]:
+        lines += [f"## {m['features']} mission", "",
+                  f"Simulated {m['simulated_seconds']:.2f} s in "
+                  f"{m['wall_seconds']:.2f} s wall (real-time factor "
+                  f"{m['real_time_factor']:.1f}); diagram build "
+                  f"{m['build_seconds']:.2f} s of it. Profiled simulation: "
+                  f"{m['profiled_simulate_seconds']:.2f} s.", "",
+                  "| spent in | calls | s (profiled) | µs/call | share |",
+                  "|---|---:|---:|---:|---:|"]
+        for name, r in m["profile"].items():
+            if r["share"] < 0.005:
+                continue
+            calls = "" if r["calls"] is None else str(r["calls"])
+            per = "" if r["calls"] is None else f"{r['us_per_call']:.0f}"
+            lines.append(f"| {name} | {calls} | {r['seconds']:.3f} | {per} | "
+                         f"{100 * r['share']:.1f} % |")
+        lines.append("")
+    p = results["plant_step"]
+    lines += ["## Drake's share, measured apart", "",
+              f"- One plant step (MultibodyPlant alone, 2 ms): "
+              f"{p['airborne']['us_per_step']:.1f} µs in the air, "
+              f"{p['on_ground']['us_per_step']:.1f} µs on its feet "
+              f"({p['on_ground']['contacts_at_end']} contact points).",
+              f"- One 640×480 render: {results['render']['ms_per_frame']:.1f}"
+              " ms.", ""]
+    return "\n".join(lines)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="analysis/results/profile")
+    args = parser.parse_args()
+    results = dict(
+        machine=dict(python=platform.python_version(),
+                     system=platform.platform()),
+        missions=[ProfileMission("ground_truth"),
+                  ProfileMission("rendered")],
+        plant_step=PlantStep(), render=RenderFrame())
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "profile.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "profile.md").write_text(_markdown(results))
+    print(_markdown(results))
+
+
+if __name__ == "__main__":
+    main()
