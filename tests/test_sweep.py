@@ -69,11 +69,14 @@ def test_summary_statistics_hand_computed():
     rows = [dict(variant="v", seed=i, status="ok", success=s,
                  time_to_target=t, final_position_error=0.01,
                  final_orientation_error=0.01, min_obstacle_distance=1.0,
-                 max_joint_limit_violation=0.0, mission_time=20.0)
-            for i, (s, t) in enumerate([(True, 10.0), (True, 20.0),
-                                        (False, float("nan"))])]
+                 max_joint_limit_violation=0.0, mission_time=20.0,
+                 collisions=c)
+            for i, (s, t, c) in enumerate([(True, 10.0, 0), (True, 20.0, 0),
+                                           (False, float("nan"), 3)])]
     summary = sweep.Summarize(rows)["v"]
     assert summary["success_rate"] == pytest.approx(2 / 3)
+    assert summary["runs_with_collisions"] == 1
+    assert summary["collisions"]["mean"] == pytest.approx(1.0)
     assert summary["time_to_target"]["mean"] == pytest.approx(15.0)
     assert summary["time_to_target"]["std"] == pytest.approx(5.0)
 

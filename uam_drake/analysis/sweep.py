@@ -23,7 +23,7 @@ from uam_drake.scenario import Scenario
 # Summary fields aggregated in the table.
 METRICS = ("time_to_target", "final_position_error",
            "final_orientation_error", "min_obstacle_distance",
-           "max_joint_limit_violation", "mission_time")
+           "max_joint_limit_violation", "mission_time", "collisions")
 
 
 @dataclass
@@ -161,6 +161,7 @@ def RunCase(base: Scenario, case: SweepCase) -> dict:
         summary = RunMission(scenario).summary()
         row.update(status="ok", **{k: summary[k] for k in (
             "success", "aborted", *METRICS, "focal_length_estimate")})
+        row["collisions"] = int(row["collisions"])
     except Exception as e:  # recorded, never dropped
         row.update(status=f"crashed: {type(e).__name__}: {e}",
                    success=False)
@@ -204,16 +205,18 @@ def RunSweep(base: Scenario, cases, *, jobs: int = 2, dask_address=None,
 
 
 def Summarize(rows) -> dict:
-    """Per variant: runs, crashes, success rate and mean ± std of every
-    metric (over the successful runs for time_to_target, all ok runs
-    otherwise)."""
+    """Per variant: runs, crashes, success rate, the runs with a collision
+    and mean ± std of every metric (over the successful runs for
+    time_to_target, all ok runs otherwise)."""
     out = {}
     for variant in dict.fromkeys(r["variant"] for r in rows):
         mine = [r for r in rows if r["variant"] == variant]
         ok = [r for r in mine if r["status"] == "ok"]
         good = [r for r in ok if r["success"]]
         entry = dict(runs=len(mine), crashed=len(mine) - len(ok),
-                     success_rate=len(good) / len(mine) if mine else 0.0)
+                     success_rate=len(good) / len(mine) if mine else 0.0,
+                     runs_with_collisions=sum(
+                         1 for r in ok if r.get("collisions", 0) > 0))
         for metric in METRICS:
             pool = good if metric == "time_to_target" else ok
             values = [r[metric] for r in pool
@@ -247,8 +250,9 @@ def WriteSweep(rows, folder) -> dict:
                 f"{scale * stat['std']:.{digits}f}")
     lines = ["| variant | runs | crashed | success | time to target [s] | "
              "final pos. err. [mm] | final orient. err. [mrad] | "
-             "min obstacle dist. [m] | max joint-limit violation [rad] |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "min obstacle dist. [m] | max joint-limit violation [rad] | "
+             "runs with collisions |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for variant, s in summary.items():
         lines.append(
             f"| {variant} | {s['runs']} | {s['crashed']} | "
@@ -256,9 +260,10 @@ def WriteSweep(rows, folder) -> dict:
             f"{fmt(s['final_position_error'], 1000)} | "
             f"{fmt(s['final_orientation_error'], 1000)} | "
             f"{s['min_obstacle_distance']['min']:.2f} | "
-            f"{s['max_joint_limit_violation']['max']:.3f} |"
+            f"{s['max_joint_limit_violation']['max']:.3f} | "
+            f"{s['runs_with_collisions']} |"
             if s['min_obstacle_distance']['min'] is not None else
             f"| {variant} | {s['runs']} | {s['crashed']} | "
-            f"{s['success_rate']:.0%} | — | — | — | — | — |")
+            f"{s['success_rate']:.0%} | — | — | — | — | — | — |")
     (folder / "table.md").write_text("\n".join(lines) + "\n")
     return summary

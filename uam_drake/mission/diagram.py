@@ -182,7 +182,9 @@ def MakeMissionDiagram(scenario: Scenario, *, meshcat=None) -> MissionDiagram:
             ("diagnostics", half.controller.GetOutputPort("diagnostics")),
             ("task_velocities",
              half.controller.GetOutputPort("task_velocities")),
-            ("fault", half.controller.GetOutputPort("fault"))):
+            ("fault", half.controller.GetOutputPort("fault")),
+            ("collisions",
+             station.GetOutputPort("ground_truth.collisions"))):
         loggers[name] = LogVectorOutput(port, builder, period)
     diagram = builder.Build()
     diagram.set_name("uam_mission")
@@ -215,6 +217,10 @@ class MissionResult:
     fault: np.ndarray
     focal_length_true: float
     criteria: object
+    # (T,) collision events so far (uam_drake.plant.contact_monitor) and
+    # the events [(time [s], geometry, geometry)] of the whole run.
+    collisions: np.ndarray = None
+    collision_events: list = None
 
     def summary(self) -> dict:
         from uam_drake.control.mission import MissionState, SERVO, HOLD
@@ -226,6 +232,7 @@ class MissionResult:
         end = servo[-1] if servo.size else len(self.time) - 1
         position, orientation = (float(self.position_error[end]),
                                  float(self.orientation_error[end]))
+        collisions = len(self.collision_events or ())
         success = bool(final.success and
                        position < self.criteria.position_tolerance and
                        orientation < self.criteria.orientation_tolerance)
@@ -246,7 +253,10 @@ class MissionResult:
                 self.joint_limit_violation)),
             focal_length_estimate=float(self.focal_length[end]),
             focal_length_true=float(self.focal_length_true),
-            controller_faults=int(np.sum(self.fault > 0.5)))
+            controller_faults=int(np.sum(self.fault > 0.5)),
+            collisions=collisions,
+            collision_events=[dict(time=t, a=a, b=b) for t, a, b in
+                              (self.collision_events or ())[:10]])
 
 
 def RunMission(scenario: Scenario, *, duration: float = None,
@@ -301,6 +311,8 @@ def RunMission(scenario: Scenario, *, duration: float = None,
     violation = np.maximum(np.maximum(q - parts.arm_upper,
                                       parts.arm_lower - q), 0.0).max(axis=1)
     obstacles = logs["obstacles"].reshape(len(time), -1, 3)
+    monitor = built.station.contact_monitor
+    events = monitor.Events(monitor.GetMyContextFromRoot(context))
     return MissionResult(
         time=time, phase=logs["phase"][:, 0].round().astype(int),
         camera_pose=logs["camera_pose"], position_error=errors[:, 0],
@@ -315,4 +327,5 @@ def RunMission(scenario: Scenario, *, duration: float = None,
         task_velocities=logs["task_velocities"].reshape(len(time), -1, 10),
         fault=logs["fault"][:, 0],
         focal_length_true=scenario.camera.focal_length,
-        criteria=scenario.success)
+        criteria=scenario.success,
+        collisions=logs["collisions"][:, 0], collision_events=events)

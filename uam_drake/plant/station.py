@@ -3,9 +3,11 @@ docs/design.md §2 shared by simulation and hardware.
 
 The contract (ports, sizes, timing) is :mod:`uam_drake.contract`. The
 simulated station also exports ground truth under the ``ground_truth.``
-prefix (``ground_truth.uam_state``, ``ground_truth.camera_pose`` X_WC and
-``ground_truth.camera_pose_vector`` [p_WC, quaternion wxyz]), for
-the motion-capture feature source and for logging.
+prefix (``ground_truth.uam_state``, ``ground_truth.camera_pose`` X_WC,
+``ground_truth.camera_pose_vector`` [p_WC, quaternion wxyz] and
+``ground_truth.collisions``, the collision count of
+:mod:`uam_drake.plant.contact_monitor`), for the motion-capture feature
+source and for logging.
 """
 
 from dataclasses import dataclass
@@ -21,6 +23,7 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from uam_drake.contract import GROUND_TRUTH_PREFIX, ContractPorts
 from uam_drake.meshcat_server import StartMeshcat
+from uam_drake.plant.contact_monitor import AddContactMonitor
 from uam_drake.plant.arm_servo import AddContinuousArmServo, ArmServo, JointPd
 from uam_drake.plant.attitude_loop import AttitudeLoop, ContinuousAttitudeLoop
 from uam_drake.plant.attitude_loop_math import attitude_loop_gains, mixer_matrix
@@ -159,13 +162,15 @@ class UamStation(Diagram):
 
     Attributes: ``parts`` (UamPlant handles: plant, scene graph, model
     instances, joint limits, initial state), ``half`` (PlantHalf),
+    ``contact_monitor`` (the ContactMonitor; None when continuous),
     ``meshcat`` and ``visualizer`` (None unless visualization is on).
 
     ``continuous``: the station on the continuous plant of
     :func:`AddUamPlant` with the continuous attitude loop and arm servos
     (:func:`AddPlantHalf`), the model the linearization differentiates, for
     simulating it through the contract: no camera image, no obstacle
-    sensor (``obstacle_vectors`` is not exported) and no visualization;
+    sensor (``obstacle_vectors`` is not exported), no contact monitor and no
+    visualization;
     ``ground_truth.uam_state`` is then the plant's whole state in
     ``parts.layout``. Float only (its sensors are Python systems)."""
 
@@ -218,6 +223,13 @@ class UamStation(Diagram):
                             obstacles.GetInputPort("uam_state"))
             builder.ExportOutput(obstacles.GetOutputPort("obstacle_vectors"),
                                  "obstacle_vectors")
+            self.contact_monitor = AddContactMonitor(builder, parts,
+                                                     config.time_step)
+            builder.ExportOutput(
+                self.contact_monitor.GetOutputPort("collisions"),
+                GROUND_TRUTH_PREFIX + "collisions")
+        else:
+            self.contact_monitor = None
 
         camera_pose = builder.AddSystem(BodyPose(
             plant.GetBodyByName("camera_link", uam).index()))

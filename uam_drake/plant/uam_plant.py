@@ -75,6 +75,8 @@ class UamPlant:
     rotor_poses_B: list
     obstacle_ids: list = field(default_factory=list)
     continuous: bool = False
+    # The ground's collision geometry (None for the continuous plant).
+    ground_id: object = None
     layout: StateLayout = None
 
 
@@ -126,11 +128,12 @@ def AddUamPlant(builder, config: StationConfig, *,
 
     world = plant.world_body()
     friction = CoulombFriction(1.0, 0.8)
+    ground_id = None
     if not continuous:
         ground = Box(20.0, 20.0, 1.0)
         X_WG = RigidTransform([0.0, 0.0, -0.5])
-        plant.RegisterCollisionGeometry(world, X_WG, ground, "ground",
-                                        friction)
+        ground_id = plant.RegisterCollisionGeometry(world, X_WG, ground,
+                                                    "ground", friction)
         plant.RegisterVisualGeometry(world, X_WG, ground, "ground",
                                      np.array([0.55, 0.6, 0.55, 1.0]))
     obstacle_ids = []
@@ -178,7 +181,7 @@ def AddUamPlant(builder, config: StationConfig, *,
                     arm_joints=arm_joints, arm_lower=lower, arm_upper=upper,
                     initial_arm_position=q_arm, X_WB_initial=X_WB, X_WT=X_WT,
                     rotor_poses_B=rotor_poses_B, obstacle_ids=obstacle_ids,
-                    continuous=continuous,
+                    continuous=continuous, ground_id=ground_id,
                     layout=RpyStateLayout(plant) if continuous else None)
 
 
