@@ -1,6 +1,7 @@
 """Open-loop characterization of the simulated station: hover drift, the
 body-velocity step (rise time, overshoot), the yaw-rate step and the base
-attitude disturbance from a shoulder motion. Writes JSON.
+attitude disturbance from a shoulder motion, with the ideal rotors and
+with the rotor model (motor lag, limits, rotor drag). Writes JSON.
 
     python analysis/station_characterization.py [--out out/station.json]
 """
@@ -16,12 +17,14 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="out/station_characterization.json")
     args = parser.parse_args()
-    results = Characterize()
+    results = {"ideal": Characterize(),
+               "rotor_model": Characterize(rotor_model=True)}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")
-    for key, value in results.items():
-        print(f"{key:32s} {value:.4g}")
+    print(f"{'':32s} {'ideal':>10s} {'rotor model':>12s}")
+    for key, value in results["ideal"].items():
+        print(f"{key:32s} {value:10.4g} {results['rotor_model'][key]:12.4g}")
     print(f"wrote {out}")
 
 

@@ -15,7 +15,12 @@ convertible to AutoDiffXd):
   spurious zero eigenvalue from the unit-norm constraint), the arm's
   reflected rotor inertia and effort limits from the URDF, no ground and no
   contact (the servo happens in the air);
-- the rotors: Drake's ``Propeller`` system (thrust along z_B, drag moment);
+- the rotors: Drake's ``Propeller`` system (thrust along z_B, drag moment),
+  behind the motors' speed lag (``ContinuousMotorLag``, 4 states, with
+  the mean of the up and down time constants) when
+  ``station.rotors.dynamics`` is on; the rotor and airframe drag and the
+  wind are left out (at rest in calm air the quadratic drag has a zero
+  derivative; the rotor drag's linear damping is not modelled here);
 - the station's attitude loop (velocity PI, tilt and thrust limits,
   geometric attitude PID, yaw-rate P, mixer, rotor clipping, anti-windup)
   in continuous time, :func:`continuous_attitude_loop` (the integrators are
@@ -378,6 +383,8 @@ def StateNames(loop: "ServoClosedLoop") -> list:
     names[loop.slices["integrals"]] = ["∫e_vx", "∫e_vy", "∫e_vz", "∫e_R0",
                                        "∫e_R1"]
     names[loop.slices["arm_reference"]] = [f"q_d{i}" for i in range(1, 7)]
+    if "motors" in loop.slices:
+        names[loop.slices["motors"]] = [f"ω_r{i}" for i in range(4)]
     return names
 
 
@@ -415,8 +422,12 @@ def MakeServoClosedLoop(scenario, *, tasks=("S",), servo_gain=None,
     # Where each part sits in the diagram's continuous state vector.
     root = diagram.CreateDefaultContext()
     slices = {}
-    for name, system in (("plant", plant), ("integrals", attitude),
-                         ("arm_reference", integrator)):
+    parts_with_state = [("plant", plant), ("integrals", attitude),
+                        ("arm_reference", integrator)]
+    if half.rotors.num_continuous_states() > 0:
+        # station.rotors.dynamics: the motor speeds (ContinuousMotorLag).
+        parts_with_state.append(("motors", half.rotors))
+    for name, system in parts_with_state:
         marker = diagram.CreateDefaultContext()
         sub = system.GetMyMutableContextFromRoot(marker)
         n = sub.num_continuous_states()
@@ -491,22 +502,26 @@ def TrimState(loop: ServoClosedLoop, z, *, iterations: int = 10,
     """The state at rest at configuration z with the attitude integrators
     and the arm PD references at the values that make ẋ = 0 under the
     loop's command (the law's, or zero for the plant half): Gauss–Newton on
-    those 11 unknowns from the gravity-compensating guess. Returns
+    those 11 unknowns (15 with the motor speeds) from the gravity-compensating guess. Returns
     (x, ‖ẋ‖∞)."""
     lay, s = loop.layout, loop.slices
     context = context or loop.diagram.CreateDefaultContext()
     x = np.zeros(context.num_continuous_states())
     x[s["plant"]] = _plant_state(lay, z)
+    if "motors" in s:
+        # Guess: the hover speeds the motor lag starts at.
+        x[s["motors"]] = loop.diagram.CreateDefaultContext(
+            ).get_continuous_state_vector().CopyToVector()[s["motors"]]
     # Guess: q_d = q − τ_g / k_p (the PD holds the arm against gravity).
     plant_context = loop.plant.CreateDefaultContext()
     loop.plant.SetPositionsAndVelocities(plant_context, x[s["plant"]])
     tau_g = loop.plant.CalcGravityGeneralizedForces(plant_context)
     arm_v = np.arange(lay.v_a.start, lay.v_a.stop) - loop.plant.num_positions()
     x[s["arm_reference"]] = z[4:10] - tau_g[arm_v] / loop.pd_gains[0]
-    unknowns = np.concatenate((np.arange(s["integrals"].start,
-                                         s["integrals"].stop),
-                               np.arange(s["arm_reference"].start,
-                                         s["arm_reference"].stop)))
+    trimmed = [s["integrals"], s["arm_reference"]] + (
+        [s["motors"]] if "motors" in s else [])
+    unknowns = np.concatenate([np.arange(part.start, part.stop)
+                               for part in trimmed])
     h = 1e-7
     f = loop.derivatives(x, context)
     for _ in range(iterations):
@@ -996,7 +1011,8 @@ def LowerTaskDrift(law_full: ServoLawMath, z0, *, duration: float = 300.0,
 MODEL_DESCRIPTION = {
     "plant": "continuous MultibodyPlant of station.uam_model (RPY floating "
              "base, arm reflected inertia and effort limits), no contact",
-    "rotors": "Drake Propeller (thrust along z_B, drag moment)",
+    "rotors": "Drake Propeller (thrust along z_B, drag moment), behind "
+              "the motor-speed lag when station.rotors.dynamics is on",
     "attitude_loop": "the station's velocity PI / geometric attitude PID / "
                      "yaw-rate P / mixer with its limits and anti-windup, "
                      "continuous time (its sampling, station.attitude_loop."

@@ -71,10 +71,16 @@ def AttitudeExcursion(states) -> float:
 
 
 HOVER = "station: {start: hovering, render_camera: false}"
+# The rotor model of station.rotors (RotorS' motor lag, limits and rotor
+# drag), in calm air.
+ROTOR_MODEL = ("station: {start: hovering, render_camera: false, rotors: "
+               "{dynamics: true, rotor_drag_coefficient: 8.06428e-5}}")
 
 
-def Characterize() -> dict:
-    """All responses, as a dict of measured numbers."""
+def Characterize(rotor_model: bool = False) -> dict:
+    """All responses, as a dict of measured numbers, with the ideal rotors
+    or (``rotor_model``) with :data:`ROTOR_MODEL`."""
+    HOVER = ROTOR_MODEL if rotor_model else globals()["HOVER"]
     t, x, *_ = SimulateStation(HOVER, 10.0, sample=0.1)
     drift = np.linalg.norm(x[:, 4:7] - x[0, 4:7], axis=1)
     out = dict(hover_drift_max_m=float(drift.max()),

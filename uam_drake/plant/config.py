@@ -5,6 +5,7 @@ field carries its unit and meaning in the comment beside it;
 :func:`ValidateStationConfig` raises ScenarioError naming the key. Imports
 only the bottom of the package."""
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -78,6 +79,74 @@ class ArmServoConfig:
 
 
 @dataclass
+class RotorConfig:
+    """The rotor model (uam_drake.plant.rotors). Off by default: the
+    ideal rotors, whose thrust is the attitude loop's command at once
+    (Drake's Propeller). On, each rotor's speed follows its command
+    through a first-order lag with separate time constants for speeding up
+    and slowing down (RotorS' motor model), thrust k_f ω² and drag moment
+    within the speed limit, and the in-plane rotor drag."""
+
+    # Model the motors (lag, speed limit); false: ideal rotors.
+    dynamics: bool = False
+    # Thrust constant k_f: thrust = k_f ω² [N s²/rad²] (RotorS Pelican).
+    motor_constant: float = 9.9865e-6
+    # Largest rotor speed [rad/s] (838: 7.0 N per rotor).
+    max_rotor_speed: float = 838.0
+    # Time constant of the speed lag when speeding up [s] (RotorS: 12.5 ms).
+    time_constant_up: float = 0.0125
+    # Time constant when slowing down [s] (RotorS: 25 ms).
+    time_constant_down: float = 0.025
+    # Rotor drag λ: in-plane force −λ ω v⊥ from the rotor's in-plane air
+    # velocity v⊥ [N s²/(rad m)] (RotorS' multirotors: 8.06428e-5; 0: none).
+    rotor_drag_coefficient: float = 0.0
+    # Ground effect on the thrust (Cheeseman–Bennett) below one rotor
+    # diameter above the ground.
+    ground_effect: bool = False
+    # Rotor radius [m] (the model's 10-inch propellers), for ground effect.
+    rotor_radius: float = 0.127
+
+
+@dataclass
+class DragConfig:
+    """Aerodynamic drag on the airframe, −½ ρ C_d A |v| v from the air
+    velocity v relative to each body (uam_drake.plant.aerodynamics)."""
+
+    # Air density ρ [kg/m³].
+    air_density: float = 1.225
+    # Drag area C_d A of the quadrotor body along x_B, y_B, z_B [m²]
+    # (zeros: no body drag).
+    base_drag_area: list[float] = field(
+        default_factory=lambda: [0.0, 0.0, 0.0])
+    # Drag area C_d A of every arm link and of the camera [m²] (isotropic,
+    # at the link's origin; 0: none).
+    arm_link_drag_area: float = 0.0
+
+
+@dataclass
+class WindConfig:
+    """The wind at the vehicle: a mean vector plus Dryden turbulence
+    (MIL-F-8785C low-altitude form, uam_drake.plant.wind). Calm by
+    default."""
+
+    # Mean wind velocity in W [m/s] (the direction the air moves).
+    mean_velocity: list[float] = field(
+        default_factory=lambda: [0.0, 0.0, 0.0])
+    # "none" or "dryden".
+    turbulence: str = "none"
+    # MIL-F-8785C's W20, the wind speed at 20 ft that sets the turbulence
+    # intensities (σ_w = 0.1 W20) [m/s]; negative: the mean wind's
+    # horizontal speed.
+    w20: float = -1.0
+    # Altitude at which the scale lengths and intensities are evaluated
+    # [m]; the low-altitude model starts at 10 ft (3.048 m), below which it
+    # is held (the vehicle flies lower).
+    reference_altitude: float = 3.048
+    # Update period of the turbulence filters [s].
+    period: float = 0.01
+
+
+@dataclass
 class StationConfig:
     """The simulated UAM station (uam_drake.plant.station.MakeUamStation)."""
 
@@ -121,6 +190,12 @@ class StationConfig:
         default_factory=AttitudeLoopConfig)
     # The arm servos.
     arm_servo: ArmServoConfig = field(default_factory=ArmServoConfig)
+    # The rotor model (off: ideal rotors).
+    rotors: RotorConfig = field(default_factory=RotorConfig)
+    # Airframe drag (none by default).
+    drag: DragConfig = field(default_factory=DragConfig)
+    # The wind (calm by default).
+    wind: WindConfig = field(default_factory=WindConfig)
     # Show the simulation in Meshcat.
     meshcat: bool = False
 
@@ -188,3 +263,38 @@ def ValidateStationConfig(st: StationConfig, p: str = "station"):
     for name in ("max_velocity", "max_acceleration", "kp", "kd"):
         Require(getattr(s, name) > 0, f"{p}.arm_servo.{name}",
                 "must be positive")
+    ValidateRotorConfig(st.rotors, f"{p}.rotors")
+    ValidateDragConfig(st.drag, f"{p}.drag")
+    ValidateWindConfig(st.wind, f"{p}.wind")
+
+
+def ValidateRotorConfig(r: RotorConfig, p: str = "station.rotors"):
+    for name in ("motor_constant", "max_rotor_speed", "time_constant_up",
+                 "time_constant_down", "rotor_radius"):
+        Require(getattr(r, name) > 0, f"{p}.{name}", "must be positive")
+    Require(r.rotor_drag_coefficient >= 0, f"{p}.rotor_drag_coefficient",
+            "must be ≥ 0")
+
+
+def ValidateDragConfig(d: DragConfig, p: str = "station.drag"):
+    Require(d.air_density > 0, f"{p}.air_density", "must be positive")
+    Require(len(d.base_drag_area) == 3 and min(d.base_drag_area) >= 0,
+            f"{p}.base_drag_area", "needs 3 entries ≥ 0 [m²]")
+    Require(d.arm_link_drag_area >= 0, f"{p}.arm_link_drag_area",
+            "must be ≥ 0")
+
+
+def ValidateWindConfig(w: WindConfig, p: str = "station.wind"):
+    Require(len(w.mean_velocity) == 3, f"{p}.mean_velocity",
+            "needs 3 entries [m/s]")
+    Require(w.turbulence in ("none", "dryden"), f"{p}.turbulence",
+            f"must be 'none' or 'dryden', got '{w.turbulence}'")
+    if w.turbulence == "dryden":
+        # The Dryden filters move the frozen turbulence past the vehicle
+        # at the mean wind: they need one.
+        Require(math.hypot(w.mean_velocity[0], w.mean_velocity[1]) >= 0.5,
+                f"{p}.mean_velocity", "Dryden turbulence needs a mean "
+                "horizontal wind of at least 0.5 m/s")
+    Require(w.reference_altitude > 0, f"{p}.reference_altitude",
+            "must be positive")
+    Require(0 < w.period <= 0.1, f"{p}.period", "must be in (0, 0.1] s")

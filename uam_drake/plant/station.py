@@ -27,11 +27,19 @@ from uam_drake.plant.contact_monitor import AddContactMonitor
 from uam_drake.plant.arm_servo import AddContinuousArmServo, ArmServo, JointPd
 from uam_drake.plant.attitude_loop import AttitudeLoop, ContinuousAttitudeLoop
 from uam_drake.plant.attitude_loop_math import attitude_loop_gains, mixer_matrix
+from uam_drake.plant.rotors import (
+    ArmDrag, ContinuousMotorLag, RotorAerodynamics)
+from uam_drake.plant.wind import AddWind
 from uam_drake.sensors.camera import AddUamCamera
 from uam_drake.sensors.station_sensors import ObstacleSensor, StationSensors
 from uam_drake.plant.uam_plant import (
     ROTOR_MOMENT_RATIO, ROTOR_SPIN, AddUamPlant, UamPlant)
 from uam_drake.scenario import Scenario
+
+# The bodies whose drag ``station.drag.arm_link_drag_area`` sets.
+LINK_NAMES = ["arm_base"] + [f"arm_link_{i}" for i in range(1, 7)] + [
+    "camera_link"]
+
 
 class BodyPose(LeafSystem):
     """Selects one body's pose X_WB from the plant's ``body_poses``.
@@ -69,13 +77,88 @@ class PlantHalf:
     base_velocity_command: object
     arm_velocity_command: object
     attitude: object
+    rotors: object
+    wind_velocity: object
     arm_servo: object
     arm_reference: object
     mass: float
     pd_gains: tuple
 
 
-def AddPlantHalf(builder, config, parts: UamPlant) -> PlantHalf:
+def RotorModelIsIdeal(config) -> bool:
+    """Whether the station's rotors and air are the ideal ones (the
+    defaults): thrust = command at once, no drag, calm air."""
+    r, d, w = config.rotors, config.drag, config.wind
+    return not (r.dynamics or r.rotor_drag_coefficient > 0.0
+                or r.ground_effect or max(d.base_drag_area) > 0.0
+                or d.arm_link_drag_area > 0.0
+                or any(v != 0.0 for v in w.mean_velocity)
+                or w.turbulence != "none")
+
+
+def AddRotors(builder, config, parts: UamPlant, attitude, wind, mass):
+    """The rotors between the attitude loop's ``rotor_thrusts`` and the
+    plant. Ideal (:func:`RotorModelIsIdeal`): Drake's Propeller (thrust
+    along z_B, drag moment, the command at once). Otherwise the discrete
+    :class:`RotorAerodynamics` at the plant step (motor lag and limits,
+    rotor drag, ground effect, airframe drag in the ``wind`` port's air),
+    or, on the continuous plant, the :class:`ContinuousMotorLag` before
+    the Propeller when ``rotors.dynamics`` (drag and wind are left out of
+    the continuous model). Returns the system between the loop and the
+    plant's forces."""
+    plant, uam = parts.plant, parts.uam
+    base = plant.GetBodyByName("base_link", uam)
+    thrusts = attitude.GetOutputPort("rotor_thrusts")
+    r = config.rotors
+    if RotorModelIsIdeal(config) or parts.continuous:
+        propellers = builder.AddSystem(Propeller([
+            PropellerInfo(base.index(), X_BP, 1.0,
+                          spin * ROTOR_MOMENT_RATIO)
+            for X_BP, spin in zip(parts.rotor_poses_B, ROTOR_SPIN)]))
+        propellers.set_name("propellers")
+        builder.Connect(plant.get_body_poses_output_port(),
+                        propellers.get_body_poses_input_port())
+        builder.Connect(propellers.get_spatial_forces_output_port(),
+                        plant.get_applied_spatial_force_input_port())
+        if parts.continuous and r.dynamics:
+            hover = np.sqrt(mass * 9.81 / 4.0 / r.motor_constant)
+            lag = builder.AddSystem(ContinuousMotorLag(
+                r.motor_constant,
+                0.5 * (r.time_constant_up + r.time_constant_down),
+                np.full(4, hover)))
+            builder.Connect(thrusts, lag.GetInputPort(
+                "rotor_thrust_commands"))
+            thrusts = lag.GetOutputPort("rotor_thrusts")
+            builder.Connect(thrusts, propellers.get_command_input_port())
+            return lag
+        builder.Connect(thrusts, propellers.get_command_input_port())
+        return propellers
+    rotors = builder.AddSystem(RotorAerodynamics(
+        r, config.drag, num_arm_joints=len(parts.arm_joints),
+        rotor_positions_B=[X.translation() for X in parts.rotor_poses_B],
+        spin=ROTOR_SPIN, moment_ratio=ROTOR_MOMENT_RATIO,
+        period=config.time_step, initial_thrust=mass * 9.81 / 4.0))
+    builder.Connect(thrusts, rotors.GetInputPort("rotor_thrust_commands"))
+    builder.Connect(plant.get_state_output_port(uam),
+                    rotors.GetInputPort("uam_state"))
+    builder.Connect(wind, rotors.GetInputPort("wind_velocity"))
+    builder.Connect(rotors.GetOutputPort("generalized_forces"),
+                    plant.get_applied_generalized_force_input_port())
+    if config.drag.arm_link_drag_area > 0.0:
+        arm = builder.AddSystem(ArmDrag(
+            config.drag, link_indices=[
+                plant.GetBodyByName(name, uam).index()
+                for name in LINK_NAMES], period=config.wind.period))
+        builder.Connect(plant.get_body_spatial_velocities_output_port(),
+                        arm.GetInputPort("body_spatial_velocities"))
+        builder.Connect(wind, arm.GetInputPort("wind_velocity"))
+        builder.Connect(arm.GetOutputPort("spatial_forces"),
+                        plant.get_applied_spatial_force_input_port())
+    return rotors
+
+
+def AddPlantHalf(builder, config, parts: UamPlant, seed: int = 0
+                 ) -> PlantHalf:
     """The station's actuation on ``parts`` (from :func:`AddUamPlant`):
     the propellers (Drake's Propeller, thrust along z_B, drag moment), the
     attitude loop and the arm servos with their joint PD. Discrete (the
@@ -85,17 +168,8 @@ def AddPlantHalf(builder, config, parts: UamPlant) -> PlantHalf:
     simulated station and of the model the linearization differentiates."""
     plant, uam = parts.plant, parts.uam
     continuous = parts.continuous
-    # Propellers on the base, thrust_ratio 1 (commands in N).
     base = plant.GetBodyByName("base_link", uam)
-    propellers = builder.AddSystem(Propeller([
-        PropellerInfo(base.index(), X_BP, 1.0,
-                      spin * ROTOR_MOMENT_RATIO)
-        for X_BP, spin in zip(parts.rotor_poses_B, ROTOR_SPIN)]))
-    propellers.set_name("propellers")
-    builder.Connect(plant.get_body_poses_output_port(),
-                    propellers.get_body_poses_input_port())
-    builder.Connect(propellers.get_spatial_forces_output_port(),
-                    plant.get_applied_spatial_force_input_port())
+    wind = AddWind(builder, config.wind, seed)
     # The continuous plant holds the UAM alone: its whole state.
     state = (plant.get_state_output_port() if continuous
              else plant.get_state_output_port(uam))
@@ -121,8 +195,7 @@ def AddPlantHalf(builder, config, parts: UamPlant) -> PlantHalf:
             num_arm_joints=m, p_BCm_initial=p_BCm))
         attitude_command = attitude.get_base_velocity_command_input_port()
         builder.Connect(state, attitude.get_uam_state_input_port())
-    builder.Connect(attitude.GetOutputPort("rotor_thrusts"),
-                    propellers.get_command_input_port())
+    rotors = AddRotors(builder, config, parts, attitude, wind, mass)
 
     if continuous:
         arm_command, reference, desired = AddContinuousArmServo(
@@ -152,6 +225,7 @@ def AddPlantHalf(builder, config, parts: UamPlant) -> PlantHalf:
                     plant.get_actuation_input_port(uam))
     return PlantHalf(base_velocity_command=attitude_command,
                      arm_velocity_command=arm_command, attitude=attitude,
+                     rotors=rotors, wind_velocity=wind,
                      arm_servo=servo, arm_reference=reference,
                      mass=float(mass),
                      pd_gains=(config.arm_servo.kp, config.arm_servo.kd))
@@ -184,7 +258,7 @@ class UamStation(Diagram):
         self.parts = parts
         self.set_name("uam_station")
 
-        half = AddPlantHalf(builder, config, parts)
+        half = AddPlantHalf(builder, config, parts, scenario.seed)
         builder.ExportInput(half.base_velocity_command,
                             "base_velocity_command")
         builder.ExportInput(half.arm_velocity_command,
@@ -240,6 +314,8 @@ class UamStation(Diagram):
         builder.ExportOutput(camera_pose.GetOutputPort("pose_vector"),
                              GROUND_TRUTH_PREFIX + "camera_pose_vector")
         builder.ExportOutput(state, GROUND_TRUTH_PREFIX + "uam_state")
+        builder.ExportOutput(half.wind_velocity,
+                             GROUND_TRUTH_PREFIX + "wind_velocity")
 
         self.meshcat = meshcat
         self.visualizer = None
