@@ -75,10 +75,10 @@ def test_descending_onto_the_rig_counts_a_collision():
         [(4.0, (0, 0, -0.3, 0))])
     events = station.contact_monitor.Events(mc)
     assert len(events) >= 1
-    assert all("target_rig" in a + b for _, a, b in events)
+    assert all("target_rig" in a + b for _, a, b, _ in events)
     count, now = station.GetOutputPort("ground_truth.collisions").Eval(
         context)
-    assert count == len(events) and now >= 1   # resting on it
+    assert count == sum(n for *_, n in events) and now >= 1   # resting on it
 
 
 def test_flying_into_the_rig_counts_a_collision():
@@ -88,5 +88,5 @@ def test_flying_into_the_rig_counts_a_collision():
         [(4.0, (0.3, 0, 0, 0))])
     events = station.contact_monitor.Events(mc)
     assert events and events[0][0] > 1.0
-    assert any("target_rig" in a + b for _, a, b in events)
+    assert any("target_rig" in a + b for _, a, b, _ in events)
 

@@ -353,6 +353,10 @@ def test_deploy_refuses_ground_truth_features():
     with pytest.raises(ScenarioError, match="feature_source"):
         CheckDeployScenario(LoadScenario(
             text="vision: {feature_source: ground_truth}"))
+    with pytest.raises(ScenarioError, match=r"station\.obstacles\[0\]"):
+        CheckDeployScenario(LoadScenario(
+            text="vision: {feature_source: rendered}\ntarget: {kind: rig}\n"
+                 "station: {obstacles: [{appear_time: 3.0}]}"))
     CheckDeployScenario(LoadScenario())
 
 

@@ -103,7 +103,8 @@ START_POSE_TOLERANCE = 0.3
 
 def CheckDeployScenario(scenario: Scenario):
     """The deployable scenario: image-based features (no ground truth, no
-    simulated occlusion). Raises ScenarioError naming the key."""
+    simulated occlusion), static obstacles only. Raises ScenarioError
+    naming the key."""
     vision = scenario.vision
     if vision.feature_source == "ground_truth":
         raise ScenarioError(
@@ -114,6 +115,12 @@ def CheckDeployScenario(scenario: Scenario):
         raise ScenarioError(
             "'vision.occlusion_start': the occlusion is a simulation fault "
             "injection; set it to -1 (or occlusion_duration to 0) to deploy")
+    for i, obstacle in enumerate(scenario.station.obstacles):
+        if obstacle.scheduled():
+            raise ScenarioError(
+                f"'station.obstacles[{i}]': an obstacle that appears, "
+                "disappears or moves is a simulation scenario; on hardware "
+                "the obstacles are static (uam_drake/hardware/obstacles.py)")
 
 
 @dataclass

@@ -218,7 +218,8 @@ class MissionResult:
     focal_length_true: float
     criteria: object
     # (T,) collision events so far (uam_drake.plant.contact_monitor) and
-    # the events [(time [s], geometry, geometry)] of the whole run.
+    # the pairs that collided [(first time [s], geometry, geometry,
+    # events)] over the whole run.
     collisions: np.ndarray = None
     collision_events: list = None
 
@@ -232,7 +233,7 @@ class MissionResult:
         end = servo[-1] if servo.size else len(self.time) - 1
         position, orientation = (float(self.position_error[end]),
                                  float(self.orientation_error[end]))
-        collisions = len(self.collision_events or ())
+        collisions = sum(n for *_, n in (self.collision_events or ()))
         success = bool(final.success and
                        position < self.criteria.position_tolerance and
                        orientation < self.criteria.orientation_tolerance)
@@ -255,7 +256,8 @@ class MissionResult:
             focal_length_true=float(self.focal_length_true),
             controller_faults=int(np.sum(self.fault > 0.5)),
             collisions=collisions,
-            collision_events=[dict(time=t, a=a, b=b) for t, a, b in
+            collision_events=[dict(time=t, a=a, b=b, events=n)
+                              for t, a, b, n in
                               (self.collision_events or ())[:10]])
 
 

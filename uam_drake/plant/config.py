@@ -14,16 +14,48 @@ from uam_drake.geometry import CheckPose, Pose
 
 
 @dataclass
+class ObstacleKeyframe:
+    """One keyframe of an obstacle's pose schedule."""
+
+    # Time [s] (simulated, from the start of the run).
+    time: float = 0.0
+    # Position of the shape's centre in W at that time [m].
+    translation: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+@dataclass
 class ObstacleConfig:
-    """A static obstacle (collision and visual geometry welded to W)."""
+    """An obstacle: static (collision and visual geometry welded to W), or
+    scheduled — present only from ``appear_time`` until ``disappear_time``,
+    or moving along ``path`` — and then a kinematically driven body
+    (:mod:`uam_drake.plant.obstacle_schedule` describes the mechanism and
+    its limits)."""
 
     # "box", "sphere" or "cylinder" (axis along the pose's z).
     shape: str = "cylinder"
     # box: [x, y, z] sizes; sphere: [radius]; cylinder: [radius, length] [m].
     size: list[float] = field(default_factory=lambda: [0.05, 2.0])
-    # Pose of the shape's centre in W.
+    # Pose of the shape's centre in W (with a path: its orientation only).
     pose: Pose = field(default_factory=lambda: Pose(
         translation=[1.0, 0.2, 1.0]))
+    # Time it appears [s] (0: there from the start).
+    appear_time: float = 0.0
+    # Time it disappears [s] (negative: never).
+    disappear_time: float = -1.0
+    # Pose schedule: the centre's position interpolated linearly between
+    # keyframes (times strictly increasing), held before the first and
+    # after the last; empty: at pose.translation.
+    path: list[ObstacleKeyframe] = field(default_factory=list)
+
+    def scheduled(self) -> bool:
+        """Whether it appears, disappears or moves (else it is static)."""
+        return (self.appear_time > 0.0 or self.disappear_time >= 0.0
+                or bool(self.path))
+
+    def interval(self) -> tuple:
+        """(appear, disappear) [s], disappear inf when it never does."""
+        return (self.appear_time, self.disappear_time
+                if self.disappear_time >= 0.0 else float("inf"))
 
 
 @dataclass
@@ -179,7 +211,7 @@ class StationConfig:
     # Render the camera (off: `camera.rgb_image` is a blank image; for
     # ground-truth features and fast runs).
     render_camera: bool = True
-    # Static obstacles.
+    # Obstacles (static or scheduled, see ObstacleConfig).
     obstacles: list[ObstacleConfig] = field(default_factory=list)
     # Number k of nearest-obstacle vectors on `obstacle_vectors`.
     num_obstacle_vectors: int = 1
@@ -212,6 +244,30 @@ def CheckModel(url: str, key: str):
     Require(path.is_file(), key, f"model file '{url}' does not exist")
 
 
+def CheckObstacleSchedule(obstacle: ObstacleConfig, key: str):
+    """Raises ScenarioError naming the key of a bad appear/disappear time
+    or path keyframe."""
+    import math
+    appear, disappear = obstacle.appear_time, obstacle.disappear_time
+    Require(math.isfinite(appear) and appear >= 0.0, f"{key}.appear_time",
+            f"must be a finite time ≥ 0 s, got {appear}")
+    Require(disappear < 0.0 or disappear > appear, f"{key}.disappear_time",
+            f"must be later than appear_time ({appear} s), or negative "
+            f"(never), got {disappear}")
+    previous = -math.inf
+    for j, frame in enumerate(obstacle.path):
+        k = f"{key}.path[{j}]"
+        Require(math.isfinite(frame.time) and frame.time >= 0.0,
+                f"{k}.time", f"must be a finite time ≥ 0 s, got {frame.time}")
+        Require(frame.time > previous, f"{k}.time",
+                f"keyframe times must increase strictly, got {frame.time} "
+                f"after {previous}")
+        previous = frame.time
+        Require(len(frame.translation) == 3 and all(
+            math.isfinite(v) for v in frame.translation),
+            f"{k}.translation", "needs 3 finite entries [m]")
+
+
 def ValidateStationConfig(st: StationConfig, p: str = "station"):
     CheckModel(st.uam_model, f"{p}.uam_model")
     CheckModel(st.target_model, f"{p}.target_model")
@@ -242,6 +298,7 @@ def ValidateStationConfig(st: StationConfig, p: str = "station"):
                 f"a {obstacle.shape} needs {sizes[obstacle.shape]} "
                 "positive sizes [m]")
         CheckPose(obstacle.pose, f"{key}.pose")
+        CheckObstacleSchedule(obstacle, key)
     a = st.attitude_loop
     Require(0 < a.period <= 0.01, f"{p}.attitude_loop.period",
             "must be in (0, 0.01] s")

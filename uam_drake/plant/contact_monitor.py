@@ -63,33 +63,45 @@ class ContactMonitor(LeafSystem):
 
     ``collisions`` (2): the number of events so far and the number of
     offending pairs in contact at the last sample. Sampled every ``period``
-    [s] (the plant's step: a contact lasting one step is seen). The state
-    also keeps the event list, (time, geometry name, geometry name) per
-    event, read with :meth:`Events`.
+    [s] (the plant's step: a contact lasting one step is seen). The
+    discrete state holds, per candidate pair (a UAM geometry with any other
+    geometry, but the ``allowed`` pairs), the last time in contact, the
+    number of events, the time of its first event and whether it is in
+    contact now; :meth:`Events` lists the pairs that had events.
 
-    ``uam_ids``: the UAM's collision geometries; ``allowed``: the pairs
-    that never count (each foot with the ground); ``names``: id → name for
-    the event list (geometries as GeometryId or its integer value)."""
+    ``uam_ids``: the UAM's collision geometries; ``other_ids``: every other
+    collision geometry; ``allowed``: the pairs that never count (each foot
+    with the ground); ``names``: id → name for :meth:`Events` (geometries
+    as GeometryId or its integer value)."""
 
-    def __init__(self, uam_ids, allowed, names: dict, period: float):
+    def __init__(self, uam_ids, other_ids, allowed, names: dict,
+                 period: float):
         super().__init__()
         self.set_name("ContactMonitor")
         self._uam = frozenset(_key(g) for g in uam_ids)
-        self._allowed = frozenset(tuple(sorted(map(_key, p)))
-                                  for p in allowed)
+        allowed = frozenset(tuple(sorted(map(_key, p))) for p in allowed)
+        self._pairs = sorted(
+            key for key in (tuple(sorted((u, _key(o)))) for u in self._uam
+                            for o in other_ids)
+            if key not in allowed)
+        self._allowed = allowed
+        self._index = {pair: k for k, pair in enumerate(self._pairs)}
         self._names = {_key(g): name for g, name in names.items()}
+        P = len(self._pairs)
+        self._P = P
         self._results = self.DeclareAbstractInputPort(
             "contact_results", AbstractValue.Make(ContactResults()))
-        # (events: tuple of (t, name_a, name_b), {pair: last time in
-        # contact}, pairs in contact now).
-        self._state = self.DeclareAbstractState(
-            AbstractValue.Make((tuple(), {}, frozenset())))
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0,
-                                                    self._update)
-        self.DeclareVectorOutputPort("collisions", 2, self._output,
-                                     {self.abstract_state_ticket(self._state)})
+        # [last contact time (P), events (P), first event time (P),
+        #  in contact now (P)].
+        initial = np.concatenate((np.full(P, -1e9), np.zeros(P),
+                                  np.full(P, -1.0), np.zeros(P)))
+        self._state = self.DeclareDiscreteState(initial)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort(
+            "collisions", 2, self._output,
+            {self.discrete_state_ticket(self._state)})
 
-    def _update(self, context, state):
+    def _update(self, context, discrete_state):
         results = self._results.Eval(context)
         pairs = []
         for i in range(results.num_point_pair_contacts()):
@@ -99,23 +111,44 @@ class ContactMonitor(LeafSystem):
             surface = results.hydroelastic_contact_info(i).contact_surface()
             pairs.append((surface.id_M().get_value(),
                           surface.id_N().get_value()))
-        events, last, _ = context.get_abstract_state(0).get_value()
         current = offending_pairs(pairs, self._uam, self._allowed)
+        current = [pair for pair in current if pair in self._index]
+        P = self._P
+        x = context.get_discrete_state(self._state).get_value()
+        if not current and not x[3 * P:].any():
+            return          # nothing touching, before or now: no change
+        last = dict((self._pairs[k], x[k]) for k in np.flatnonzero(
+            x[:P] > -1e9))
         t = float(context.get_time())
-        new, last = contact_rising_edges(last, current, t)
-        events = events + tuple(
-            (t, self._names.get(a, str(a)), self._names.get(b, str(b)))
-            for a, b in new)
-        state.get_mutable_abstract_state(0).set_value((events, last,
-                                                       current))
+        new, _ = contact_rising_edges(last, current, t)
+        y = x.copy()
+        now = np.zeros(P)
+        for pair in current:
+            k = self._index[pair]
+            y[k] = t
+            now[k] = 1.0
+        for pair in new:
+            k = self._index[pair]
+            if y[P + k] == 0.0:
+                y[2 * P + k] = t
+            y[P + k] += 1.0
+        y[3 * P:] = now
+        discrete_state.get_mutable_vector(self._state).SetFromVector(y)
 
     def _output(self, context, output):
-        events, _, current = context.get_abstract_state(0).get_value()
-        output.SetFromVector(np.array([len(events), len(current)], float))
+        x = context.get_discrete_state(self._state).get_value()
+        P = self._P
+        output.SetFromVector([x[P:2 * P].sum(), x[3 * P:].sum()])
 
     def Events(self, context) -> list:
-        """[(time [s], geometry, geometry)] of every event so far."""
-        return list(context.get_abstract_state(0).get_value()[0])
+        """[(time of the first event [s], geometry, geometry, number of
+        events)] of every pair with events, by time."""
+        x = context.get_discrete_state(self._state).get_value()
+        P = self._P
+        out = [(float(x[2 * P + k]), self._names.get(a, str(a)),
+                self._names.get(b, str(b)), int(x[P + k]))
+               for k, (a, b) in enumerate(self._pairs) if x[P + k] > 0]
+        return sorted(out)
 
 
 def AddContactMonitor(builder, parts, period: float) -> ContactMonitor:
@@ -132,11 +165,13 @@ def AddContactMonitor(builder, parts, period: float) -> ContactMonitor:
             uam_ids.append(g)
             if "foot" in inspector.GetName(g):
                 feet.append(g)
-    names = {g: inspector.GetName(g)
-             for g in inspector.GetAllGeometryIds()}
+    from pydrake.geometry import Role
+    proximity = inspector.GetAllGeometryIds(Role.kProximity)
+    others = [g for g in proximity if g not in set(uam_ids)]
+    names = {g: inspector.GetName(g) for g in proximity}
     allowed = [(foot, parts.ground_id) for foot in feet]
-    monitor = builder.AddSystem(ContactMonitor(uam_ids, allowed, names,
-                                               period))
+    monitor = builder.AddSystem(ContactMonitor(uam_ids, others, allowed,
+                                               names, period))
     builder.Connect(plant.get_contact_results_output_port(),
                     monitor.GetInputPort("contact_results"))
     return monitor

@@ -288,9 +288,12 @@ class UamStation(Diagram):
             builder.ExportOutput(sensors.GetOutputPort(name), name)
 
         if not continuous:
+            intervals = {
+                geometry: config.obstacles[i].interval()
+                for i, _, geometry in parts.scheduled_obstacles}
             obstacles = builder.AddSystem(ObstacleSensor(
                 parts.obstacle_ids, config.num_obstacle_vectors,
-                config.obstacle_range, m))
+                config.obstacle_range, m, intervals))
             builder.Connect(parts.scene_graph.get_query_output_port(),
                             obstacles.GetInputPort("query_object"))
             builder.Connect(plant.get_state_output_port(uam),

@@ -15,6 +15,8 @@ from pydrake.multibody.tree import RpyFloatingJoint, SpatialInertia, UnitInertia
 
 from uam_drake.model import ARM_JOINTS, ROTORS, AddModel, InitialBasePose
 from uam_drake.plant.config import StationConfig
+from uam_drake.plant.obstacle_schedule import (
+    AddScheduledObstacle, ObstacleScheduleSource)
 
 # Yaw-moment sign of each rotor's drag (+ for CW seen from above) and the
 # drag-to-thrust ratio [m] of the RotorS Pelican motor (models/uam.urdf).
@@ -74,6 +76,9 @@ class UamPlant:
     X_WT: RigidTransform
     rotor_poses_B: list
     obstacle_ids: list = field(default_factory=list)
+    # (index in config.obstacles, model instance, GeometryId) of the
+    # scheduled obstacles (uam_drake.plant.obstacle_schedule).
+    scheduled_obstacles: list = field(default_factory=list)
     continuous: bool = False
     # The ground's collision geometry (None for the continuous plant).
     ground_id: object = None
@@ -93,6 +98,34 @@ def _shape(obstacle):
     return Cylinder(obstacle.size[0], obstacle.size[1])
 
 
+
+
+def _ConnectScheduledObstacles(builder, plant, scene_graph, uam, config,
+                               scheduled):
+    """The scheduled obstacles' PD set-points (ObstacleScheduleSource),
+    zero feed-forward actuation, and collision filters: each touches the
+    UAM only."""
+    from pydrake.geometry import (
+        CollisionFilterDeclaration, GeometrySet, Role)
+    from pydrake.systems.primitives import ConstantVectorSource
+    source = builder.AddSystem(ObstacleScheduleSource(
+        [config.obstacles[i] for i, _, _ in scheduled]))
+    inspector = scene_graph.model_inspector()
+    proximity = inspector.GetAllGeometryIds(Role.kProximity)
+    uam_ids = set()
+    for body in plant.GetBodyIndices(uam):
+        uam_ids.update(plant.GetCollisionGeometriesForBody(
+            plant.get_body(body)))
+    others = GeometrySet([g for g in proximity if g not in uam_ids])
+    for k, (_, instance, geometry) in enumerate(scheduled):
+        builder.Connect(source.GetOutputPort(f"desired_state_{k}"),
+                        plant.get_desired_state_input_port(instance))
+        zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
+        builder.Connect(zero.get_output_port(),
+                        plant.get_actuation_input_port(instance))
+        scene_graph.collision_filter_manager().Apply(
+            CollisionFilterDeclaration().ExcludeBetween(
+                GeometrySet([geometry]), others))
 
 
 def AddUamPlant(builder, config: StationConfig, *,
@@ -136,14 +169,20 @@ def AddUamPlant(builder, config: StationConfig, *,
                                                     "ground", friction)
         plant.RegisterVisualGeometry(world, X_WG, ground, "ground",
                                      np.array([0.55, 0.6, 0.55, 1.0]))
-    obstacle_ids = []
+    obstacle_ids, scheduled = [], []
+    color = np.array([0.85, 0.45, 0.1, 1.0])
     for i, obstacle in enumerate([] if continuous else config.obstacles):
-        X = obstacle.pose.ToRigidTransform()
         shape = _shape(obstacle)
+        if obstacle.scheduled():
+            instance, geometry = AddScheduledObstacle(
+                plant, f"obstacle_{i}", obstacle, shape, friction, color)
+            obstacle_ids.append(geometry)
+            scheduled.append((i, instance, geometry))
+            continue
+        X = obstacle.pose.ToRigidTransform()
         obstacle_ids.append(plant.RegisterCollisionGeometry(
             world, X, shape, f"obstacle_{i}", friction))
-        plant.RegisterVisualGeometry(world, X, shape, f"obstacle_{i}",
-                                     np.array([0.85, 0.45, 0.1, 1.0]))
+        plant.RegisterVisualGeometry(world, X, shape, f"obstacle_{i}", color)
 
     if config.payload_mass > 0.0:
         camera = plant.GetBodyByName("camera_link", uam)
@@ -157,6 +196,9 @@ def AddUamPlant(builder, config: StationConfig, *,
     lower = np.array([j.position_lower_limits()[0] for j in arm_joints])
     upper = np.array([j.position_upper_limits()[0] for j in arm_joints])
     plant.Finalize()
+    if scheduled:
+        _ConnectScheduledObstacles(builder, plant, scene_graph, uam,
+                                   config, scheduled)
 
     # Initial state.
     if config.initial_arm_position_deg:
@@ -181,6 +223,7 @@ def AddUamPlant(builder, config: StationConfig, *,
                     arm_joints=arm_joints, arm_lower=lower, arm_upper=upper,
                     initial_arm_position=q_arm, X_WB_initial=X_WB, X_WT=X_WT,
                     rotor_poses_B=rotor_poses_B, obstacle_ids=obstacle_ids,
+                    scheduled_obstacles=scheduled,
                     continuous=continuous, ground_id=ground_id,
                     layout=RpyStateLayout(plant) if continuous else None)
 

@@ -92,14 +92,17 @@ class ObstacleSensor(LeafSystem):
     obstacle points, expressed in B [m], nearest first. With fewer than k
     obstacles within ``none_distance`` the remaining vectors are
     ``none_distance`` along x_B. Only the given obstacle geometries count
-    (not the ground, the target or the UAM itself).
+    (not the ground, the target or the UAM itself), and of those in
+    ``intervals`` ({GeometryId: (appear, disappear) [s]}, the scheduled
+    obstacles) only while appear ≤ t < disappear at the context's time.
     """
 
     def __init__(self, obstacle_ids, num_vectors: int, none_distance: float,
-                 num_arm_joints: int):
+                 num_arm_joints: int, intervals: dict = None):
         super().__init__()
         self.set_name("ObstacleSensor")
         self._ids = set(obstacle_ids)
+        self._intervals = dict(intervals or {})
         self._k = num_vectors
         self._none = none_distance
         self._query = self.DeclareAbstractInputPort(
@@ -116,8 +119,11 @@ class ObstacleSensor(LeafSystem):
         points = []
         if self._ids:
             query = self._query.Eval(context)
+            t = context.get_time()
             for d in query.ComputeSignedDistanceToPoint(p_WB, self._none):
-                if d.id_G in self._ids:
+                appear, disappear = self._intervals.get(
+                    d.id_G, (-float("inf"), float("inf")))
+                if d.id_G in self._ids and appear <= t < disappear:
                     X_WG = query.GetPoseInWorld(d.id_G)
                     points.append(X_WG.multiply(d.p_GN))
         output.SetFromVector(nearest_obstacle_vectors(
