@@ -2,42 +2,41 @@
 and/or moving along a piecewise-linear path (ObstacleConfig in
 :mod:`uam_drake.plant.config`).
 
-Mechanism. A scheduled obstacle is a body of the plant (its own model
-instance, gravity off, 1 kg) on three prismatic joints along x_W, y_W, z_W
-whose actuators are Drake's implicit PD controllers (stiffness
-``KP``, damping ``KD``: a 300 rad/s critically damped tracking of the
-desired state) fed the schedule: position and velocity of the path. Its
+Mechanism. A scheduled obstacle is a chain of three bodies of the plant
+(its own model instance, gravity off, ``MASS`` each) on prismatic joints
+along x_W, y_W, z_W, driven by an explicit PD on the joints
+(:func:`ObstaclePdGain`: critically damped at ``OMEGA`` rad/s for the mass
+each joint moves, the chain's mass matrix being diagonal) toward the
+schedule's position and velocity. Its
 collision geometry touches the UAM only (filtered against the ground, the
 rig and the other obstacles), so the contacts are real — they push the UAM
 and the contact monitor counts them — while the UAM barely moves it (a
-20 N push displaces it 0.2 mm).
+20 N push displaces it under 1 mm).
 
 Absent (before ``appear_time``, from ``disappear_time`` on) it is parked
 below the ground directly under its scheduled position, its highest point
 ``PARK_CLEARANCE`` under z = 0, and the obstacle sensor ignores it. It
 appears by rising from there to its pose and disappears by sinking, each
-in about 0.03 s (the PD's settling): the limits of the mechanism are that
+in about 0.05 s (the PD's settling): the limits of the mechanism are that
 transit, which sweeps the vertical column under the obstacle (an obstacle
 appearing over the UAM strikes it — a collision, counted), and the
 orientation, fixed at ``pose.rpy_deg`` (the path moves the centre only).
-The PD actuators make every plant step a SAP solve: a 10 s hover of the
-station took 0.99 s with a scheduled obstacle and 0.56 s with the same
-obstacle static (one run each on the shared 2-core machine). Static
-obstacles (no schedule) stay welded to the world, as before. The desired
-state is read at the start of each plant step, so a moving obstacle lags
-its path by one step (2 mm at 1 m/s).
+Static obstacles (no schedule) stay welded to the world, as before. (An
+explicit PD, not the plant's implicit PD actuators: those make every plant
+step a SAP solve, and one failed to converge after the UAM struck such an
+obstacle.) A moving obstacle tracks its path within 2 mm at 0.5 m/s
+(tests/test_obstacle_schedule.py).
 """
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.multibody.tree import PdControllerGains
 from pydrake.multibody.tree import PrismaticJoint, SpatialInertia
 from pydrake.systems.framework import LeafSystem
 
-#: Implicit PD of the obstacle joints [N/m], [N s/m] (mass 1 kg: ω 300 rad/s).
-KP = 9.0e4
-KD = 600.0
-#: Mass of the obstacle body [kg] and of the two intermediate bodies.
+#: Bandwidth of the obstacle joints' PD [rad/s] (ω·dt = 0.3 at the 2 ms
+#: plant step: well inside the explicit PD's stability bound of 2).
+OMEGA = 150.0
+#: Mass of each of the chain's three bodies [kg].
 MASS = 1.0
 #: How far under the ground the parked obstacle's highest point is [m].
 PARK_CLEARANCE = 0.1
@@ -113,10 +112,19 @@ class ObstacleScheduleSource(LeafSystem):
                 {self.time_ticket()})
 
 
+def ObstaclePdGain() -> np.ndarray:
+    """(3, 6) K of the obstacle joints' force K (x_d − x), x = [q; v]:
+    k_p = m_k ω², k_d = 2 m_k ω with m_k the mass joint k moves
+    (3, 2, 1 × MASS for x, y, z)."""
+    moved = MASS * np.array([3.0, 2.0, 1.0])
+    return np.hstack((np.diag(moved * OMEGA ** 2),
+                      np.diag(2.0 * moved * OMEGA)))
+
+
 def AddScheduledObstacle(plant, name: str, obstacle, shape, friction,
                          color):
     """Adds the model instance of a scheduled obstacle to ``plant`` (not
-    finalized): the prismatic chain with PD actuators, gravity off, the
+    finalized): the prismatic chain with actuators, gravity off, the
     collision and visual geometry on its last body. Returns (model
     instance, collision GeometryId)."""
     instance = plant.AddModelInstance(name)
@@ -124,13 +132,12 @@ def AddScheduledObstacle(plant, name: str, obstacle, shape, friction,
     start = desired_state(obstacle, 0.0)[:3]
     for k, axis in enumerate("xyz"):
         body = plant.AddRigidBody(
-            f"{name}_{axis}", instance, SpatialInertia.SolidSphereWithMass(
-                MASS if axis == "z" else 1e-3 * MASS, 0.05))
+            f"{name}_{axis}", instance,
+            SpatialInertia.SolidSphereWithMass(MASS, 0.05))
         joint = plant.AddJoint(PrismaticJoint(
             f"{name}_{axis}", parent, body.body_frame(), np.eye(3)[k]))
         joint.set_default_translation(start[k])
-        actuator = plant.AddJointActuator(f"{name}_{axis}", joint)
-        actuator.set_controller_gains(PdControllerGains(p=KP, d=KD))
+        plant.AddJointActuator(f"{name}_{axis}", joint)
         parent = body.body_frame()
     plant.set_gravity_enabled(instance, False)
     X_BG = RigidTransform(RollPitchYaw(np.deg2rad(obstacle.pose.rpy_deg)),

@@ -16,7 +16,7 @@ from pydrake.multibody.tree import RpyFloatingJoint, SpatialInertia, UnitInertia
 from uam_drake.model import ARM_JOINTS, ROTORS, AddModel, InitialBasePose
 from uam_drake.plant.config import StationConfig
 from uam_drake.plant.obstacle_schedule import (
-    AddScheduledObstacle, ObstacleScheduleSource)
+    AddScheduledObstacle, ObstaclePdGain, ObstacleScheduleSource)
 
 # Yaw-moment sign of each rotor's drag (+ for CW seen from above) and the
 # drag-to-thrust ratio [m] of the RotorS Pelican motor (models/uam.urdf).
@@ -102,12 +102,13 @@ def _shape(obstacle):
 
 def _ConnectScheduledObstacles(builder, plant, scene_graph, uam, config,
                                scheduled):
-    """The scheduled obstacles' PD set-points (ObstacleScheduleSource),
-    zero feed-forward actuation, and collision filters: each touches the
+    """The scheduled obstacles' joint PD toward their schedule
+    (ObstacleScheduleSource; the force K (x_d − x) of ObstaclePdGain from
+    Drake's Adder and MatrixGain), and collision filters: each touches the
     UAM only."""
     from pydrake.geometry import (
         CollisionFilterDeclaration, GeometrySet, Role)
-    from pydrake.systems.primitives import ConstantVectorSource
+    from pydrake.systems.primitives import Adder, MatrixGain
     source = builder.AddSystem(ObstacleScheduleSource(
         [config.obstacles[i] for i, _, _ in scheduled]))
     inspector = scene_graph.model_inspector()
@@ -118,10 +119,16 @@ def _ConnectScheduledObstacles(builder, plant, scene_graph, uam, config,
             plant.get_body(body)))
     others = GeometrySet([g for g in proximity if g not in uam_ids])
     for k, (_, instance, geometry) in enumerate(scheduled):
+        negate = builder.AddSystem(MatrixGain(-np.eye(6)))
+        error = builder.AddSystem(Adder(2, 6))
+        force = builder.AddSystem(MatrixGain(ObstaclePdGain()))
+        builder.Connect(plant.get_state_output_port(instance),
+                        negate.get_input_port())
         builder.Connect(source.GetOutputPort(f"desired_state_{k}"),
-                        plant.get_desired_state_input_port(instance))
-        zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
-        builder.Connect(zero.get_output_port(),
+                        error.get_input_port(0))
+        builder.Connect(negate.get_output_port(), error.get_input_port(1))
+        builder.Connect(error.get_output_port(), force.get_input_port())
+        builder.Connect(force.get_output_port(),
                         plant.get_actuation_input_port(instance))
         scene_graph.collision_filter_manager().Apply(
             CollisionFilterDeclaration().ExcludeBetween(
