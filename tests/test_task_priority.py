@@ -365,6 +365,25 @@ def test_safety_diagonal_obstacle_clamps_its_direction(kin):
     assert q[:3] @ u > 0                          # away from the obstacle
 
 
+def test_per_axis_activation_blocks_every_clamped_axis(kin):
+    safety = SafetyTaskConfig(activation_time=0.0, activation="per_axis")
+    vector = np.array([0.2, -0.25, 0.0])         # ahead and to the right
+    d_o = -vector
+    with_I = Rig(kin, make_config(tasks=["I", "S"], safety=safety),
+                 obstacle_vectors=vector)
+    only_S = Rig(kin, make_config(tasks=["S"]))
+    q, q_S = with_I.step(), only_S.step()
+    distance = np.linalg.norm(d_o)
+    sigma = safety.gain * (safety.inflation_radius + safety.engage_margin
+                           + safety.hysteresis - distance)
+    # x and y are the safety task's: the push H d_o σ / (2 ‖d_o‖²) only.
+    np.testing.assert_allclose(q[:2], d_o[:2] * sigma / (2 * distance ** 2),
+                               atol=1e-12)
+    # (the servo alone would have moved x and y otherwise)
+    assert np.abs(q_S[:2] - q[:2]).max() > 1e-3
+    np.testing.assert_allclose(-2 * d_o @ q[:3], -sigma, atol=1e-12)
+
+
 def test_full_stack_with_active_safety_is_eq30(kin):
     config = make_config(safety=SafetyTaskConfig(activation_time=0.0))
     rig = Rig(kin, config, obstacle_vectors=[0.0, 0.0, -0.35])  # below

@@ -379,6 +379,35 @@ def test_safety_task_jacobian_axes_and_push_away():
     assert not h_off.any()
 
 
+def test_per_axis_activation_hand_computed():
+    # d_o = (0.3, 0.4, 0) (‖d_o‖ = 0.5), r = 0.65, λ = 1: σ_I = 0.15.
+    d_o = np.array([0.3, 0.4, 0.0])
+    direction, J_I, h = safety_task(d_o, True, 0.65, 1.0)
+    per_axis, J_I2, h2 = safety_task(d_o, True, 0.65, 1.0,
+                                     activation="per_axis")
+    np.testing.assert_array_equal(J_I, J_I2)
+    np.testing.assert_array_equal(h, h2)
+    # One row per clamped axis (x, y), the push v = H d_o σ / (2 ‖H d_o‖²)
+    # = (0.3, 0.4) · 0.15 / 0.5 = (0.09, 0.12).
+    np.testing.assert_array_equal(per_axis.jacobian[:, :3],
+                                  [[1, 0, 0], [0, 1, 0]])
+    assert not per_axis.jacobian[:, 3:].any()
+    np.testing.assert_allclose(per_axis.rate, [0.09, 0.12])
+    # σ_I split as d_o,k² / ‖H d_o‖²: 0.15 · (0.36, 0.64).
+    np.testing.assert_allclose(per_axis.error, [0.054, 0.096])
+    # The same push as the one-row task's minimum-norm solution...
+    v = activated_pinv(J_I, h) @ direction.rate
+    np.testing.assert_allclose(v[:2], per_axis.rate)
+    # ...but both axes blocked, not only the direction d_o.
+    N = nullspace_projector(per_axis.jacobian)
+    np.testing.assert_allclose(N, np.diag(np.r_[0, 0, np.ones(8)]),
+                               atol=1e-15)
+    N_direction = nullspace_projector(direction.jacobian)
+    u = d_o / 0.5
+    np.testing.assert_allclose(N_direction[:3, :3],
+                               np.eye(3) - np.outer(u, u), atol=1e-12)
+
+
 def test_safety_rate_is_unilateral():
     # Active but beyond the release radius (while ramping out): no pull
     # toward the obstacle.

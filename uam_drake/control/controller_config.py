@@ -22,6 +22,7 @@ from uam_drake.errors import Require, ScenarioError
 TASK_NAMES = ("I", "S", "G", "L")
 LAWS = ("hierarchical", "weighted_sum")
 COMPENSATIONS = ("additive", "recursive")
+SAFETY_ACTIVATIONS = ("direction", "per_axis")
 
 
 @dataclass
@@ -53,6 +54,12 @@ class SafetyTaskConfig:
     # Axis threshold ε [m]: body axis k is clamped (h_k = 1) when the task is
     # engaged and |d_o,k| > ε (docs/equations.md §7.2 reading of Eq. 34).
     axis_threshold: float = 0.01
+    # How the activation H blocks DoF (docs/equations.md §7.2):
+    # "direction" — the one-row task J_I H blocks the single direction H d_o
+    # (a mix of the clamped axes); "per_axis" — every clamped axis is a row
+    # of its own and is blocked entirely for the lower tasks, with the same
+    # push-away velocity.
+    activation: str = "direction"
 
 
 @dataclass
@@ -252,6 +259,9 @@ def ValidateTaskPriorityConfig(config: TaskPriorityConfig,
             f"{p}.safety.axis_threshold",
             "must be in [0, inflation_radius) m, got "
             f"{s.axis_threshold}")
+    Require(s.activation in SAFETY_ACTIVATIONS, f"{p}.safety.activation",
+            f"must be one of {', '.join(SAFETY_ACTIVATIONS)}, got "
+            f"'{s.activation}'")
 
     v = config.servo
     Require(0 < v.gamma_min < 1, f"{p}.servo.gamma_min",

@@ -222,7 +222,7 @@ def safety_filter(command, obstacle_vectors, state: SafetyState,
     task = safety_task(d_o, True, config.inflation_radius
                        + config.engage_margin, config.gain,
                        config.hysteresis, config.axis_threshold,
-                       num_arm_joints=0)[0]
+                       num_arm_joints=0, activation=config.activation)[0]
     result = solve_hierarchy([task.jacobian, np.eye(4)], [task.rate, u],
                              check=False)
     filtered = activation * result.velocity + (1.0 - activation) * u

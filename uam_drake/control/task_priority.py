@@ -289,7 +289,8 @@ def _step(inputs: ControllerInputs, state: ControllerState, config,
         # Engaged, the task pushes out to r_I + m + b.
         on = (safety_task(d_o, True,
                           sc.inflation_radius + sc.engage_margin, sc.gain,
-                          sc.hysteresis, sc.axis_threshold, m)[0]
+                          sc.hysteresis, sc.axis_threshold, m,
+                          sc.activation)[0]
               if activation > 0.0 else None)
     else:
         on = off = None
@@ -320,7 +321,8 @@ def _step(inputs: ControllerInputs, state: ControllerState, config,
     for task, level in zip(level_tasks, result.levels):
         sv_values = level.singular_values.tolist()[:MAX_SINGULAR_VALUES]
         error = (math.sqrt(float(task.error @ task.error))
-                 if task.name == "S" else float(task.error[0]))
+                 if task.name == "S" else float(task.error.sum())
+                 if task.name == "I" else float(task.error[0]))
         values += [TASK_CODES[task.name], 1.0, error, level.rank,
                    level.nullity] + sv_values + [0.0] * (
                        MAX_SINGULAR_VALUES - len(sv_values))

@@ -320,7 +320,7 @@ def smooth_activation(ramp: float) -> float:
 
 def safety_task(d_o, active: bool, radius: float, gain: float,
                 hysteresis: float = 0.0, axis_threshold: float = 0.0,
-                num_arm_joints: int = 6):
+                num_arm_joints: int = 6, activation: str = "direction"):
     """The safety task (Eqs. 32–34) with joint clamping.
 
     σ_I = λ_I (r − ‖d_o‖) (Eq. 32); when ``active``, r = r_I + b (the
@@ -333,6 +333,15 @@ def safety_task(d_o, active: bool, radius: float, gain: float,
     σ̃_I = −σ_I while σ_I > 0 and 0 otherwise (unilateral: the task never
     pulls toward the obstacle, e.g. while its activation ramps out), and 0
     when not active.
+
+    ``activation`` "per_axis" (docs/equations.md §7.2, a reading of Eq. 34
+    beside the default "direction"): when active, one row e_kᵀ per clamped
+    axis k with rate v_k = σ_I d_o,k / (2 ‖H d_o‖²) (0 when σ̃_I = 0), the
+    component on k of the one-row task's minimum-norm push-away velocity
+    H d_o σ_I / (2 ‖H d_o‖²), so the
+    push is the same but every clamped axis is blocked entirely for the
+    lower tasks (N_I removes span{e_k}); its error is σ_I split over the
+    rows in proportion to d_o,k².
 
     Returns (task, J_I (1 × n), h (n,)).
     """
@@ -347,6 +356,16 @@ def safety_task(d_o, active: bool, radius: float, gain: float,
     if active:
         h[:3] = safety_axes(d_o, axis_threshold)
     rate = np.array([-sigma if (active and sigma > 0.0) else 0.0])
+    if active and activation == "per_axis" and h[:3].any():
+        axes = np.flatnonzero(h[:3])
+        Hd = d_o * h[:3]
+        share = d_o[axes] ** 2 / float(Hd @ Hd)
+        rows = np.zeros((len(axes), n))
+        rows[np.arange(len(axes)), axes] = 1.0
+        # −2 d_oᵀ H v = rate with v = H d_o rate / (−2 ‖H d_o‖²).
+        v = -rate[0] * d_o[axes] / (2.0 * float(Hd @ Hd))
+        task = Task("I", sigma * share, rows, np.zeros((len(axes), 2)), v)
+        return task, J_I, h
     task = Task("I", np.array([sigma]), J_I * h, np.zeros((1, 2)), rate)
     return task, J_I, h
 

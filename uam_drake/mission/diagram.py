@@ -222,6 +222,8 @@ class MissionResult:
     # events)] over the whole run.
     collisions: np.ndarray = None
     collision_events: list = None
+    # (T, k, 3) the station's obstacle_vectors (B to the k nearest, in B).
+    obstacle_vectors: np.ndarray = None
 
     def summary(self) -> dict:
         from uam_drake.control.mission import MissionState, SERVO, HOLD
@@ -330,4 +332,5 @@ def RunMission(scenario: Scenario, *, duration: float = None,
         fault=logs["fault"][:, 0],
         focal_length_true=scenario.camera.focal_length,
         criteria=scenario.success,
-        collisions=logs["collisions"][:, 0], collision_events=events)
+        collisions=logs["collisions"][:, 0], collision_events=events,
+        obstacle_vectors=obstacles)
