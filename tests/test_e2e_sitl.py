@@ -122,7 +122,8 @@ def reroute(hardware_file: Path, companion_port: int, path: Path) -> Path:
 def run_deploy(hardware_file: Path, out: Path, duration: float,
                timeout: float) -> dict:
     result = subprocess.run(
-        cli("deploy", hardware_file, "--duration", duration, "--out", out,
+        cli("deploy", hardware_file, "--engage", "--duration", duration,
+            "--out", out,
             "--quiet"), capture_output=True, text=True, timeout=timeout)
     assert (out / "summary.json").exists(), result.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
@@ -291,6 +292,7 @@ class DeployThread:
         scenario = LoadScenario(hardware_file)
         scenario.hardware.mavlink.connection = \
             f"udpin:127.0.0.1:{companion_port}"
+        scenario.hardware.mavlink.engage = True       # --engage
         self.stop_event = threading.Event()
         self.summary = None
         self.started = time.monotonic()
@@ -443,7 +445,7 @@ def launch_deploy_process(sitl_factory, tap, companion_port, tmp_path,
                      tmp_path / "routed.yaml")
     started = time.monotonic()
     deploy = subprocess.Popen(
-        cli("deploy", routed, "--duration", 40, "--out",
+        cli("deploy", routed, "--engage", "--duration", 40, "--out",
             tmp_path / "deploy", "--quiet"),
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return deploy, started
@@ -599,7 +601,8 @@ def test_sigkilled_deploy_leaves_its_log_within_1_s_and_a_whole_tlog(
     sitl = sitl_factory(port, render=False, duration=60.0)
     out = tmp_path / "deploy"
     deploy = subprocess.Popen(
-        cli("deploy", sitl.hardware_file, "--duration", 40, "--out", out,
+        cli("deploy", sitl.hardware_file, "--engage", "--duration", 40,
+            "--out", out,
             "--quiet"), stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL)
 
@@ -694,7 +697,7 @@ def test_sigterm_ends_the_flight_safely_and_closes_the_logs(sitl_factory,
                          tmp_path / "routed.yaml")
         started = time.monotonic()
         deploy = subprocess.Popen(
-            cli("deploy", routed, "--duration", 40, "--out", out, "--quiet"),
+            cli("deploy", routed, "--engage", "--duration", 40, "--out", out, "--quiet"),
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         assert wait_for(lambda: climbing(tap, started), 30.0)
         t_term = time.monotonic()

@@ -298,8 +298,10 @@ class FakeAutopilot:
 
 
 def link_config(**overrides) -> MavlinkConfig:
+    """An engaging link's configuration (engage: true, as written in YAML;
+    the default is false) on an ephemeral port."""
     values = dict(connection="udpin:127.0.0.1:0", preflight_stream=1.05,
-                  attitude_rate=100.0, position_rate=50.0)
+                  attitude_rate=100.0, position_rate=50.0, engage=True)
     values.update(overrides)
     return MavlinkConfig(**values)
 
@@ -1896,7 +1898,7 @@ class DeployRig:
     to the link's ephemeral port), the Dynamixel emulator and a replayed
     640×480 video."""
 
-    def __init__(self, tmp_path, script=None, **fake_options):
+    def __init__(self, tmp_path, script=None, engage=True, **fake_options):
         video = str(tmp_path / "camera.avi")
         writer = cv2.VideoWriter(video, cv2.VideoWriter_fourcc(*"MJPG"),
                                  20.0, (640, 480))
@@ -1914,6 +1916,9 @@ class DeployRig:
                          preflight_stream=1.0),
             arm_bus=dict(device=self.server.device_path),
             camera=dict(source=video, loop=True))
+        if engage is not None:
+            data["hardware"]["mavlink"]["engage"] = engage
+        self.data = data
         self.scenario = LoadScenario(text=yaml.safe_dump(data))
         assert self.scenario.vision.feature_source == "rendered"
         self.station = HardwareStation(self.scenario)
@@ -2132,6 +2137,80 @@ def test_deploy_failsafe_on_stale_attitude(tmp_path):
                 and c != mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
     torque, _, goal_velocity, _ = rig.goals
     assert torque.all() and not goal_velocity.any()
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("engage", [False, True], ids=["default", "engage"])
+def test_cli_deploy_arms_only_with_engage(tmp_path, capsys, engage):
+    """`uam-drake deploy` on a hardware file that says nothing about
+    engaging: by default it connects, streams zero set-points and sends no
+    mode, arm or take-off command until --wait ends it (exit 0, the link
+    healthy); with --engage it switches to offboard, arms and flies. Either
+    way it says on stderr what it is about to do, and stdout is the
+    summary JSON."""
+    from uam_drake.cli import main
+    rig = DeployRig(tmp_path, engage=None)
+    port = _free_udp_port()
+    rig.data["hardware"]["mavlink"]["connection"] = f"udpin:127.0.0.1:{port}"
+    path = tmp_path / "hardware.yaml"
+    path.write_text(yaml.safe_dump(rig.data))
+    args = ["deploy", str(path), "--out", str(tmp_path / "out"), "--quiet"]
+    args += ["--engage", "--duration", "4"] if engage else [
+        "--wait", "2.5", "--duration", "30"]
+    try:
+        with FakeAutopilot(port, "px4", attitude_rate=50.0,
+                           position_rate=20.0) as fake:
+            fake.p_NED = [0.0, 0.0, -0.21]
+            code = main(args)
+    finally:
+        rig.server.stop()
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert code == summary["exit_code"] == 0, summary
+    assert summary["engage"] is engage
+    commands = [c for c, _ in _engage_commands(fake)]
+    if engage:
+        assert "ENGAGING" in captured.err and "ARM" in captured.err
+        assert summary["exit_reason"] == "duration"
+        assert summary["link"]["engaged_ever"]
+        assert commands[:2] == [mavlink.MAV_CMD_DO_SET_MODE,
+                                mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+        assert fake.base_mode & ARMED
+    else:
+        assert "NOT engaging" in captured.err
+        assert "--engage" in captured.err
+        assert summary["exit_reason"] == "not engaged"
+        assert not summary["link"]["engaged_ever"]
+        assert summary["healthy_final"] and summary["link"]["healthy"]
+        assert commands == []
+        assert not fake.base_mode & ARMED
+        assert fake.custom_mode == PX4_POSCTL
+        assert len(fake.setpoints) > 20
+        assert all((m.vx, m.vy, m.vz, m.yaw_rate) == (0, 0, 0, 0)
+                   for _, m in fake.setpoints)
+    assert any(("NOT engaging" in text) != engage
+               for _, text in summary["health_events"])
+
+
+def test_deploy_wait_without_a_healthy_link_fails(tmp_path):
+    """The bounded wait of a disengaged deploy against an autopilot that
+    never sends a heartbeat: it ends with "not engaged", and since the link
+    never became healthy that is a failure (exit 1) with the reason in the
+    events; no mode or arm command went out."""
+    rig = DeployRig(tmp_path, engage=None,
+                    script=lambda fake: setattr(fake, "heartbeat_on", False))
+    summary = rig.run(duration=30.0, status=None, wait=1.5)
+    assert summary["exit_reason"] == "not engaged"
+    assert summary["failed"] and summary["exit_code"] == 1
+    assert not summary["engage"] and not summary["link"]["engaged_ever"]
+    assert any("not healthy" in text and "no autopilot heartbeat" in text
+               for _, text in summary["health_events"])
+    assert _engage_commands(rig.fake) == []
 
 
 def test_cli_deploy_reports_a_failed_start(tmp_path, capsys):

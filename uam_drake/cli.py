@@ -6,7 +6,7 @@
     uam-drake free-camera [SCENARIO.yaml] [--out DIR] [--no-replay]
     uam-drake fig2 [--out DIR] [--seeds N] [--jobs J]
     uam-drake benchmark [--out FILE]
-    uam-drake deploy HARDWARE.yaml [--duration S] [--out DIR]
+    uam-drake deploy HARDWARE.yaml [--engage] [--wait S] [--duration S] [--out DIR]
     uam-drake sitl [SCENARIO.yaml] [--mavlink udpout:127.0.0.1:PORT] [--write-hardware FILE]
     uam-drake --version
 
@@ -278,6 +278,8 @@ def _deploy(args) -> int:
         CheckDeployScenario(scenario)
     except ScenarioError as e:
         raise ScenarioError(f"{args.scenario}: {e}") from None
+    if args.engage:
+        scenario.hardware.mavlink.engage = True
     out = _out_dir(args.out)
     tty = sys.stderr.isatty()
 
@@ -291,7 +293,7 @@ def _deploy(args) -> int:
     summary = RunDeploy(scenario, duration=args.duration,
                         status=None if args.quiet else status, out=out,
                         failsafe_exit=args.exit_after_failsafe,
-                        status_period=0.5 if tty else 1.0)
+                        status_period=0.5 if tty else 1.0, wait=args.wait)
     if tty and not args.quiet:
         sys.stderr.write("\n")
     if summary.get("start_error"):
@@ -524,7 +526,12 @@ def MakeParser() -> argparse.ArgumentParser:
                     "(hardware.mavlink autopilot link, hardware.arm_bus "
                     "Dynamixel bus, hardware.camera capture) in real time, "
                     "with a status line (mission phase, link health, rate). "
-                    "Stops at --duration, when landed, or on Ctrl-C; writes "
+                    "Without --engage it never arms: it connects, checks "
+                    "health, streams zero set-points and waits (the "
+                    "controller flies only if the pilot arms and selects "
+                    "offboard/GUIDED). "
+                    "Stops at --duration, --wait, when landed, or on Ctrl-C; "
+                    "writes "
                     "summary.json (phase reached, servo reached, health "
                     "events, loop timing) and log.npz to --out. Exit code: "
                     "0 ended healthy, 1 a link/arm failure, 2 start failed.")
@@ -534,6 +541,15 @@ def MakeParser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_nonnegative_float, default=None,
                    help="stop after this wall-clock time [s] (default: "
                         "hardware.duration; 0: until landed or Ctrl-C)")
+    p.add_argument("--engage", action="store_true",
+                   help="switch the mode (offboard/GUIDED), ARM and take "
+                        "off, then fly the mission (default: "
+                        "hardware.mavlink.engage, false: never arm)")
+    p.add_argument("--wait", type=_nonnegative_float, default=None,
+                   metavar="S",
+                   help="stop S seconds after the start if the link has "
+                        "not engaged by then (exit 0 if it was healthy, 1 "
+                        "if not; default: no bound)")
     p.add_argument("--out", default="out/deploy",
                    help="output folder (default: %(default)s)")
     p.add_argument("--exit-after-failsafe", type=_nonnegative_float,

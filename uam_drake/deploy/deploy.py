@@ -71,6 +71,7 @@ supervisor holds); 2 — the start failed (a device or the configuration).
 """
 
 import json
+import logging
 import math
 import os
 import signal
@@ -99,6 +100,31 @@ STATUS_PERIOD = 0.5       # [s] between console status lines
 ARM_OUTAGE_FAILURE = 2.0
 # A start this far from the scenario's start pose is reported [m].
 START_POSE_TOLERANCE = 0.3
+
+_log = logging.getLogger(__name__)
+
+
+def DeployIntent(mavlink, takeoff_altitude: float) -> str:
+    """What deploy is about to do with the vehicle, in words (logged at the
+    start): with ``engage`` it switches the mode, arms and takes off; without,
+    it never sends a mode, arm or take-off command."""
+    where = f"{mavlink.autopilot} at {mavlink.connection}"
+    if not mavlink.engage:
+        return (f"deploy: NOT engaging ({where}): connecting, checking "
+                f"health and streaming zero set-points; no mode, arm or "
+                f"take-off command is sent. The controller flies only if "
+                f"the pilot arms and selects "
+                f"{'offboard' if mavlink.autopilot == 'px4' else 'GUIDED'}"
+                f" (and, on ArduPilot, takes off). Pass --engage (or "
+                f"write hardware.mavlink.engage: true) to arm and fly.")
+    if mavlink.autopilot == "px4":
+        steps = (f"switch to offboard, ARM, and fly the mission (take-off to "
+                 f"{takeoff_altitude:g} m on our set-points)")
+    else:
+        steps = (f"switch to GUIDED, ARM, take off to {takeoff_altitude:g} m "
+                 f"(MAV_CMD_NAV_TAKEOFF), then fly the mission")
+    return (f"deploy: ENGAGING ({where}): after {mavlink.preflight_stream:g} "
+            f"s of zero set-points it will {steps}.")
 
 
 def CheckDeployScenario(scenario: Scenario):
@@ -340,7 +366,7 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
               out=None, station=None, failsafe_exit: float = None,
               stop_event: threading.Event = None,
               status_period: float = STATUS_PERIOD,
-              log_flush_period: float = None) -> dict:
+              log_flush_period: float = None, wait: float = None) -> dict:
     """Deploys the controller half on the hardware station and returns the
     summary (also written to ``out``/summary.json, with log.npz and
     flight.tlog written as it flies: see the module docstring).
@@ -353,6 +379,10 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
         station: a HardwareStation (tests: with fake devices).
         failsafe_exit: stop this long [s] after the link failed or was
             disengaged (None: stay in the failsafe until a stop).
+        wait: stop this long [s] after the start if the link has not
+            engaged by then (exit reason "not engaged"; a failure only
+            when the link was not healthy at that moment). None: no bound
+            (the duration, a landing or a signal ends the run).
         stop_event: set it to stop (SIGINT and SIGTERM set it too, main
             thread only).
         log_flush_period: [s] between log chunks at most (default
@@ -365,7 +395,8 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
                           out=out, station=station,
                           failsafe_exit=failsafe_exit, stop_event=stop_event,
                           status_period=status_period,
-                          log_flush_period=log_flush_period, signals=signals)
+                          log_flush_period=log_flush_period, signals=signals,
+                          wait=wait)
 
 
 class StopOnSignals:
@@ -408,7 +439,7 @@ class StopOnSignals:
 
 def _RunDeploy(scenario: Scenario, *, duration, status, out, station,
                failsafe_exit, stop_event, status_period, log_flush_period,
-               signals) -> dict:
+               signals, wait) -> dict:
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 
@@ -429,8 +460,11 @@ def _RunDeploy(scenario: Scenario, *, duration, status, out, station,
     diagram.set_name("uam_deploy")
     period = station.period
 
+    mavlink_config = getattr(station.link, "config",
+                             scenario.hardware.mavlink)
     summary = dict(scenario_duration=duration, period=period,
                    start_error=None, failed=False, arm_outages=0,
+                   engage=bool(mavlink_config.engage), wait=wait,
                    health_events=[])
     events = summary["health_events"]
     wall0 = time.monotonic()
@@ -466,6 +500,10 @@ def _RunDeploy(scenario: Scenario, *, duration, status, out, station,
 
     if out is not None and previous is not None:
         event(f"moved the previous run's files to {previous}")
+    intent = DeployIntent(mavlink_config, scenario.mission.takeoff_altitude)
+    _log.log(logging.WARNING if mavlink_config.engage else logging.INFO,
+             "%s", intent)
+    event(intent)
     sources = [(source, 0) for source in (station.link, station.arm_bus,
                                           station.camera)]
 
@@ -611,6 +649,9 @@ def _RunDeploy(scenario: Scenario, *, duration, status, out, station,
         elif (state["landed_at"] is not None
               and wall - state["landed_at"] >= LANDED_GRACE):
             state["reason"] = "landed"
+        elif (wait is not None and not state["engaged_ever"]
+              and wall >= wait):
+            state["reason"] = "not engaged"
         elif (failsafe_exit is not None and state["failsafe_at"] is not None
               and wall - state["failsafe_at"] >= failsafe_exit):
             state["reason"] = ("link failed" if link_phase == FAILED
@@ -663,6 +704,10 @@ def _RunDeploy(scenario: Scenario, *, duration, status, out, station,
         if status_final is not None else False,
         timing=TimingSummary(station.latch_times, station.send_times,
                              period))
+    if state["reason"] == "not engaged" and not summary["healthy_final"]:
+        summary["failed"] = True
+        event(f"not engaged after the {wait:g} s wait and the link was not "
+              f"healthy: {snap.reason or 'no autopilot heartbeat'}")
     final_link = station.link.latest()      # after the last zero
     summary["link"].update(
         messages_sent=getattr(final_link, "messages_sent", 0),

@@ -44,9 +44,12 @@ class MavlinkConfig:
     # Set-points streamed before arming and switching mode [s] (PX4 needs
     # more than 1 s).
     preflight_stream: float = 1.5
-    # Arm and switch to offboard/GUIDED ourselves (false: wait for the
-    # pilot to do it, then follow).
-    engage: bool = True
+    # Arm, switch to offboard/GUIDED and (ArduPilot) take off ourselves.
+    # false (the default; `uam-drake deploy --engage` or `engage: true`
+    # written here turns it on): never send a mode, arm or take-off
+    # command — connect, check health, stream zero set-points and wait
+    # (for the pilot to arm and select the mode, then follow).
+    engage: bool = False
     # Pose in W of the autopilot's local frame L, expressed z-up: L's x is
     # north, y west, z up, with its origin at the NED origin.
     local_frame: Pose = field(default_factory=Pose)
