@@ -65,13 +65,17 @@ class Sitl:
     """``uam-drake sitl`` in a subprocess, sending MAVLink to ``port``."""
 
     def __init__(self, folder: Path, port: int, *, render: bool,
-                 duration: float, autopilot: str = "px4"):
+                 duration: float, autopilot: str = "px4",
+                 signing_key: Path = None):
         self.hardware_file = folder / "hardware.yaml"
-        self.log = open(folder / "sitl.log", "w")
+        self.log_path = folder / "sitl.log"
+        self.log = open(self.log_path, "w")
         args = ["sitl", "--autopilot", autopilot,
                 "--mavlink", f"udpout:127.0.0.1:{port}",
                 "--write-hardware", self.hardware_file,
                 "--duration", duration]
+        if signing_key is not None:
+            args += ["--signing-key", signing_key]
         if not render:
             args.append("--no-render")
         self.process = subprocess.Popen(cli(*args), stdout=self.log,
@@ -98,9 +102,10 @@ class Sitl:
 def sitl_factory(tmp_path):
     started = []
 
-    def make(port, render=True, duration=120.0, autopilot="px4"):
+    def make(port, render=True, duration=120.0, autopilot="px4",
+             signing_key=None):
         sitl = Sitl(tmp_path, port, render=render, duration=duration,
-                    autopilot=autopilot)
+                    autopilot=autopilot, signing_key=signing_key)
         started.append(sitl)
         return sitl
     yield make
@@ -161,6 +166,119 @@ def test_sitl_and_deploy_complete_the_servo(sitl_factory, tmp_path,
     assert_servo_completed(summary)
     assert summary["phase_reached"] == "landed"
     assert sitl.autopilot_in_hardware_file() == autopilot
+
+
+def sitl_local_port(sitl) -> int:
+    """The local port of the SITL's offboard link (from its start line)."""
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        found = re.search(r"offboard udpout:\S+ \(from 127\.0\.0\.1:(\d+)\)",
+                          sitl.log_path.read_text())
+        if found:
+            return int(found.group(1))
+        time.sleep(0.1)
+    raise AssertionError("no offboard link in the SITL's log")
+
+
+class Intruder:
+    """A process without the key (unsigned, or signed with another key)
+    sending what would take the vehicle over, to the SITL's offboard port,
+    10 times a second until stopped: LAND and RTL by command, disarm
+    (forced), offboard/GUIDED by SET_MODE, descending set-points."""
+
+    def __init__(self, port: int, key: bytes = None, after: Path = None):
+        from uam_drake.hardware.mavlink_signing import Signing
+        self.target = ("127.0.0.1", port)
+        self.after = after
+        self.mav = mavlink.MAVLink(None, 1, 191)   # deploy's own ids
+        self.signing = None
+        if key is not None:
+            self.signing = Signing(key, 0)
+            self.signing.attach(self.mav)
+        self.sent = 0
+        self.acks = 0
+        self._stop = threading.Event()
+        self._socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._socket.bind(("127.0.0.1", 0))
+        self._socket.setblocking(False)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        e = self.mav
+        messages = [
+            lambda: e.command_long_encode(1, 1, 21, 0, 0, 0, 0, 0, 0, 0, 0),
+            lambda: e.command_long_encode(1, 1, 20, 0, 0, 0, 0, 0, 0, 0, 0),
+            lambda: e.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0,
+                                          0, 0),
+            lambda: e.set_mode_encode(1, 1, 9),
+            lambda: e.set_position_target_local_ned_encode(
+                0, 1, 1, 8, 1479, 0, 0, 0, 0, 0, 2.0, 0, 0, 0, 0, 0)]
+        # Only once deploy is talking (its flight.tlog has records): the
+        # SITL, as PX4, answers the first peer for good, and an intruder
+        # talking first would take the replies (not the control) away.
+        while not self._stop.wait(0.1):
+            if self.after.exists() and self.after.stat().st_size > 0:
+                break
+        k = 0
+        while not self._stop.wait(0.1):
+            if self.signing is not None:
+                self.signing.stamp(e)
+            self._socket.sendto(bytes(messages[k % len(messages)]().pack(e)),
+                                self.target)
+            self.sent += 1
+            k += 1
+            try:
+                while self._socket.recv(65535):
+                    self.acks += 1
+            except (BlockingIOError, OSError):
+                pass
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(2.0)
+        self._socket.close()
+
+
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+def test_signed_sitl_and_deploy_fly_the_mission_past_intruders(
+        sitl_factory, tmp_path, autopilot):
+    """`uam-drake sitl --signing-key` and `uam-drake deploy` with the same
+    key (named in the written hardware file) fly the whole mission, every
+    message signed both ways, while an unsigned and a wrongly keyed sender
+    stream LAND, RTL, forced disarm, mode changes and descents at the
+    vehicle: nothing of theirs is answered or obeyed (the vehicle counts
+    them as dropped)."""
+    from uam_drake.hardware.mavlink_signing import WriteSigningKey
+    key_file = tmp_path / "signing.key"
+    WriteSigningKey(key_file)
+    port = free_udp_port()
+    sitl = sitl_factory(port, autopilot=autopilot, signing_key=key_file)
+    hardware = LoadScenario(sitl.hardware_file).hardware.mavlink
+    assert hardware.signing.key_file == str(key_file)
+    target = sitl_local_port(sitl)
+    tlog = tmp_path / "deploy" / "flight.tlog"
+    intruders = [Intruder(target, after=tlog),
+                 Intruder(target, key=bytes(32), after=tlog)]
+    try:
+        summary = run_deploy(sitl.hardware_file, tmp_path / "deploy", 60.0,
+                             timeout=120.0)
+    finally:
+        for intruder in intruders:
+            intruder.close()
+    assert_servo_completed(summary)
+    assert summary["phase_reached"] == "landed"
+    link = summary["link"]
+    assert link["signing"] and link["signing_counts"]["signed"] >= \
+        link["received"] > 1000
+    assert sum(link["signing_counts"].get(k, 0) for k in (
+        "bad_signature", "replayed", "stale", "unsigned_rejected")) == 0
+    assert all(i.sent > 100 and i.acks == 0 for i in intruders)
+    sitl.close()
+    stats = json.loads(sitl.log_path.read_text()[
+        sitl.log_path.read_text().index("\n{") + 1:])
+    assert stats["signing"]["unsigned_rejected"] >= intruders[0].sent - 5
+    assert stats["signing"]["bad_signature"] >= intruders[1].sent - 5
 
 
 def mavproxy_command():

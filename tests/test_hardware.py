@@ -85,13 +85,28 @@ class FakeAutopilot:
     def __init__(self, link_port: int, autopilot: str = "px4", *,
                  system: int = 1, component: int = 1,
                  heartbeat_rate: float = 4.0, attitude_rate: float = 10.0,
-                 position_rate: float = 10.0, rpy=(0.0, 0.0, 0.0)):
+                 position_rate: float = 10.0, rpy=(0.0, 0.0, 0.0),
+                 signing_key: bytes = None):
         self.autopilot = autopilot
         self.link = ("127.0.0.1", link_port)
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.socket.bind(("127.0.0.1", 0))
         self.socket.settimeout(0.005)
         self.mav = mavlink.MAVLink(None, system, component)
+        # Signing (pymavlink's own, independent of the link's code): sign
+        # what we send; check what we receive with pymavlink's verifier
+        # (one parser: its per-stream timestamps persist).
+        self._parser = None
+        self.bad_signatures = 0
+        if signing_key is not None:
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = 7
+            self.mav.signing.timestamp = int(
+                (time.time() - 1420070400) * 100_000)
+            self._parser = mavlink.MAVLink(None)
+            self._parser.robust_parsing = True
+            self._parser.signing.secret_key = signing_key
         self.heartbeat_rate = heartbeat_rate
         self.attitude_rate = attitude_rate
         self.position_rate = position_rate
@@ -247,10 +262,14 @@ class FakeAutopilot:
         except OSError:
             return
         now = time.monotonic()          # the receipt time
-        parser = mavlink.MAVLink(None)
-        parser.robust_parsing = True
+        parser = self._parser
+        if parser is None:
+            parser = mavlink.MAVLink(None)
+            parser.robust_parsing = True
         for m in parser.parse_buffer(data) or []:
             kind = m.get_type()
+            if kind == "BAD_DATA" and "signature" in str(m.reason):
+                self.bad_signatures += 1
             if kind == "SET_POSITION_TARGET_LOCAL_NED":
                 if (self.autopilot == "ardupilot"
                         and self.climb_to is not None

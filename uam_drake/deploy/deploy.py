@@ -108,7 +108,9 @@ def DeployIntent(mavlink, takeoff_altitude: float) -> str:
     """What deploy is about to do with the vehicle, in words (logged at the
     start): with ``engage`` it switches the mode, arms and takes off; without,
     it never sends a mode, arm or take-off command."""
-    where = f"{mavlink.autopilot} at {mavlink.connection}"
+    where = (f"{mavlink.autopilot} at {mavlink.connection}, "
+             + (f"signed (link id {mavlink.signing.link_id})"
+                if mavlink.signing.key_file else "UNSIGNED"))
     if not mavlink.engage:
         return (f"deploy: NOT engaging ({where}): connecting, checking "
                 f"health and streaming zero set-points; no mode, arm or "
@@ -280,6 +282,7 @@ _STATUS_UNITS = dict(
     healthy="[0/1]", engaged="[0/1]", armed="[0/1]", link_healthy="[0/1]",
     heartbeat_age="[s]", attitude_age="[s]", position_age="[s]",
     attitude_rate="[Hz]", setpoint_rate="[Hz]", rejected="[-]",
+    signing="[0/1]",
     arm_healthy="[0/1]", arm_age="[s]", arm_held="[0/1]",
     arm_blocked="[-]", camera_healthy="[0/1]", camera_age="[s]",
     frame_index="[-]", loop_rate="[Hz]")
@@ -716,7 +719,12 @@ def _RunDeploy(scenario: Scenario, *, duration, status, out, station,
         # STATUSTEXT …"); the newest refusal in its words.
         statustexts=getattr(final_link, "statustexts", 0),
         refusal=getattr(final_link, "refusal", ""),
-        retransmissions=getattr(final_link, "retransmissions", 0))
+        retransmissions=getattr(final_link, "retransmissions", 0),
+        # MAVLink 2 signing: on or off, and what the incoming check
+        # counted (signed, bad_signature, replayed, stale, streams_full,
+        # unsigned_rejected, unsigned_accepted).
+        signing=bool(getattr(final_link, "signing", False)),
+        signing_counts=dict(getattr(final_link, "signing_counts", {})))
     summary["autopilot_clock"] = dict(
         time_boot_ms=getattr(final_link, "time_boot_ms", math.nan),
         boot_unix_time=getattr(final_link, "boot_unix_time", math.nan))

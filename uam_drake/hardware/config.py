@@ -11,6 +11,24 @@ from uam_drake.geometry import CheckPose, Pose
 
 
 @dataclass
+class MavlinkSigningConfig:
+    """MAVLink 2 message signing of the autopilot link
+    (uam_drake.hardware.mavlink_signing). The key itself never goes in the
+    scenario: only the path of its file."""
+
+    # Path of the 32-byte secret key (32 raw bytes or 64 hex digits), the
+    # one the autopilot holds; "" signs nothing and checks nothing. The
+    # file must be accessible by its owner only (chmod 600), else deploy
+    # refuses to start.
+    key_file: str = ""
+    # Our link id in the signatures [0, 255].
+    link_id: int = 0
+    # Accept unsigned (or badly signed) incoming messages (counted); false
+    # drops them, except RADIO_STATUS (as the autopilots do).
+    accept_unsigned: bool = False
+
+
+@dataclass
 class MavlinkConfig:
     """The autopilot link of the hardware station (uam_drake.hardware)."""
 
@@ -53,6 +71,9 @@ class MavlinkConfig:
     # Pose in W of the autopilot's local frame L, expressed z-up: L's x is
     # north, y west, z up, with its origin at the NED origin.
     local_frame: Pose = field(default_factory=Pose)
+    # MAVLink 2 signing (off unless signing.key_file is set).
+    signing: MavlinkSigningConfig = field(
+        default_factory=MavlinkSigningConfig)
 
 
 @dataclass
@@ -124,6 +145,8 @@ def ValidateHardwareConfig(h: HardwareConfig, p: str = "hardware"):
     Require(m.preflight_stream >= 1.0, f"{p}.mavlink.preflight_stream",
             "must be at least 1 s (PX4 offboard rule)")
     CheckPose(m.local_frame, f"{p}.mavlink.local_frame")
+    Require(0 <= m.signing.link_id <= 255, f"{p}.mavlink.signing.link_id",
+            "must be in [0, 255]")
     a = h.arm_bus
     Require(len(a.ids) == 6 and len(set(a.ids)) == 6
             and all(0 <= i <= 252 for i in a.ids), f"{p}.arm_bus.ids",

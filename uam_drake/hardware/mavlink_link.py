@@ -81,6 +81,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from uam_drake.hardware import frames
+from uam_drake.hardware.mavlink_signing import (
+    CheckMessage, LoadSigningKey, Signing)
 from uam_drake.hardware.mavlink_transport import OpenTransport
 from uam_drake.hardware.config import MavlinkConfig
 
@@ -111,6 +113,10 @@ REBOOT_BACKSTEP_MS = 1000
 MIN_SETPOINT_SPACING = 0.25
 # After a command's set-point the periodic one waits this many periods.
 COMMAND_HOLDOFF = 1.5
+# Incoming messages accepted unsigned on a signed link: the ones both
+# autopilots accept (RADIO_STATUS, from the telemetry radio; PX4's
+# mavlink_sign_control.cpp and ArduPilot's GCS_Signing.cpp).
+LINK_UNSIGNED_IDS = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
 
 # Actions of link_step.
 REQUEST_INTERVALS, SET_MODE, ARM, TAKEOFF = ("request_intervals", "set_mode",
@@ -727,6 +733,20 @@ class LinkSnapshot:
     # refused: Arming denied: … (TEMPORARILY_REJECTED)"); "" if none.
     refusal: str = ""
     retransmissions: int = 0        # COMMAND_LONGs sent again
+    # MAVLink 2 signing: on or off, and its counters
+    # (uam_drake.hardware.mavlink_signing.COUNTS: signed, bad_signature,
+    # replayed, stale, streams_full, unsigned_rejected, unsigned_accepted;
+    # all 0 when off).
+    signing: bool = False
+    signing_counts: dict = field(default_factory=dict)
+
+    @property
+    def signing_rejected(self) -> int:
+        """Incoming messages dropped by the signature check."""
+        c = self.signing_counts
+        return sum(c.get(k, 0) for k in ("bad_signature", "replayed",
+                                          "stale", "streams_full",
+                                          "unsigned_rejected"))
 
     @property
     def phase_name(self) -> str:
@@ -796,6 +816,16 @@ class AutopilotLink:
         self._send_lock = threading.Lock()
         self._encoder = mavlink.MAVLink(None, config.source_system,
                                         config.source_component)
+        # Signing (the key file is read here: a bad one raises
+        # ScenarioError before anything is opened).
+        self._signing = None
+        if config.signing.key_file:
+            self._signing = Signing(
+                LoadSigningKey(config.signing.key_file),
+                config.signing.link_id,
+                accept_unsigned=config.signing.accept_unsigned,
+                unsigned_ids=LINK_UNSIGNED_IDS, wall_clock=wall_clock)
+            self._signing.attach(self._encoder)
         self._stream_parser = None
         self._state = LinkState(phase_time=self._start_time)
         self._command = None
@@ -911,6 +941,9 @@ class AutopilotLink:
                 zero_reason=self._zero_reason,
                 statustexts=len(self.statustexts), refusal=self._refusal,
                 retransmissions=self._retransmissions,
+                signing=self._signing is not None,
+                signing_counts=(self._signing.snapshot()
+                                if self._signing is not None else {}),
                 attitude_rate=self._attitude_rate.rate(now),
                 position_rate=self._position_rate.rate(now),
                 setpoint_rate=self._setpoint_rate.rate(now))
@@ -964,36 +997,59 @@ class AutopilotLink:
         return good, len(messages) - len(good)
 
     def _receive_loop(self):
-        """Counts as rejected: a datagram that gives no message of the
-        autopilot, and (streams) each bad frame or foreign message."""
         transport = self._transport
         while not self._stop.is_set():
             for data, sender in transport.receive(0.05):
-                if not transport.accepts(sender):
-                    with self._lock:
-                        self._rejected += 1
+                self._receive(data, sender)
+
+    def _receive(self, data: bytes, sender):
+        """One datagram (or stream chunk) from ``sender``. Counts as
+        rejected: a datagram that gives no message of the autopilot (unless
+        the signature check dropped it: counted there), and (streams) each
+        bad frame or foreign message. On a signed link every message is
+        checked first (:meth:`Signing.check`); a dropped one is never
+        used."""
+        transport = self._transport
+        if not transport.accepts(sender):
+            with self._lock:
+                self._rejected += 1
+            return
+        messages, bad = self._parse(data, transport.datagrams)
+        self._record_received(messages)
+        used = dropped = 0
+        signing = self._signing
+        for m in messages:
+            try:
+                why = "" if signing is None else CheckMessage(signing, m)
+                if why:
+                    dropped += 1
+                    self._signing_drop(why, m)
                     continue
-                messages, bad = self._parse(data, transport.datagrams)
-                self._record_received(messages)
-                used = 0
-                for m in messages:
-                    try:
-                        if (m.get_srcSystem() != self.config.target_system
-                                or m.get_srcComponent()
-                                != self.config.target_component):
-                            bad += 1
-                            continue
-                        transport.pin(sender)
-                        self._handle(m, self._clock())
-                        self._note_boot_time(m)
-                        used += 1
-                    except Exception:   # a malformed field
-                        bad += 1
-                if transport.datagrams:
-                    bad = 0 if used else 1
-                if bad:
-                    with self._lock:
-                        self._rejected += bad
+                if (m.get_srcSystem() != self.config.target_system
+                        or m.get_srcComponent()
+                        != self.config.target_component):
+                    bad += 1
+                    continue
+                transport.pin(sender)
+                self._handle(m, self._clock())
+                self._note_boot_time(m)
+                used += 1
+            except Exception:   # a malformed field
+                bad += 1
+        if transport.datagrams:
+            bad = 0 if used or dropped else 1
+        if bad:
+            with self._lock:
+                self._rejected += bad
+
+    def _signing_drop(self, why: str, m):
+        """An event on the first drop of each kind (the rest are only
+        counted)."""
+        if self._signing.counts.get(why) == 1:
+            self._event(f"signing: dropped {m.get_type()} from "
+                        f"{m.get_srcSystem()}/{m.get_srcComponent()} "
+                        f"({why}); further drops are counted in "
+                        f"hardware.status")
 
     def _record_received(self, messages):
         """Counts (and records in the telemetry log) every valid message
@@ -1151,6 +1207,8 @@ class AutopilotLink:
         # does); both threads send, so pack and advance under one lock.
         with self._send_lock:
             try:
+                if self._signing is not None:
+                    self._signing.stamp(self._encoder)
                 data = message.pack(self._encoder)
             except Exception as e:
                 self.errors.append(repr(e))

@@ -57,6 +57,10 @@ from uam_drake.contract import HARDWARE_PREFIX, ContractPorts
 # The commands go out just after the supervisor's update.
 SEND_OFFSET = SUPERVISOR_OFFSET + 0.001
 
+def _signing_count(snapshot, name: str) -> int:
+    return int(getattr(snapshot, "signing_counts", {}).get(name, 0))
+
+
 STATUS_FIELDS = (
     "healthy",          # link healthy and arm bus healthy
     "link_phase",       # uam_drake.hardware.mavlink_link.LINK_PHASE_NAMES
@@ -69,6 +73,13 @@ STATUS_FIELDS = (
     "attitude_rate",    # measured [Hz]
     "setpoint_rate",    # measured [Hz]
     "rejected",         # bad datagrams/frames and foreign messages
+    # MAVLink 2 signing (uam_drake.hardware.mavlink_signing): on (1) or
+    # off, and the incoming messages it dropped, by reason.
+    "signing",
+    "bad_signature",    # wrong key or tampered
+    "replayed",         # timestamp not above the stream's last one
+    "stale",            # a new stream > 1 min behind (or too many streams)
+    "unsigned_rejected",
     "arm_healthy",
     "arm_age",          # [s]
     "arm_held",
@@ -286,6 +297,13 @@ class HardwareStation(LeafSystem):
                 ("attitude_rate", link.attitude_rate),
                 ("setpoint_rate", link.setpoint_rate),
                 ("rejected", link.rejected),
+                ("signing", getattr(link, "signing", False)),
+                ("bad_signature", _signing_count(link, "bad_signature")),
+                ("replayed", _signing_count(link, "replayed")),
+                ("stale", _signing_count(link, "stale")
+                 + _signing_count(link, "streams_full")),
+                ("unsigned_rejected",
+                 _signing_count(link, "unsigned_rejected")),
                 ("arm_healthy", arm.healthy), ("arm_age", arm.age),
                 ("arm_held", arm.held), ("arm_blocked", arm.blocked),
                 ("camera_healthy", frame.healthy),

@@ -290,6 +290,14 @@ class ArduCopterCommander(StatusTextQueue):
     udp_peer_policy = "first"
     statustext_needs_heartbeat = False  # STATUSTEXT on every channel
     acks_on_all_links = False           # the ACK goes to the asking link
+    # MAVLink 2 signing (with a key; ArduPilot's
+    # libraries/GCS_MAVLink/GCS_Signing.cpp): accept_unsigned_callback lets
+    # RADIO_STATUS (109) and RADIO (166, ardupilotmega) through unsigned
+    # on every channel but channel 0 (USB, taken as secure; our links stand
+    # for telemetry ports, channels 1 and 2); one set of signing streams
+    # for all channels; link id = the channel number.
+    signing_unsigned_ids = frozenset({109, 166})
+    signing_link_ids = {"offboard": 1, "gcs": 2}
     param_error_on_unknown = False      # an unknown name: no reply
     # PARAM_VALUE replying to a read by name, and PARAM_SET's echo, carry
     # param_index -1 (GCS_Param: req.param_index; send_parameter_value),

@@ -5,6 +5,7 @@
                    [--gcs-port 14550] [--gcs-local-port 18570]
                    [--mavlink udpout:HOST:PORT] [--camera-port 0]
                    [--write-hardware FILE] [--duration 0] [--no-render]
+                   [--signing-key FILE]
 
 Links, as PX4 SITL (px4-rc.mavlink): the offboard/API link sends from
 local port 14580 to 127.0.0.1:14540 and the ground-station link from 18570
@@ -27,6 +28,13 @@ the scenario with a ``hardware:`` section pointing at this SITL — MAVLink
 ``udpin`` on the ``udpout`` target, the arm bus's pseudo-terminal, the
 camera stream's URL, the local frame X_WL — for ``uam-drake deploy FILE``.
 SIGINT and SIGTERM stop it cleanly.
+
+``--signing-key FILE`` (32 raw bytes or 64 hex digits, readable by its
+owner only) turns on MAVLink 2 signing as the personality's autopilot
+does it (uam_drake/sitl/vehicle.py): everything sent is signed, and a
+message that is unsigned, wrongly signed, replayed or stale is dropped
+unless the autopilot lets its id through unsigned (RADIO_STATUS and a
+few more). The written hardware file then names the same key file.
 """
 
 import argparse
@@ -90,6 +98,11 @@ def AddSitlArguments(parser: argparse.ArgumentParser):
     parser.add_argument("--no-render", action="store_true",
                         help="stream a blank image instead of rendering "
                              "the camera (station.render_camera: false)")
+    parser.add_argument("--signing-key", default=None, metavar="FILE",
+                        help="MAVLink 2 signing key file (owner-only "
+                             "permissions): sign everything, drop unsigned "
+                             "or wrongly signed messages, as the autopilot "
+                             "does (default: no signing)")
     parser.add_argument("--step", type=float, default=0.005,
                         help="simulation step between command and state "
                              "exchanges [s] (default: %(default)s)")
@@ -173,7 +186,8 @@ def RunSitl(args) -> int:
                           mavlink_bind_port=links["mavlink_bind_port"],
                           gcs=links["gcs"],
                           gcs_bind_port=links["gcs_bind_port"],
-                          autopilot=args.autopilot)
+                          autopilot=args.autopilot,
+                          signing_key_file=args.signing_key)
     stop = threading.Event()
     stats = vehicle.stats
 
@@ -195,8 +209,9 @@ def RunSitl(args) -> int:
             for name, link in vehicle.mavlink.links.items())
         p = vehicle.X_WL.translation()
         _log.info(
-            "sitl: %s %s | arm bus %s | camera %s%s | "
+            "sitl: %s %s%s | arm bus %s | camera %s%s | "
             "X_WL p=[%.3f, %.3f, %.3f]%s", args.autopilot, described,
+            " | signed" if args.signing_key else "",
             vehicle.arm_bus.device_path, vehicle.camera.url,
             "" if sitl_scenario.station.render_camera else " (blank)",
             p[0], p[1], p[2],
@@ -209,8 +224,10 @@ def RunSitl(args) -> int:
               stats["sim_time"], stats["realtime_factor"], stats["frames"],
               vehicle.commander.mode_name,
               "armed" if vehicle.commander.armed else "disarmed")
+    signing = vehicle.mavlink.signing
     sys.stdout.write(json.dumps(dict(
-        stats, mode=vehicle.commander.mode_name,
+        stats, signing=None if signing is None else signing.snapshot(),
+        mode=vehicle.commander.mode_name,
         armed=bool(vehicle.commander.armed)), indent=2, default=str) + "\n")
     sys.stdout.flush()
     return 0

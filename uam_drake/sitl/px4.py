@@ -396,6 +396,15 @@ class Px4Commander(StatusTextQueue):
     statustext_max_age = 5.0
     acks_on_all_links = True
     param_error_on_unknown = True
+    # MAVLink 2 signing (with a key; MavlinkSignControl in PX4's
+    # src/modules/mavlink/mavlink_sign_control.cpp): accepted unsigned are
+    # RADIO_STATUS, ADSB_VEHICLE and COLLISION (`unsigned_messages`), and
+    # nothing else (PROTO_SIGN_ALWAYS: the SITL's links are not USB); the
+    # signing streams are shared by every link; each link signs with its
+    # instance number as link id (the GCS link is instance 0, the offboard
+    # one 1, in px4-rc.mavlink's order).
+    signing_unsigned_ids = frozenset({109, 246, 247})
+    signing_link_ids = {"gcs": 0, "offboard": 1}
 
     def __init__(self, params: dict = None, now: float = 0.0):
         self.params = dict(DEFAULT_PARAMS)

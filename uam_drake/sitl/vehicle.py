@@ -37,9 +37,23 @@ Two classes:
   valid MAVLink message. ``udpin:HOST:PORT`` listens at HOST:PORT and
   sends nothing until someone talks.
 
+  Signing (``signing``, a :class:`uam_drake.hardware.mavlink_signing.Signing`
+  made by :func:`VehicleSigning` with the personality's rules): every
+  message is checked before anything else looks at it; one that fails
+  (unsigned, wrong key, replayed or stale timestamp) is dropped without an
+  answer and counted in ``stats["signing"]`` — unless its id is in the
+  commander's ``signing_unsigned_ids`` (PX4: RADIO_STATUS, ADSB_VEHICLE,
+  COLLISION; ArduPilot: RADIO_STATUS, RADIO). One signing state (the
+  per-stream timestamps) is shared by all links, as both autopilots do;
+  each link signs what it sends with its ``signing_link_ids`` entry. The
+  peer of a "first" link is still learnt from the first datagram, signed
+  or not (PX4 learns it before parsing): an unsigned talker can take the
+  replies away, but cannot command the vehicle.
+
   Robustness: every datagram is parsed on its own (the parser is reset, so
   a truncated message cannot swallow the next datagram); whatever the
-  codec raises is caught and counted in ``stats["bad"]``; only messages
+  codec raises is caught and counted in ``stats["bad"]`` (a datagram
+  without one whole frame in ``stats["empty"]``); only messages
   with a valid CRC reach the commander, so garbage cannot change the mode.
 
 - :class:`SitlVehicle` — the station (``MakeUamStation``) in a Drake
@@ -110,6 +124,7 @@ north = W's x, y west = W's y; NED y east = −W y).
 
 import copy
 import math
+import os
 import select
 import socket
 import struct
@@ -121,6 +136,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from uam_drake.hardware import dynamixel_table as dt
 from uam_drake.hardware import frames
+from uam_drake.hardware.mavlink_signing import CheckMessage, Signing
 from uam_drake.sitl import px4
 from uam_drake.sitl.px4 import NO_ACK, Px4Commander, VehicleState
 
@@ -209,6 +225,13 @@ class _Link:
         self.statustext_id = 0
 
 
+def VehicleSigning(commander, key: bytes) -> Signing:
+    """The vehicle's signing state for ``key`` with the personality's rules
+    (``signing_unsigned_ids``; nothing else passes unsigned)."""
+    return Signing(key, 0, unsigned_ids=getattr(
+        commander, "signing_unsigned_ids", ()))
+
+
 class MavlinkVehicle:
     """The MAVLink endpoint (see the module docstring).
 
@@ -221,6 +244,9 @@ class MavlinkVehicle:
         bind_port, gcs_bind_port: the local ports of ``udpout`` links (0:
             a free one).
         clock: the commander's clock (``time.monotonic``).
+        signing: a :class:`~uam_drake.hardware.mavlink_signing.Signing`
+            (:func:`VehicleSigning`): sign everything, drop what fails the
+            check (None: no signing).
 
     Attributes: ``links`` {"offboard": …, "gcs": …}; ``local_address`` and
     ``peer`` of the offboard link (where replies go, or None); ``stats``
@@ -230,8 +256,10 @@ class MavlinkVehicle:
     def __init__(self, commander, connection: str = DEFAULT_CONNECTION, *,
                  gcs_connection: str = None, system_id: int = 1,
                  component_id: int = 1, bind_port: int = 0,
-                 gcs_bind_port: int = 0, clock=time.monotonic):
+                 gcs_bind_port: int = 0, clock=time.monotonic,
+                 signing: Signing = None):
         self.commander = commander
+        self.signing = signing
         self.system_id, self.component_id = int(system_id), int(component_id)
         commander.system_id = self.system_id
         commander.component_id = self.component_id
@@ -252,6 +280,10 @@ class MavlinkVehicle:
             for link in self.links.values():
                 link.sock.close()
             raise
+        if signing is not None:
+            link_ids = getattr(commander, "signing_link_ids", {})
+            for i, (name, link) in enumerate(self.links.items()):
+                signing.attach(link.encoder, link_ids.get(name, i))
         self._log = []              # (time, severity, text), newest last
         self._log_base = 0          # index of _log[0] in the whole log
         self._heartbeat_key = None
@@ -259,7 +291,8 @@ class MavlinkVehicle:
         self._running = threading.Event()
         self._thread = None
         self.stats = dict(datagrams=0, messages=0, bad=0, commands=0,
-                          setpoints=0, sent={})
+                          setpoints=0, sent={}, signing_rejected=0,
+                          empty=0)
         self.errors = []
 
     @property
@@ -418,11 +451,19 @@ class MavlinkVehicle:
         except Exception:
             self.stats["bad"] += 1
             return
+        if not messages:        # no whole frame in it (e.g. truncated)
+            self.stats["empty"] += 1
         for m in messages:
             try:
                 kind = m.get_type()
                 if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
                     self.stats["bad"] += 1
+                    continue
+                # The signature first (the autopilots check it while
+                # parsing, before anything looks at the message).
+                if self.signing is not None and CheckMessage(self.signing,
+                                                             m):
+                    self.stats["signing_rejected"] += 1
                     continue
                 if (m.get_srcSystem() == self.system_id
                         and m.get_srcComponent() == self.component_id):
@@ -628,6 +669,8 @@ class MavlinkVehicle:
         if peer is None:
             return
         try:
+            if self.signing is not None:
+                self.signing.stamp(link.encoder)
             data = message.pack(link.encoder)
             link.encoder.seq = (link.encoder.seq + 1) % 256
             link.sock.sendto(data, peer)
@@ -753,6 +796,9 @@ class SitlVehicle:
         params: parameter overrides for the commander.
         mavlink_bind_port, gcs_bind_port: the links' local ports (0: free).
         autopilot: the personality, "px4" (default) or "ardupilot".
+        signing_key_file: a MAVLink 2 signing key file (the rules of
+            :func:`uam_drake.hardware.mavlink_signing.LoadSigningKey`):
+            the links then sign and require signed messages (None: off).
 
     Attributes: ``station``, ``simulator``, ``commander``, ``mavlink``
     (MavlinkVehicle), ``arm_bus`` (DynamixelBusServer), ``camera``
@@ -765,8 +811,17 @@ class SitlVehicle:
                  step: float = 0.005, realtime_rate: float = 1.0,
                  params: dict = None, mavlink_bind_port: int = 0,
                  gcs: str = None, gcs_bind_port: int = 0,
-                 autopilot: str = "px4"):
+                 autopilot: str = "px4", signing_key_file: str = None):
         from pydrake.math import RigidTransform
+
+        from uam_drake.hardware.mavlink_signing import LoadSigningKey
+
+        # The key first: a refused key file stops before anything is built.
+        self.signing_key_file = (None if not signing_key_file else
+                                 os.path.abspath(os.path.expanduser(
+                                     str(signing_key_file))))
+        key = (None if self.signing_key_file is None
+               else LoadSigningKey(self.signing_key_file, "--signing-key"))
         from pydrake.systems.analysis import Simulator
 
         from uam_drake.sitl.camera_stream import MjpegServer
@@ -802,10 +857,13 @@ class SitlVehicle:
         self.commander = MakeCommander(autopilot, params,
                                        now=time.monotonic())
         m = self.scenario.hardware.mavlink
+        signing = (None if key is None
+                   else VehicleSigning(self.commander, key))
         self.mavlink = MavlinkVehicle(
             self.commander, mavlink, gcs_connection=gcs,
             system_id=m.target_system, component_id=m.target_component,
-            bind_port=mavlink_bind_port, gcs_bind_port=gcs_bind_port)
+            bind_port=mavlink_bind_port, gcs_bind_port=gcs_bind_port,
+            signing=signing)
         self.stats = dict(sim_time=0.0, wall_time=0.0, realtime_factor=0.0,
                           frames=0, steps=0)
         self._started = False
@@ -859,7 +917,9 @@ class SitlVehicle:
                 autopilot=self.autopilot,
                 local_frame=dict(
                     translation=[float(v) for v in self.X_WL.translation()],
-                    rpy_deg=[0.0, 0.0, 0.0])),
+                    rpy_deg=[0.0, 0.0, 0.0]),
+                **({} if self.signing_key_file is None else dict(
+                    signing=dict(key_file=self.signing_key_file)))),
             arm_bus=dict(device=self.arm_bus.device_path),
             camera=dict(source=self.camera.url))
 
