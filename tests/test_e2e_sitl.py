@@ -138,7 +138,8 @@ def run_deploy(hardware_file: Path, out: Path, duration: float,
 
 def assert_servo_completed(summary: dict):
     why = json.dumps({k: summary.get(k) for k in (
-        "returncode", "exit_reason", "phases_visited", "health_events",
+        "returncode", "start_error", "exit_reason", "phases_visited",
+        "health_events",
         "arm_outages", "overruns", "max_lag_ms")}, default=str)
     assert summary["returncode"] == 0, why
     assert summary["servo_reached"] and summary["servo_success"], why
@@ -180,6 +181,26 @@ def sitl_local_port(sitl) -> int:
     raise AssertionError("no offboard link in the SITL's log")
 
 
+def deploy_has_sent(tlog: Path) -> bool:
+    """Whether ``tlog`` (a flight.tlog being written) holds a message sent
+    by deploy (system 1, component 191)."""
+    from pymavlink import mavutil
+    if not tlog.exists() or tlog.stat().st_size == 0:
+        return False
+    log = mavutil.mavlink_connection(str(tlog))
+    try:
+        while True:
+            m = log.recv_match()
+            if m is None:
+                return False
+            if (m.get_srcSystem(), m.get_srcComponent()) == (1, 191):
+                return True
+    except Exception:
+        return False
+    finally:
+        log.close()
+
+
 class Intruder:
     """A process without the key (unsigned, or signed with another key)
     sending what would take the vehicle over, to the SITL's offboard port,
@@ -214,11 +235,12 @@ class Intruder:
             lambda: e.set_mode_encode(1, 1, 9),
             lambda: e.set_position_target_local_ned_encode(
                 0, 1, 1, 8, 1479, 0, 0, 0, 0, 0, 2.0, 0, 0, 0, 0, 0)]
-        # Only once deploy is talking (its flight.tlog has records): the
-        # SITL, as PX4, answers the first peer for good, and an intruder
-        # talking first would take the replies (not the control) away.
-        while not self._stop.wait(0.1):
-            if self.after.exists() and self.after.stat().st_size > 0:
+        # Only once deploy has talked to the vehicle (its flight.tlog holds
+        # one of its own messages): the SITL, as PX4, answers the first
+        # peer for good, and an intruder talking first would take the
+        # replies (not the control) away.
+        while not self._stop.wait(0.2):
+            if deploy_has_sent(self.after):
                 break
         k = 0
         while not self._stop.wait(0.1):

@@ -63,6 +63,12 @@ crash or a power cut loses at most the last second:
 A previous run's files in ``out`` are moved to ``out/previous-<time>/``
 first, never overwritten.
 
+Engaging: only with ``hardware.mavlink.engage`` true (``--engage``); by
+default deploy connects, streams zero set-points and never sends a mode,
+arm or take-off command (:func:`DeployIntent` is logged at the start and
+is the first health event); ``wait`` ends a run not engaged by then
+(exit reason "not engaged"; a failure only if the link was unhealthy).
+
 Exit codes (:func:`ExitCode`): 0 — ended without a health failure; 1 —
 the link failed, or the arm bus was lost for more than
 ``ARM_OUTAGE_FAILURE`` (shorter outages are counted in ``arm_outages``:

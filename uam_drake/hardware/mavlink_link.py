@@ -62,6 +62,14 @@ CRITICAL: …``, PX4's trailing tab stripped) and to
 :attr:`AutopilotLink.statustexts` (text as sent); like every message it
 is in the telemetry log.
 
+Signing (``config.signing.key_file`` set;
+:mod:`uam_drake.hardware.mavlink_signing`): every message sent is signed;
+every message received is checked first (signature, then the stream's
+timestamp), and one that fails is dropped before anything else looks at
+it — never used, never pinning the UDP peer — and counted
+(:attr:`LinkSnapshot.signing_counts`; an event on the first drop of each
+kind). RADIO_STATUS passes unsigned (:data:`LINK_UNSIGNED_IDS`).
+
 Only messages from ``target_system``/``target_component`` are used; UDP
 replies go to the address of the last such message
 (:mod:`uam_drake.hardware.mavlink_transport`). A datagram is parsed on its
