@@ -1,6 +1,7 @@
 """The mission supervisor's phase logic and commands, hand-checked."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,11 +17,14 @@ CRITERIA = SuccessCriteria()
 START = m.MissionState(start_z=0.21)
 
 
+NO_HOLD = replace(CONFIG, hold_duration=0.0)
+
+
 def step(state, p=(0, 0, 0.21), rpy=(0, 0, 0), ok=False, error=None,
-         controller_ok=True, t=0.0):
+         controller_ok=True, t=0.0, config=CONFIG):
     return m.mission_step(state, t=t, p_WB=np.array(p), rpy=np.array(rpy),
                           servo_ok=ok, camera_error=error,
-                          controller_ok=controller_ok, config=CONFIG,
+                          controller_ok=controller_ok, config=config,
                           criteria=CRITERIA, period=0.05)
 
 
@@ -62,17 +66,75 @@ def test_controller_fault_holds():
 
 
 def test_convergence_lands_with_success_and_time():
+    """Without a precision hold (hold_duration 0) convergence lands."""
     good = (0.01, 0.01)
-    s = step(servo_state(), ok=True, error=good, t=10.0)
+    s = step(servo_state(), ok=True, error=good, t=10.0, config=NO_HOLD)
     assert s.phase == m.SERVO and s.converged == 1
-    s = step(s, ok=True, error=(0.06, 0.0), t=10.05)   # out again: reset
+    s = step(s, ok=True, error=(0.06, 0.0), t=10.05,
+             config=NO_HOLD)   # out again: reset
     assert s.converged == 0
-    s = step(s, ok=True, error=good, t=10.1)
-    s = step(s, ok=True, error=good, t=10.15)
+    s = step(s, ok=True, error=good, t=10.1, config=NO_HOLD)
+    s = step(s, ok=True, error=good, t=10.15, config=NO_HOLD)
     assert s.phase == m.LAND and s.success == 1
     assert s.time_to_target == pytest.approx(10.15)
     s = step(s, p=(0, 0, 0.22))
     assert s.phase == m.LANDED
+
+
+def converge(config, t=10.0):
+    """Two frames under the convergence thresholds: the servo converges at
+    t + 0.05 (converged_frames = 2)."""
+    s = step(servo_state(), ok=True, error=(0.01, 0.01), t=t, config=config)
+    return step(s, ok=True, error=(0.01, 0.01), t=t + 0.05, config=config)
+
+
+def test_convergence_starts_the_precision_hold_which_settles_holds_and_lands():
+    config = replace(CONFIG, hold_duration=1.0, hold_settle_fraction=0.1,
+                     hold_settle_timeout=5.0)
+    s = converge(config)
+    # Converged: success and the time to target now, the hold follows.
+    assert s.phase == m.PRECISION and s.success == 1
+    assert s.time_to_target == pytest.approx(10.05) and s.hold_start < 0
+    # Settling: 2 consecutive frames under 10 % of 5 cm / 0.026 rad; the
+    # first in-threshold frame is reset by one outside (6 mm > 5 mm).
+    t = 10.1
+    for error in ((0.004, 0.001), (0.006, 0.001), (0.004, 0.001)):
+        s = step(s, ok=True, error=error, t=t, config=config)
+        assert s.phase == m.PRECISION and s.hold_start < 0
+        t += 0.05
+    s = step(s, ok=True, error=(0.004, 0.002), t=t, config=config)
+    assert s.hold_start == pytest.approx(t)        # settled at 10.25
+    start = t
+    # The hold: 1 s of frames (whatever the error), then the landing.
+    for k in range(1, 20):                        # up to 0.95 s: holding
+        s = step(s, ok=True, error=(0.02, 0.02), t=start + 0.05 * k,
+                 config=config)
+        assert s.phase == m.PRECISION
+    s = step(s, p=(1, 2, 1.5), ok=True, error=(0.02, 0.02), t=start + 1.0,
+             config=config)
+    assert s.phase == m.LAND and (s.hold_x, s.hold_y) == (1, 2)
+    assert s.success == 1 and s.time_to_target == pytest.approx(10.05)
+    assert s.hold_time == pytest.approx(0.05 * 24)  # 4 settling + 20
+
+
+def test_the_hold_starts_after_the_settle_timeout_without_settling():
+    config = replace(CONFIG, hold_duration=0.5, hold_settle_timeout=0.3)
+    s = converge(config)
+    t = 10.1
+    for _ in range(5):                            # 0.25 s of large errors
+        s = step(s, ok=True, error=(0.03, 0.02), t=t, config=config)
+        assert s.hold_start < 0
+        t += 0.05
+    s = step(s, ok=True, error=(0.03, 0.02), t=t, config=config)
+    assert s.hold_start == pytest.approx(t) and s.phase == m.PRECISION
+
+
+def test_marker_lost_or_fault_in_the_hold_lands_keeping_the_success():
+    for lost in (dict(ok=False), dict(ok=True, controller_ok=False)):
+        s = converge(CONFIG)
+        s = step(s, p=(3, 4, 1.2), t=10.1, **lost)
+        assert s.phase == m.LAND and s.success == 1 and s.aborted == 0
+        assert (s.hold_x, s.hold_y) == (3, 4)
 
 
 def test_touchdown_on_something_higher_ends_the_landing():

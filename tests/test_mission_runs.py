@@ -1,11 +1,14 @@
 """Whole missions, from pixels (or ground truth) to rotors, and the faults
 they must survive."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import yaml
 
-from uam_drake.control.mission import HOLD, LANDED, SERVO
+from uam_drake.control.mission import (
+    HOLD, LAND, LANDED, PRECISION, SERVO, MissionState)
 from uam_drake.mission.diagram import RunMission
 from uam_drake.scenario import LoadScenario, ScenarioDirectory
 
@@ -41,6 +44,51 @@ def test_short_ground_truth_mission_succeeds():
     result = RunMission(mission(GROUND_TRUTH, {"noise": {"pixel_std": 0.5}}))
     summary = check_success(result)
     assert abs(summary["focal_length_estimate"] / 800.0 - 1) < 0.01
+    check_precision_hold(result, summary, 5.0)
+
+
+def check_precision_hold(result, summary, duration):
+    """After convergence the precision hold (servo running) settles, holds
+    for ``duration`` and only then lands; its metrics are the true error
+    over the hold."""
+    final = MissionState.from_vector(result.mission_state[-1])
+    t, phase = result.time, result.phase
+    precision = np.flatnonzero(phase == PRECISION)
+    assert precision.size and np.all(np.diff(precision) == 1)
+    # The hold phase follows the convergence (the time to target) and the
+    # landing follows it.
+    assert t[precision[0]] == pytest.approx(final.time_to_target, abs=0.06)
+    assert summary["time_to_target"] == pytest.approx(
+        final.time_to_target - summary["servo_start_time"])
+    assert phase[precision[-1] + 1] == LAND
+    assert final.hold_start >= final.time_to_target
+    assert summary["hold_settle_time"] == pytest.approx(
+        final.hold_start - final.time_to_target)
+    # Landing began the hold's duration after its start (± one frame).
+    assert t[precision[-1] + 1] - final.hold_start == pytest.approx(
+        duration, abs=0.06)
+    assert summary["hold_duration"] == pytest.approx(duration, abs=0.06)
+    held = (phase == PRECISION) & (t >= final.hold_start)
+    assert summary["hold_max_position_error"] == pytest.approx(
+        result.position_error[held].max())
+    assert summary["hold_rms_position_error"] <= summary[
+        "hold_max_position_error"] < 0.05
+    assert summary["hold_rms_orientation_error"] < 0.026
+    # The servo, not the supervisor's own hold, flies the hold: the arm
+    # moves (the supervisor holds it still in its own phases).
+    assert np.abs(result.arm_command[precision]).max() > 1e-5
+    assert summary["wind_speed_mean"] == 0.0          # still air
+    # The mean wind speed covers the servo and the hold only: a 3 m/s wind
+    # there (and 9 m/s elsewhere) reads 3 m/s.
+    flying = np.isin(phase, (SERVO, HOLD, PRECISION))
+    wind = np.zeros((len(t), 3))
+    wind[:, 1] = np.where(flying, 3.0, 9.0)
+    assert replace(result, wind_velocity=wind).summary()[
+        "wind_speed_mean"] == pytest.approx(3.0)
+    # A camera leaving the thresholds during the hold fails the mission.
+    error = result.position_error.copy()
+    error[precision[len(precision) // 2]] = 0.06
+    assert not replace(result, position_error=error).summary()["success"]
 
 
 def test_default_rendered_mission_succeeds():

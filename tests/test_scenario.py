@@ -42,6 +42,19 @@ def test_text_overrides_only_given_keys():
     ("free_camera: {initial_pose: {translation: [1, 2]}}",
      "free_camera.initial_pose.translation"),
     ("noise: {pixel_std: .nan}", "noise.pixel_std"),
+    ("mission: {hold_duration: -1}", "mission.hold_duration"),
+    ("mission: {hold_duration: .inf}", "mission.hold_duration"),
+    ("mission: {hold_settle_fraction: 0}", "mission.hold_settle_fraction"),
+    ("mission: {hold_settle_fraction: 1.5}", "mission.hold_settle_fraction"),
+    ("mission: {hold_settle_timeout: .nan}", "mission.hold_settle_timeout"),
+    ("servo: {adaptive_gain: {gain_at_infinity: 0}}",
+     "servo.adaptive_gain.gain_at_infinity"),
+    ("servo: {adaptive_gain: {gain_at_zero: 0.1, gain_at_infinity: 0.3}}",
+     "servo.adaptive_gain.gain_at_zero"),
+    ("servo: {adaptive_gain: {slope_at_zero: -0.01}}",
+     "servo.adaptive_gain.slope_at_zero"),
+    ("servo: {adaptive_gain: {gain_at_zero: .nan}}",
+     "servo.adaptive_gain.gain_at_zero"),
 ])
 def test_bad_keys_and_values_name_the_key(text, key):
     with pytest.raises(ScenarioError, match=key.replace(".", r"\.")

@@ -83,7 +83,9 @@ MISSION_STATE = [
     "hold_z [m]", "hold_yaw [rad]", "start_x [m]", "start_y [m]",
     "start_z [m]", "start_yaw [rad]", "success [0/1]", "aborted [0/1]",
     "time_to_target, mission time of convergence (-1 none) [s]",
-    "last_z [m]", "still_time, descending without moving [s]"]
+    "last_z [m]", "still_time, descending without moving [s]",
+    "hold_time, in the precision-hold phase [s]",
+    "hold_start, mission time the precision hold began (-1 none) [s]"]
 
 CONTROLLER_FAULT = ["controller fault, command zeroed [0/1]"]
 OBSTACLE_DISTANCE = ["distance from B to the nearest obstacle [m]"]

@@ -23,7 +23,9 @@ from uam_drake.scenario import Scenario
 # Summary fields aggregated in the table.
 METRICS = ("time_to_target", "final_position_error",
            "final_orientation_error", "min_obstacle_distance",
-           "max_joint_limit_violation", "mission_time", "collisions")
+           "max_joint_limit_violation", "mission_time", "collisions",
+           "hold_rms_position_error", "hold_rms_orientation_error",
+           "hold_max_position_error", "wind_speed_mean")
 
 
 @dataclass
@@ -250,20 +252,23 @@ def WriteSweep(rows, folder) -> dict:
                 f"{scale * stat['std']:.{digits}f}")
     lines = ["| variant | runs | crashed | success | time to target [s] | "
              "final pos. err. [mm] | final orient. err. [mrad] | "
+             "hold RMS pos. err. [mm] | hold RMS orient. err. [mrad] | "
              "min obstacle dist. [m] | max joint-limit violation [rad] | "
              "runs with collisions |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for variant, s in summary.items():
         lines.append(
             f"| {variant} | {s['runs']} | {s['crashed']} | "
             f"{s['success_rate']:.0%} | {fmt(s['time_to_target'])} | "
             f"{fmt(s['final_position_error'], 1000)} | "
             f"{fmt(s['final_orientation_error'], 1000)} | "
+            f"{fmt(s['hold_rms_position_error'], 1000)} | "
+            f"{fmt(s['hold_rms_orientation_error'], 1000, 2)} | "
             f"{s['min_obstacle_distance']['min']:.2f} | "
             f"{s['max_joint_limit_violation']['max']:.3f} | "
             f"{s['runs_with_collisions']} |"
             if s['min_obstacle_distance']['min'] is not None else
             f"| {variant} | {s['runs']} | {s['crashed']} | "
-            f"{s['success_rate']:.0%} | — | — | — | — | — | — |")
+            f"{s['success_rate']:.0%} | — | — | — | — | — | — | — | — |")
     (folder / "table.md").write_text("\n".join(lines) + "\n")
     return summary

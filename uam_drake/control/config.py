@@ -8,12 +8,31 @@ Imports only the bottom of the package and the configuration of perception.
 Frames: T target, C camera optical frame. Poses are written ``X_TC`` = pose
 of C in T."""
 
+import math
 from dataclasses import dataclass, field
 
 from uam_drake.errors import Require
 from uam_drake.geometry import CheckPose, Pose
 from uam_drake.vision.config import (
     FocalFilterConfig, ValidateFocalFilterConfig)
+
+
+@dataclass
+class AdaptiveGainConfig:
+    """An adaptive servo gain λ(‖e‖∞) = (λ0 − λ∞)·exp(−λ'0 ‖e‖∞ / (λ0 −
+    λ∞)) + λ∞ on the image error e [px] in the manner of ViSP's
+    vpAdaptiveGain (uam_drake.control.uibvs.adaptive_gain): high near the
+    goal, lower far from it. Off by default (the constant ``servo.gain``)."""
+
+    # On: λ(‖e‖∞) replaces ``servo.gain``.
+    enabled: bool = False
+    # λ0 = λ(0) [1/s], the gain at the goal.
+    gain_at_zero: float = 2.0
+    # λ∞ [1/s], the gain far from the goal (λ0 ≥ λ∞).
+    gain_at_infinity: float = 0.5
+    # λ'0 [1/(s·px)]: how fast λ falls from λ0 as ‖e‖∞ grows (the slope
+    # dλ/d‖e‖∞ at 0 is −λ'0, as ViSP's "slope at zero").
+    slope_at_zero: float = 0.05
 
 
 @dataclass
@@ -53,6 +72,9 @@ class ServoConfig:
     max_linear_speed: float = 1.0
     # Angular speed limit on the commanded camera twist [rad/s].
     max_angular_speed: float = 1.0
+    # Optional adaptive gain λ(‖e‖∞) instead of the constant `gain`.
+    adaptive_gain: AdaptiveGainConfig = field(
+        default_factory=AdaptiveGainConfig)
 
 
 @dataclass
@@ -100,6 +122,15 @@ class MissionConfig:
     servo_timeout: float = 120.0
     # Landing descent speed [m/s].
     landing_speed: float = 0.3
+    # Precision hold after convergence [s]: the servo keeps running this
+    # long (after settling, below) before the landing; 0 lands at
+    # convergence. The time to target stays the convergence time.
+    hold_duration: float = 5.0
+    # The hold starts once the estimated error has been under this fraction
+    # of the success thresholds for `converged_frames` frames (settling)...
+    hold_settle_fraction: float = 0.1
+    # ...or after this long in the precision-hold phase [s].
+    hold_settle_timeout: float = 15.0
 
 
 def ValidateServoConfig(v: ServoConfig, p: str = "servo"):
@@ -121,6 +152,18 @@ def ValidateServoConfig(v: ServoConfig, p: str = "servo"):
     Require(v.max_angular_speed > 0, f"{p}.max_angular_speed",
             "must be positive")
     ValidateFocalFilterConfig(v.filter, f"{p}.filter")
+    ValidateAdaptiveGainConfig(v.adaptive_gain, f"{p}.adaptive_gain")
+
+
+def ValidateAdaptiveGainConfig(a: AdaptiveGainConfig,
+                               p: str = "servo.adaptive_gain"):
+    Require(a.gain_at_infinity > 0, f"{p}.gain_at_infinity",
+            f"must be positive, got {a.gain_at_infinity}")
+    Require(a.gain_at_zero >= a.gain_at_infinity, f"{p}.gain_at_zero",
+            f"must be ≥ gain_at_infinity ({a.gain_at_infinity}), got "
+            f"{a.gain_at_zero}")
+    Require(a.slope_at_zero >= 0, f"{p}.slope_at_zero",
+            f"must be ≥ 0, got {a.slope_at_zero}")
 
 
 def ValidateSuccessCriteria(s: SuccessCriteria, p: str = "success"):
@@ -148,3 +191,11 @@ def ValidateMissionConfig(m: MissionConfig, p: str = "mission"):
             "must be in (0, 1]")
     Require(m.converged_frames >= 1, f"{p}.converged_frames",
             "must be ≥ 1")
+    Require(0 <= m.hold_duration < math.inf, f"{p}.hold_duration",
+            f"must be finite and ≥ 0 (0: no hold), got {m.hold_duration}")
+    Require(0 < m.hold_settle_fraction <= 1, f"{p}.hold_settle_fraction",
+            "must be in (0, 1]")
+    Require(0 <= m.hold_settle_timeout < math.inf,
+            f"{p}.hold_settle_timeout",
+            f"must be finite and ≥ 0 (0: no settling), got "
+            f"{m.hold_settle_timeout}")

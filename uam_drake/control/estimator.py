@@ -12,7 +12,8 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from uam_drake.control.uibvs import (
-    ServoSingularError, classical_ibvs_step, rescale_to_focal, uibvs_step)
+    AdaptiveGain, ServoSingularError, classical_ibvs_step, rescale_to_focal,
+    uibvs_step)
 from uam_drake.control.config import ServoConfig
 from uam_drake.vision.upnp import (
     FocalFilterState, UpnpTarget, focal_filter_init, focal_filter_update,
@@ -23,6 +24,16 @@ STATUS_OK = 1.0
 STATUS_INVALID_FEATURES = 0.0
 STATUS_ESTIMATION_FAILED = -1.0
 STATUS_SINGULAR = -2.0
+
+
+def ServoGain(config: ServoConfig):
+    """The servo's gain: the constant ``config.gain``, or the adaptive
+    λ(‖e‖∞) of ``config.adaptive_gain`` when it is enabled."""
+    a = config.adaptive_gain
+    if a.enabled:
+        return AdaptiveGain(a.gain_at_zero, a.gain_at_infinity,
+                            a.slope_at_zero)
+    return config.gain
 
 
 class _ServoEstimatorBase(LeafSystem):
@@ -242,7 +253,7 @@ class UibvsEstimator(_ServoEstimatorBase):
                 desired_control_points_C=(
                     None if self._taught is not None
                     else self._desired_control_points_C),
-                desired_features=self._taught, gain=config.gain,
+                desired_features=self._taught, gain=ServoGain(config),
                 max_linear_speed=config.max_linear_speed,
                 max_angular_speed=config.max_angular_speed)
         except ServoSingularError:
@@ -350,7 +361,8 @@ class ClassicalIbvs(_ServoEstimatorBase):
         try:
             step = classical_ibvs_step(
                 uv[mask], depths, self._alpha0, self._pp, s_star,
-                gain=config.gain, max_linear_speed=config.max_linear_speed,
+                gain=ServoGain(config),
+                max_linear_speed=config.max_linear_speed,
                 max_angular_speed=config.max_angular_speed)
         except ServoSingularError:
             self._hold(context, state, STATUS_SINGULAR)

@@ -1,6 +1,6 @@
 """The mission supervisor: take-off → approach along waypoints until the
 target is in view → visual servo until the camera-pose error is under the
-thresholds → land. It outputs the phase and switches the command source
+thresholds → precision hold (the servo keeps running; optional) → land. It outputs the phase and switches the command source
 between its own position hold and the task-priority controller.
 
 The camera-pose error is *estimated* from the servo estimate alone (no
@@ -24,8 +24,13 @@ from uam_drake.control.tasks import (
 from uam_drake.control.config import MissionConfig, SuccessCriteria
 from uam_drake.vision.upnp import fit_rigid_transform
 
-TAKEOFF, APPROACH, SERVO, HOLD, LAND, LANDED = range(6)
-PHASE_NAMES = ("takeoff", "approach", "servo", "hold", "land", "landed")
+# HOLD: the marker is lost (or the controller faulted) during the servo,
+# the supervisor holds the position. PRECISION: the precision hold after
+# convergence, the servo running (appended last so the other codes keep
+# their values).
+TAKEOFF, APPROACH, SERVO, HOLD, LAND, LANDED, PRECISION = range(7)
+PHASE_NAMES = ("takeoff", "approach", "servo", "hold", "land", "landed",
+               "precision_hold")
 # Touchdown: vertical speed below this [m/s] for this long [s] while landing.
 TOUCHDOWN_SPEED = 0.03
 TOUCHDOWN_TIME = 1.0
@@ -55,11 +60,15 @@ class MissionState:
     time_to_target: float = -1.0  # [s] mission time of convergence
     last_z: float = 0.0       # altitude at the previous step [m]
     still_time: float = 0.0   # [s] descending without moving (touchdown)
+    hold_time: float = 0.0    # [s] in the precision-hold phase
+    hold_start: float = -1.0  # [s] mission time the precision hold began
+    #                           (after its settling; -1 not yet)
 
     FIELDS = ("phase", "waypoint", "in_view", "converged", "lost_time",
               "servo_time", "hold_x", "hold_y", "hold_z", "hold_yaw",
               "start_x", "start_y", "start_z", "start_yaw", "success",
-              "aborted", "time_to_target", "last_z", "still_time")
+              "aborted", "time_to_target", "last_z", "still_time",
+              "hold_time", "hold_start")
 
     def to_vector(self) -> np.ndarray:
         return np.array([float(getattr(self, f)) for f in self.FIELDS])
@@ -105,13 +114,43 @@ def hold_command(p_WB, rpy, target, yaw_target, config: MissionConfig):
     return np.concatenate((_R_WB(rpy).T @ v_W, [config.yaw_gain * error]))
 
 
+def _under(camera_error, fraction: float, criteria: SuccessCriteria):
+    """The estimated error is under ``fraction`` of both thresholds."""
+    return (camera_error is not None
+            and camera_error[0] < fraction * criteria.position_tolerance
+            and camera_error[1] < fraction * criteria.orientation_tolerance)
+
+
+def _precision_step(s: MissionState, *, t, p_WB, camera_error, ok: bool,
+                    config: MissionConfig, criteria: SuccessCriteria,
+                    dt: float) -> MissionState:
+    """The precision hold after convergence: the servo keeps running. It
+    first settles (``converged_frames`` consecutive frames with the
+    estimated error under ``hold_settle_fraction`` of the thresholds, or
+    ``hold_settle_timeout``), then holds for ``hold_duration`` and lands.
+    The marker lost or a controller fault ends it: the mission lands where
+    it is (it had converged)."""
+    s = replace(s, hold_time=s.hold_time + dt)
+    if not ok:
+        return replace(s, phase=LAND, hold_x=p_WB[0], hold_y=p_WB[1])
+    if s.hold_start < 0.0:
+        inside = _under(camera_error, config.hold_settle_fraction, criteria)
+        s = replace(s, converged=s.converged + 1 if inside else 0)
+        if (s.converged >= config.converged_frames
+                or s.hold_time >= config.hold_settle_timeout - 1e-9):
+            s = replace(s, hold_start=t)
+    elif t - s.hold_start >= config.hold_duration - 1e-9:
+        s = replace(s, phase=LAND, hold_x=p_WB[0], hold_y=p_WB[1])
+    return s
+
+
 def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
                  camera_error, controller_ok: bool, config: MissionConfig,
                  criteria: SuccessCriteria, period: float):
     """One supervisor step: the new state and whether the controller's
-    commands pass through (servo phase). ``camera_error`` is the estimated
-    (position, orientation) error or None when unknown; ``period`` [s] is
-    the supervisor's (the camera period)."""
+    commands pass through (servo and precision-hold phases).
+    ``camera_error`` is the estimated (position, orientation) error or None
+    when unknown; ``period`` [s] is the supervisor's (the camera period)."""
     dt = period
     s = state
     if s.phase == TAKEOFF:
@@ -146,17 +185,23 @@ def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
                     s = replace(s, phase=LAND, aborted=1, hold_x=p_WB[0],
                                 hold_y=p_WB[1])
         if s.phase == SERVO and camera_error is not None:
-            margin = config.convergence_margin
-            inside = (camera_error[0] < margin * criteria.position_tolerance
-                      and camera_error[1]
-                      < margin * criteria.orientation_tolerance)
+            inside = _under(camera_error, config.convergence_margin,
+                            criteria)
             s = replace(s, converged=s.converged + 1 if inside else 0)
             if s.converged >= config.converged_frames:
-                s = replace(s, phase=LAND, success=1, time_to_target=t,
-                            hold_x=p_WB[0], hold_y=p_WB[1])
+                # Converged: the time to target is now; the precision hold
+                # (if any) follows before landing.
+                s = replace(s, success=1, time_to_target=t, hold_x=p_WB[0],
+                            hold_y=p_WB[1])
+                s = (replace(s, phase=PRECISION, converged=0)
+                     if config.hold_duration > 0.0 else replace(s, phase=LAND))
         if s.phase in (SERVO, HOLD) and s.servo_time > config.servo_timeout:
             s = replace(s, phase=LAND, aborted=1, hold_x=p_WB[0],
                         hold_y=p_WB[1])
+    elif s.phase == PRECISION:
+        s = _precision_step(s, t=t, p_WB=p_WB, camera_error=camera_error,
+                            ok=servo_ok and controller_ok, config=config,
+                            criteria=criteria, dt=dt)
     elif s.phase == LAND:
         # Touchdown: back at the take-off height, or no longer descending
         # for TOUCHDOWN_TIME (landed on something higher than the start).
@@ -259,7 +304,7 @@ class MissionSupervisor(LeafSystem):
     its fault flag (1; > 0.5 = fault). Outputs: the commands for the
     station (the controller's in the servo phase, the supervisor's position
     hold, take-off, approach or landing otherwise; the arm is held still
-    outside the servo), ``phase`` (1; see PHASE_NAMES), ``mission_state``
+    outside the servo and the precision hold), ``phase`` (1; see PHASE_NAMES), ``mission_state``
     (the MissionState vector) and ``camera_error_estimate`` (2: position
     [m], orientation [rad], from the control points). Discrete, periodic at
     ``period`` [s] (the camera period) with ``offset`` (set it just after
@@ -351,7 +396,7 @@ class MissionSupervisor(LeafSystem):
                              controller_ok=controller_ok,
                              config=self._config, criteria=self._criteria,
                              period=self._period)
-        if state.phase == SERVO:
+        if state.phase in (SERVO, PRECISION):
             base = self._base.Eval(context)
             arm = self._arm.Eval(context)
             command = np.concatenate((base, arm))

@@ -59,12 +59,30 @@ def limit_twist(twist, max_linear_speed: float, max_angular_speed: float
     return twist * scale
 
 
+def adaptive_gain(x, gain_at_zero: float, gain_at_infinity: float,
+                  slope_at_zero: float):
+    """λ(x) = a·exp(−b·x) + c with a = λ0 − λ∞, b = λ'0 / a, c = λ∞: the
+    gain is λ0 at x = 0, tends to λ∞ as x → ∞ and has the slope λ'0 at 0
+    (the adaptive gain of ViSP, lagadic/visp
+    modules/vs/src/vpAdaptiveGain.cpp, ``initStandard`` and
+    ``value_const``; with λ0 = λ∞ it is the constant λ0, b = 0 there).
+    ``x`` ≥ 0, a scalar or array (the image error's infinity norm [px] in
+    the servo, :func:`servo_law`)."""
+    a = gain_at_zero - gain_at_infinity
+    b = slope_at_zero / a if abs(a) > np.finfo(float).eps else 0.0
+    return a * np.exp(-b * np.asarray(x, dtype=float)) + gain_at_infinity
+
+
 def servo_law(jacobian: np.ndarray, error: np.ndarray, gain) -> tuple:
     """σ = J⁺ e and v_c = −Λ σ (Eq. 9), with J⁺ = (JᵀJ)⁻¹Jᵀ.
 
-    ``gain`` is a scalar λ (Λ = λ I) or a (6, 6) matrix. Raises
-    ServoSingularError if J is rank deficient. Returns (twist, sigma, σ_min).
+    ``gain`` is a scalar λ (Λ = λ I), a (6, 6) matrix, or a callable of the
+    image error ``e`` returning either (an adaptive gain, e.g.
+    :class:`AdaptiveGain`). Raises ServoSingularError if J is rank
+    deficient. Returns (twist, sigma, σ_min).
     """
+    if callable(gain):
+        gain = gain(error)
     JtJ = jacobian.T @ jacobian
     eigenvalues, eigenvectors = np.linalg.eigh(JtJ)
     # σ_i² = eigenvalues of JᵀJ (ascending).
@@ -78,6 +96,22 @@ def servo_law(jacobian: np.ndarray, error: np.ndarray, gain) -> tuple:
     gain = np.asarray(gain, dtype=float)
     twist = -(gain @ sigma if gain.ndim == 2 else gain * sigma)
     return twist, sigma, float(singular_values[-1])
+
+
+@dataclass(frozen=True)
+class AdaptiveGain:
+    """λ(‖e‖∞) of :func:`adaptive_gain` on the image error e [px] (ViSP's
+    vpAdaptiveGain applied to a vector takes its infinity norm, as here).
+    λ0, λ∞ [1/s]; λ'0 [1/(s·px)]."""
+
+    gain_at_zero: float
+    gain_at_infinity: float
+    slope_at_zero: float
+
+    def __call__(self, error) -> float:
+        x = float(np.max(np.abs(error))) if np.size(error) else 0.0
+        return float(adaptive_gain(x, self.gain_at_zero,
+                                   self.gain_at_infinity, self.slope_at_zero))
 
 
 def rescale_to_focal(points_C: np.ndarray, measured_focal_length: float,

@@ -221,9 +221,9 @@ def ExitCode(summary: dict) -> int:
 
 def _phase_rank(phase: int) -> int:
     from uam_drake.control.mission import (
-        APPROACH, HOLD, LAND, LANDED, SERVO, TAKEOFF)
-    return {TAKEOFF: 0, APPROACH: 1, SERVO: 2, HOLD: 2, LAND: 3,
-            LANDED: 4}[int(phase)]
+        APPROACH, HOLD, LAND, LANDED, PRECISION, SERVO, TAKEOFF)
+    return {TAKEOFF: 0, APPROACH: 1, SERVO: 2, HOLD: 2, PRECISION: 3,
+            LAND: 4, LANDED: 5}[int(phase)]
 
 
 def _stats(values) -> dict:

@@ -186,10 +186,45 @@ def MakeMissionDiagram(scenario: Scenario, *, meshcat=None) -> MissionDiagram:
             ("collisions",
              station.GetOutputPort("ground_truth.collisions"))):
         loggers[name] = LogVectorOutput(port, builder, period)
+    if station.HasOutputPort(WIND_PORT):
+        loggers["wind"] = LogVectorOutput(station.GetOutputPort(WIND_PORT),
+                                          builder, period)
     diagram = builder.Build()
     diagram.set_name("uam_mission")
     return MissionDiagram(diagram=diagram, station=station, half=half,
                           loggers=loggers)
+
+
+#: The station's output of the wind velocity at the vehicle (m/s, in W), when
+#: it models wind; without it the air is still.
+WIND_PORT = "ground_truth.wind_velocity"
+
+
+def HoldMetrics(time, phase, position_error, orientation_error,
+                hold_start: float) -> dict:
+    """The true camera error during the precision hold: the logged samples
+    in the precision-hold phase from ``hold_start`` (the mission time the
+    hold began after settling; < 0 none) on. RMS and largest position [m]
+    and orientation [rad] errors and the hold's logged duration [s] (number
+    of samples × the log period); NaN (duration 0) without a hold."""
+    from uam_drake.control.mission import PRECISION
+    time = np.asarray(time, dtype=float)
+    held = (np.asarray(phase) == PRECISION) & (time >= hold_start - 1e-9) \
+        if hold_start >= 0.0 else np.zeros(len(time), dtype=bool)
+    if not held.any():
+        nan = float("nan")
+        return dict(hold_rms_position_error=nan,
+                    hold_rms_orientation_error=nan,
+                    hold_max_position_error=nan,
+                    hold_max_orientation_error=nan, hold_duration=0.0)
+    p = np.asarray(position_error, dtype=float)[held]
+    o = np.asarray(orientation_error, dtype=float)[held]
+    step = float(np.median(np.diff(time))) if len(time) > 1 else 0.0
+    return dict(hold_rms_position_error=float(np.sqrt(np.mean(p * p))),
+                hold_rms_orientation_error=float(np.sqrt(np.mean(o * o))),
+                hold_max_position_error=float(p.max()),
+                hold_max_orientation_error=float(o.max()),
+                hold_duration=float(held.sum() * step))
 
 
 @dataclass
@@ -224,21 +259,40 @@ class MissionResult:
     collision_events: list = None
     # (T, k, 3) the station's obstacle_vectors (B to the k nearest, in B).
     obstacle_vectors: np.ndarray = None
+    # (T, 3) wind velocity at the vehicle [m/s] (zeros: still air).
+    wind_velocity: np.ndarray = None
 
     def summary(self) -> dict:
-        from uam_drake.control.mission import MissionState, SERVO, HOLD
+        from uam_drake.control.mission import (
+            HOLD, PRECISION, SERVO, MissionState)
         final = MissionState.from_vector(self.mission_state[-1])
         servo = np.flatnonzero((self.phase == SERVO) | (self.phase == HOLD))
         servo_start = float(self.time[servo[0]]) if servo.size else None
         # The true camera error when the servo ended (convergence, abort or
-        # the end of the log).
+        # the end of the log), before any precision hold.
         end = servo[-1] if servo.size else len(self.time) - 1
         position, orientation = (float(self.position_error[end]),
                                  float(self.orientation_error[end]))
         collisions = sum(n for *_, n in (self.collision_events or ()))
-        success = bool(final.success and
+        # Success: converged with the true error under the thresholds, and
+        # kept under them through the precision hold (settling included).
+        precision = self.phase == PRECISION
+        kept = (not precision.any() or (
+            self.position_error[precision].max()
+            < self.criteria.position_tolerance and
+            self.orientation_error[precision].max()
+            < self.criteria.orientation_tolerance))
+        success = bool(final.success and kept and
                        position < self.criteria.position_tolerance and
                        orientation < self.criteria.orientation_tolerance)
+        hold = HoldMetrics(self.time, self.phase, self.position_error,
+                           self.orientation_error, final.hold_start)
+        # Mean wind speed at the vehicle during the servo and the hold.
+        flying = (self.phase == SERVO) | (self.phase == HOLD) | precision
+        wind = (np.zeros((len(self.time), 3)) if self.wind_velocity is None
+                else np.asarray(self.wind_velocity, dtype=float))
+        wind_speed_mean = (float(np.linalg.norm(wind[flying], axis=1).mean())
+                           if flying.any() else 0.0)
         time_to_target = (final.time_to_target - servo_start
                           if final.success and servo_start is not None
                           else float("nan"))
@@ -260,7 +314,10 @@ class MissionResult:
             collisions=collisions,
             collision_events=[dict(time=t, a=a, b=b, events=n)
                               for t, a, b, n in
-                              (self.collision_events or ())[:10]])
+                              (self.collision_events or ())[:10]],
+            hold_settle_time=(final.hold_start - final.time_to_target
+                              if final.hold_start >= 0.0 else float("nan")),
+            **hold, wind_speed_mean=wind_speed_mean)
 
 
 def RunMission(scenario: Scenario, *, duration: float = None,
@@ -333,4 +390,5 @@ def RunMission(scenario: Scenario, *, duration: float = None,
         focal_length_true=scenario.camera.focal_length,
         criteria=scenario.success,
         collisions=logs["collisions"][:, 0], collision_events=events,
-        obstacle_vectors=obstacles)
+        obstacle_vectors=obstacles,
+        wind_velocity=logs.get("wind", np.zeros((len(time), 3))))
