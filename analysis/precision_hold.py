@@ -59,7 +59,11 @@ def HoldBreakdown(result, scenario) -> dict:
     focal = result.focal_length[held] / result.focal_length_true - 1.0
     estimate = result.error_estimate[held, 0]
     half = len(p_CdC) // 2
+    # The base's speed v_WB (UAM state columns 22–24): the servo task's
+    # self-motion, driven by the lower tasks, goes on during the hold.
+    base_speed = np.linalg.norm(result.state[held, 22:25], axis=1)
     return dict(
+        rms_base_speed=_rms(base_speed),
         rms_depth_error=_rms(p_CdC[:, 2]),
         rms_lateral_error=_rms(np.linalg.norm(p_CdC[:, :2], axis=1)),
         rms_position_error_first_half=_rms(np.linalg.norm(p_CdC[:half],
@@ -88,6 +92,8 @@ def main():
                         choices=["rendered", "ground_truth"])
     parser.add_argument("--scenario", default=None,
                         help="base scenario (default: default.yaml)")
+    parser.add_argument("--pixel-std", type=float, default=None,
+                        help="override noise.pixel_std (ground truth)")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -97,6 +103,8 @@ def main():
             scenario = WithFeatureSource(LoadScenario(args.scenario),
                                          features)
             scenario.servo.adaptive_gain.enabled = adaptive
+            if args.pixel_std is not None:
+                scenario.noise.pixel_std = args.pixel_std
             for key, value in patch.items():
                 setattr(scenario.mission, key, value)
             start = time.perf_counter()
@@ -114,8 +122,9 @@ def main():
     lines = ["| case | success | time to target [s] | settling [s] | "
              "hold RMS pos. [mm] | hold max pos. [mm] | hold RMS orient. "
              "[mrad] | depth / lateral RMS [mm] | 1st / 2nd half RMS [mm] "
-             "| depth from α̂ error RMS [mm] | estimate − true RMS [mm] |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| depth from α̂ error RMS [mm] | estimate − true RMS [mm] | "
+             "base speed RMS [mm/s] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in results.items():
         mm = lambda k: f"{1000 * r[k]:.1f}" if k in r else "—"  # noqa: E731
         lines.append(
@@ -127,10 +136,12 @@ def main():
             f"{mm('rms_position_error_first_half')} / "
             f"{mm('rms_position_error_second_half')} | "
             f"{mm('rms_depth_error_from_focal')} | "
-            f"{mm('rms_estimate_minus_true')} |")
-    (out / "report.md").write_text(
-        "# Precision hold (written by analysis/precision_hold.py)\n\n"
-        + "\n".join(lines) + "\n")
+            f"{mm('rms_estimate_minus_true')} | {mm('rms_base_speed')} |")
+    title = (f"# Precision hold (written by analysis/precision_hold.py"
+             f"{', ' + args.scenario if args.scenario else ''}"
+             f"{f', pixel_std {args.pixel_std:g}' if args.pixel_std is not None else ''})")
+    (out / "report.md").write_text(title + "\n\n" + "\n".join(lines)
+                                   + "\n")
     print(f"wrote {out}/results.json, report.md")
 
 
