@@ -94,6 +94,8 @@ def main():
                         help="base scenario (default: default.yaml)")
     parser.add_argument("--pixel-std", type=float, default=None,
                         help="override noise.pixel_std (ground truth)")
+    parser.add_argument("--tasks", default=None,
+                        help="override controller.tasks, e.g. I+S")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -105,6 +107,8 @@ def main():
             scenario.servo.adaptive_gain.enabled = adaptive
             if args.pixel_std is not None:
                 scenario.noise.pixel_std = args.pixel_std
+            if args.tasks is not None:
+                scenario.controller.tasks = args.tasks.split("+")
             for key, value in patch.items():
                 setattr(scenario.mission, key, value)
             start = time.perf_counter()
@@ -137,9 +141,13 @@ def main():
             f"{mm('rms_position_error_second_half')} | "
             f"{mm('rms_depth_error_from_focal')} | "
             f"{mm('rms_estimate_minus_true')} | {mm('rms_base_speed')} |")
-    title = (f"# Precision hold (written by analysis/precision_hold.py"
-             f"{', ' + args.scenario if args.scenario else ''}"
-             f"{f', pixel_std {args.pixel_std:g}' if args.pixel_std is not None else ''})")
+    notes = [args.scenario or ""]
+    if args.pixel_std is not None:
+        notes.append(f"pixel_std {args.pixel_std:g}")
+    if args.tasks:
+        notes.append(f"tasks {args.tasks}")
+    title = ("# Precision hold (written by analysis/precision_hold.py"
+             + "".join(f", {n}" for n in notes if n) + ")")
     (out / "report.md").write_text(title + "\n\n" + "\n".join(lines)
                                    + "\n")
     print(f"wrote {out}/results.json, report.md")
