@@ -238,21 +238,30 @@ def _key_file(tmp_path, key=KEY):
     return str(path)
 
 
+def _signed_link_against(tmp_path, fake_key, until, timeout: float):
+    """A link signing with KEY against a fake PX4 signing with
+    ``fake_key`` (None: unsigned), until ``until(snapshot)``: (link,
+    fake, snapshot), both stopped."""
+    link = ml.AutopilotLink(link_config(signing=MavlinkSigningConfig(
+        key_file=_key_file(tmp_path))))
+    link.start()
+    try:
+        port = link.transport.local_address[1]
+        with FakeAutopilot(port, "px4", signing_key=fake_key) as fake:
+            assert wait_for(lambda: until(link.latest()), timeout), \
+                link.events
+            snap = link.latest()
+    finally:
+        link.stop()
+    return link, fake, snap
+
+
 def test_signed_link_engages_with_a_signed_autopilot(tmp_path):
     """Both sides sign: the link engages, every message it used was
     signed, and the fake's pymavlink verifier found no bad signature in
     what the link sent."""
-    config = link_config(signing=MavlinkSigningConfig(
-        key_file=_key_file(tmp_path)))
-    link = ml.AutopilotLink(config)
-    link.start()
-    try:
-        port = link.transport.local_address[1]
-        with FakeAutopilot(port, "px4", signing_key=KEY) as fake:
-            assert wait_for(lambda: link.latest().engaged, 8.0), link.events
-            snap = link.latest()
-    finally:
-        link.stop()
+    link, fake, snap = _signed_link_against(tmp_path, KEY,
+                                            lambda s: s.engaged, 8.0)
     assert snap.signing and snap.signing_counts["signed"] >= snap.received
     assert snap.signing_rejected == 0 and snap.rejected == 0
     assert fake.bad_signatures == 0 and fake.setpoints
@@ -266,17 +275,8 @@ def test_signed_link_ignores_an_unsigned_or_wrongly_keyed_sender(
     """Messages without the key never reach the state machine: the link
     stays `connecting` (no heartbeat counted), pins no peer (nothing is
     sent back: no set-point, no command), and counts each drop."""
-    config = link_config(signing=MavlinkSigningConfig(
-        key_file=_key_file(tmp_path)))
-    link = ml.AutopilotLink(config)
-    link.start()
-    try:
-        port = link.transport.local_address[1]
-        with FakeAutopilot(port, "px4", signing_key=key) as fake:
-            assert wait_for(lambda: link.latest().signing_rejected > 30, 5.0)
-            snap = link.latest()
-    finally:
-        link.stop()
+    link, fake, snap = _signed_link_against(
+        tmp_path, key, lambda s: s.signing_rejected > 30, 5.0)
     assert snap.phase == ml.CONNECTING and not snap.healthy
     assert snap.received == 0 and snap.rejected == 0
     why = "unsigned_rejected" if key is None else "bad_signature"
