@@ -416,3 +416,19 @@ class _NoTransport:
 
     def close(self):
         pass
+
+
+def test_sitl_refuses_a_key_file_others_can_read(tmp_path, capsys):
+    """`uam-drake sitl --signing-key` with a group-readable key: exit 2,
+    one error line naming the flag, the file and `chmod 600`, before any
+    endpoint is opened; the key is not printed."""
+    from uam_drake.cli import main
+    key_file = tmp_path / "k.key"
+    ms.WriteSigningKey(key_file, KEY)
+    key_file.chmod(0o640)
+    code = main(["sitl", "--signing-key", str(key_file), "--duration",
+                 "0.1", "--no-render"])
+    captured = capsys.readouterr()
+    assert code == 2 and captured.out == ""
+    assert "--signing-key" in captured.err and "chmod 600" in captured.err
+    assert str(key_file) in captured.err and KEY.hex() not in captured.err
