@@ -75,6 +75,11 @@ class ServoConfig:
     # Optional adaptive gain λ(‖e‖∞) instead of the constant `gain`.
     adaptive_gain: AdaptiveGainConfig = field(
         default_factory=AdaptiveGainConfig)
+    # Latency compensation (UIBVS): the features are stamped at the
+    # frame's exposure; predict the control points from the exposure to
+    # the time the command reaches the station with the last commanded
+    # twist (false: use them as they are).
+    latency_compensation: bool = False
 
 
 @dataclass

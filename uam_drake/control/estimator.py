@@ -15,6 +15,7 @@ from uam_drake.control.uibvs import (
     AdaptiveGain, ServoSingularError, classical_ibvs_step, rescale_to_focal,
     uibvs_step)
 from uam_drake.control.config import ServoConfig
+from uam_drake.control.latency import predict_control_points
 from uam_drake.vision.upnp import (
     FocalFilterState, UpnpTarget, focal_filter_init, focal_filter_update,
     prepare_target, refine_upnp, solve_upnp, subset_target)
@@ -193,11 +194,17 @@ class UibvsEstimator(_ServoEstimatorBase):
         desired_features: (8,) taught s* (when ``config.desired_features`` is
             "teach"); otherwise None.
         period: the update period [s], the camera period.
+        prediction_time: with ``config.latency_compensation``, the time
+            [s] from the features' exposure stamp to the moment the
+            command reaches the station; the control points are carried
+            over it with the last twist (:func:`predict_control_points`).
     """
 
     def __init__(self, p_T, principal_point, config: ServoConfig,
                  desired_features=None, offset: float = 0.0, *,
-                 period: float):
+                 period: float, prediction_time: float = 0.0):
+        self._prediction_time = (float(prediction_time)
+                                 if config.latency_compensation else 0.0)
         super().__init__(p_T, principal_point, config, error_size=8,
                          initial_focal_length=config.assumed_focal_length,
                          offset=offset, period=period)
@@ -247,6 +254,11 @@ class UibvsEstimator(_ServoEstimatorBase):
                 config=config.filter)
             focal = filter_state.estimate
         c_C = rescale_to_focal(solution.control_points_C, measured, focal)
+        if self._prediction_time > 0.0:
+            last = context.get_discrete_state(self._outputs_index).value()
+            c_C = predict_control_points(
+                c_C, last[self._slices["camera_twist"]],
+                self._prediction_time)
         try:
             step = uibvs_step(
                 c_C, focal, self._pp,
@@ -384,13 +396,15 @@ class ClassicalIbvs(_ServoEstimatorBase):
 
 def MakeServoEstimator(p_T, principal_point, config: ServoConfig,
                        desired_features=None, offset: float = 0.0, *,
-                       period: float):
+                       period: float, prediction_time: float = 0.0):
     """The estimator the scenario asks for (``config.method``), periodic at
     ``period`` [s] (the camera period); ``offset`` [s] shifts its periodic
-    update (to run just after its feature source within the same frame)."""
+    update (to run just after its feature source within the same frame);
+    ``prediction_time``: see :class:`UibvsEstimator`."""
     if config.method == "uibvs":
         return UibvsEstimator(p_T, principal_point, config, desired_features,
-                              offset, period=period)
+                              offset, period=period,
+                              prediction_time=prediction_time)
     if config.method == "classical":
         return ClassicalIbvs(p_T, principal_point, config, desired_features,
                              offset, period=period)

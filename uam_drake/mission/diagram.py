@@ -51,6 +51,12 @@ def CheckMissionPeriods(scenario: Scenario):
             f"'station.camera_rate': the controller half's update offsets "
             f"(up to {SUPERVISOR_OFFSET:g} s) must fit in the camera period, "
             f"got {period:g} s")
+    latency = scenario.station.camera_latency
+    if not latency + SUPERVISOR_OFFSET < period:
+        raise ScenarioError(
+            f"'station.camera_latency': the frame must be delivered and "
+            f"processed ({latency:g} + {SUPERVISOR_OFFSET:g} s) within the "
+            f"camera period, {period:g} s")
 
 
 def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
@@ -62,6 +68,9 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
     CheckMissionPeriods(scenario)
     period = scenario.MissionPeriod()
     servo = scenario.servo
+    # The frame exposed at t_k arrives at t_k + latency: every update of
+    # the controller half shifts by as much (docs/design.md §6).
+    latency = scenario.station.camera_latency
     if scenario.vision.feature_source == "ground_truth":
         p_T = scenario.target.Points(scenario.seed)
         features = builder.AddSystem(GroundTruthFeatures(
@@ -73,7 +82,7 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
     else:
         source = AddImageFeatureSource(
             builder, scenario, station.GetOutputPort("camera.rgb_image"),
-            period=period, offset=DETECTOR_OFFSET)
+            period=period, offset=latency + DETECTOR_OFFSET)
         features, p_T = source.system, source.p_T
     vision = scenario.vision
     if vision.occlusion_start >= 0.0 and vision.occlusion_duration > 0.0:
@@ -85,8 +94,9 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
                             occlusion.GetInputPort(name))
         features = occlusion
     estimator = builder.AddSystem(MakeServoEstimator(
-        p_T, scenario.camera.principal_point, servo, offset=ESTIMATOR_OFFSET,
-        period=period))
+        p_T, scenario.camera.principal_point, servo,
+        offset=latency + ESTIMATOR_OFFSET, period=period,
+        prediction_time=latency + SUPERVISOR_OFFSET))
     for name in ("features", "features_valid", "visibility"):
         builder.Connect(features.GetOutputPort(name),
                         estimator.GetInputPort(name))
@@ -96,7 +106,7 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
     controller = builder.AddSystem(TaskPriorityController(
         replace(scenario.controller, period=period),
         num_obstacle_vectors=scenario.station.num_obstacle_vectors,
-        offset=CONTROLLER_OFFSET))
+        offset=latency + CONTROLLER_OFFSET))
     for name, port in (("camera_twist", "camera_twist"),
                        ("servo_error", "servo_error"),
                        ("control_points_C", "control_points_C"),
@@ -119,7 +129,7 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
         desired_control_points_C=X_CdT.multiply(c_T.T).T,
         initial_position=X_WB0.translation(),
         initial_yaw=RollPitchYaw(X_WB0.rotation()).yaw_angle(),
-        period=period, offset=SUPERVISOR_OFFSET,
+        period=period, offset=latency + SUPERVISOR_OFFSET,
         safety=(scenario.controller.safety if "I" in scenario.controller.tasks
                 else None),
         num_obstacle_vectors=scenario.station.num_obstacle_vectors))

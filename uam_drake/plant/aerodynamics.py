@@ -18,7 +18,13 @@ def motor_speed_step(speed, command, dt: float, tau_up: float,
     ω̇ = (ω_c − ω)/τ, with τ = ``tau_up`` while speeding up (ω_c > ω) and
     ``tau_down`` while slowing down (RotorS' motor model). Plain floats
     (it runs at every plant step)."""
-    return [c + (w - c) * math.exp(-dt / (tau_up if c > w else tau_down))
+    return lag_step(speed, command, math.exp(-dt / tau_up),
+                    math.exp(-dt / tau_down))
+
+
+def lag_step(speed, command, decay_up: float, decay_down: float) -> list:
+    """:func:`motor_speed_step` with the decays e^(−dt/τ) given."""
+    return [c + (w - c) * (decay_up if c > w else decay_down)
             for w, c in zip(speed, command)]
 
 
@@ -69,14 +75,14 @@ def quadratic_drag(air_velocity, drag_area, air_density: float
 def rotor_wrench(x, speeds, p_BR, spin, wind_W, *, motor_constant: float,
                  moment_ratio: float, drag_coefficient: float,
                  radius: float, ground_effect: bool, base_drag_area,
-                 air_density: float):
+                 air_density: float, velocity_start: int = 13):
     """The moment τ_W (about B's origin) and force f_W, both in W, on the
     quadrotor body from its rotors and its own drag, on plain floats (it
     runs at every plant step).
 
     ``x`` starts with the UAM state's floating base: quaternion wxyz,
-    p_WB, then (at ``x[13:19]``, after the 6 arm joints) ω_WB and v_WB in
-    W. Rotor i at ``p_BR[i]`` spinning at ω_i: thrust k_f ω_i² (times
+    p_WB, then (at ``x[velocity_start:]``, 13 after the 6 arm joints)
+    ω_WB and v_WB in W. Rotor i at ``p_BR[i]`` spinning at ω_i: thrust k_f ω_i² (times
     :func:`ground_effect_ratio` of its height when ``ground_effect``) along
     z_B, drag moment s_i k_m k_f ω_i² about z_B, and the rotor drag
     −λ ω_i v⊥ of its velocity v_WB + ω_WB × r_i relative to ``wind_W``
@@ -96,7 +102,7 @@ def rotor_wrench(x, speeds, p_BR, spin, wind_W, *, motor_constant: float,
     r21 = 2 * (qy * qz + qw * qx)
     r22 = 1 - 2 * (qx * qx + qy * qy)
     pz = x[6]
-    wx, wy, wz, vx, vy, vz = x[13], x[14], x[15], x[16], x[17], x[18]
+    wx, wy, wz, vx, vy, vz = x[velocity_start:velocity_start + 6]
     ax, ay, az = vx - wind_W[0], vy - wind_W[1], vz - wind_W[2]
     fx = fy = fz = tx = ty = tz = 0.0
     thrusts = []

@@ -11,6 +11,8 @@ from pathlib import Path
 
 from uam_drake.errors import Require, ScenarioError
 from uam_drake.geometry import CheckPose, Pose
+from uam_drake.sensors.config import (
+    StationSensorConfig, ValidateStationSensorConfig)
 
 
 @dataclass
@@ -208,6 +210,11 @@ class StationConfig:
     # the mission's controller half (feature source, estimator,
     # task-priority controller and supervisor run at its period).
     camera_rate: float = 20.0
+    # Delay from a frame's exposure to its delivery [s]: the image (and
+    # the ground-truth features) of the exposure at t_k reach the
+    # controller half at t_k + camera_latency, its updates shift by as
+    # much (0: delivered at exposure).
+    camera_latency: float = 0.0
     # Render the camera (off: `camera.rgb_image` is a blank image; for
     # ground-truth features and fast runs).
     render_camera: bool = True
@@ -228,6 +235,8 @@ class StationConfig:
     drag: DragConfig = field(default_factory=DragConfig)
     # The wind (calm by default).
     wind: WindConfig = field(default_factory=WindConfig)
+    # Errors of the measurement ports (exact by default).
+    sensors: StationSensorConfig = field(default_factory=StationSensorConfig)
     # Show the simulation in Meshcat.
     meshcat: bool = False
 
@@ -323,6 +332,8 @@ def ValidateStationConfig(st: StationConfig, p: str = "station"):
     ValidateRotorConfig(st.rotors, f"{p}.rotors")
     ValidateDragConfig(st.drag, f"{p}.drag")
     ValidateWindConfig(st.wind, f"{p}.wind")
+    ValidateStationSensorConfig(st.sensors, f"{p}.sensors")
+    Require(st.camera_latency >= 0, f"{p}.camera_latency", "must be ≥ 0")
 
 
 def ValidateRotorConfig(r: RotorConfig, p: str = "station.rotors"):

@@ -7,6 +7,8 @@ the linearization (:class:`ContinuousMotorLag_`).
 
 The math is in :mod:`uam_drake.plant.aerodynamics`."""
 
+import math
+
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd
 from pydrake.common.value import AbstractValue
@@ -19,7 +21,7 @@ from pydrake.systems.framework import (
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from uam_drake.plant.aerodynamics import (
-    motor_speed_step, quadratic_drag, rotor_wrench, speed_command)
+    lag_step, quadratic_drag, rotor_wrench, speed_command)
 
 
 class RotorAerodynamics(LeafSystem):
@@ -50,7 +52,7 @@ class RotorAerodynamics(LeafSystem):
 
     Every ``period`` (the plant step, t_k) the speeds advance to ω(t_k)
     under the command held since t_(k−1) by the exact first-order lag
-    (:func:`motor_speed_step`; without ``dynamics`` they are that
+    (:func:`motor_speed_step`, :func:`lag_step`; without ``dynamics`` they are that
     command's, :func:`speed_command`), and the forces of ω(t_k) and the
     state at t_k are applied until t_(k+1): the thrust trails the ideal
     rotors' by one plant step, the sampling of the motor model.
@@ -67,6 +69,8 @@ class RotorAerodynamics(LeafSystem):
         self._spin = [float(s) for s in spin]
         self._moment_ratio = float(moment_ratio)
         self._nv = 6 + num_arm_joints
+        self._decays = (math.exp(-self._period / config.time_constant_up),
+                        math.exp(-self._period / config.time_constant_down))
         self._commands = self.DeclareVectorInputPort(
             "rotor_thrust_commands", BasicVector(4))
         self._state = self.DeclareVectorInputPort(
@@ -105,23 +109,18 @@ class RotorAerodynamics(LeafSystem):
         # The command held since the last update.
         command = speed_command(self._commands.Eval(context).tolist(),
                                 r.motor_constant, r.max_rotor_speed)
-        if r.dynamics:
-            speeds = motor_speed_step(x, command, self._period,
-                                      r.time_constant_up,
-                                      r.time_constant_down)
-        else:
-            speeds = command
-        state = self._state.Eval(context).tolist()
-        nq = self._nv + 1                # 7 + m positions; then ω, v
-        base = state[:7] + [0.0] * 6 + state[nq:nq + 6]
+        speeds = (lag_step(x, command, *self._decays) if r.dynamics
+                  else command)
         wrench, _ = rotor_wrench(
-            base, speeds, self._p_BR, self._spin,
+            self._state.Eval(context).tolist(), speeds, self._p_BR,
+            self._spin,
             self._wind.Eval(context).tolist(),
             motor_constant=r.motor_constant,
             moment_ratio=self._moment_ratio,
             drag_coefficient=r.rotor_drag_coefficient,
             radius=r.rotor_radius, ground_effect=r.ground_effect,
-            base_drag_area=d.base_drag_area, air_density=d.air_density)
+            base_drag_area=d.base_drag_area, air_density=d.air_density,
+            velocity_start=self._nv + 1)
         discrete_state.get_mutable_vector(self._speeds).SetFromVector(
             speeds)
         discrete_state.get_mutable_vector(self._wrench).SetFromVector(
@@ -157,8 +156,11 @@ class ArmDrag(LeafSystem):
             AbstractValue.Make([SpatialVelocity()]))
         self._wind = self.DeclareVectorInputPort("wind_velocity",
                                                  BasicVector(3))
+        self._zero = np.zeros(3)
+        self._applied = [_Applied(i, self._zero, self._zero)
+                         for i in self._links]
         self._forces = self.DeclareAbstractState(AbstractValue.Make(
-            [_Applied(i, np.zeros(3), np.zeros(3)) for i in self._links]))
+            self._applied))
         self.DeclareStateOutputPort("spatial_forces", self._forces)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0,
                                                     self._update)
@@ -169,9 +171,10 @@ class ArmDrag(LeafSystem):
         v = np.array([velocities[i].translational() for i in self._links]
                      ) - self._wind.Eval(context)
         forces = quadratic_drag(v, d.arm_link_drag_area, d.air_density)
+        for applied, f in zip(self._applied, forces):
+            applied.F_Bq_W = SpatialForce(self._zero, f)
         state.get_mutable_abstract_state(self._forces).set_value(
-            [_Applied(i, f, np.zeros(3)) for i, f in zip(self._links,
-                                                          forces)])
+            self._applied)
 
 
 def _Applied(body_index: int, force_W, moment_W):

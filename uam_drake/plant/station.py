@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import Propeller, PropellerInfo
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource
@@ -31,6 +31,7 @@ from uam_drake.plant.rotors import (
     ArmDrag, ContinuousMotorLag, RotorAerodynamics)
 from uam_drake.plant.wind import AddWind
 from uam_drake.sensors.camera import AddUamCamera
+from uam_drake.sensors.measurement_model import MeasurementModel
 from uam_drake.sensors.station_sensors import ObstacleSensor, StationSensors
 from uam_drake.plant.uam_plant import (
     ROTOR_MOMENT_RATIO, ROTOR_SPIN, AddUamPlant, UamPlant)
@@ -273,8 +274,14 @@ class UamStation(Diagram):
             pass
         elif config.render_camera:
             camera = AddUamCamera(builder, parts.scene_graph, plant, uam,
-                                  intrinsics, config.camera_rate)
-            builder.ExportOutput(camera.get_output_port(), "camera.rgb_image")
+                                  intrinsics, config.camera_rate,
+                                  config.camera_latency)
+            builder.ExportOutput(camera.get_output_port(0),
+                                 "camera.rgb_image")
+            if config.camera_latency > 0.0:
+                builder.ExportOutput(
+                    camera.GetOutputPort("exposure_time"),
+                    GROUND_TRUTH_PREFIX + "camera_exposure_time")
         else:
             blank = builder.AddSystem(ConstantValueSource(AbstractValue.Make(
                 ImageRgba8U(intrinsics.width, intrinsics.height))))
@@ -283,9 +290,19 @@ class UamStation(Diagram):
 
         sensors = builder.AddSystem(StationSensors(m, parts.layout))
         builder.Connect(state, sensors.GetInputPort("uam_state"))
+        measured = sensors
+        if config.sensors.enabled and not continuous:
+            X_WB = parts.X_WB_initial
+            measured = builder.AddSystem(MeasurementModel(
+                config.sensors, num_arm_joints=m, seed=scenario.seed,
+                initial_position=X_WB.translation(),
+                initial_rpy=RollPitchYaw(X_WB.rotation()).vector()))
+            builder.Connect(state, measured.GetInputPort("uam_state"))
         for name in ("base_attitude", "base_angular_velocity",
-                     "base_position", "arm_position"):
-            builder.ExportOutput(sensors.GetOutputPort(name), name)
+                     "base_position"):
+            builder.ExportOutput(measured.GetOutputPort(name), name)
+        builder.ExportOutput(sensors.GetOutputPort("arm_position"),
+                             "arm_position")
 
         if not continuous:
             intervals = {

@@ -11,6 +11,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from uam_drake.plant.config import WindConfig
 from uam_drake.plant.dryden import dryden_filters
+from uam_drake.sensors.seeded_noise import SeededNoise
 
 # Added to the scenario seed for the turbulence's draws (other draws of
 # the same seed stay as they were).
@@ -47,7 +48,7 @@ class DrydenWind(LeafSystem):
     R [u, v, w] (:func:`wind_axes`), held over ``config.period``; the
     filters carry the turbulence at the mean wind's horizontal speed.
     Seeded: the gusts are a function of the seed and the time (the noise
-    of step k is drawn from the generator seeded (seed, k)). The filter
+    of step k is sample k of a :class:`SeededNoise` stream). The filter
     state starts in its stationary distribution."""
 
     def __init__(self, config: WindConfig, seed: int):
@@ -64,6 +65,7 @@ class DrydenWind(LeafSystem):
         self._mean = mean
         x0 = self._filters.initial_state(np.random.default_rng(
             [self._seed, 0]))
+        self._noise = SeededNoise((self._seed, 1), 5)
         self._x = self.DeclareDiscreteState(x0)
         self._w = self.DeclareDiscreteState(self._wind(x0))
         self.DeclareStateOutputPort("wind_velocity", self._w)
@@ -74,12 +76,11 @@ class DrydenWind(LeafSystem):
         return self._mean + self._axes @ (self._filters.C @ x)
 
     def _update(self, context, discrete_state):
-        # The driving noise of step k is drawn from (seed, k + 1): the gusts
-        # are a function of the seed and the time alone.
+        # The driving noise of step k is sample k of a seeded stream: the
+        # gusts are a function of the seed and the time alone.
         k = int(round(context.get_time() / self._period))
         x = context.get_discrete_state(self._x).value()
-        x = self._filters.step(x, np.random.default_rng([self._seed,
-                                                         k + 1]))
+        x = self._filters.A_d @ x + self._filters.L @ self._noise.sample(k)
         discrete_state.get_mutable_vector(self._x).SetFromVector(x)
         discrete_state.get_mutable_vector(self._w).SetFromVector(
             self._wind(x))

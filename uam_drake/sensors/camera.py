@@ -15,7 +15,7 @@ from pydrake.geometry import (
     FramePoseVector, GeometryFrame, MakeRenderEngineVtk, RenderCameraCore,
     RenderEngineVtkParams, Role, SceneGraph)
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import CameraInfo, ImageRgba8U, RgbdSensor
 
@@ -91,12 +91,57 @@ class PerceptionMirror(LeafSystem):
             out.set_value(mirror_frame, poses.value(plant_frame))
 
 
+class ImageDelivery(LeafSystem):
+    """The camera's exposure-to-delivery latency.
+
+    .. pydrake_system::
+
+        name: ImageDelivery
+        input_ports:
+        - exposed_image
+        output_ports:
+        - rgb_image
+        - exposure_time
+
+    ``exposed_image``: the frame exposed at t_k = k·``period`` (the
+    camera's hold). At t_k + ``latency`` the system delivers it:
+    ``rgb_image`` holds it and ``exposure_time`` (1) its stamp t_k [s]
+    until the next delivery (before the first, a blank image stamped
+    −``latency``). ``latency`` must be in (0, ``period``)."""
+
+    def __init__(self, width: int, height: int, period: float,
+                 latency: float):
+        super().__init__()
+        if not 0.0 < latency < period:
+            raise ValueError(f"the camera latency must be in (0, {period})"
+                             f" s, got {latency}")
+        self.set_name("camera_delivery")
+        self._latency = float(latency)
+        model = AbstractValue.Make(ImageRgba8U(width, height))
+        self._exposed = self.DeclareAbstractInputPort("exposed_image", model)
+        self._image = self.DeclareAbstractState(model)
+        self._stamp = self.DeclareDiscreteState(BasicVector([-latency]))
+        self.DeclareStateOutputPort("rgb_image", self._image)
+        self.DeclareStateOutputPort("exposure_time", self._stamp)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, latency,
+                                                    self._deliver)
+
+    def _deliver(self, context, state):
+        state.get_mutable_abstract_state(self._image).set_value(
+            self._exposed.Eval(context))
+        state.get_mutable_discrete_state(self._stamp).SetAtIndex(
+            0, context.get_time() - self._latency)
+
+
 def AddUamCamera(builder, scene_graph, plant, uam,
-                 intrinsics: CameraIntrinsics, rate: float):
+                 intrinsics: CameraIntrinsics, rate: float,
+                 latency: float = 0.0):
     """Adds the perception mirror with its renderer, the camera on
     ``camera_link`` and a zero-order hold at ``rate`` [Hz] on its colour
-    image (so only the colour image is rendered, once per frame). Returns
-    the hold, whose output is the camera image (ImageRgba8U)."""
+    image (so only the colour image is rendered, once per frame, at the
+    exposure). Returns the hold, whose output is the camera image
+    (ImageRgba8U); with a ``latency`` [s], the :class:`ImageDelivery`
+    after it instead (its ``rgb_image`` and ``exposure_time``)."""
     mirror = builder.AddSystem(SceneGraph())
     mirror.set_name("perception_scene_graph")
     mirror.AddRenderer(RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams()))
@@ -122,4 +167,10 @@ def AddUamCamera(builder, scene_graph, plant, uam,
             ImageRgba8U(intrinsics.width, intrinsics.height))))
     hold.set_name("camera")
     builder.Connect(sensor.color_image_output_port(), hold.get_input_port())
+    if latency > 0.0:
+        delivery = builder.AddSystem(ImageDelivery(
+            intrinsics.width, intrinsics.height, 1.0 / rate, latency))
+        builder.Connect(hold.get_output_port(),
+                        delivery.GetInputPort("exposed_image"))
+        return delivery
     return hold
