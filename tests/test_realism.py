@@ -5,15 +5,19 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.math import RollPitchYaw
 from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import LeafSystem
 
 from uam_drake.errors import ScenarioError
 from uam_drake.plant.aerodynamics import (
-    ground_effect_ratio, motor_speed_step, quadratic_drag, rotor_wrench,
-    speed_command)
-from uam_drake.plant.config import DragConfig, RotorConfig
-from uam_drake.plant.rotors import RotorAerodynamics
+    aerodynamic_wrench, ground_effect_ratio, motor_speed_step,
+    quadratic_drag, speed_command)
+from uam_drake.plant.attitude_loop import AttitudeLoop
+from uam_drake.plant.attitude_loop_math import mixer_matrix
+from uam_drake.plant.config import AttitudeLoopConfig, DragConfig, RotorConfig
+from uam_drake.plant.rotors import Aerodynamics
 from uam_drake.plant.station import MakeUamStation
 from uam_drake.scenario import LoadScenario
 
@@ -22,53 +26,58 @@ P_BR = [(0.21, 0, 0.05), (0, 0.21, 0.05), (-0.21, 0, 0.05), (0, -0.21, 0.05)]
 SPIN = [1.0, -1.0, 1.0, -1.0]
 
 
-def _rotor_system(dynamics=True, period=0.002, initial_thrust=3.0):
-    config = RotorConfig(dynamics=dynamics)
-    system = RotorAerodynamics(
-        config, DragConfig(), num_arm_joints=6, rotor_positions_B=P_BR,
-        spin=SPIN, moment_ratio=0.016, period=period,
-        initial_thrust=initial_thrust)
-    context = system.CreateDefaultContext()
+def _attitude_loop(rotors, thrust_state=None, speeds=None):
+    """The station's AttitudeLoop with ``rotors``, its input fixed at a
+    level hover at rest with a zero command (so its thrust command stays
+    m g / 4 each), the motors starting at ``speeds``."""
+    mass = 1.24
+    mixer = mixer_matrix(np.array(P_BR), np.array(SPIN), 0.016)
+    loop = AttitudeLoop(AttitudeLoopConfig(), mass=mass,
+                        inertia=np.diag([0.01, 0.01, 0.02]), mixer=mixer,
+                        num_arm_joints=6, rotors=rotors)
+    context = loop.CreateDefaultContext()
     x = np.zeros(25)
-    x[0] = 1.0
-    x[6] = 1.0
-    system.GetInputPort("uam_state").FixValue(context, x)
-    system.GetInputPort("wind_velocity").FixValue(context, np.zeros(3))
-    return config, system, context
+    x[0], x[6] = 1.0, 1.0
+    loop.get_uam_state_input_port().FixValue(context, x)
+    loop.get_base_velocity_command_input_port().FixValue(context,
+                                                         np.zeros(4))
+    if speeds is not None:
+        context.SetDiscreteState(2, np.asarray(speeds, dtype=float))
+    return loop, context, mass * 9.81 / 4.0
 
 
-@pytest.mark.parametrize("thrust, tau_name", [(6.0, "time_constant_up"),
-                                              (0.5, "time_constant_down")])
-def test_motor_step_response_is_the_first_order_response(thrust, tau_name):
-    config, system, context = _rotor_system()
-    dt, tau = 0.002, getattr(config, tau_name)
-    w0 = math.sqrt(3.0 / K_F)
-    wc = math.sqrt(thrust / K_F)
-    system.GetInputPort("rotor_thrust_commands").FixValue(
-        context, np.full(4, thrust))
-    simulator = Simulator(system, context)
-    speeds = system.GetOutputPort("rotor_speeds")
+@pytest.mark.parametrize("w0, tau_name", [(300.0, "time_constant_up"),
+                                          (800.0, "time_constant_down")])
+def test_motor_step_response_is_the_first_order_response(w0, tau_name):
+    rotors = RotorConfig(dynamics=True)
+    loop, context, hover = _attitude_loop(rotors, speeds=np.full(4, w0))
+    dt, tau = 0.002, getattr(rotors, tau_name)
+    wc = math.sqrt(hover / K_F)
+    simulator = Simulator(loop, context)
+    speeds = loop.GetOutputPort("rotor_speeds")
+    thrusts = loop.GetOutputPort("rotor_thrusts")
     for k in range(0, 60, 7):
         # Mid-period: the speed held since the update at t_k, the lag's
         # response at t_k to the command held from t = −dt on.
         simulator.AdvanceTo((k + 0.5) * dt)
         expected = wc + (w0 - wc) * math.exp(-(k + 1) * dt / tau)
         np.testing.assert_allclose(speeds.Eval(context), expected,
-                                   rtol=1e-12)
-    # The thrust is k_f ω² of the speed.
-    np.testing.assert_allclose(
-        system.GetOutputPort("rotor_thrusts").Eval(context),
-        K_F * speeds.Eval(context) ** 2, rtol=1e-12)
+                                   rtol=1e-9)
+        np.testing.assert_allclose(thrusts.Eval(context),
+                                   K_F * expected ** 2, rtol=1e-9)
 
 
 def test_rotor_speed_and_thrust_are_limited():
-    config, system, context = _rotor_system(dynamics=False)
-    system.GetInputPort("rotor_thrust_commands").FixValue(
-        context, [20.0, -1.0, float("nan"), 3.0])
-    Simulator(system, context).AdvanceTo(0.001)
-    w = system.GetOutputPort("rotor_speeds").Eval(context)
-    np.testing.assert_allclose(w, [838.0, 0.0, 0.0, math.sqrt(3.0 / K_F)])
+    assert speed_command([20.0, -1.0, float("nan"), 3.0], K_F, 838.0) == \
+        pytest.approx([838.0, 0.0, 0.0, math.sqrt(3.0 / K_F)])
     assert K_F * 838.0 ** 2 == pytest.approx(7.01, abs=0.01)
+    # A loop asked for more than the motors give: the speeds stop at the
+    # limit.
+    rotors = RotorConfig(dynamics=True, max_rotor_speed=400.0)
+    loop, context, hover = _attitude_loop(rotors)
+    Simulator(loop, context).AdvanceTo(0.5)
+    np.testing.assert_allclose(loop.GetOutputPort("rotor_speeds").Eval(
+        context), 400.0, rtol=1e-6)
 
 
 def test_motor_speed_step_picks_the_time_constant_by_direction():
@@ -80,26 +89,29 @@ def test_motor_speed_step_picks_the_time_constant_by_direction():
         pytest.approx([400.0])
 
 
-def _independent_wrench(R, p, w, v, speeds, wind, lam, cda, rho):
-    """The rotor wrench from Drake's rotation and numpy's cross products."""
+def _independent_wrench(R, p, w, v, speeds, wind, lam, cda, rho,
+                        radius=None):
+    """The air's wrench from Drake's rotation and numpy's cross products."""
     z = R[:, 2]
     force, moment = np.zeros(3), np.zeros(3)
-    for p_BR, s, omega in zip(P_BR, SPIN, speeds):
+    for p_BR, omega in zip(P_BR, speeds):
         r = R @ np.array(p_BR)
-        thrust = K_F * omega ** 2
         u = v + np.cross(w, r) - wind
-        f = thrust * z - lam * omega * (u - (u @ z) * z)
+        f = -lam * omega * (u - (u @ z) * z)
+        if radius is not None:
+            f += (ground_effect_ratio(p[2] + r[2], radius) - 1.0) \
+                * K_F * omega ** 2 * z
         force += f
-        moment += np.cross(r, f) + s * 0.016 * thrust * z
+        moment += np.cross(r, f)
     u_B = R.T @ (v - wind)
     force += R @ (-0.5 * rho * np.array(cda) * np.linalg.norm(u_B) * u_B)
     return np.concatenate((moment, force))
 
 
-def test_rotor_wrench_against_an_independent_computation():
+def test_aerodynamic_wrench_against_an_independent_computation():
     rng = np.random.default_rng(3)
     R_WB = RollPitchYaw(0.2, -0.3, 1.1).ToRotationMatrix()
-    p, w, v = np.array([0.3, -0.1, 1.2]), rng.normal(size=3), \
+    p, w, v = np.array([0.3, -0.1, 0.2]), rng.normal(size=3), \
         rng.normal(size=3)
     x = np.zeros(25)
     x[0:4] = R_WB.ToQuaternion().wxyz()
@@ -108,13 +120,15 @@ def test_rotor_wrench_against_an_independent_computation():
     speeds = [500.0, 520.0, 480.0, 610.0]
     wind = np.array([3.0, 1.0, -0.2])
     cda = [0.02, 0.03, 0.05]
-    wrench, thrusts = rotor_wrench(
-        x.tolist(), speeds, P_BR, SPIN, wind.tolist(), motor_constant=K_F,
-        moment_ratio=0.016, drag_coefficient=8e-5, radius=0.127,
-        ground_effect=False, base_drag_area=cda, air_density=1.2)
-    np.testing.assert_allclose(wrench, _independent_wrench(
-        R_WB.matrix(), p, w, v, speeds, wind, 8e-5, cda, 1.2), atol=1e-12)
-    np.testing.assert_allclose(thrusts, K_F * np.array(speeds) ** 2)
+    for radius in (None, 0.127):
+        wrench = aerodynamic_wrench(
+            x.tolist(), speeds, P_BR, wind.tolist(), motor_constant=K_F,
+            drag_coefficient=8e-5, radius=radius or 0.127,
+            ground_effect=radius is not None, base_drag_area=cda,
+            air_density=1.2)
+        np.testing.assert_allclose(wrench, _independent_wrench(
+            R_WB.matrix(), p, w, v, speeds, wind, 8e-5, cda, 1.2, radius),
+            atol=1e-12)
 
 
 def test_ground_effect_is_cheeseman_bennett_and_fades():
@@ -126,40 +140,65 @@ def test_ground_effect_is_cheeseman_bennett_and_fades():
         pytest.approx([-0.24, 0, 0])
 
 
-def test_rotor_model_wrench_reaches_the_plant_as_the_base_wrench():
-    """The generalized forces [τ_W, f_W] on the floating base act as the
-    same spatial force at B's origin would (the Propeller's path)."""
+def test_aerodynamics_system_reads_the_state_layout():
+    """The system's wrench is the independent one of the state it reads
+    (velocities after the 13 positions, arm joints in between)."""
+    config = RotorConfig(rotor_drag_coefficient=8e-5)
+    drag = DragConfig(base_drag_area=[0.02, 0.03, 0.05], air_density=1.2)
+    system = Aerodynamics(config, drag, num_arm_joints=6,
+                          rotor_positions_B=P_BR, link_indices=[],
+                          period=0.01)
+    context = system.CreateDefaultContext()
+    R_WB = RollPitchYaw(0.1, 0.2, -0.4).ToRotationMatrix()
+    x = np.arange(25, dtype=float) * 0.1
+    x[0:4] = R_WB.ToQuaternion().wxyz()
+    wind = np.array([2.0, -1.0, 0.5])
+    thrusts = np.array([2.0, 3.0, 4.0, 5.0])
+    system.GetInputPort("uam_state").FixValue(context, x)
+    system.GetInputPort("wind_velocity").FixValue(context, wind)
+    system.GetInputPort("rotor_thrusts").FixValue(context, thrusts)
+    Simulator(system, context).AdvanceTo(0.005)
+    expected = _independent_wrench(R_WB.matrix(), x[4:7], x[13:16],
+                                   x[16:19], np.sqrt(thrusts / K_F), wind,
+                                   8e-5, drag.base_drag_area, 1.2)
+    out = system.GetOutputPort("generalized_forces").Eval(context)
+    np.testing.assert_allclose(out[:6], expected, atol=1e-12)
+    np.testing.assert_array_equal(out[6:], np.zeros(6))
+
+
+def test_station_leans_into_the_wind_against_the_body_drag():
+    """Hovering in a steady wind with body drag only: the velocity loop
+    holds the vehicle still by tilting the thrust against the drag,
+    m g tan θ = ½ ρ C_dA |w|²."""
     scenario = LoadScenario(text=(
         "station: {start: hovering, render_camera: false, "
-        "rotors: {dynamics: false}, drag: {base_drag_area: [0, 0, 1e-9]}}"))
+        "drag: {base_drag_area: [0.1, 0.1, 0.1]}, "
+        "wind: {mean_velocity: [4.0, 0.0, 0.0]}}"))
     station = MakeUamStation(scenario)
-    assert station.half.rotors.get_name() == "rotor_aerodynamics"
-    ideal = MakeUamStation(LoadScenario(
-        text="station: {start: hovering, render_camera: false}"))
-    finals = []
-    for s in (station, ideal):
-        simulator = Simulator(s)
-        context = simulator.get_mutable_context()
-        s.GetInputPort("base_velocity_command").FixValue(
-            context, [0.3, 0, 0, 0.2])
-        s.GetInputPort("arm_velocity_command").FixValue(context,
-                                                        np.zeros(6))
-        simulator.AdvanceTo(2.0)
-        finals.append(s.GetOutputPort("ground_truth.uam_state").Eval(
-            context).copy())
-    # The same flight, the rotor model one plant step behind the ideal.
-    np.testing.assert_allclose(finals[0][:7], finals[1][:7], atol=5e-3)
-    np.testing.assert_allclose(finals[0][13:19], finals[1][13:19],
-                               atol=2e-2)
-    assert np.linalg.norm(finals[0][16:19]) > 0.25
+    simulator = Simulator(station)
+    context = simulator.get_mutable_context()
+    station.GetInputPort("base_velocity_command").FixValue(context,
+                                                           np.zeros(4))
+    station.GetInputPort("arm_velocity_command").FixValue(context,
+                                                          np.zeros(6))
+    simulator.AdvanceTo(12.0)
+    x = station.GetOutputPort("ground_truth.uam_state").Eval(context)
+    rpy = RollPitchYaw(Quaternion(x[0:4] / np.linalg.norm(x[0:4]))).vector()
+    drag = 0.5 * 1.225 * 0.1 * 16.0
+    weight = station.half.mass * 9.81
+    assert np.linalg.norm(x[16:19]) < 0.01
+    # The air pushes along +x: the thrust leans back (pitch < 0).
+    assert rpy[1] == pytest.approx(-math.atan(drag / weight), rel=0.05)
+    assert abs(rpy[0]) < 0.01
 
 
 def test_defaults_are_the_ideal_station():
     station = MakeUamStation(LoadScenario(text="station: {render_camera: "
                                           "false}"))
-    assert station.half.rotors.get_name() == "propellers"
     names = {s.get_name() for s in station.GetSystems()}
-    assert not names & {"rotor_aerodynamics", "arm_drag"}
+    assert "aerodynamics" not in names
+    assert "measurement_model" not in names
+    assert not station.half.attitude.HasOutputPort("rotor_speeds")
     context = station.CreateDefaultContext()
     np.testing.assert_array_equal(station.GetOutputPort(
         "ground_truth.wind_velocity").Eval(context), np.zeros(3))
@@ -179,38 +218,17 @@ def test_defaults_are_the_ideal_station():
     ("station: {wind: {mean_velocity: [1, 2]}}",
      "station.wind.mean_velocity"),
     ("station: {wind: {period: 0}}", "station.wind.period"),
+    ("station: {sensors: {imu_rate: 0}}", "station.sensors.imu_rate"),
+    ("station: {sensors: {odometry_noise_std: -1}}",
+     "station.sensors.odometry_noise_std"),
+    ("station: {sensors: {odometry_latency: 2}}",
+     "station.sensors.odometry_latency"),
+    ("station: {camera_latency: -0.01}", "station.camera_latency"),
 ])
 def test_bad_realism_values_fail_at_load(text, key):
     pattern = key.replace(".", r"\.")
     with pytest.raises(ScenarioError, match=pattern):
         LoadScenario(text=text)
-
-
-def test_rotor_system_reads_the_state_layout():
-    """The system's wrench is the independent one of the state it reads
-    (velocities after the 13 positions, arm joints in between)."""
-    config = RotorConfig(dynamics=False, rotor_drag_coefficient=8e-5)
-    drag = DragConfig(base_drag_area=[0.02, 0.03, 0.05], air_density=1.2)
-    system = RotorAerodynamics(
-        config, drag, num_arm_joints=6, rotor_positions_B=P_BR, spin=SPIN,
-        moment_ratio=0.016, period=0.002, initial_thrust=3.0)
-    context = system.CreateDefaultContext()
-    R_WB = RollPitchYaw(0.1, 0.2, -0.4).ToRotationMatrix()
-    x = np.arange(25, dtype=float) * 0.1
-    x[0:4] = R_WB.ToQuaternion().wxyz()
-    wind = np.array([2.0, -1.0, 0.5])
-    system.GetInputPort("uam_state").FixValue(context, x)
-    system.GetInputPort("wind_velocity").FixValue(context, wind)
-    system.GetInputPort("rotor_thrust_commands").FixValue(
-        context, [2.0, 3.0, 4.0, 5.0])
-    Simulator(system, context).AdvanceTo(0.001)
-    speeds = np.sqrt(np.array([2.0, 3.0, 4.0, 5.0]) / K_F)
-    expected = _independent_wrench(R_WB.matrix(), x[4:7], x[13:16],
-                                   x[16:19], speeds, wind, 8e-5,
-                                   drag.base_drag_area, 1.2)
-    out = system.GetOutputPort("generalized_forces").Eval(context)
-    np.testing.assert_allclose(out[:6], expected, atol=1e-12)
-    np.testing.assert_array_equal(out[6:], np.zeros(6))
 
 
 def _band_spectra(y, dt, segment, edges):
@@ -297,3 +315,212 @@ def test_linearization_includes_the_motor_states():
     thrust = r.motor_constant * equilibrium.x[motors] ** 2
     assert thrust.sum() == pytest.approx(loop.mass * 9.81, rel=1e-6)
     assert np.linalg.eigvals(A).real.max() < 1e-6
+
+
+# ----------------------------------------------------------------------------
+# Sensors and latency.
+
+def test_image_delivery_stamps_the_exposure_and_delays_by_the_latency():
+    from pydrake.common.value import AbstractValue
+    from pydrake.systems.sensors import ImageRgba8U
+    from uam_drake.sensors.camera import ImageDelivery
+
+    period, latency = 0.05, 0.03
+    delivery = ImageDelivery(4, 3, period, latency)
+    context = delivery.CreateDefaultContext()
+    frames = []
+    for value in (10, 20, 30):
+        image = ImageRgba8U(4, 3)
+        image.mutable_data[:] = value
+        frames.append(image)
+    port = delivery.GetInputPort("exposed_image")
+    port.FixValue(context, AbstractValue.Make(frames[0]))
+    simulator = Simulator(delivery, context)
+    stamp = delivery.GetOutputPort("exposure_time")
+    image = delivery.GetOutputPort("rgb_image")
+    simulator.AdvanceTo(0.5 * latency)
+    assert stamp.Eval(context)[0] == -latency
+    assert image.Eval(context).data.max() == 0
+    for k in range(3):
+        # The camera's hold shows frame k from its exposure at k·period.
+        port.FixValue(context, AbstractValue.Make(frames[k]))
+        simulator.AdvanceTo(k * period + latency + 1e-6)
+        assert stamp.Eval(context)[0] == pytest.approx(k * period,
+                                                       abs=1e-12)
+        assert image.Eval(context).data.min() == 10 * (k + 1)
+    with pytest.raises(ValueError, match="latency"):
+        ImageDelivery(4, 3, period, period)
+
+
+def test_station_delivers_the_exposed_image_latency_later():
+    """The rendered image of a station with camera latency L at t_k + L is
+    the one the same station without latency shows at t_k."""
+    images = {}
+    for latency in (0.0, 0.03):
+        station = MakeUamStation(LoadScenario(text=(
+            "station: {start: hovering, camera_rate: 20.0, "
+            f"camera_latency: {latency}}}")))
+        simulator = Simulator(station)
+        context = simulator.get_mutable_context()
+        station.GetInputPort("base_velocity_command").FixValue(
+            context, [0.3, 0.0, 0.0, 0.3])
+        station.GetInputPort("arm_velocity_command").FixValue(
+            context, np.full(6, 0.2))
+        simulator.AdvanceTo(0.10 + latency + 0.001)
+        images[latency] = station.GetOutputPort("camera.rgb_image").Eval(
+            context).data.copy()
+        if latency > 0:
+            assert station.GetOutputPort(
+                "ground_truth.camera_exposure_time").Eval(
+                    context)[0] == pytest.approx(0.10)
+    assert np.array_equal(images[0.0], images[0.03])
+
+
+class _RampState(LeafSystem):
+    """A UAM state whose p_WB x grows at 1 m/s and whose roll is 0.1 rad."""
+
+    def __init__(self):
+        super().__init__()
+        self.DeclareVectorOutputPort("x", 25, self._calc)
+
+    def _calc(self, context, output):
+        x = np.zeros(25)
+        x[0:4] = RollPitchYaw(0.1, 0.0, 0.0).ToQuaternion().wxyz()
+        x[4] = context.get_time()
+        x[13:16] = [0.0, 0.0, 0.5]
+        output.SetFromVector(x)
+
+
+def _measured(config, times, seed=0):
+    from pydrake.systems.framework import DiagramBuilder
+    from uam_drake.sensors.measurement_model import MeasurementModel
+
+    builder = DiagramBuilder()
+    ramp = builder.AddSystem(_RampState())
+    model = builder.AddSystem(MeasurementModel(
+        config, num_arm_joints=6, seed=seed, initial_position=[-1, 0, 0]))
+    builder.Connect(ramp.get_output_port(), model.GetInputPort("uam_state"))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    sub = model.GetMyContextFromRoot(context)
+    out = []
+    for t in times:
+        simulator.AdvanceTo(t)
+        out.append([model.GetOutputPort(name).Eval(sub).copy() for name in
+                    ("base_position", "base_attitude",
+                     "base_angular_velocity")])
+    return out
+
+
+@pytest.mark.parametrize("latency", [0.005, 0.01, 0.023])
+def test_odometry_is_sampled_and_delivered_its_latency_later(latency):
+    from uam_drake.sensors.config import StationSensorConfig
+    config = StationSensorConfig(
+        enabled=True, odometry_rate=100.0, odometry_latency=latency,
+        odometry_noise_std=0.0, attitude_noise_std=0.0,
+        attitude_bias_std=0.0, gyro_noise_std=0.0, gyro_bias_std=0.0)
+    # Times away from the events (Drake updates at an event's time only
+    # when it steps past it).
+    def near_event(t):
+        return min(abs(u / 0.01 - round(u / 0.01)) for u in (t, t - latency))
+
+    times = [t for t in np.arange(0.0004, 0.2, 0.0031)
+             if near_event(t) > 1e-4]
+    for t, (p, rpy, gyro) in zip(times, _measured(config, times)):
+        # The newest sample k T with k T + latency ≤ t; x = k T.
+        k = math.floor((t - latency) / 0.01 + 1e-9)
+        expected = k * 0.01 if k >= 0 else -1.0
+        assert p[0] == pytest.approx(expected, abs=1e-12), t
+        np.testing.assert_allclose(rpy, [0.1, 0.0, 0.0], atol=1e-12)
+        np.testing.assert_allclose(
+            gyro, RollPitchYaw(0.1, 0, 0).ToRotationMatrix().matrix().T
+            @ [0, 0, 0.5], atol=1e-12)
+
+
+def test_sensor_noise_and_bias_are_seeded_with_their_sizes():
+    from uam_drake.sensors.config import StationSensorConfig
+    config = StationSensorConfig(enabled=True, odometry_latency=0.0,
+                                 attitude_bias_std=0.0, gyro_bias_std=0.0)
+    times = np.arange(0.0001, 4.0, 0.01)
+    runs = [_measured(config, times, seed) for seed in (1, 1, 2)]
+    assert all(np.array_equal(a[0], b[0]) for a, b in zip(*runs[:2]))
+    p = np.array([r[0][0] for r in runs[0]])
+    rpy = np.array([r[1] for r in runs[0]])
+    position_noise = p - np.floor(times / 0.01 + 1e-9) * 0.01
+    assert position_noise.std() == pytest.approx(0.001, rel=0.15)
+    assert rpy[:, 0].std() == pytest.approx(0.002, rel=0.15)
+    # The bias: constant over a run, different between seeds.
+    biased = StationSensorConfig(enabled=True, attitude_noise_std=0.0)
+    a = np.array([r[1] for r in _measured(biased, times[:50], 1)])
+    b = np.array([r[1] for r in _measured(biased, times[:50], 2)])
+    assert np.ptp(a, axis=0).max() < 1e-12
+    assert np.abs(a[0] - b[0]).max() > 1e-4
+
+
+def test_predicted_control_points_follow_the_camera_motion():
+    from uam_drake.control.latency import predict_control_points
+    from pydrake.math import RigidTransform
+    c = np.array([[0.1, 0.0, 0.6], [-0.1, 0.05, 0.7], [0.0, -0.1, 0.65],
+                  [0.05, 0.05, 0.5]])
+    twist = np.array([0.1, -0.05, 0.2, 0.3, -0.2, 0.1])
+
+    def errors(age):
+        # The camera moved by the twist over age (to first order in the
+        # rotation's parametrization); world points seen from it.
+        X = RigidTransform(RollPitchYaw(*(twist[3:] * age)),
+                           twist[:3] * age)
+        exact = X.inverse().multiply(c.T).T
+        return (np.abs(predict_control_points(c, twist, age) - exact).max(),
+                np.abs(c - exact).max())
+
+    (e1, moved), (e2, _) = errors(0.03), errors(0.015)
+    # A first-order prediction: its error is of second order in the age.
+    assert e1 < 0.05 * moved
+    assert 0.2 < e2 / e1 < 0.3
+
+
+def test_camera_latency_must_fit_in_the_camera_period():
+    from uam_drake.mission.diagram import MakeMissionDiagram
+    scenario = LoadScenario(text="station: {camera_latency: 0.048}")
+    with pytest.raises(ScenarioError, match="station.camera_latency"):
+        MakeMissionDiagram(scenario)
+
+
+# ----------------------------------------------------------------------------
+# Scenarios.
+
+def test_sweep_draws_the_wind_direction_and_with_a_flag_its_speed():
+    from uam_drake.analysis.sweep import RandomMission, RandomWind
+    base = LoadScenario("realistic.yaml")
+    speed = math.hypot(*base.station.wind.mean_velocity[:2])
+    winds = [RandomWind(RandomMission(base, s), s).station.wind
+             for s in range(20)]
+    for wind in winds:
+        assert math.hypot(*wind.mean_velocity[:2]) == pytest.approx(speed)
+    angles = [math.atan2(w.mean_velocity[1], w.mean_velocity[0])
+              for w in winds]
+    assert np.ptp(angles) > 4.0
+    # Seeded, and the mission's own draws are those without the wind draw.
+    again = RandomWind(RandomMission(base, 3), 3)
+    assert again.station.wind.mean_velocity == winds[3].mean_velocity
+    assert again.mission.waypoints == RandomMission(base, 3).mission.waypoints
+    fast = [math.hypot(*RandomWind(RandomMission(base, s), s, speed=True)
+                       .station.wind.mean_velocity[:2]) for s in range(20)]
+    assert 0.5 * speed <= min(fast) < max(fast) <= 1.5 * speed
+    assert np.ptp(fast) > 0.5 * speed
+    calm = RandomWind(LoadScenario(), 3)
+    assert calm.station.wind.mean_velocity == [0.0, 0.0, 0.0]
+
+
+def test_realistic_mission_converges():
+    from uam_drake.mission.diagram import RunMission
+    from uam_drake.scenario import WithFeatureSource
+    scenario = WithFeatureSource(LoadScenario("realistic.yaml"),
+                                 "ground_truth")
+    assert math.hypot(*scenario.station.wind.mean_velocity[:2]) >= 3.0
+    result = RunMission(scenario, duration=40.0)
+    summary = result.summary()
+    assert summary["success"], summary
+    assert summary["final_position_error"] < 0.05
+    assert summary["controller_faults"] == 0

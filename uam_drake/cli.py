@@ -159,7 +159,8 @@ def _sweep(args) -> int:
         variants = {f"{name}, {law}": dict(patch, controller=dict(
             patch.get("controller", {}), law=law))
             for name, patch in variants.items() for law in args.law}
-    cases = [SweepCase(seed, name, patch, obstacle=args.obstacle)
+    cases = [SweepCase(seed, name, patch, obstacle=args.obstacle,
+                       wind_speed=args.wind_speed)
              for name, patch in variants.items()
              for seed in range(args.first_seed, args.first_seed + args.runs)]
     rows = RunSweep(scenario, cases, jobs=args.jobs,
@@ -403,7 +404,8 @@ def MakeParser() -> argparse.ArgumentParser:
     p = verb(
         "sweep", help="Monte Carlo over seeded random missions",
         description="Runs missions with seeded random start, approach "
-                    "waypoint and desired camera pose, on a local process "
+                    "waypoint and desired camera pose (and, in wind, the "
+                    "wind's direction), on a local process "
                     "pool (or a Dask cluster with --dask), for each task "
                     "stack and law asked for; writes results.csv (every "
                     "run, crashes included), summary.json and table.md "
@@ -430,6 +432,10 @@ def MakeParser() -> argparse.ArgumentParser:
     p.add_argument("--obstacle", action="store_true",
                    help="put a random pole beside each run's approach route "
                         "(the safety task deflects it)")
+    p.add_argument("--wind-speed", action="store_true",
+                   help="with a windy base scenario, draw each run's mean "
+                        "wind speed (0.5-1.5 times the base's) as well as "
+                        "its direction (always drawn)")
     _no_progress(p)
     p.set_defaults(run=_sweep)
 

@@ -1,5 +1,6 @@
 """Monte Carlo over missions: seeded random initial conditions and desired
-poses, run on a local process pool or on a Dask distributed cluster.
+poses (and, for a windy base scenario, the wind's direction and optionally
+its speed), run on a local process pool or on a Dask distributed cluster.
 
 A run that fails or crashes is recorded as such (``status``), never
 dropped.
@@ -37,6 +38,8 @@ class SweepCase:
     patch: dict = field(default_factory=dict)
     # A random pole beside the approach route (RandomMission's obstacle).
     obstacle: bool = False
+    # Draw the mean wind's speed too (RandomWind), not only its direction.
+    wind_speed: bool = False
 
 
 def ApplyPatch(scenario: Scenario, patch: dict) -> Scenario:
@@ -135,6 +138,31 @@ def RandomMission(base: Scenario, seed: int, obstacle: bool = False
     return scenario
 
 
+# Seed of the wind draws' own stream (the mission draws keep theirs).
+_WIND_STREAM = 0x3117D
+
+
+def RandomWind(scenario: Scenario, seed: int, speed: bool = False
+               ) -> Scenario:
+    """The scenario with its mean wind's horizontal part turned to a
+    seeded random direction (uniform over the circle; the vertical part
+    kept) and, with ``speed``, its horizontal speed scaled by a factor
+    uniform in [0.5, 1.5]. Calm air stays calm. Draws from its own
+    stream, so the mission's other draws do not change. Changes
+    ``scenario`` in place and returns it."""
+    wind = scenario.station.wind
+    horizontal = float(np.hypot(*wind.mean_velocity[:2]))
+    if horizontal == 0.0:
+        return scenario
+    rng = np.random.default_rng([int(seed), _WIND_STREAM])
+    direction = rng.uniform(0.0, 2.0 * np.pi)
+    factor = rng.uniform(0.5, 1.5) if speed else 1.0
+    wind.mean_velocity = [float(factor * horizontal * np.cos(direction)),
+                          float(factor * horizontal * np.sin(direction)),
+                          float(wind.mean_velocity[2])]
+    return scenario
+
+
 def _obstacle_beside(rng, a, b, keep_clear, clear, tries=1000):
     """A point 0.45–0.75 m beside the segment a→b (at 20–80 % of it), at
     least ``clear`` from every point of ``keep_clear`` (rejection
@@ -157,9 +185,14 @@ def RunCase(base: Scenario, case: SweepCase) -> dict:
     row = dict(seed=case.seed, variant=case.variant)
     start = time.perf_counter()
     try:
-        scenario = ApplyPatch(RandomMission(base, case.seed,
-                                            obstacle=case.obstacle),
-                              case.patch)
+        scenario = ApplyPatch(RandomWind(RandomMission(
+            base, case.seed, obstacle=case.obstacle), case.seed,
+            speed=case.wind_speed), case.patch)
+        wind = scenario.station.wind.mean_velocity
+        if any(v != 0.0 for v in wind):
+            row.update(wind_speed=float(np.hypot(*wind[:2])),
+                       wind_direction_deg=float(np.rad2deg(np.arctan2(
+                           wind[1], wind[0]))))
         summary = RunMission(scenario).summary()
         row.update(status="ok", **{k: summary[k] for k in (
             "success", "aborted", *METRICS, "focal_length_estimate")})

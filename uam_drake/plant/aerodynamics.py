@@ -72,23 +72,23 @@ def quadratic_drag(air_velocity, drag_area, air_density: float
         * speed * v
 
 
-def rotor_wrench(x, speeds, p_BR, spin, wind_W, *, motor_constant: float,
-                 moment_ratio: float, drag_coefficient: float,
-                 radius: float, ground_effect: bool, base_drag_area,
-                 air_density: float, velocity_start: int = 13):
-    """The moment τ_W (about B's origin) and force f_W, both in W, on the
-    quadrotor body from its rotors and its own drag, on plain floats (it
-    runs at every plant step).
+def aerodynamic_wrench(x, speeds, p_BR, wind_W, *, motor_constant: float,
+                       drag_coefficient: float, radius: float,
+                       ground_effect: bool, base_drag_area,
+                       air_density: float, velocity_start: int = 13):
+    """The moment τ_W (about B's origin) and force f_W, both in W, that the
+    air adds on the quadrotor body to its rotors' thrust and drag moment
+    (those are the Propeller's), on plain floats.
 
     ``x`` starts with the UAM state's floating base: quaternion wxyz,
     p_WB, then (at ``x[velocity_start:]``, 13 after the 6 arm joints)
-    ω_WB and v_WB in W. Rotor i at ``p_BR[i]`` spinning at ω_i: thrust k_f ω_i² (times
-    :func:`ground_effect_ratio` of its height when ``ground_effect``) along
-    z_B, drag moment s_i k_m k_f ω_i² about z_B, and the rotor drag
-    −λ ω_i v⊥ of its velocity v_WB + ω_WB × r_i relative to ``wind_W``
+    ω_WB and v_WB in W. For rotor i at ``p_BR[i]`` spinning at ω_i: the
+    ground-effect excess (:func:`ground_effect_ratio` − 1) k_f ω_i² along
+    z_B when ``ground_effect``, and the rotor drag −λ ω_i v⊥ of its
+    velocity v_WB + ω_WB × r_i relative to ``wind_W``
     (:func:`rotor_drag`); the body's quadratic drag with
-    ``base_drag_area`` per axis of B (:func:`quadratic_drag`), at B's
-    origin. Returns (τ_W + f_W as 6 floats, thrusts (4))."""
+    ``base_drag_area`` per axis of B (:func:`quadratic_drag`) at B's
+    origin. Returns τ_W + f_W as 6 floats."""
     qw, qx, qy, qz = x[0], x[1], x[2], x[3]
     n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
@@ -105,20 +105,17 @@ def rotor_wrench(x, speeds, p_BR, spin, wind_W, *, motor_constant: float,
     wx, wy, wz, vx, vy, vz = x[velocity_start:velocity_start + 6]
     ax, ay, az = vx - wind_W[0], vy - wind_W[1], vz - wind_W[2]
     fx = fy = fz = tx = ty = tz = 0.0
-    thrusts = []
-    yaw_moment = 0.0
-    for (bx, by, bz), s, w in zip(p_BR, spin, speeds):
+    for (bx, by, bz), w in zip(p_BR, speeds):
         # r = R p_BR, the rotor's offset in W.
         rx = r00 * bx + r01 * by + r02 * bz
         ry = r10 * bx + r11 * by + r12 * bz
         rz = r20 * bx + r21 * by + r22 * bz
-        thrust = motor_constant * w * w
-        yaw_moment += s * moment_ratio * thrust
+        gx = gy = gz = 0.0
         if ground_effect:
             z = max(pz + rz, 0.5 * radius)
-            thrust = thrust / (1.0 - (radius / (4.0 * z)) ** 2)
-        thrusts.append(thrust)
-        gx, gy, gz = thrust * r02, thrust * r12, thrust * r22
+            excess = motor_constant * w * w * (
+                1.0 / (1.0 - (radius / (4.0 * z)) ** 2) - 1.0)
+            gx, gy, gz = excess * r02, excess * r12, excess * r22
         if drag_coefficient > 0.0:
             # Air velocity of the rotor, then its part in the rotor plane.
             ux = ax + wy * rz - wz * ry
@@ -133,8 +130,6 @@ def rotor_wrench(x, speeds, p_BR, spin, wind_W, *, motor_constant: float,
         tx += ry * gz - rz * gy
         ty += rz * gx - rx * gz
         tz += rx * gy - ry * gx
-    tx, ty, tz = (tx + yaw_moment * r02, ty + yaw_moment * r12,
-                  tz + yaw_moment * r22)
     cx, cy, cz = base_drag_area
     if cx > 0.0 or cy > 0.0 or cz > 0.0:
         # Air velocity in B, drag per axis of B, back to W.
@@ -146,4 +141,4 @@ def rotor_wrench(x, speeds, p_BR, spin, wind_W, *, motor_constant: float,
         fx += r00 * dx + r01 * dy + r02 * dz
         fy += r10 * dx + r11 * dy + r12 * dz
         fz += r20 * dx + r21 * dy + r22 * dz
-    return [tx, ty, tz, fx, fy, fz], thrusts
+    return [tx, ty, tz, fx, fy, fz]

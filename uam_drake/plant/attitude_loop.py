@@ -6,6 +6,8 @@ The math is in :mod:`uam_drake.plant.attitude_loop_math`; this system only
 reads the plant state, keeps the integrators and writes rotor thrusts.
 """
 
+import math
+
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd
 from pydrake.math import RollPitchYaw_
@@ -13,6 +15,7 @@ from pydrake.systems.framework import (
     BasicVector, BasicVector_, LeafSystem, LeafSystem_)
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from uam_drake.plant.aerodynamics import lag_step, speed_command
 from uam_drake.plant.attitude_loop_math import (
     attitude_loop_gains, attitude_step, continuous_attitude_loop)
 from uam_drake.plant.config import AttitudeLoopConfig
@@ -37,6 +40,15 @@ class AttitudeLoop(LeafSystem):
     thrust commands [N] for the Propeller system (thrust_ratio 1), a
     zero-order hold of the discrete state.
 
+    With ``rotors`` (a RotorConfig with ``dynamics``), ``rotor_thrusts`` is
+    what the motors deliver instead: each update advances the rotor speeds
+    to ω(t_k) under the speed command √(f/k_f) of the thrust commanded at
+    the update before, by the exact first-order lag with RotorS' up and
+    down time constants (:func:`uam_drake.plant.aerodynamics.lag_step`),
+    and holds k_f ω(t_k)² (within the speed limit) until the next: the
+    thrust trails the ideal rotors' by one period. ``rotor_speeds`` (4,
+    rad/s) is then also an output.
+
     The velocity loop (PI per world axis) gives a thrust vector, tilt- and
     thrust-saturated; its direction sets the desired z_B with the heading
     kept; a geometric attitude PID on roll/pitch and a P loop on the yaw rate
@@ -49,7 +61,7 @@ class AttitudeLoop(LeafSystem):
 
     def __init__(self, config: AttitudeLoopConfig, *, mass: float,
                  inertia: np.ndarray, mixer: np.ndarray, num_arm_joints: int,
-                 p_BCm_initial=np.zeros(3)):
+                 p_BCm_initial=np.zeros(3), rotors=None):
         super().__init__()
         self.set_name("AttitudeLoop")
         self._period = config.period
@@ -75,7 +87,22 @@ class AttitudeLoop(LeafSystem):
             trim[3] = -weight * p_BCm_initial[1] / config.attitude_ki
             trim[4] = weight * p_BCm_initial[0] / config.attitude_ki
         self._integrals = self.DeclareDiscreteState(trim)
-        self.DeclareStateOutputPort("rotor_thrusts", self._thrusts)
+        self._rotors = rotors if rotors is not None and rotors.dynamics \
+            else None
+        if self._rotors is None:
+            self.DeclareStateOutputPort("rotor_thrusts", self._thrusts)
+        else:
+            r = self._rotors
+            self._decays = (math.exp(-self._period / r.time_constant_up),
+                            math.exp(-self._period / r.time_constant_down))
+            speeds = speed_command([hover] * 4, r.motor_constant,
+                                   r.max_rotor_speed)
+            # The motors: speeds ω (4) and the thrusts they deliver (4).
+            self._speeds = self.DeclareDiscreteState(np.array(speeds))
+            self._delivered = self.DeclareDiscreteState(
+                r.motor_constant * np.array(speeds) ** 2)
+            self.DeclareStateOutputPort("rotor_thrusts", self._delivered)
+            self.DeclareStateOutputPort("rotor_speeds", self._speeds)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=self._period, offset_sec=0.0, update=self._update)
         self.DeclareForcedDiscreteUpdateEvent(self._update)
@@ -93,9 +120,23 @@ class AttitudeLoop(LeafSystem):
             context.get_discrete_state(self._integrals).value().tolist(),
             self._mass, self._inertia, self._mixer_inverse, self._gains,
             self._period)
-        discrete_state.get_mutable_vector(self._thrusts).SetFromVector(f)
         discrete_state.get_mutable_vector(self._integrals).SetFromVector(
             integrals)
+        if self._rotors is not None:
+            r = self._rotors
+            # The command held since the last update drives the motors.
+            command = speed_command(
+                context.get_discrete_state(self._thrusts).value().tolist(),
+                r.motor_constant, r.max_rotor_speed)
+            speeds = lag_step(
+                context.get_discrete_state(self._speeds).value().tolist(),
+                command, *self._decays)
+            k = r.motor_constant
+            discrete_state.get_mutable_vector(self._speeds).SetFromVector(
+                speeds)
+            discrete_state.get_mutable_vector(self._delivered).SetFromVector(
+                [k * w * w for w in speeds])
+        discrete_state.get_mutable_vector(self._thrusts).SetFromVector(f)
 
 
 @TemplateSystem.define("ContinuousAttitudeLoop_", T_list=[float, AutoDiffXd])

@@ -1,9 +1,9 @@
-"""The rotor model: the motors' speed lag and limits, the rotors' thrust,
-drag moment, rotor drag and ground effect, and the airframe's drag in the
-wind, as one discrete system at the plant step (:class:`RotorAerodynamics`,
-the station's when ``station.rotors``, ``station.drag`` or
-``station.wind`` is not ideal), and the motor lag in continuous time for
-the linearization (:class:`ContinuousMotorLag_`).
+"""What the air does beyond the rotors' thrust and drag moment (those are
+Drake's Propeller, fed the motors' thrust by the attitude loop): rotor
+drag, ground effect and the airframe's drag in the wind
+(:class:`Aerodynamics`, the station's when ``station.rotors``,
+``station.drag`` or ``station.wind`` asks for any), and the motor lag in
+continuous time for the linearization (:class:`ContinuousMotorLag_`).
 
 The math is in :mod:`uam_drake.plant.aerodynamics`."""
 
@@ -21,155 +21,99 @@ from pydrake.systems.framework import (
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from uam_drake.plant.aerodynamics import (
-    lag_step, quadratic_drag, rotor_wrench, speed_command)
+    aerodynamic_wrench, quadratic_drag)
 
 
-class RotorAerodynamics(LeafSystem):
-    """Rotor speeds from thrust commands, and the quadrotor body's
-    aerodynamic wrench.
+class Aerodynamics(LeafSystem):
+    """What the air adds to the rotors' thrust: rotor drag, ground effect
+    and the drag of the body, the arm links and the camera.
 
     .. pydrake_system::
 
-        name: RotorAerodynamics
+        name: Aerodynamics
         input_ports:
-        - rotor_thrust_commands
         - uam_state
+        - rotor_thrusts
         - wind_velocity
+        - body_spatial_velocities (with arm drag)
         output_ports:
         - generalized_forces
-        - rotor_speeds
-        - rotor_thrusts
+        - spatial_forces (with arm drag)
 
-    ``rotor_thrust_commands`` (4) [N] (the attitude loop's);
     ``uam_state`` (13 + 2m): the UAM's plant state (quaternion floating
-    base first); ``wind_velocity`` (3): the air's velocity at the vehicle
-    in W [m/s]. ``generalized_forces`` (6 + m): the base wrench of
-    :func:`rotor_wrench` as the floating base's generalized forces [τ_W,
-    f_W] (the moment about B's origin and the force, in W; zero on the
-    arm joints), for the plant's ``applied_generalized_force`` input;
-    ``rotor_speeds`` (4) ω [rad/s] and ``rotor_thrusts`` (4) k_f ω² [N]
-    (out of ground effect). All held over a period.
+    base first); ``rotor_thrusts`` (4) [N]: the thrusts the rotors deliver
+    (their speeds are √(f/k_f)); ``wind_velocity`` (3): the air's velocity
+    at the vehicle in W [m/s]; ``body_spatial_velocities``: the plant's.
+    ``generalized_forces`` (6 + m): :func:`aerodynamic_wrench` as the
+    floating base's generalized forces [τ_W, f_W] (the moment about B's
+    origin and the force, in W; zero on the arm joints), for the plant's
+    ``applied_generalized_force`` input; ``spatial_forces``: for each body
+    of ``link_indices`` −½ ρ C_dA |v| v (:func:`quadratic_drag`) of its
+    origin's velocity v relative to the air, at its origin.
 
-    Every ``period`` (the plant step, t_k) the speeds advance to ω(t_k)
-    under the command held since t_(k−1) by the exact first-order lag
-    (:func:`motor_speed_step`, :func:`lag_step`; without ``dynamics`` they are that
-    command's, :func:`speed_command`), and the forces of ω(t_k) and the
-    state at t_k are applied until t_(k+1): the thrust trails the ideal
-    rotors' by one plant step, the sampling of the motor model.
+    Sampled every ``period`` (the wind's) and held: the forces change with
+    the gusts and the flight, slowly beside the plant step.
     """
 
     def __init__(self, config, drag, *, num_arm_joints: int,
-                 rotor_positions_B, spin, moment_ratio: float,
-                 period: float, initial_thrust: float):
+                 rotor_positions_B, link_indices, period: float):
         super().__init__()
-        self.set_name("rotor_aerodynamics")
+        self.set_name("aerodynamics")
         self._rotors, self._drag = config, drag
-        self._period = float(period)
         self._p_BR = [tuple(float(c) for c in p) for p in rotor_positions_B]
-        self._spin = [float(s) for s in spin]
-        self._moment_ratio = float(moment_ratio)
         self._nv = 6 + num_arm_joints
-        self._decays = (math.exp(-self._period / config.time_constant_up),
-                        math.exp(-self._period / config.time_constant_down))
-        self._commands = self.DeclareVectorInputPort(
-            "rotor_thrust_commands", BasicVector(4))
         self._state = self.DeclareVectorInputPort(
             "uam_state", BasicVector(13 + 2 * num_arm_joints))
+        self._thrusts = self.DeclareVectorInputPort("rotor_thrusts",
+                                                    BasicVector(4))
         self._wind = self.DeclareVectorInputPort("wind_velocity",
                                                  BasicVector(3))
-        hover = speed_command([initial_thrust] * 4, config.motor_constant,
-                              config.max_rotor_speed)
-        # ω (4) [rad/s].
-        self._speeds = self.DeclareDiscreteState(np.array(hover))
-        # Until the first update: the hover thrust on the level body.
-        wrench = np.zeros(self._nv)
-        wrench[5] = 4.0 * initial_thrust
-        self._wrench = self.DeclareDiscreteState(wrench)
+        self._wrench = self.DeclareDiscreteState(self._nv)
         self.DeclareStateOutputPort("generalized_forces", self._wrench)
-        self.DeclareVectorOutputPort(
-            "rotor_speeds", 4, self._calc_speeds,
-            prerequisites_of_calc={self.xd_ticket()})
-        self.DeclareVectorOutputPort(
-            "rotor_thrusts", 4, self._calc_thrusts,
-            prerequisites_of_calc={self.xd_ticket()})
-        self.DeclarePeriodicDiscreteUpdateEvent(
-            self._period, 0.0, self._update)
+        self._links = [int(i) for i in link_indices] \
+            if drag.arm_link_drag_area > 0.0 else []
+        if self._links:
+            self._velocities = self.DeclareAbstractInputPort(
+                "body_spatial_velocities",
+                AbstractValue.Make([SpatialVelocity()]))
+            self._zero = np.zeros(3)
+            self._applied = [_Applied(i, self._zero, self._zero)
+                             for i in self._links]
+            self._forces = self.DeclareAbstractState(AbstractValue.Make(
+                self._applied))
+            self.DeclareStateOutputPort("spatial_forces", self._forces)
+            self.DeclarePeriodicUnrestrictedUpdateEvent(
+                period, 0.0, self._update_with_links)
+        else:
+            self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0,
+                                                    self._update)
 
-    def _calc_speeds(self, context, output):
-        output.SetFromVector(context.get_discrete_state(
-            self._speeds).value())
-
-    def _calc_thrusts(self, context, output):
-        w = context.get_discrete_state(self._speeds).value()
-        output.SetFromVector(self._rotors.motor_constant * w * w)
-
-    def _update(self, context, discrete_state):
+    def _base_wrench(self, context, wind):
         r, d = self._rotors, self._drag
-        x = context.get_discrete_state(self._speeds).value().tolist()
-        # The command held since the last update.
-        command = speed_command(self._commands.Eval(context).tolist(),
-                                r.motor_constant, r.max_rotor_speed)
-        speeds = (lag_step(x, command, *self._decays) if r.dynamics
-                  else command)
-        wrench, _ = rotor_wrench(
-            self._state.Eval(context).tolist(), speeds, self._p_BR,
-            self._spin,
-            self._wind.Eval(context).tolist(),
-            motor_constant=r.motor_constant,
-            moment_ratio=self._moment_ratio,
-            drag_coefficient=r.rotor_drag_coefficient,
+        k = r.motor_constant
+        speeds = [math.sqrt(f / k) if f > 0.0 else 0.0
+                  for f in self._thrusts.Eval(context).tolist()]
+        wrench = aerodynamic_wrench(
+            self._state.Eval(context).tolist(), speeds, self._p_BR, wind,
+            motor_constant=k, drag_coefficient=r.rotor_drag_coefficient,
             radius=r.rotor_radius, ground_effect=r.ground_effect,
             base_drag_area=d.base_drag_area, air_density=d.air_density,
             velocity_start=self._nv + 1)
-        discrete_state.get_mutable_vector(self._speeds).SetFromVector(
-            speeds)
+        return wrench + [0.0] * (self._nv - 6)
+
+    def _update(self, context, discrete_state):
+        wind = self._wind.Eval(context).tolist()
         discrete_state.get_mutable_vector(self._wrench).SetFromVector(
-            wrench + [0.0] * (self._nv - 6))
+            self._base_wrench(context, wind))
 
-
-class ArmDrag(LeafSystem):
-    """The quadratic drag of the arm links and the camera in the wind.
-
-    .. pydrake_system::
-
-        name: ArmDrag
-        input_ports:
-        - body_spatial_velocities
-        - wind_velocity
-        output_ports:
-        - spatial_forces
-
-    ``body_spatial_velocities``: the plant's; ``wind_velocity`` (3) [m/s]
-    in W. ``spatial_forces``: for each body of ``link_indices``
-    −½ ρ C_dA |v| v (:func:`quadratic_drag`) from its origin's velocity v
-    relative to the air, at its origin, held over ``period`` (the drag
-    changes with the gusts and the arm's motion, both slow next to it).
-    """
-
-    def __init__(self, drag, *, link_indices, period: float):
-        super().__init__()
-        self.set_name("arm_drag")
-        self._drag = drag
-        self._links = [int(i) for i in link_indices]
-        self._velocities = self.DeclareAbstractInputPort(
-            "body_spatial_velocities",
-            AbstractValue.Make([SpatialVelocity()]))
-        self._wind = self.DeclareVectorInputPort("wind_velocity",
-                                                 BasicVector(3))
-        self._zero = np.zeros(3)
-        self._applied = [_Applied(i, self._zero, self._zero)
-                         for i in self._links]
-        self._forces = self.DeclareAbstractState(AbstractValue.Make(
-            self._applied))
-        self.DeclareStateOutputPort("spatial_forces", self._forces)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0,
-                                                    self._update)
-
-    def _update(self, context, state):
+    def _update_with_links(self, context, state):
         d = self._drag
+        wind = self._wind.Eval(context)
+        state.get_mutable_discrete_state(self._wrench).SetFromVector(
+            self._base_wrench(context, wind.tolist()))
         velocities = self._velocities.Eval(context)
         v = np.array([velocities[i].translational() for i in self._links]
-                     ) - self._wind.Eval(context)
+                     ) - wind
         forces = quadratic_drag(v, d.arm_link_drag_area, d.air_density)
         for applied, f in zip(self._applied, forces):
             applied.F_Bq_W = SpatialForce(self._zero, f)

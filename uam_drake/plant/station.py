@@ -16,7 +16,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.multibody.plant import Propeller, PropellerInfo
+from pydrake.multibody.plant import (
+    ExternallyAppliedSpatialForceMultiplexer, Propeller, PropellerInfo)
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource
 from pydrake.systems.sensors import ImageRgba8U
@@ -27,8 +28,7 @@ from uam_drake.plant.contact_monitor import AddContactMonitor
 from uam_drake.plant.arm_servo import AddContinuousArmServo, ArmServo, JointPd
 from uam_drake.plant.attitude_loop import AttitudeLoop, ContinuousAttitudeLoop
 from uam_drake.plant.attitude_loop_math import attitude_loop_gains, mixer_matrix
-from uam_drake.plant.rotors import (
-    ArmDrag, ContinuousMotorLag, RotorAerodynamics)
+from uam_drake.plant.rotors import Aerodynamics, ContinuousMotorLag
 from uam_drake.plant.wind import AddWind
 from uam_drake.sensors.camera import AddUamCamera
 from uam_drake.sensors.measurement_model import MeasurementModel
@@ -86,76 +86,74 @@ class PlantHalf:
     pd_gains: tuple
 
 
-def RotorModelIsIdeal(config) -> bool:
-    """Whether the station's rotors and air are the ideal ones (the
-    defaults): thrust = command at once, no drag, calm air."""
+def NeedsAerodynamics(config) -> bool:
+    """Whether the station's air does more than carry the rotors' thrust
+    (rotor drag, ground effect, airframe drag or wind): then
+    :class:`Aerodynamics` is in the station."""
     r, d, w = config.rotors, config.drag, config.wind
-    return not (r.dynamics or r.rotor_drag_coefficient > 0.0
-                or r.ground_effect or max(d.base_drag_area) > 0.0
-                or d.arm_link_drag_area > 0.0
-                or any(v != 0.0 for v in w.mean_velocity)
-                or w.turbulence != "none")
+    return (r.rotor_drag_coefficient > 0.0 or r.ground_effect
+            or max(d.base_drag_area) > 0.0 or d.arm_link_drag_area > 0.0
+            or any(v != 0.0 for v in w.mean_velocity)
+            or w.turbulence != "none")
 
 
 def AddRotors(builder, config, parts: UamPlant, attitude, wind, mass):
     """The rotors between the attitude loop's ``rotor_thrusts`` and the
-    plant. Ideal (:func:`RotorModelIsIdeal`): Drake's Propeller (thrust
-    along z_B, drag moment, the command at once). Otherwise the discrete
-    :class:`RotorAerodynamics` at the plant step (motor lag and limits,
-    rotor drag, ground effect, airframe drag in the ``wind`` port's air),
-    or, on the continuous plant, the :class:`ContinuousMotorLag` before
-    the Propeller when ``rotors.dynamics`` (drag and wind are left out of
-    the continuous model). Returns the system between the loop and the
-    plant's forces."""
+    plant: Drake's Propeller (thrust along z_B, drag moment; the attitude
+    loop's thrusts are the motors' when ``rotors.dynamics``, or, on the
+    continuous plant, those of the :class:`ContinuousMotorLag` put
+    between), and, on the discrete plant when :func:`NeedsAerodynamics`,
+    the :class:`Aerodynamics` of the ``wind`` port's air (left out of the
+    continuous model). Returns the system the Propeller reads (the loop
+    or the lag)."""
     plant, uam = parts.plant, parts.uam
     base = plant.GetBodyByName("base_link", uam)
     thrusts = attitude.GetOutputPort("rotor_thrusts")
     r = config.rotors
-    if RotorModelIsIdeal(config) or parts.continuous:
-        propellers = builder.AddSystem(Propeller([
-            PropellerInfo(base.index(), X_BP, 1.0,
-                          spin * ROTOR_MOMENT_RATIO)
-            for X_BP, spin in zip(parts.rotor_poses_B, ROTOR_SPIN)]))
-        propellers.set_name("propellers")
-        builder.Connect(plant.get_body_poses_output_port(),
-                        propellers.get_body_poses_input_port())
-        builder.Connect(propellers.get_spatial_forces_output_port(),
-                        plant.get_applied_spatial_force_input_port())
-        if parts.continuous and r.dynamics:
-            hover = np.sqrt(mass * 9.81 / 4.0 / r.motor_constant)
-            lag = builder.AddSystem(ContinuousMotorLag(
-                r.motor_constant,
-                0.5 * (r.time_constant_up + r.time_constant_down),
-                np.full(4, hover)))
-            builder.Connect(thrusts, lag.GetInputPort(
-                "rotor_thrust_commands"))
-            thrusts = lag.GetOutputPort("rotor_thrusts")
-            builder.Connect(thrusts, propellers.get_command_input_port())
-            return lag
-        builder.Connect(thrusts, propellers.get_command_input_port())
-        return propellers
-    rotors = builder.AddSystem(RotorAerodynamics(
+    propellers = builder.AddSystem(Propeller([
+        PropellerInfo(base.index(), X_BP, 1.0, spin * ROTOR_MOMENT_RATIO)
+        for X_BP, spin in zip(parts.rotor_poses_B, ROTOR_SPIN)]))
+    propellers.set_name("propellers")
+    builder.Connect(plant.get_body_poses_output_port(),
+                    propellers.get_body_poses_input_port())
+    air = not parts.continuous and NeedsAerodynamics(config)
+    forces = plant.get_applied_spatial_force_input_port()
+    if air and config.drag.arm_link_drag_area > 0.0:
+        # The Propeller's forces and the links' drag, in one list.
+        both = builder.AddSystem(ExternallyAppliedSpatialForceMultiplexer(2))
+        builder.Connect(both.get_output_port(), forces)
+        forces = both.get_input_port(0)
+    builder.Connect(propellers.get_spatial_forces_output_port(), forces)
+    source = attitude
+    if parts.continuous and r.dynamics:
+        hover = np.sqrt(mass * 9.81 / 4.0 / r.motor_constant)
+        source = builder.AddSystem(ContinuousMotorLag(
+            r.motor_constant,
+            0.5 * (r.time_constant_up + r.time_constant_down),
+            np.full(4, hover)))
+        builder.Connect(thrusts, source.GetInputPort(
+            "rotor_thrust_commands"))
+        thrusts = source.GetOutputPort("rotor_thrusts")
+    builder.Connect(thrusts, propellers.get_command_input_port())
+    if not air:
+        return source
+    air = builder.AddSystem(Aerodynamics(
         r, config.drag, num_arm_joints=len(parts.arm_joints),
         rotor_positions_B=[X.translation() for X in parts.rotor_poses_B],
-        spin=ROTOR_SPIN, moment_ratio=ROTOR_MOMENT_RATIO,
-        period=config.time_step, initial_thrust=mass * 9.81 / 4.0))
-    builder.Connect(thrusts, rotors.GetInputPort("rotor_thrust_commands"))
+        link_indices=[plant.GetBodyByName(name, uam).index()
+                      for name in LINK_NAMES], period=config.wind.period))
     builder.Connect(plant.get_state_output_port(uam),
-                    rotors.GetInputPort("uam_state"))
-    builder.Connect(wind, rotors.GetInputPort("wind_velocity"))
-    builder.Connect(rotors.GetOutputPort("generalized_forces"),
+                    air.GetInputPort("uam_state"))
+    builder.Connect(thrusts, air.GetInputPort("rotor_thrusts"))
+    builder.Connect(wind, air.GetInputPort("wind_velocity"))
+    builder.Connect(air.GetOutputPort("generalized_forces"),
                     plant.get_applied_generalized_force_input_port())
     if config.drag.arm_link_drag_area > 0.0:
-        arm = builder.AddSystem(ArmDrag(
-            config.drag, link_indices=[
-                plant.GetBodyByName(name, uam).index()
-                for name in LINK_NAMES], period=config.wind.period))
         builder.Connect(plant.get_body_spatial_velocities_output_port(),
-                        arm.GetInputPort("body_spatial_velocities"))
-        builder.Connect(wind, arm.GetInputPort("wind_velocity"))
-        builder.Connect(arm.GetOutputPort("spatial_forces"),
-                        plant.get_applied_spatial_force_input_port())
-    return rotors
+                        air.GetInputPort("body_spatial_velocities"))
+        builder.Connect(air.GetOutputPort("spatial_forces"),
+                        both.get_input_port(1))
+    return source
 
 
 def AddPlantHalf(builder, config, parts: UamPlant, seed: int = 0
@@ -193,7 +191,7 @@ def AddPlantHalf(builder, config, parts: UamPlant, seed: int = 0
             plant.CalcCenterOfMassPositionInWorld(context, [uam]))
         attitude = builder.AddSystem(AttitudeLoop(
             config.attitude_loop, mass=mass, inertia=inertia, mixer=mixer,
-            num_arm_joints=m, p_BCm_initial=p_BCm))
+            num_arm_joints=m, p_BCm_initial=p_BCm, rotors=config.rotors))
         attitude_command = attitude.get_base_velocity_command_input_port()
         builder.Connect(state, attitude.get_uam_state_input_port())
     rotors = AddRotors(builder, config, parts, attitude, wind, mass)
