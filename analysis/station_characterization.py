@@ -1,7 +1,8 @@
 """Open-loop characterization of the simulated station: hover drift, the
 body-velocity step (rise time, overshoot), the yaw-rate step and the base
-attitude disturbance from a shoulder motion, with the ideal rotors and
-with the rotor model (motor lag, limits, rotor drag). Writes JSON.
+attitude disturbance from a shoulder motion, with the ideal rotors, with
+the rotor model (motor lag, limits, rotor drag) and with the rotor model
+and realistic.yaml's wind-tuned velocity loop. Writes JSON.
 
     python analysis/station_characterization.py [--out out/station.json]
 """
@@ -18,13 +19,17 @@ def main():
     parser.add_argument("--out", default="out/station_characterization.json")
     args = parser.parse_args()
     results = {"ideal": Characterize(),
-               "rotor_model": Characterize(rotor_model=True)}
+               "rotor_model": Characterize(rotor_model=True),
+               "rotor_model_wind_tuned_loop": Characterize(
+                   rotor_model=True, wind_tuned=True)}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")
-    print(f"{'':32s} {'ideal':>10s} {'rotor model':>12s}")
+    print(f"{'':32s} {'ideal':>10s} {'rotor model':>12s} "
+          f"{'+ wind-tuned loop':>18s}")
     for key, value in results["ideal"].items():
-        print(f"{key:32s} {value:10.4g} {results['rotor_model'][key]:12.4g}")
+        print(f"{key:32s} {value:10.4g} {results['rotor_model'][key]:12.4g}"
+              f" {results['rotor_model_wind_tuned_loop'][key]:18.4g}")
     print(f"wrote {out}")
 
 

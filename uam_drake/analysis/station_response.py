@@ -77,10 +77,19 @@ ROTOR_MODEL = ("station: {start: hovering, render_camera: false, rotors: "
                "{dynamics: true, rotor_drag_coefficient: 8.06428e-5}}")
 
 
-def Characterize(rotor_model: bool = False) -> dict:
+# The velocity loop of uam_drake/scenarios/realistic.yaml (tuned for wind).
+WIND_TUNED_LOOP = ("attitude_loop: {velocity_kp: [4.0, 4.0, 5.0], "
+                   "velocity_ki: [3.0, 3.0, 3.0]}")
+
+
+def Characterize(rotor_model: bool = False, wind_tuned: bool = False
+                 ) -> dict:
     """All responses, as a dict of measured numbers, with the ideal rotors
-    or (``rotor_model``) with :data:`ROTOR_MODEL`."""
+    or (``rotor_model``) with :data:`ROTOR_MODEL`, and (``wind_tuned``)
+    realistic.yaml's velocity loop :data:`WIND_TUNED_LOOP`."""
     HOVER = ROTOR_MODEL if rotor_model else globals()["HOVER"]
+    if wind_tuned:
+        HOVER = HOVER[:-1] + ", " + WIND_TUNED_LOOP + "}"
     t, x, *_ = SimulateStation(HOVER, 10.0, sample=0.1)
     drift = np.linalg.norm(x[:, 4:7] - x[0, 4:7], axis=1)
     out = dict(hover_drift_max_m=float(drift.max()),

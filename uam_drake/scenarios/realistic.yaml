@@ -4,8 +4,11 @@
 # σ_u = σ_v ≈ 0.69 m/s, σ_w = 0.35 m/s), RotorS' motor lag, rotor drag
 # and ground effect, body and arm drag, noisy and biased attitude and
 # gyro, a motion-capture odometry (100 Hz, 5 ms, 1 mm) and a 30 ms
-# camera latency, which the estimator compensates. `uam-drake sweep`
-# draws the wind's direction per seed (--wind-speed also its speed).
+# camera latency, which the estimator compensates. Tuned for the wind: a
+# stiffer velocity loop (the default's lets gusts push the camera 10+ cm
+# off during the precision hold) and the adaptive servo gain of
+# adaptive_gain.yaml. `uam-drake sweep` draws the wind's direction per
+# seed (--wind-speed also its speed).
 seed: 0
 target:
   kind: rig
@@ -14,7 +17,7 @@ vision:
   corner_refinement: edges
 servo:
   method: uibvs
-  gain: 0.3
+  gain: 0.3                    # unused: the adaptive gain below replaces it
   assumed_focal_length: 960.0  # a 20 % initialization error
   # The camera pose reached from a level hover with the arm at mid-range,
   # 0.6 m from the rig centre along the optical axis.
@@ -22,6 +25,8 @@ servo:
   max_linear_speed: 0.3
   max_angular_speed: 0.5
   latency_compensation: true
+  adaptive_gain: {enabled: true, gain_at_zero: 2.0, gain_at_infinity: 0.5,
+                  slope_at_zero: 0.05}
 station:
   camera_latency: 0.03         # exposure to delivery [s]
   rotors:
@@ -36,6 +41,9 @@ station:
     turbulence: dryden
   sensors:
     enabled: true              # the defaults of StationSensorConfig
+  attitude_loop:               # stiffer velocity loop against the gusts
+    velocity_kp: [4.0, 4.0, 5.0]
+    velocity_ki: [3.0, 3.0, 3.0]
   start: landed
   target_pose: {translation: [1.6, 0.0, 0.0], rpy_deg: [0.0, 0.0, 180.0]}
   camera_rate: 20.0            # the one rate of the controller half
