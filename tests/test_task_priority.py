@@ -344,18 +344,24 @@ def test_safety_blocks_only_the_clamped_axis(kin):
     assert d["obstacle_distance"] == pytest.approx(0.3)
 
 
-def test_safety_diagonal_obstacle_clamps_its_direction(kin):
-    safety = SafetyTaskConfig(activation_time=0.0)
+def _diagonal_obstacle_step(kin, safety):
+    """One step of I+S and of S alone with an obstacle ahead and to the
+    right; returns (q, q_S, d_o, ‖d_o‖, σ_I of the engaged task)."""
     vector = np.array([0.2, -0.25, 0.0])         # ahead and to the right
     d_o = -vector
     with_I = Rig(kin, make_config(tasks=["I", "S"], safety=safety),
                  obstacle_vectors=vector)
     only_S = Rig(kin, make_config(tasks=["S"]))
-    q, q_S = with_I.step(), only_S.step()
     distance = np.linalg.norm(d_o)
-    rate = -safety.gain * (safety.inflation_radius + safety.engage_margin
-                           + safety.hysteresis
-                           - distance)
+    sigma = safety.gain * (safety.inflation_radius + safety.engage_margin
+                           + safety.hysteresis - distance)
+    return with_I.step(), only_S.step(), d_o, distance, sigma
+
+
+def test_safety_diagonal_obstacle_clamps_its_direction(kin):
+    safety = SafetyTaskConfig(activation_time=0.0)
+    q, q_S, d_o, distance, sigma = _diagonal_obstacle_step(kin, safety)
+    rate = -sigma
     np.testing.assert_allclose(-2 * d_o @ q[:3], rate, atol=1e-12)
     u = d_o / distance
     # Motion across d_o (and everything but ν) is the servo's.
@@ -367,15 +373,7 @@ def test_safety_diagonal_obstacle_clamps_its_direction(kin):
 
 def test_per_axis_activation_blocks_every_clamped_axis(kin):
     safety = SafetyTaskConfig(activation_time=0.0, activation="per_axis")
-    vector = np.array([0.2, -0.25, 0.0])         # ahead and to the right
-    d_o = -vector
-    with_I = Rig(kin, make_config(tasks=["I", "S"], safety=safety),
-                 obstacle_vectors=vector)
-    only_S = Rig(kin, make_config(tasks=["S"]))
-    q, q_S = with_I.step(), only_S.step()
-    distance = np.linalg.norm(d_o)
-    sigma = safety.gain * (safety.inflation_radius + safety.engage_margin
-                           + safety.hysteresis - distance)
+    q, q_S, d_o, distance, sigma = _diagonal_obstacle_step(kin, safety)
     # x and y are the safety task's: the push H d_o σ / (2 ‖d_o‖²) only.
     np.testing.assert_allclose(q[:2], d_o[:2] * sigma / (2 * distance ** 2),
                                atol=1e-12)
