@@ -77,8 +77,10 @@ def test_mission_log_is_self_describing(mission):
                  "base_command", "arm_command", "focal_length", "status",
                  "features", "visibility", "obstacle_distance",
                  "joint_limit_violation", "mission_state", "diagnostics",
-                 "task_velocities", "fault", "control_point_pixels"):
+                 "task_velocities", "fault", "collisions",
+                 "control_point_pixels"):
         assert log[name].shape[0] == n, name
+    assert log["collisions"][-1] == result.summary()["collisions"]
     assert log["state"].shape == (n, 25)
     assert log["task_velocities"].shape == (n, 5, 10)
     assert log["desired_control_point_pixels"].shape == (4, 2)

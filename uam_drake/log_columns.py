@@ -90,6 +90,7 @@ MISSION_STATE = [
 CONTROLLER_FAULT = ["controller fault, command zeroed [0/1]"]
 OBSTACLE_DISTANCE = ["distance from B to the nearest obstacle [m]"]
 JOINT_LIMIT_VIOLATION = ["largest arm joint-limit violation [rad]"]
+COLLISIONS = ["collision events so far [-]"]
 
 TASK_TITLES = dict(I="safety", S="visual servo", G="CoG alignment",
                    L="joint limits", Σ="weighted sum of G and L")

@@ -346,6 +346,7 @@ def MissionLog(result: MissionResult, scenario: Scenario):
         mission_state=result.mission_state,
         diagnostics=result.diagnostics,
         task_velocities=result.task_velocities, fault=result.fault,
+        collisions=result.collisions,
         control_point_pixels=pixels, desired_control_point_pixels=goal)
     columns = dict(
         time=C.TIME, phase=C.PHASE, camera_pose=C.Pose("WC"),
@@ -359,7 +360,7 @@ def MissionLog(result: MissionResult, scenario: Scenario):
         joint_limit_violation=C.JOINT_LIMIT_VIOLATION,
         mission_state=C.MISSION_STATE, diagnostics=C.DIAGNOSTICS,
         task_velocities=C.TASK_SLOTS, fault=C.CONTROLLER_FAULT,
-        control_point_pixels=C.CONTROL_POINTS,
+        collisions=C.COLLISIONS, control_point_pixels=C.CONTROL_POINTS,
         desired_control_point_pixels=C.PIXEL_UV)
     axes = dict(
         task_velocities=C.TASK_VELOCITIES_AXES,
