@@ -238,12 +238,13 @@ def _key_file(tmp_path, key=KEY):
     return str(path)
 
 
-def _signed_link_against(tmp_path, fake_key, until, timeout: float):
+def _signed_link_against(tmp_path, fake_key, until, timeout: float,
+                         accept_unsigned: bool = False):
     """A link signing with KEY against a fake PX4 signing with
     ``fake_key`` (None: unsigned), until ``until(snapshot)``: (link,
     fake, snapshot), both stopped."""
     link = ml.AutopilotLink(link_config(signing=MavlinkSigningConfig(
-        key_file=_key_file(tmp_path))))
+        key_file=_key_file(tmp_path), accept_unsigned=accept_unsigned)))
     link.start()
     try:
         port = link.transport.local_address[1]
@@ -283,6 +284,19 @@ def test_signed_link_ignores_an_unsigned_or_wrongly_keyed_sender(
     assert snap.signing_counts[why] == snap.signing_rejected
     assert not fake.setpoints and not fake.commands
     assert any(f"({why})" in text for _, text in link.events)
+
+
+def test_accept_unsigned_lets_an_unsigned_autopilot_through_counted(
+        tmp_path):
+    """signing.accept_unsigned: the link still signs what it sends, takes
+    the unsigned autopilot's messages and counts every one of them."""
+    link, fake, snap = _signed_link_against(
+        tmp_path, None, lambda s: s.engaged, 8.0, accept_unsigned=True)
+    c = snap.signing_counts
+    assert c["unsigned_accepted"] >= snap.received > 0 and c["signed"] == 0
+    assert snap.signing_rejected == 0
+    assert all(bytes(m.get_msgbuf())[2] & ms.IFLAG_SIGNED
+               for _, m in fake.setpoints)
 
 
 def test_deploy_refuses_a_key_file_others_can_read(tmp_path, capsys):
