@@ -120,7 +120,7 @@ def HardwareScenarioYaml(scenario, hardware: dict) -> str:
         section.setdefault(key, {}).update(values)
     header = ("# Written by `uam-drake sitl`: the scenario with the hardware "
               "endpoints of the\n# running SITL vehicle. Use it with "
-              "`uam-drake deploy` while the SITL runs.\n")
+              "`uam-drake deploy FILE --engage` while the SITL runs.\n")
     return header + yaml.safe_dump(data, sort_keys=False,
                                    default_flow_style=None)
 
