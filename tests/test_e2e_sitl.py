@@ -38,6 +38,13 @@ from pymavlink.dialects.v20 import common as mavlink
 from uam_drake.scenario import LoadScenario
 
 SITL_START_TIMEOUT = 60.0   # [s] until the SITL has written its hardware file
+# [s] deploy's --duration and the process timeout for a whole mission: the
+# simulated default mission lands at 33.5 s with its precision hold (16.5 s
+# without; docs/precision_hold.md), deploy's take-off over MAVLink takes
+# longer, and deploy ends 1 s after landing, so the bound only costs time
+# when a run goes wrong.
+MISSION_DURATION = 90.0
+MISSION_TIMEOUT = 150.0
 
 
 def free_udp_port() -> int:
@@ -162,8 +169,8 @@ def test_sitl_and_deploy_complete_the_servo(sitl_factory, tmp_path,
     approach, the servo on the rendered camera, landing."""
     port = free_udp_port()
     sitl = sitl_factory(port, autopilot=autopilot)
-    summary = run_deploy(sitl.hardware_file, tmp_path / "deploy", 60.0,
-                         timeout=120.0)
+    summary = run_deploy(sitl.hardware_file, tmp_path / "deploy",
+                         MISSION_DURATION, timeout=MISSION_TIMEOUT)
     assert_servo_completed(summary)
     assert summary["phase_reached"] == "landed"
     assert sitl.autopilot_in_hardware_file() == autopilot
@@ -283,8 +290,8 @@ def test_signed_sitl_and_deploy_fly_the_mission_past_intruders(
     intruders = [Intruder(target, after=tlog),
                  Intruder(target, key=bytes(32), after=tlog)]
     try:
-        summary = run_deploy(sitl.hardware_file, tmp_path / "deploy", 60.0,
-                             timeout=120.0)
+        summary = run_deploy(sitl.hardware_file, tmp_path / "deploy",
+                             MISSION_DURATION, timeout=MISSION_TIMEOUT)
     finally:
         for intruder in intruders:
             intruder.close()
@@ -332,8 +339,8 @@ def test_sitl_and_deploy_through_a_mavproxy_router(sitl_factory, tmp_path,
         sitl = sitl_factory(vehicle_port, autopilot=autopilot)
         routed = reroute(sitl.hardware_file, companion_port,
                          tmp_path / "routed.yaml")
-        summary = run_deploy(routed, tmp_path / "deploy", 60.0,
-                             timeout=120.0)
+        summary = run_deploy(routed, tmp_path / "deploy", MISSION_DURATION,
+                             timeout=MISSION_TIMEOUT)
     finally:
         stop(router)
         router_log.close()

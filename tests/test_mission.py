@@ -129,10 +129,31 @@ def test_the_hold_starts_after_the_settle_timeout_without_settling():
     assert s.hold_start == pytest.approx(t) and s.phase == m.PRECISION
 
 
-def test_marker_lost_or_fault_in_the_hold_lands_keeping_the_success():
+def test_marker_lost_or_fault_in_the_hold_holds_resumes_and_lands():
+    """A lost marker or a controller fault in the precision hold: the
+    supervisor holds the position where it began (its own command) while
+    the phase's clocks run on, the servo resumes when both are back, and
+    after lost_timeout (0.2 s) the mission lands, keeping its success."""
+    config = replace(CONFIG, hold_duration=5.0)
     for lost in (dict(ok=False), dict(ok=True, controller_ok=False)):
-        s = converge(CONFIG)
-        s = step(s, p=(3, 4, 1.2), t=10.1, **lost)
+        s = converge(config)
+        assert m.servo_commands(s)
+        s = step(s, p=(3, 4, 1.2), rpy=(0, 0, 0.5), t=10.1, config=config,
+                 **lost)
+        assert s.phase == m.PRECISION and not m.servo_commands(s)
+        assert (s.hold_x, s.hold_y, s.hold_z, s.hold_yaw) == (3, 4, 1.2, 0.5)
+        # Its own command: toward the held point, arm still.
+        command = m.phase_command(s, np.array([3.0, 4.0, 1.0]),
+                                  np.array([0.0, 0.0, 0.5]), config)
+        assert command[2] == pytest.approx(config.position_gain * 0.2)
+        s = step(s, ok=True, error=(0.01, 0.01), t=10.15, config=config)
+        assert s.phase == m.PRECISION and m.servo_commands(s)  # resumed
+        assert s.hold_time == pytest.approx(0.1)               # clock ran on
+        for k in range(4):                            # lost for 0.2 s
+            s = step(s, p=(3, 4, 1.2), t=10.2 + 0.05 * k, config=config,
+                     **lost)
+            assert s.phase == m.PRECISION
+        s = step(s, p=(3, 4, 1.2), t=10.4, config=config, **lost)
         assert s.phase == m.LAND and s.success == 1 and s.aborted == 0
         assert (s.hold_x, s.hold_y) == (3, 4)
 

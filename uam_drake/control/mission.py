@@ -121,18 +121,28 @@ def _under(camera_error, fraction: float, criteria: SuccessCriteria):
             and camera_error[1] < fraction * criteria.orientation_tolerance)
 
 
-def _precision_step(s: MissionState, *, t, p_WB, camera_error, ok: bool,
-                    config: MissionConfig, criteria: SuccessCriteria,
-                    dt: float) -> MissionState:
+def _precision_step(s: MissionState, *, t, p_WB, rpy, camera_error,
+                    ok: bool, config: MissionConfig,
+                    criteria: SuccessCriteria, dt: float) -> MissionState:
     """The precision hold after convergence: the servo keeps running. It
     first settles (``converged_frames`` consecutive frames with the
     estimated error under ``hold_settle_fraction`` of the thresholds, or
     ``hold_settle_timeout``), then holds for ``hold_duration`` and lands.
-    The marker lost or a controller fault ends it: the mission lands where
-    it is (it had converged)."""
+    While the marker is lost or the controller faults the supervisor holds
+    the position where that began (``lost_time`` > 0: its own command, as
+    in HOLD) and the phase's clocks run on; the servo resumes when both
+    are back, and after ``lost_timeout`` the mission lands (it had
+    converged: no abort)."""
     s = replace(s, hold_time=s.hold_time + dt)
     if not ok:
-        return replace(s, phase=LAND, hold_x=p_WB[0], hold_y=p_WB[1])
+        if s.lost_time == 0.0:
+            s = replace(s, hold_x=p_WB[0], hold_y=p_WB[1], hold_z=p_WB[2],
+                        hold_yaw=rpy[2], converged=0)
+        s = replace(s, lost_time=s.lost_time + dt)
+        if s.lost_time > config.lost_timeout:
+            s = replace(s, phase=LAND, hold_x=p_WB[0], hold_y=p_WB[1])
+        return s
+    s = replace(s, lost_time=0.0)
     if s.hold_start < 0.0:
         inside = _under(camera_error, config.hold_settle_fraction, criteria)
         s = replace(s, converged=s.converged + 1 if inside else 0)
@@ -193,13 +203,14 @@ def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
                 # (if any) follows before landing.
                 s = replace(s, success=1, time_to_target=t, hold_x=p_WB[0],
                             hold_y=p_WB[1])
-                s = (replace(s, phase=PRECISION, converged=0)
+                s = (replace(s, phase=PRECISION, converged=0, lost_time=0.0)
                      if config.hold_duration > 0.0 else replace(s, phase=LAND))
         if s.phase in (SERVO, HOLD) and s.servo_time > config.servo_timeout:
             s = replace(s, phase=LAND, aborted=1, hold_x=p_WB[0],
                         hold_y=p_WB[1])
     elif s.phase == PRECISION:
-        s = _precision_step(s, t=t, p_WB=p_WB, camera_error=camera_error,
+        s = _precision_step(s, t=t, p_WB=p_WB, rpy=rpy,
+                            camera_error=camera_error,
                             ok=servo_ok and controller_ok, config=config,
                             criteria=criteria, dt=dt)
     elif s.phase == LAND:
@@ -212,8 +223,16 @@ def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
     return replace(s, last_z=float(p_WB[2]))
 
 
+def servo_commands(state: MissionState) -> bool:
+    """Whether the controller's commands pass through: the servo phase, and
+    the precision hold while the servo is available."""
+    return state.phase == SERVO or (state.phase == PRECISION
+                                    and state.lost_time == 0.0)
+
+
 def phase_command(state: MissionState, p_WB, rpy, config: MissionConfig):
-    """The supervisor's own command in its non-servo phases."""
+    """The supervisor's own command in its non-servo phases (and in the
+    precision hold while the servo is unavailable)."""
     if state.phase == TAKEOFF:
         target = (state.start_x, state.start_y,
                   state.start_z + config.takeoff_altitude)
@@ -231,7 +250,7 @@ def phase_command(state: MissionState, p_WB, rpy, config: MissionConfig):
             yaw = (math.radians(config.waypoint_yaw_deg[-1])
                    if config.waypoint_yaw_deg else state.start_yaw)
         return hold_command(p_WB, rpy, target, yaw, config)
-    if state.phase == HOLD:
+    if state.phase in (HOLD, PRECISION):
         return hold_command(p_WB, rpy, (state.hold_x, state.hold_y,
                                         state.hold_z), state.hold_yaw, config)
     if state.phase == LAND:
@@ -302,9 +321,10 @@ class MissionSupervisor(LeafSystem):
     :func:`safety_filter`); the estimator's ``servo_status`` and
     ``control_points_C`` (12); the task-priority controller's commands and
     its fault flag (1; > 0.5 = fault). Outputs: the commands for the
-    station (the controller's in the servo phase, the supervisor's position
-    hold, take-off, approach or landing otherwise; the arm is held still
-    outside the servo and the precision hold), ``phase`` (1; see PHASE_NAMES), ``mission_state``
+    station (the controller's in the servo phase and in the precision hold
+    while the servo is available, :func:`servo_commands`; the supervisor's
+    position hold, take-off, approach or landing otherwise, with the arm
+    held still), ``phase`` (1; see PHASE_NAMES), ``mission_state``
     (the MissionState vector) and ``camera_error_estimate`` (2: position
     [m], orientation [rad], from the control points). Discrete, periodic at
     ``period`` [s] (the camera period) with ``offset`` (set it just after
@@ -396,7 +416,7 @@ class MissionSupervisor(LeafSystem):
                              controller_ok=controller_ok,
                              config=self._config, criteria=self._criteria,
                              period=self._period)
-        if state.phase in (SERVO, PRECISION):
+        if servo_commands(state):
             base = self._base.Eval(context)
             arm = self._arm.Eval(context)
             command = np.concatenate((base, arm))
