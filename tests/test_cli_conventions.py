@@ -55,6 +55,8 @@ ERROR_CASES = [
     ("deploy on ground truth", ["deploy", "{d}/ground_truth.yaml"],
      "ground_truth.yaml: 'vision.feature_source'"),
     ("bad flag value", ["sweep", "--runs", "0"], "--runs"),
+    ("bad obstacle kind", ["sweep", "--obstacle", "diagonal"], "--obstacle"),
+    ("obstacle without a kind", ["sweep", "--obstacle"], "--obstacle"),
     ("bad number", ["simulate", "--duration", "soon"], "--duration"),
     ("bad choice", ["simulate", "--features", "lidar"], "--features"),
     ("unknown flag", ["free-camera", "--gain", "2"], "--gain"),
@@ -191,3 +193,39 @@ def test_sweep_exits_1_and_lists_crashed_seeds(monkeypatch, tmp_path,
         r for r in fake_run_sweep(base, cases) if r["seed"] != 4])
     assert main(["sweep", "--runs", "2", "--out", str(tmp_path),
                  "--jobs", "1"]) == 0
+
+
+def test_sweep_obstacle_kind_reaches_the_cases_and_skips_are_no_crash(
+        monkeypatch, tmp_path, capsys):
+    """``--obstacle servo`` reaches every SweepCase; a seed without room for
+    the pole is reported as skipped, not a crash (exit 0)."""
+    from uam_drake.analysis import sweep
+    seen = []
+
+    def fake_run_sweep(base, cases, **kwargs):
+        rows = []
+        for case in cases:
+            seen.append(case.obstacle)
+            row = dict(seed=case.seed, variant=case.variant)
+            if case.seed == 1:
+                row.update(status="skipped: servo path 0.80 m",
+                           success=False)
+            else:
+                row.update(status="ok", success=True, time_to_target=9.0,
+                           final_position_error=0.02,
+                           final_orientation_error=0.01,
+                           min_obstacle_distance=0.6,
+                           max_joint_limit_violation=0.0, collisions=0)
+            rows.append(row)
+        return rows
+
+    monkeypatch.setattr(sweep, "RunSweep", fake_run_sweep)
+    code = main(["sweep", "--runs", "3", "--obstacle", "servo", "--out",
+                 str(tmp_path), "--jobs", "1"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert seen == ["servo"] * 3
+    summary = json.loads(captured.out)
+    assert summary["default"]["skipped"] == 1
+    assert summary["default"]["runs"] == 2
+    assert "1 seeds skipped (1)" in captured.err

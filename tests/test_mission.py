@@ -268,3 +268,115 @@ def test_supervisor_filters_its_approach_command_with_fixed_inputs():
                                atol=1e-12)
     np.testing.assert_array_equal(
         sup.GetOutputPort("arm_velocity_command").Eval(context), np.zeros(6))
+
+
+# ----------------------------------------------------------------------------
+# The landing: stow the arm, return over the take-off point, descend.
+
+LAND_CONFIG = MissionConfig(landing_tolerance=0.05, return_timeout=1.0,
+                            stow_timeout=0.5)
+
+
+def land_step(state, p, stowed=True):
+    return m.mission_step(state, t=0.0, p_WB=np.array(p),
+                          rpy=np.zeros(3), servo_ok=False,
+                          camera_error=None, controller_ok=True,
+                          config=LAND_CONFIG, criteria=CRITERIA,
+                          period=0.05, arm_stowed=stowed)
+
+
+def test_landing_stows_returns_over_the_start_then_descends():
+    # Converged beside the rig, 1.2 m from the take-off point.
+    s = m._begin_landing(m.MissionState(phase=m.SERVO, start_x=0.1,
+                                        start_y=0.2, start_z=0.21),
+                         [1.3, 0.2, 0.7], success=1)
+    assert (s.phase, s.land_stage) == (m.LAND, m.STOW)
+    assert (s.hold_x, s.hold_y, s.hold_z) == (1.3, 0.2, 0.7)
+    # The stow stage holds where it began, the arm still out.
+    s = land_step(s, [1.3, 0.2, 0.7], stowed=False)
+    assert s.land_stage == m.STOW
+    np.testing.assert_allclose(m.phase_target(s, [1.3, 0.2, 0.7],
+                                              LAND_CONFIG), [1.3, 0.2, 0.7])
+    s = land_step(s, [1.3, 0.2, 0.7], stowed=True)
+    assert s.land_stage == m.RETURN
+    # Back over the take-off point at the same altitude; no descent yet.
+    np.testing.assert_allclose(m.phase_target(s, [1.0, 0.2, 0.7],
+                                              LAND_CONFIG), [0.1, 0.2, 0.7])
+    command = m.phase_command(s, [1.0, 0.2, 0.7], [0.0, 0.0, 0.0],
+                              LAND_CONFIG)
+    assert command[0] < 0.0 and command[2] == pytest.approx(0.0)
+    s = land_step(s, [0.2, 0.2, 0.7])          # 0.1 m off: still returning
+    assert s.land_stage == m.RETURN
+    s = land_step(s, [0.13, 0.2, 0.7])         # within 5 cm
+    assert s.land_stage == m.DESCEND
+    command = m.phase_command(s, [0.13, 0.2, 0.7], [0.0, 0.0, 0.0],
+                              LAND_CONFIG)
+    assert command[2] == pytest.approx(-LAND_CONFIG.landing_speed)
+    s = land_step(s, [0.1, 0.2, 0.22])
+    assert s.phase == m.LANDED
+
+
+def test_landing_stages_time_out():
+    """An arm that never reports stowed (stow_timeout 0.5 s), and a
+    return the safety task keeps from its goal (return_timeout 1 s)."""
+    s = m._begin_landing(m.MissionState(start_z=0.21), [1.0, 0.0, 0.7])
+    for _ in range(9):                        # 0.45 s
+        s = land_step(s, [1.0, 0.0, 0.7], stowed=False)
+    assert s.land_stage == m.STOW
+    for _ in range(2):                        # past 0.5 s
+        s = land_step(s, [1.0, 0.0, 0.7], stowed=False)
+    assert s.land_stage == m.RETURN
+    for _ in range(19):                       # 0.95 s
+        s = land_step(s, [0.5, 0.0, 0.7])
+    assert s.land_stage == m.RETURN
+    for _ in range(2):                        # past 1 s
+        s = land_step(s, [0.5, 0.0, 0.7])
+    assert s.land_stage == m.DESCEND
+
+
+def test_stow_command_hand_computed():
+    config = MissionConfig(stow_gain=2.0, stow_speed=0.5)
+    q_stow = np.array([0.0, 1.2, 1.0, 0.0, 0.0, 0.0])
+    # Within the speed bound: 2 (q_stow − q).
+    q = q_stow + np.array([0.1, 0.0, -0.05, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(m.stow_command(q, q_stow, config),
+                               [-0.2, 0.0, 0.1, 0.0, 0.0, 0.0])
+    # Beyond it: the whole vector scaled to 0.5 rad/s on the fastest joint.
+    q = q_stow + np.array([0.5, -0.25, 0.0, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(m.stow_command(q, q_stow, config),
+                               [-0.5, 0.25, 0.0, 0.0, 0.0, 0.0])
+
+
+def test_supervisor_stows_the_arm_while_landing_with_fixed_inputs():
+    """The LeafSystem in LAND with FixValue inputs: the arm command is the
+    stow law toward the given stowed pose and the base holds."""
+    config = MissionConfig()
+    q_stow = np.array([0.0, 1.18, 1.0, 0.0, 0.0, 0.0])
+    sup = m.MissionSupervisor(
+        config, SuccessCriteria(), desired_control_points_C=np.ones((4, 3)),
+        initial_position=[0.0, 0.0, 0.2], initial_yaw=0.0, period=0.05,
+        stow_position=q_stow)
+    context = sup.CreateDefaultContext()
+    q = q_stow + np.array([0.0, 0.1, 0.0, 0.05, 0.0, 0.0])
+    for name, value in (("base_position", [1.2, 0.0, 0.7]),
+                        ("base_attitude", [0.0, 0.0, 0.0]),
+                        ("servo_status", [0.0]),
+                        ("control_points_C", np.zeros(12)),
+                        ("controller_base_command", np.zeros(4)),
+                        ("controller_arm_command", np.zeros(6)),
+                        ("controller_fault", [0.0]),
+                        ("arm_position", q)):
+        sup.GetInputPort(name).FixValue(context, value)
+    state = m._begin_landing(m.MissionState(start_z=0.2), [1.2, 0.0, 0.7])
+    context.SetDiscreteState(1, state.to_vector())
+    sup.CalcForcedDiscreteVariableUpdate(
+        context, context.get_mutable_discrete_state())
+    np.testing.assert_allclose(
+        sup.GetOutputPort("arm_velocity_command").Eval(context),
+        [0.0, -0.2, 0.0, -0.1, 0.0, 0.0])
+    np.testing.assert_allclose(
+        sup.GetOutputPort("base_velocity_command").Eval(context),
+        np.zeros(4), atol=1e-12)
+    after = m.MissionState.from_vector(
+        sup.GetOutputPort("mission_state").Eval(context))
+    assert (after.phase, after.land_stage) == (m.LAND, m.STOW)

@@ -108,3 +108,74 @@ def test_dask_local_cluster_runs_the_same_missions():
     local = sweep.RunCase(base(), sweep.SweepCase(5))
     assert rows[0]["status"] == "ok" and rows[0]["success"]
     assert rows[0]["time_to_target"] == pytest.approx(local["time_to_target"])
+
+
+def test_pole_near_segment_stays_on_the_path_clear_of_its_ends():
+    rng = np.random.default_rng(1)
+    a, b = np.array([0.2, 0.1]), np.array([1.4, 0.1])
+    laterals = []
+    for _ in range(300):
+        p = sweep.pole_near_segment(rng, a, b, 0.3, 0.53)
+        along, lateral = p[0] - a[0], p[1] - a[1]
+        assert 0.1 * 1.2 - 1e-9 <= along <= 0.9 * 1.2 + 1e-9
+        assert abs(lateral) <= 0.3 + 1e-12
+        assert np.linalg.norm(p - a) >= 0.53 and np.linalg.norm(p - b) >= 0.53
+        laterals.append(lateral)
+    laterals = np.array(laterals)
+    assert np.min(np.abs(laterals)) < 0.02        # head-on happens
+    assert (laterals > 0).any() and (laterals < 0).any()   # both sides
+    # Different clearances at the two ends.
+    p = sweep.pole_near_segment(rng, a, b, 0.3, 0.53, 0.75)
+    assert np.linalg.norm(p - b) >= 0.75
+    # 0.8 m: no point within 0.3 m of the line is 0.53 m from both ends.
+    with pytest.raises(sweep.NoRoomForPole):
+        sweep.pole_near_segment(rng, a, a + [0.8, 0.0], 0.3, 0.53)
+
+
+def test_servo_obstacle_goes_on_the_servo_path(monkeypatch):
+    """The pole of obstacle="servo" on the servo path of the pole-free
+    run (here a fixed one instead of a flight)."""
+    a, b = np.array([0.0, 0.2]), np.array([1.2, 0.0])
+    flown = []
+
+    def fake_segment(scenario):
+        flown.append(list(scenario.station.obstacles))
+        return a.copy(), b.copy()
+    monkeypatch.setattr(sweep, "servo_segment", fake_segment)
+    s = sweep.RandomMission(base(), 11, obstacle="servo")
+    assert flown == [[]]                        # flown without the pole
+    (pole,) = s.station.obstacles
+    p = np.array(pole.pose.translation[:2])
+    u = (b - a) / np.linalg.norm(b - a)
+    lateral = abs(u[0] * (p - a)[1] - u[1] * (p - a)[0])
+    assert lateral <= sweep.SERVO_POLE_OFFSET + 1e-12
+    clear = (base().controller.safety.inflation_radius
+             + sweep.SERVO_POLE_CLEARANCE + sweep.POLE_RADIUS)
+    assert np.linalg.norm(p - a) >= clear and np.linalg.norm(p - b) >= clear
+    # The mission itself is RandomMission's without a pole.
+    plain = sweep.RandomMission(base(), 11)
+    assert s.servo.desired_camera_pose == plain.servo.desired_camera_pose
+    assert (s.station.initial_base_position
+            == plain.station.initial_base_position)
+    with pytest.raises(ValueError, match="obstacle must be one of"):
+        sweep.RandomMission(base(), 11, obstacle="diagonal")
+
+
+def test_skipped_seeds_are_not_runs():
+    rows = [dict(variant="v", seed=0, status="ok", success=True,
+                 time_to_target=10.0, final_position_error=0.01,
+                 final_orientation_error=0.01, min_obstacle_distance=0.6,
+                 max_joint_limit_violation=0.0, mission_time=20.0,
+                 collisions=0),
+            dict(variant="v", seed=1, status="ok", success=False,
+                 time_to_target=float("nan"), final_position_error=0.2,
+                 final_orientation_error=0.01, min_obstacle_distance=0.55,
+                 max_joint_limit_violation=0.0, mission_time=30.0,
+                 collisions=0),
+            dict(variant="v", seed=2, status="skipped: servo path 0.8 m",
+                 success=False)]
+    summary = sweep.Summarize(rows)["v"]
+    assert summary["runs"] == 2 and summary["skipped"] == 1
+    assert summary["crashed"] == 0
+    assert summary["success_rate"] == pytest.approx(0.5)
+    assert summary["min_obstacle_distance"]["min"] == pytest.approx(0.55)

@@ -437,13 +437,15 @@ def run_noisy_boundary(kin, hysteresis, activation_time, engage_margin,
     """A kinematic loop: the servo drives the base at 0.3 m/s straight at an
     obstacle 1 m ahead, whose measured vector carries 5 mm of noise. Returns
     the number of engage/release switches after the approach and the
-    distances."""
+    distances. The clamp alone: no tangential escape (it would take the
+    vehicle round the obstacle) and no approach brake."""
     rng = np.random.default_rng(7)
     config = make_config(tasks=["I", "S"], limits=CommandLimitsConfig(),
                          safety=SafetyTaskConfig(
                              hysteresis=hysteresis,
                              activation_time=activation_time,
-                             engage_margin=engage_margin))
+                             engage_margin=engage_margin,
+                             escape_gain=0.0, brake_gain=0.0))
     rig = Rig(kin, config, base_angular_velocity=np.zeros(3),
               control_points_C=np.tile([0.0, 0.0, 3.0], 4))
     p = np.zeros(3)

@@ -459,3 +459,152 @@ def test_hysteresis_and_smooth_ramp():
     assert smooth_activation(0.5) == 0.5
     assert smooth_activation(1e-4) < 1e-7
     assert 1 - smooth_activation(1 - 1e-4) < 1e-7
+
+
+# ----------------------------------------------------------------------------
+# The escape from the safety task's local minimum (beyond the paper).
+
+def test_escape_direction_hand_computed():
+    from uam_drake.control.tasks import escape_direction
+    # d_o = (3, 4, 7): the horizontal part (3, 4) turned +90° about z,
+    # normalized: (−4, 3, 0)/5; the vertical part plays no role.
+    np.testing.assert_allclose(escape_direction([3.0, 4.0, 7.0]),
+                               [-0.8, 0.6, 0.0])
+    np.testing.assert_array_equal(escape_direction([0.0, 0.0, -0.4]),
+                                  np.zeros(3))
+
+
+def test_escape_task_head_on_hand_computed():
+    """Head-on: the obstacle 0.6 m ahead (d_o = (−0.6, 0, 0)), the desired
+    velocity (0.2, 0, 0) straight at it: all 0.2 m/s is blocked, the
+    tangent is (0, −1, 0), the tie picks side +1, the rate is λ_E · 0.2
+    capped at the escape speed."""
+    from uam_drake.control.tasks import escape_task
+    task, side = escape_task([-0.6, 0.0, 0.0], [0.2, 0.0, 0.0], 0.0,
+                             gain=0.5, max_speed=1.0)
+    assert side == 1.0
+    np.testing.assert_allclose(task.jacobian[0, :4], [0.0, -1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(task.jacobian[0, 4:], np.zeros(6))
+    assert task.rate[0] == pytest.approx(0.1)
+    capped, _ = escape_task([-0.6, 0.0, 0.0], [0.2, 0.0, 0.0], 0.0,
+                            gain=1.0, max_speed=0.15)
+    assert capped.rate[0] == pytest.approx(0.15)
+
+
+def test_escape_task_side_blocked_part_and_latch():
+    """Obstacle at 45° ahead-left, d_o = (−1, −1, 0)/√2 · 0.6; desired
+    ν = (0.3, 0.1, 0): blocked b = −d̂ᵀν = (0.3 + 0.1)/√2; the tangent
+    t̂ = (1, −1, 0)/√2 has t̂ᵀν = 0.2/√2 > 0, so side +1. A latched side
+    −1 is kept; nothing blocked (moving away) gives no task."""
+    from uam_drake.control.tasks import escape_task
+    d_o = np.array([-1.0, -1.0, 0.0]) / np.sqrt(2) * 0.6
+    task, side = escape_task(d_o, [0.3, 0.1, 0.0], 0.0, gain=1.0)
+    assert side == 1.0
+    assert task.rate[0] == pytest.approx(0.4 / np.sqrt(2))
+    np.testing.assert_allclose(task.jacobian[0, :3],
+                               np.array([1.0, -1.0, 0.0]) / np.sqrt(2))
+    task, side = escape_task(d_o, [0.3, 0.1, 0.0], -1.0, gain=1.0)
+    assert side == -1.0
+    np.testing.assert_allclose(task.jacobian[0, :3],
+                               np.array([-1.0, 1.0, 0.0]) / np.sqrt(2))
+    assert escape_task(d_o, [-0.3, -0.3, 0.0], 0.0, gain=1.0) == (None, 0.0)
+    # Obstacle straight below: no horizontal way round.
+    assert escape_task([0.0, 0.0, 0.5], [0.0, 0.0, -0.3], 0.0,
+                       gain=1.0)[0] is None
+
+
+def test_update_safety_clears_the_escape_side_only_when_ramped_out():
+    s = update_safety(0.6, SafetyState(True, 1.0, -1.0), 0.5, 0.1, 0.25,
+                      0.05)
+    assert s.side == -1.0
+    s = update_safety(0.9, SafetyState(True, 0.1, -1.0), 0.5, 0.1, 0.25,
+                      0.05)             # released, ramp 0.1 − 0.2 → 0
+    assert s.ramp == 0.0 and s.side == 0.0
+
+
+def test_obstacle_in_the_way_hand_computed():
+    from uam_drake.control.tasks import obstacle_in_the_way
+    d_o = [-0.6, -0.2, 0.0]          # obstacle point o = (0.6, 0.2, 0)
+    # Goal 2 m ahead: o is 0.6 along and 0.2 beside the way.
+    assert obstacle_in_the_way(d_o, [2.0, 0.0, 0.0], 0.65)
+    assert not obstacle_in_the_way(d_o, [2.0, 0.0, 0.0], 0.15)
+    assert not obstacle_in_the_way(d_o, [0.5, 0.0, 0.0], 0.65)  # short
+    assert not obstacle_in_the_way(d_o, [-2.0, 0.0, 0.0], 0.65)  # behind
+    assert not obstacle_in_the_way(d_o, [0.0, 0.0, 0.0], 0.65)
+
+
+def test_goal_in_band_hand_computed():
+    from uam_drake.control.tasks import goal_in_band
+    d_o = [-0.7, 0.0, 0.0]           # obstacle 0.7 m ahead
+    # Goal 0.1 m ahead: 0.6 m from the obstacle, nearer than B's 0.7.
+    assert goal_in_band(d_o, [0.1, 0.0, 0.0], 0.5, 0.75)
+    assert not goal_in_band(d_o, [0.3, 0.0, 0.0], 0.5, 0.75)  # 0.4 < r_I
+    assert not goal_in_band(d_o, [-0.2, 0.0, 0.0], 0.5, 0.75)  # 0.9 out
+    # Same distance as B (sideways): not nearer by the slack, unless the
+    # caller no longer asks for it (once inside, arriving does not flip it).
+    assert not goal_in_band(d_o, [0.0, 0.01, 0.0], 0.5, 0.75)
+    assert goal_in_band(d_o, [0.0, 0.01, 0.0], 0.5, 0.75, nearer=False)
+
+
+def test_safety_margins_switch_to_the_papers_rule():
+    from uam_drake.control.controller_config import SafetyTaskConfig
+    from uam_drake.control.tasks import safety_margins
+    config = SafetyTaskConfig(engage_margin=0.15, hysteresis=0.1,
+                              goal_band_margin=0.03)
+    assert safety_margins(config, False) == (0.15, 0.1)
+    assert safety_margins(config, True) == (0.03, 0.0)
+
+
+def test_approach_brake_hand_computed():
+    from uam_drake.control.tasks import approach_brake
+    # Obstacle 0.6 m ahead, r_I 0.5, λ_B 1: closing speed capped at 0.1.
+    v = np.array([0.3, 0.2, 0.0, 0.7, 1.0])
+    out = approach_brake([-0.6, 0.0, 0.0], v, 0.5, 1.0)
+    np.testing.assert_allclose(out, [0.1, 0.2, 0.0, 0.7, 1.0])
+    # Inside r_I nothing may close in; moving away is untouched.
+    np.testing.assert_allclose(
+        approach_brake([-0.4, 0.0, 0.0], [0.3, 0.0, 0.0], 0.5, 1.0),
+        [0.0, 0.0, 0.0], atol=1e-15)
+    away = np.array([-0.3, 0.1, 0.0])
+    assert approach_brake([-0.6, 0.0, 0.0], away, 0.5, 1.0) is away
+    # Far away (no obstacle within reach) the command is returned as is.
+    far = np.array([0.3, 0.0, 0.0])
+    assert approach_brake([-5.0, 0.0, 0.0], far, 0.5, 1.0) is far
+    assert approach_brake([-0.6, 0.0, 0.0], far, 0.5, 0.0) is far
+
+
+def test_point_interaction_matrix_against_finite_differences():
+    """ẋ = L [t; Ω] for the normalized image point of a fixed point seen
+    by a camera moving with the twist [t; Ω] in C (central differences of
+    the projection after a small camera motion exp(h [Ω; t]))."""
+    from uam_drake.control.tasks import point_interaction_matrix
+    p_C = np.array([0.12, -0.08, 0.9])
+    L = point_interaction_matrix(p_C)
+    h = 1e-6
+    for k in range(6):
+        twist = np.zeros(6)
+        twist[k] = 1.0
+        values = []
+        for sign in (1.0, -1.0):
+            X_CC2 = exp_se3(sign * h * twist[3:], sign * h * twist[:3])
+            p2 = X_CC2.inverse().multiply(p_C)
+            values.append(p2[:2] / p2[2])
+        np.testing.assert_allclose((values[0] - values[1]) / (2 * h),
+                                   L[:, k], atol=1e-7)
+    with pytest.raises(ValueError):
+        point_interaction_matrix([0.0, 0.0, -1.0])
+
+
+def test_gaze_task_is_the_point_jacobian_on_the_controlled_dof(kin):
+    from uam_drake.control.tasks import gaze_task, point_interaction_matrix
+    q_a = np.array([0.1, 1.1, 0.9, 0.0, 0.2, -0.1])
+    J_qa = kin.camera_jacobian(q_a)
+    p_C = np.array([0.05, 0.1, 0.8])
+    task = gaze_task(p_C, J_qa, gain=2.0)
+    J_S, Jbar_S = split_servo_jacobian(J_qa)
+    L = point_interaction_matrix(p_C)
+    np.testing.assert_allclose(task.jacobian, L @ J_S)
+    np.testing.assert_allclose(task.bar_jacobian, L @ Jbar_S)
+    np.testing.assert_allclose(task.error, [0.0625, 0.125])
+    np.testing.assert_allclose(task.rate, [-0.125, -0.25])
+    assert gaze_task([0.0, 0.0, -0.5], J_qa, 1.0) is None

@@ -1,7 +1,7 @@
 """The ``uam-drake`` command line.
 
     uam-drake simulate [SCENARIO.yaml] [--out DIR] [--features SOURCE] [--meshcat]
-    uam-drake sweep [SCENARIO.yaml] [--runs N] [--jobs J] [--dask ADDRESS]
+    uam-drake sweep [SCENARIO.yaml] [--runs N] [--jobs J] [--obstacle approach|servo] [--dask ADDRESS]
     uam-drake analyze [SCENARIO.yaml] [--out DIR] [--skip-linearization]
     uam-drake free-camera [SCENARIO.yaml] [--out DIR] [--no-replay]
     uam-drake fig2 [--out DIR] [--seeds N] [--jobs J]
@@ -168,7 +168,12 @@ def _sweep(args) -> int:
     summary = WriteSweep(rows, out)
     _log.info("wrote %s/: results.csv, summary.json, table.md\n%s", out,
               (out / "table.md").read_text().rstrip())
-    crashed = [r for r in rows if r["status"] != "ok"]
+    skipped = [r for r in rows if str(r["status"]).startswith("skipped")]
+    if skipped:
+        _log.info("%d seeds skipped (%s): no room for the pole on their "
+                  "servo path", len(skipped),
+                  " ".join(str(r["seed"]) for r in skipped))
+    crashed = [r for r in rows if r["status"] != "ok" and r not in skipped]
     for row in crashed:
         _log.error("crashed: variant %s, seed %s: %s", row["variant"],
                    row["seed"], row["status"])
@@ -429,9 +434,13 @@ def MakeParser() -> argparse.ArgumentParser:
     p.add_argument("--law", nargs="*", default=None,
                    choices=["hierarchical", "weighted_sum"],
                    help="laws to compare")
-    p.add_argument("--obstacle", action="store_true",
-                   help="put a random pole beside each run's approach route "
-                        "(the safety task deflects it)")
+    p.add_argument("--obstacle", default="none",
+                   choices=["none", "approach", "servo"],
+                   help="a random pole per run: 'approach' beside the "
+                        "approach route, 'servo' on or near B's servo path "
+                        "(head-on included; each run is flown once "
+                        "without it first to find that path); default: "
+                        "none")
     p.add_argument("--wind-speed", action="store_true",
                    help="with a windy base scenario, draw each run's mean "
                         "wind speed (0.5-1.5 times the base's) as well as "

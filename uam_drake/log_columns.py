@@ -85,7 +85,8 @@ MISSION_STATE = [
     "time_to_target, mission time of convergence (-1 none) [s]",
     "last_z [m]", "still_time, descending without moving [s]",
     "hold_time, in the precision-hold phase [s]",
-    "hold_start, mission time the precision hold began (-1 none) [s]"]
+    "hold_start, mission time the precision hold began (-1 none) [s]",
+    "land_stage, 0 stow / 1 return / 2 descend", "stage_time [s]"]
 
 CONTROLLER_FAULT = ["controller fault, command zeroed [0/1]"]
 OBSTACLE_DISTANCE = ["distance from B to the nearest obstacle [m]"]

@@ -36,8 +36,9 @@ class SweepCase:
     seed: int
     variant: str = "default"
     patch: dict = field(default_factory=dict)
-    # A random pole beside the approach route (RandomMission's obstacle).
-    obstacle: bool = False
+    # RandomMission's pole: "none", "approach" (beside the approach
+    # route) or "servo" (on or near B's servo path).
+    obstacle: str = "none"
     # Draw the mean wind's speed too (RandomWind), not only its direction.
     wind_speed: bool = False
 
@@ -73,7 +74,46 @@ def _camera_in_body(scenario: Scenario) -> RigidTransform:
 _X_BC_CACHE = {}
 
 
-def RandomMission(base: Scenario, seed: int, obstacle: bool = False
+OBSTACLE_KINDS = ("none", "approach", "servo")
+# The sweep's pole: a vertical cylinder [m].
+POLE_RADIUS = 0.03
+POLE_HEIGHT = 3.0
+# "servo": the largest lateral offset of the pole's axis from B's servo
+# line [m].
+SERVO_POLE_OFFSET = 0.3
+# ... and its surface at least r_I + this [m] from B at the servo's start
+# and end (never inside r_I there, with room for the safety task's
+# engagement margin near a goal; controller.safety.goal_band_margin).
+SERVO_POLE_CLEARANCE = 0.05
+
+
+class NoRoomForPole(ValueError):
+    """The servo path is too short for a pole on or near it that keeps r_I
+    from both of its ends."""
+
+
+def _obstacle_kind(obstacle) -> str:
+    """``obstacle`` as one of OBSTACLE_KINDS (True = "approach", False =
+    "none", the booleans of the earlier API)."""
+    if obstacle is True:
+        return "approach"
+    if obstacle is False or obstacle is None:
+        return "none"
+    if obstacle not in OBSTACLE_KINDS:
+        raise ValueError(f"obstacle must be one of {OBSTACLE_KINDS}, got "
+                         f"{obstacle!r}")
+    return obstacle
+
+
+def _pole(p_xy):
+    from uam_drake.plant.config import ObstacleConfig
+    return ObstacleConfig(shape="cylinder", size=[POLE_RADIUS, POLE_HEIGHT],
+                          pose=Pose(translation=[float(p_xy[0]),
+                                                 float(p_xy[1]),
+                                                 0.5 * POLE_HEIGHT]))
+
+
+def RandomMission(base: Scenario, seed: int, obstacle="none"
                   ) -> Scenario:
     """A seeded random mission around ``base``: the start moved by up to
     ±0.3 m and ±15° of heading, the approach waypoint by ±0.15 m, and a
@@ -81,11 +121,22 @@ def RandomMission(base: Scenario, seed: int, obstacle: bool = False
     level hover with the arm at mid-range, shifted by up to ±0.05 m and
     yawed by up to ±10° about the vertical through the aim point.
 
-    With ``obstacle``, a vertical pole (3 cm radius) stands beside the
-    route from the start to the waypoint, 0.45–0.75 m from it (inside the
-    safety task's engagement band r_I + m for the default 0.5 + 0.15 m, so
-    the approach is deflected), and at least r_I + m from the start, the
-    waypoint and the goal's base position."""
+    ``obstacle`` (OBSTACLE_KINDS; True means "approach"):
+
+    - "approach": a vertical pole (3 cm radius) stands beside the route
+      from the start to the waypoint, 0.45–0.75 m from it (inside the
+      safety task's engagement band r_I + m for the default 0.5 + 0.15 m,
+      so the approach is deflected), and at least r_I + m from the start,
+      the waypoint and the goal's base position.
+    - "servo": the mission is flown once without the pole to find B's
+      servo path (B where the servo starts and where it ends), and the
+      pole goes on or near that straight line (:func:`pole_near_segment`:
+      its axis 0–0.3 m beside it, head-on included), its surface at least
+      r_I + 0.05 m from B at the servo's start and end. A path too short
+      for that (under about 0.9 m: the servo started late) raises NoRoomForPole
+      (the sweep records the seed as skipped). Drawing it costs one
+      mission run."""
+    kind = _obstacle_kind(obstacle)
     scenario = copy.deepcopy(base)
     scenario.seed = int(seed)
     rng = np.random.default_rng([int(seed), 0x5EEF])
@@ -123,18 +174,22 @@ def RandomMission(base: Scenario, seed: int, obstacle: bool = False
     scenario.station.initial_base_position = list(map(float, start))
     scenario.station.initial_yaw_deg = float(
         base.station.initial_yaw_deg + rng.uniform(-15, 15))
-    if obstacle:
-        safety = base.controller.safety
+    safety = base.controller.safety
+    if kind == "approach":
         clear = safety.inflation_radius + safety.engage_margin
         p_obstacle = _obstacle_beside(
             rng, start[:2], waypoint[:2], [start[:2], waypoint[:2],
                                            X_WB_goal.translation()[:2]],
             clear)
-        from uam_drake.plant.config import ObstacleConfig
         scenario.station.obstacles = list(base.station.obstacles) + [
-            ObstacleConfig(shape="cylinder", size=[0.03, 3.0], pose=Pose(
-                translation=[float(p_obstacle[0]), float(p_obstacle[1]),
-                             1.5]))]
+            _pole(p_obstacle)]
+    elif kind == "servo":
+        a, b = servo_segment(scenario)
+        p_obstacle = pole_near_segment(
+            rng, a, b, SERVO_POLE_OFFSET,
+            safety.inflation_radius + SERVO_POLE_CLEARANCE + POLE_RADIUS)
+        scenario.station.obstacles = list(base.station.obstacles) + [
+            _pole(p_obstacle)]
     return scenario
 
 
@@ -161,6 +216,47 @@ def RandomWind(scenario: Scenario, seed: int, speed: bool = False
                           float(factor * horizontal * np.sin(direction)),
                           float(wind.mean_velocity[2])]
     return scenario
+def servo_segment(scenario: Scenario):
+    """B's horizontal position (2,) where the servo starts and where it
+    ends, from one run of ``scenario`` (raises RuntimeError if it never
+    servos)."""
+    from uam_drake.control.mission import HOLD, SERVO
+    from uam_drake.mission.diagram import RunMission
+    scenario = copy.deepcopy(scenario)
+    scenario.mission.hold_duration = 0.0   # what follows does not matter
+    result = RunMission(scenario)
+    servo = np.flatnonzero((result.phase == SERVO)
+                           | (result.phase == HOLD))
+    if servo.size == 0:
+        raise RuntimeError("the mission without the pole never servos")
+    p = result.state[:, 4:6]          # p_WB (x, y) of the plant state
+    return p[servo[0]].copy(), p[servo[-1]].copy()
+
+
+def pole_near_segment(rng, a, b, max_offset, clear_a, clear_b=None,
+                      tries=1000):
+    """A point whose distance from the line a→b is 0–``max_offset``
+    (uniform, either side, 0 = head-on), at 10–90 % of the segment, and at
+    least ``clear_a`` from a and ``clear_b`` (default ``clear_a``) from b
+    (rejection sampling). Raises ValueError when the segment is too short
+    for any such point."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    clear_b = clear_a if clear_b is None else clear_b
+    length = np.linalg.norm(b - a)
+    if not length > 0.0:
+        raise NoRoomForPole("the servo path has no length")
+    direction = (b - a) / length
+    left = np.array([-direction[1], direction[0]])
+    for _ in range(tries):
+        p = (a + rng.uniform(0.1, 0.9) * (b - a)
+             + rng.choice([-1.0, 1.0]) * rng.uniform(0.0, max_offset)
+             * left)
+        if (np.linalg.norm(p - a) >= clear_a
+                and np.linalg.norm(p - b) >= clear_b):
+            return p
+    raise NoRoomForPole(f"servo path {length:.2f} m: no pole within "
+                        f"{max_offset:.2f} m of it, {clear_a:.2f} m from "
+                        f"its start and {clear_b:.2f} m from its end")
 
 
 def _obstacle_beside(rng, a, b, keep_clear, clear, tries=1000):
@@ -197,6 +293,8 @@ def RunCase(base: Scenario, case: SweepCase) -> dict:
         row.update(status="ok", **{k: summary[k] for k in (
             "success", "aborted", *METRICS, "focal_length_estimate")})
         row["collisions"] = int(row["collisions"])
+    except NoRoomForPole as e:   # recorded, not a run of the controller
+        row.update(status=f"skipped: {e}", success=False)
     except Exception as e:  # recorded, never dropped
         row.update(status=f"crashed: {type(e).__name__}: {e}",
                    success=False)
@@ -240,15 +338,19 @@ def RunSweep(base: Scenario, cases, *, jobs: int = 2, dask_address=None,
 
 
 def Summarize(rows) -> dict:
-    """Per variant: runs, crashes, success rate, the runs with a collision
-    and mean ± std of every metric (over the successful runs for
-    time_to_target, all ok runs otherwise)."""
+    """Per variant: runs, skipped seeds (no mission drawn: a servo path
+    without room for the pole; not runs), crashes, success rate over the
+    runs, the runs with a collision and mean ± std of every metric (over
+    the successful runs for time_to_target, all ok runs otherwise)."""
     out = {}
     for variant in dict.fromkeys(r["variant"] for r in rows):
-        mine = [r for r in rows if r["variant"] == variant]
+        drawn = [r for r in rows if r["variant"] == variant]
+        mine = [r for r in drawn
+                if not str(r["status"]).startswith("skipped")]
         ok = [r for r in mine if r["status"] == "ok"]
         good = [r for r in ok if r["success"]]
-        entry = dict(runs=len(mine), crashed=len(mine) - len(ok),
+        entry = dict(runs=len(mine), skipped=len(drawn) - len(mine),
+                     crashed=len(mine) - len(ok),
                      success_rate=len(good) / len(mine) if mine else 0.0,
                      runs_with_collisions=sum(
                          1 for r in ok if r.get("collisions", 0) > 0))
@@ -283,16 +385,19 @@ def WriteSweep(rows, folder) -> dict:
             return "—"
         return (f"{scale * stat['mean']:.{digits}f} ± "
                 f"{scale * stat['std']:.{digits}f}")
-    lines = ["| variant | runs | crashed | success | time to target [s] | "
+    lines = ["| variant | runs (skipped) | crashed | success | "
+             "time to target [s] | "
              "final pos. err. [mm] | final orient. err. [mrad] | "
              "hold RMS pos. err. [mm] | hold RMS orient. err. [mrad] | "
              "min obstacle dist. [m] | max joint-limit violation [rad] | "
              "runs with collisions |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for variant, s in summary.items():
+        runs = (f"{s['runs']} ({s['skipped']})" if s['skipped']
+                else f"{s['runs']}")
         lines.append(
-            f"| {variant} | {s['runs']} | {s['crashed']} | "
-            f"{s['success_rate']:.0%} | {fmt(s['time_to_target'])} | "
+            f"| {variant} | {runs} | {s['crashed']} | "
+            f"{s['success_rate']:.1%} | {fmt(s['time_to_target'])} | "
             f"{fmt(s['final_position_error'], 1000)} | "
             f"{fmt(s['final_orientation_error'], 1000)} | "
             f"{fmt(s['hold_rms_position_error'], 1000)} | "
@@ -301,7 +406,7 @@ def WriteSweep(rows, folder) -> dict:
             f"{s['max_joint_limit_violation']['max']:.3f} | "
             f"{s['runs_with_collisions']} |"
             if s['min_obstacle_distance']['min'] is not None else
-            f"| {variant} | {s['runs']} | {s['crashed']} | "
-            f"{s['success_rate']:.0%} | — | — | — | — | — | — | — | — |")
+            f"| {variant} | {runs} | {s['crashed']} | "
+            f"{s['success_rate']:.1%} | — | — | — | — | — | — | — | — |")
     (folder / "table.md").write_text("\n".join(lines) + "\n")
     return summary

@@ -136,6 +136,20 @@ class MissionConfig:
     hold_settle_fraction: float = 0.1
     # ...or after this long in the precision-hold phase [s].
     hold_settle_timeout: float = 15.0
+    # The landing's first stage: the arm returns to its take-off (stowed)
+    # pose at q̇ = stow_gain (q_stow − q_a) [1/s], at most stow_speed
+    # [rad/s] per joint; stowed within stow_tolerance [rad] on every joint,
+    # or given up after stow_timeout [s].
+    stow_gain: float = 2.0
+    stow_speed: float = 0.5
+    stow_tolerance: float = 0.02
+    stow_timeout: float = 5.0
+    # Then the vehicle flies back over the take-off point (clear ground)
+    # and descends once within landing_tolerance [m] of it horizontally.
+    landing_tolerance: float = 0.05
+    # ... or, if the safety task keeps it from getting there, descends
+    # where it is after return_timeout [s] of the return.
+    return_timeout: float = 20.0
 
 
 def ValidateServoConfig(v: ServoConfig, p: str = "servo"):
@@ -189,7 +203,8 @@ def ValidateMissionConfig(m: MissionConfig, p: str = "mission"):
             "needs one heading per waypoint, or none")
     for name in ("cruise_speed", "position_gain", "yaw_gain",
                  "waypoint_tolerance", "lost_timeout", "servo_timeout",
-                 "landing_speed"):
+                 "landing_speed", "stow_gain", "stow_speed", "stow_tolerance",
+                 "stow_timeout", "landing_tolerance", "return_timeout"):
         Require(getattr(m, name) > 0, f"{p}.{name}", "must be positive")
     Require(m.in_view_frames >= 1, f"{p}.in_view_frames", "must be ≥ 1")
     Require(0 < m.convergence_margin <= 1, f"{p}.convergence_margin",

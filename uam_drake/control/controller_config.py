@@ -60,6 +60,32 @@ class SafetyTaskConfig:
     # of its own and is blocked entirely for the lower tasks, with the same
     # push-away velocity.
     activation: str = "direction"
+    # Gain λ_E [-] of the tangential escape (beyond the paper): while the
+    # task is engaged, the speed it takes from the motion toward the
+    # obstacle is given back, times λ_E, along the horizontal tangent of the
+    # inflation sphere by a task right under it (tasks.escape_task), so a
+    # head-on approach slides round the obstacle instead of stalling. 0
+    # switches the escape off.
+    escape_gain: float = 1.0
+    # Largest speed of that tangential escape [m/s] (slow enough for the
+    # servo, below it, to keep the target in view).
+    escape_speed: float = 0.15
+    # Gain λ_V [1/s] of the gaze task that rides with the escape (beyond the
+    # paper): while escaping, the target's centroid is held on the optical
+    # axis, above the servo, so the target stays in view (tasks.gaze_task).
+    # 0 leaves it out.
+    gaze_gain: float = 1.0
+    # Gain λ_B [1/s] of the approach brake (beyond the paper), engaged or
+    # not: the base's speed toward the nearest obstacle is capped at
+    # λ_B (‖d_o‖ − r_I) (tasks.approach_brake), so at cruise speed the
+    # vehicle slows down from about r_I + 0.4 m/s / λ_B on. 0 switches it off.
+    brake_gain: float = 1.0
+    # Engagement margin [m] used instead of engage_margin (and no
+    # hysteresis band) while the goal lies inside the band
+    # r_I + goal_band_margin … r_I + engage_margin + hysteresis, nearer the
+    # obstacle than B (tasks.safety_margins; at most engage_margin): the
+    # configured margins would keep such a goal out of reach.
+    goal_band_margin: float = 0.03
 
 
 @dataclass
@@ -255,6 +281,15 @@ def ValidateTaskPriorityConfig(config: TaskPriorityConfig,
             f"must be ≥ 0 m, got {s.engage_margin}")
     Require(s.activation_time >= 0, f"{p}.safety.activation_time",
             f"must be ≥ 0 s, got {s.activation_time}")
+    Require(s.escape_gain >= 0, f"{p}.safety.escape_gain",
+            f"must be ≥ 0, got {s.escape_gain}")
+    _positive(s.escape_speed, f"{p}.safety.escape_speed")
+    Require(s.gaze_gain >= 0, f"{p}.safety.gaze_gain",
+            f"must be ≥ 0, got {s.gaze_gain}")
+    Require(s.brake_gain >= 0, f"{p}.safety.brake_gain",
+            f"must be ≥ 0, got {s.brake_gain}")
+    Require(s.goal_band_margin >= 0, f"{p}.safety.goal_band_margin",
+            f"must be ≥ 0 m, got {s.goal_band_margin}")
     Require(0 <= s.axis_threshold < s.inflation_radius,
             f"{p}.safety.axis_threshold",
             "must be in [0, inflation_radius) m, got "

@@ -19,7 +19,9 @@ from uam_drake.control.controller_config import SafetyTaskConfig
 from uam_drake.control.estimator import STATUS_OK
 from uam_drake.control.hierarchy import solve_hierarchy
 from uam_drake.control.tasks import (
-    SafetyState, obstacle_offset, safety_task, smooth_activation,
+    SafetyState, approach_brake, escape_task, goal_in_band,
+    obstacle_in_the_way,
+    obstacle_offset, safety_margins, safety_task, smooth_activation,
     update_safety)
 from uam_drake.control.config import MissionConfig, SuccessCriteria
 from uam_drake.vision.upnp import fit_rigid_transform
@@ -34,6 +36,9 @@ PHASE_NAMES = ("takeoff", "approach", "servo", "hold", "land", "landed",
 # Touchdown: vertical speed below this [m/s] for this long [s] while landing.
 TOUCHDOWN_SPEED = 0.03
 TOUCHDOWN_TIME = 1.0
+# The stages of the landing phase: stow the arm in place, fly back over
+# the take-off point at the same altitude, descend.
+STOW, RETURN, DESCEND = range(3)
 
 
 @dataclass(frozen=True)
@@ -63,12 +68,14 @@ class MissionState:
     hold_time: float = 0.0    # [s] in the precision-hold phase
     hold_start: float = -1.0  # [s] mission time the precision hold began
     #                           (after its settling; -1 not yet)
+    land_stage: int = STOW    # STOW, RETURN or DESCEND while landing
+    stage_time: float = 0.0   # [s] in the current landing stage
 
     FIELDS = ("phase", "waypoint", "in_view", "converged", "lost_time",
               "servo_time", "hold_x", "hold_y", "hold_z", "hold_yaw",
               "start_x", "start_y", "start_z", "start_yaw", "success",
               "aborted", "time_to_target", "last_z", "still_time",
-              "hold_time", "hold_start")
+              "hold_time", "hold_start", "land_stage", "stage_time")
 
     def to_vector(self) -> np.ndarray:
         return np.array([float(getattr(self, f)) for f in self.FIELDS])
@@ -77,7 +84,7 @@ class MissionState:
     def from_vector(x) -> "MissionState":
         values = dict(zip(MissionState.FIELDS, x))
         for name in ("phase", "waypoint", "in_view", "converged", "success",
-                     "aborted"):
+                     "aborted", "land_stage"):
             values[name] = int(round(values[name]))
         return MissionState(**values)
 
@@ -140,7 +147,7 @@ def _precision_step(s: MissionState, *, t, p_WB, rpy, camera_error,
                         hold_yaw=rpy[2], converged=0)
         s = replace(s, lost_time=s.lost_time + dt)
         if s.lost_time > config.lost_timeout:
-            s = replace(s, phase=LAND, hold_x=p_WB[0], hold_y=p_WB[1])
+            s = _begin_landing(s, p_WB)
         return s
     s = replace(s, lost_time=0.0)
     if s.hold_start < 0.0:
@@ -150,17 +157,34 @@ def _precision_step(s: MissionState, *, t, p_WB, rpy, camera_error,
                 or s.hold_time >= config.hold_settle_timeout - 1e-9):
             s = replace(s, hold_start=t)
     elif t - s.hold_start >= config.hold_duration - 1e-9:
-        s = replace(s, phase=LAND, hold_x=p_WB[0], hold_y=p_WB[1])
+        s = _begin_landing(s, p_WB)
     return s
+def _begin_landing(s: MissionState, p_WB, **changes) -> MissionState:
+    """The switch to LAND: its first stage (stow) holds where it starts."""
+    return replace(s, phase=LAND, land_stage=STOW, stage_time=0.0,
+                   hold_x=float(p_WB[0]), hold_y=float(p_WB[1]),
+                   hold_z=float(p_WB[2]), **changes)
 
 
 def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
                  camera_error, controller_ok: bool, config: MissionConfig,
-                 criteria: SuccessCriteria, period: float):
+                 criteria: SuccessCriteria, period: float,
+                 arm_stowed: bool = True):
     """One supervisor step: the new state and whether the controller's
     commands pass through (servo and precision-hold phases).
     ``camera_error`` is the estimated (position, orientation) error or None
-    when unknown; ``period`` [s] is the supervisor's (the camera period)."""
+    when unknown; ``period`` [s] is the supervisor's (the camera period);
+    ``arm_stowed``: the arm is at its stowed pose (ends the landing's first
+    stage).
+
+    The landing (beyond the paper: it never strikes the target or lands
+    beside it) goes through three stages: STOW (hold in place while the arm
+    returns to its stowed pose, or ``stow_timeout``), RETURN (fly back over
+    the take-off point at the same altitude, to within
+    ``landing_tolerance``, or ``return_timeout``: e.g. the safety task
+    keeps it off a take-off point beside an obstacle), DESCEND (straight
+    down there until touchdown). The take-off point is clear ground: the
+    vehicle stood there."""
     dt = period
     s = state
     if s.phase == TAKEOFF:
@@ -178,8 +202,7 @@ def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
             # Nothing in view at the end of the route: wait, then give up.
             s = replace(s, lost_time=s.lost_time + dt)
             if s.lost_time > config.lost_timeout:
-                s = replace(s, phase=LAND, aborted=1, hold_x=p_WB[0],
-                            hold_y=p_WB[1])
+                s = _begin_landing(s, p_WB, aborted=1)
     elif s.phase in (SERVO, HOLD):
         s = replace(s, servo_time=s.servo_time + dt)
         if s.phase == SERVO and not (servo_ok and controller_ok):
@@ -192,8 +215,7 @@ def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
             else:
                 s = replace(s, lost_time=s.lost_time + dt)
                 if s.lost_time > config.lost_timeout:
-                    s = replace(s, phase=LAND, aborted=1, hold_x=p_WB[0],
-                                hold_y=p_WB[1])
+                    s = _begin_landing(s, p_WB, aborted=1)
         if s.phase == SERVO and camera_error is not None:
             inside = _under(camera_error, config.convergence_margin,
                             criteria)
@@ -201,25 +223,35 @@ def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
             if s.converged >= config.converged_frames:
                 # Converged: the time to target is now; the precision hold
                 # (if any) follows before landing.
-                s = replace(s, success=1, time_to_target=t, hold_x=p_WB[0],
-                            hold_y=p_WB[1])
+                s = replace(s, success=1, time_to_target=t)
                 s = (replace(s, phase=PRECISION, converged=0, lost_time=0.0)
-                     if config.hold_duration > 0.0 else replace(s, phase=LAND))
+                     if config.hold_duration > 0.0
+                     else _begin_landing(s, p_WB))
         if s.phase in (SERVO, HOLD) and s.servo_time > config.servo_timeout:
-            s = replace(s, phase=LAND, aborted=1, hold_x=p_WB[0],
-                        hold_y=p_WB[1])
+            s = _begin_landing(s, p_WB, aborted=1)
     elif s.phase == PRECISION:
         s = _precision_step(s, t=t, p_WB=p_WB, rpy=rpy,
                             camera_error=camera_error,
                             ok=servo_ok and controller_ok, config=config,
                             criteria=criteria, dt=dt)
     elif s.phase == LAND:
-        # Touchdown: back at the take-off height, or no longer descending
-        # for TOUCHDOWN_TIME (landed on something higher than the start).
-        still = abs(p_WB[2] - s.last_z) < TOUCHDOWN_SPEED * dt
-        s = replace(s, still_time=s.still_time + dt if still else 0.0)
-        if p_WB[2] < s.start_z + 0.02 or s.still_time >= TOUCHDOWN_TIME:
-            s = replace(s, phase=LANDED)
+        s = replace(s, stage_time=s.stage_time + dt)
+        if s.land_stage == STOW and (
+                arm_stowed or s.stage_time > config.stow_timeout):
+            s = replace(s, land_stage=RETURN, stage_time=0.0)
+        if s.land_stage == RETURN and (math.hypot(
+                p_WB[0] - s.start_x, p_WB[1] - s.start_y)
+                < config.landing_tolerance
+                or s.stage_time > config.return_timeout):
+            s = replace(s, land_stage=DESCEND, stage_time=0.0)
+        if s.land_stage == DESCEND:
+            # Touchdown: back at the take-off height, or no longer
+            # descending for TOUCHDOWN_TIME (landed on something higher
+            # than the start).
+            still = abs(p_WB[2] - s.last_z) < TOUCHDOWN_SPEED * dt
+            s = replace(s, still_time=s.still_time + dt if still else 0.0)
+            if p_WB[2] < s.start_z + 0.02 or s.still_time >= TOUCHDOWN_TIME:
+                s = replace(s, phase=LANDED)
     return replace(s, last_z=float(p_WB[2]))
 
 
@@ -228,6 +260,39 @@ def servo_commands(state: MissionState) -> bool:
     the precision hold while the servo is available."""
     return state.phase == SERVO or (state.phase == PRECISION
                                     and state.lost_time == 0.0)
+def phase_target(state: MissionState, p_WB, config: MissionConfig):
+    """The position p_WB the supervisor's own command heads for in its
+    non-servo phases (None when landed)."""
+    if state.phase == TAKEOFF:
+        return np.array([state.start_x, state.start_y,
+                         state.start_z + config.takeoff_altitude])
+    if state.phase == APPROACH:
+        if state.waypoint < len(config.waypoints):
+            return np.asarray(config.waypoints[state.waypoint], float)
+        if config.waypoints:
+            return np.asarray(config.waypoints[-1], float)
+        return np.array([state.start_x, state.start_y,
+                         state.start_z + config.takeoff_altitude])
+    if state.phase in (HOLD, PRECISION) or (state.phase == LAND
+                                            and state.land_stage == STOW):
+        return np.array([state.hold_x, state.hold_y, state.hold_z])
+    if state.phase == LAND and state.land_stage == RETURN:
+        return np.array([state.start_x, state.start_y, state.hold_z])
+    if state.phase == LAND:
+        return np.array([state.start_x, state.start_y, p_WB[2]])
+    return None
+
+
+def stow_command(q_a, q_stow, config: MissionConfig) -> np.ndarray:
+    """Arm rates toward the stowed pose: q̇ = k (q_stow − q_a), the whole
+    vector scaled (direction kept) to at most ``config.stow_speed`` per
+    joint (k = ``config.stow_gain``)."""
+    qdot = config.stow_gain * (np.asarray(q_stow, float)
+                               - np.asarray(q_a, float))
+    peak = float(np.max(np.abs(qdot))) if qdot.size else 0.0
+    if peak > config.stow_speed:
+        qdot *= config.stow_speed / peak
+    return qdot
 
 
 def phase_command(state: MissionState, p_WB, rpy, config: MissionConfig):
@@ -254,11 +319,12 @@ def phase_command(state: MissionState, p_WB, rpy, config: MissionConfig):
         return hold_command(p_WB, rpy, (state.hold_x, state.hold_y,
                                         state.hold_z), state.hold_yaw, config)
     if state.phase == LAND:
-        command = hold_command(p_WB, rpy, (state.hold_x, state.hold_y,
-                                           p_WB[2]), rpy[2], config)
-        # Straight down at the landing speed, in B.
-        command[:3] += _R_WB(rpy).T @ np.array(
-            [0.0, 0.0, -config.landing_speed])
+        command = hold_command(p_WB, rpy, phase_target(state, p_WB, config),
+                               rpy[2], config)
+        if state.land_stage == DESCEND:
+            # Straight down at the landing speed, in B.
+            command[:3] += _R_WB(rpy).T @ np.array(
+                [0.0, 0.0, -config.landing_speed])
         return command
     if state.phase == LANDED:
         return np.array([0.0, 0.0, -0.1, 0.0])  # keep it pressed down
@@ -266,28 +332,52 @@ def phase_command(state: MissionState, p_WB, rpy, config: MissionConfig):
 
 
 def safety_filter(command, obstacle_vectors, state: SafetyState,
-                  config: SafetyTaskConfig, dt: float):
+                  config: SafetyTaskConfig, dt: float, goal_B=None):
     """The supervisor's own base command (take-off, approach, hold, land)
     through the same safety task the controller puts on top of its stack
     (Eqs. 32–34 with the engagement margin, hysteresis and smooth
     activation of :func:`update_safety`): q̇ = J_I^# σ̃_I + N_I u, with the
-    command u = [ν_B, ω_z] as the only lower task. Returns (filtered
-    command (4), new SafetyState, obstacle distance [m])."""
-    u = np.asarray(command, dtype=float)
+    command u = [ν_B, ω_z] as the only lower task, and, with
+    ``config.escape_gain`` > 0, the tangential escape of
+    :func:`uam_drake.control.tasks.escape_task` between the two (the part
+    of u into the obstacle given back along the sphere's tangent, when the
+    obstacle stands between B and ``goal_B``, the displacement (3, in B)
+    to the command's target, or always if None); u is
+    first capped by :func:`uam_drake.control.tasks.approach_brake`. Returns
+    (filtered command (4), new SafetyState, obstacle distance [m])."""
     d_o = obstacle_offset(obstacle_vectors)
+    u = approach_brake(d_o, np.asarray(command, dtype=float),
+                       config.inflation_radius, config.brake_gain)
     distance = float(np.linalg.norm(d_o))
+    blocking = goal_B is None or obstacle_in_the_way(
+        d_o, goal_B, config.inflation_radius + config.engage_margin)
+    inside = goal_B is not None and goal_in_band(
+        d_o, goal_B, config.inflation_radius + config.goal_band_margin,
+        config.inflation_radius
+        + config.engage_margin + config.hysteresis,
+        nearer=not state.inside > 0.5)
+    state = replace(state, inside=float(inside))
+    margin, band = safety_margins(config, inside)
     leaving = float(d_o @ u[:3]) >= 0.0
     state = update_safety(distance, state, config.inflation_radius,
-                          config.hysteresis, config.activation_time, dt,
-                          leaving, config.engage_margin)
+                          band, config.activation_time, dt,
+                          leaving, margin)
     activation = smooth_activation(state.ramp)
     if activation <= 0.0:
         return u.copy(), state, distance
-    task = safety_task(d_o, True, config.inflation_radius
-                       + config.engage_margin, config.gain,
-                       config.hysteresis, config.axis_threshold,
+    task = safety_task(d_o, True, config.inflation_radius + margin,
+                       config.gain, band, config.axis_threshold,
                        num_arm_joints=0, activation=config.activation)[0]
-    result = solve_hierarchy([task.jacobian, np.eye(4)], [task.rate, u],
+    jacobians, rates = [task.jacobian], [task.rate]
+    if config.escape_gain > 0.0 and blocking:
+        escape, side = escape_task(d_o, u[:3], state.side,
+                                   config.escape_gain, config.escape_speed,
+                                   num_arm_joints=0)
+        state = replace(state, side=side)
+        if escape is not None:
+            jacobians.append(escape.jacobian)
+            rates.append(escape.rate)
+    result = solve_hierarchy(jacobians + [np.eye(4)], rates + [u],
                              check=False)
     filtered = activation * result.velocity + (1.0 - activation) * u
     return filtered, state, distance
@@ -336,7 +426,7 @@ class MissionSupervisor(LeafSystem):
                  desired_control_points_C, initial_position,
                  initial_yaw: float, period: float, offset: float = 0.0,
                  safety: SafetyTaskConfig = None,
-                 num_obstacle_vectors: int = 1):
+                 num_obstacle_vectors: int = 1, stow_position=None):
         super().__init__()
         self.set_name("MissionSupervisor")
         self._config = config
@@ -364,7 +454,15 @@ class MissionSupervisor(LeafSystem):
         if safety is not None:
             self._obstacles = self.DeclareVectorInputPort(
                 "obstacle_vectors", BasicVector(3 * num_obstacle_vectors))
-        self._safety_state = self.DeclareDiscreteState(2)
+        self._safety_state = self.DeclareDiscreteState(4)
+        # With ``stow_position`` (the arm's take-off pose q_a [rad]), the
+        # landing first stows the arm, read on ``arm_position``.
+        self._stow = None
+        self._arm_position = None
+        if stow_position is not None:
+            self._stow = np.asarray(stow_position, dtype=float).reshape(6)
+            self._arm_position = self.DeclareVectorInputPort(
+                "arm_position", BasicVector(6))
         p = np.asarray(initial_position, dtype=float)
         initial = MissionState(start_x=p[0], start_y=p[1], start_z=p[2],
                                start_yaw=initial_yaw, hold_x=p[0],
@@ -411,11 +509,17 @@ class MissionSupervisor(LeafSystem):
             # Odometry lost: hover in place with the arm still.
             discrete_state.get_mutable_vector(self._commands).SetZero()
             return
+        q_a = (self._arm_position.Eval(context) if self._stow is not None
+               else None)
+        if q_a is not None and not np.all(np.isfinite(q_a)):
+            q_a = None
+        stowed = (q_a is None or float(np.max(np.abs(q_a - self._stow)))
+                  < self._config.stow_tolerance)
         state = mission_step(state, t=context.get_time(), p_WB=p_WB, rpy=rpy,
                              servo_ok=servo_ok, camera_error=error,
                              controller_ok=controller_ok,
                              config=self._config, criteria=self._criteria,
-                             period=self._period)
+                             period=self._period, arm_stowed=stowed)
         if servo_commands(state):
             base = self._base.Eval(context)
             arm = self._arm.Eval(context)
@@ -428,13 +532,21 @@ class MissionSupervisor(LeafSystem):
                 x = context.get_discrete_state(self._safety_state).value()
                 vectors = self._obstacles.Eval(context)
                 if np.all(np.isfinite(vectors)):
+                    target = phase_target(state, p_WB, self._config)
+                    goal_B = (None if target is None else
+                              _R_WB(rpy).T @ (target - np.asarray(p_WB)))
                     base, safety, _ = safety_filter(
-                        base, vectors, SafetyState(bool(x[0] > 0.5), x[1]),
-                        self._safety, self._period)
+                        base, vectors,
+                        SafetyState(bool(x[0] > 0.5), x[1], x[2], x[3]),
+                        self._safety, self._period, goal_B)
                     discrete_state.get_mutable_vector(
                         self._safety_state).SetFromVector(
-                            [float(safety.engaged), safety.ramp])
-            command = np.concatenate((base, np.zeros(6)))
+                            [float(safety.engaged), safety.ramp,
+                             safety.side, safety.inside])
+            arm = np.zeros(6)
+            if state.phase == LAND and q_a is not None:
+                arm = stow_command(q_a, self._stow, self._config)
+            command = np.concatenate((base, arm))
         discrete_state.get_mutable_vector(self._state).SetFromVector(
             state.to_vector())
         discrete_state.get_mutable_vector(self._commands).SetFromVector(

@@ -8,7 +8,7 @@ bounds and guards against bad values.
 """
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
@@ -18,9 +18,11 @@ from uam_drake.control.controller_config import (
 from uam_drake.control.estimator import STATUS_OK
 from uam_drake.control.hierarchy import Damping, solve_hierarchy
 from uam_drake.control.tasks import (
-    NUM_BASE, SafetyState, Task, UamKinematics, cog_task, joint_limit_task,
-    motion_gamma, motion_weight, obstacle_offset, safety_task, servo_task,
-    smooth_activation, update_safety)
+    NUM_BASE, SafetyState, Task, UamKinematics, approach_brake, cog_task,
+    escape_task, gaze_task, goal_in_band, obstacle_in_the_way,
+    safety_margins,
+    joint_limit_task, motion_gamma, motion_weight, obstacle_offset,
+    safety_task, servo_task, smooth_activation, update_safety)
 
 # Diagnostics layout: MAX_LEVELS blocks of LEVEL_FIELDS (in the order of the
 # configured stack; absent levels are zero with present = 0), then
@@ -42,6 +44,12 @@ NUM_DOF = 10
 # (Σ is the weighted-sum baseline's combined secondary task).
 TASK_VELOCITY_SLOTS = ("I", "S", "G", "L", "Σ")
 TASK_VELOCITIES_SIZE = len(TASK_VELOCITY_SLOTS) * NUM_DOF
+# The escape's tasks (tangential escape E, gaze V): under the safety task
+# while it is engaged, reported in its slot (no diagnostics level).
+ESCAPE_TASKS = ("E", "V")
+# Within r_I + m + b + this [m] of an obstacle the controller estimates
+# whether it stands in the way to the goal.
+NEAR_OBSTACLE = 0.5
 
 
 def UnpackDiagnostics(vector) -> dict:
@@ -118,8 +126,8 @@ def solve_stack(stack, config: TaskPriorityConfig, varpi,
     jacobians = [t.jacobian for t in stack]
     weights = [t.weight for t in stack]
     if config.compensation == "additive":
-        rates = [t.compensated_rate(varpi) if t.name == "S" else t.rate
-                 for t in stack]
+        rates = [t.compensated_rate(varpi) if t.name in ("S", "V")
+                 else t.rate for t in stack]
         return solve_hierarchy(
             jacobians, rates, weights, damping=damping,
             rank_tolerance=config.rank_tolerance, check=False)
@@ -244,6 +252,7 @@ def _step(inputs: ControllerInputs, state: ControllerState, config,
                          sv.far_distance, sv.gamma_margin)
 
     tasks = {}
+    J_qa = None
     if "S" in names:
         J_qa = kin.camera_jacobian(q_a)
         twist = inputs.twist if servo_ok else np.zeros(6)
@@ -263,6 +272,7 @@ def _step(inputs: ControllerInputs, state: ControllerState, config,
     obstacle_distance = 0.0
     activation = 0.0
     result_off = None
+    escape = brake = None
     if "I" in names:
         sc = config.safety
         if inputs.obstacles is not None:
@@ -270,11 +280,34 @@ def _step(inputs: ControllerInputs, state: ControllerState, config,
         else:
             d_o = np.array([-1e3, 0.0, 0.0])  # none
         obstacle_distance = math.sqrt(float(d_o @ d_o))
+        if inputs.obstacles is not None:
+            brake = d_o
         # Inactive: H = 0, so J_I H = 0 and no rate (Eq. 34).
         off = Task("I", np.array([sc.gain * (sc.inflation_radius
                                              - obstacle_distance)]),
                    np.zeros((1, NUM_DOF)), np.zeros((1, 2)),
                    np.zeros(1))
+        # The goal's displacement in B: the camera moves along −σ_S (rate
+        # −Λ_S σ_S), so ≈ −R_BC σ_S[:3]. It tells whether the obstacle is
+        # in the way (then the escape) and whether the goal lies inside
+        # the margins' band (then the paper's radius alone, so the goal
+        # stays reachable). Unknown (no servo estimate): in the way, not
+        # inside.
+        blocking, inside = True, False
+        if (servo_ok and J_qa is not None and inputs.obstacles is not None
+                and obstacle_distance < sc.inflation_radius
+                + sc.engage_margin + sc.hysteresis + NEAR_OBSTACLE):
+            goal_B = -(kin.camera_pose(q_a).rotation().matrix()
+                       @ inputs.sigma[:3])
+            blocking = obstacle_in_the_way(
+                d_o, goal_B, sc.inflation_radius + sc.engage_margin)
+            inside = goal_in_band(d_o, goal_B, sc.inflation_radius
+                                  + sc.goal_band_margin,
+                                  sc.inflation_radius + sc.engage_margin
+                                  + sc.hysteresis,
+                                  nearer=not safety.inside > 0.5)
+        safety = replace(safety, inside=float(inside))
+        margin, band = safety_margins(sc, inside)
         leaving = False
         if safety.engaged and obstacle_distance >= sc.inflation_radius:
             # Release test: does the motion without the safety task
@@ -282,20 +315,35 @@ def _step(inputs: ControllerInputs, state: ControllerState, config,
             result_off = _solve(names, tasks, off, varpi, config, damping)
             leaving = float(d_o @ result_off[0].velocity[:3]) >= 0.0
         safety = update_safety(obstacle_distance, safety,
-                               sc.inflation_radius, sc.hysteresis,
+                               sc.inflation_radius, band,
                                sc.activation_time, period,
-                               leaving, sc.engage_margin)
+                               leaving, margin)
         activation = smooth_activation(safety.ramp)
         # Engaged, the task pushes out to r_I + m + b.
         on = (safety_task(d_o, True,
-                          sc.inflation_radius + sc.engage_margin, sc.gain,
-                          sc.hysteresis, sc.axis_threshold, m,
-                          sc.activation)[0]
+                          sc.inflation_radius + margin, sc.gain,
+                          band, sc.axis_threshold, m, sc.activation)[0]
               if activation > 0.0 else None)
+        if activation > 0.0 and sc.escape_gain > 0.0 and blocking:
+            # The tangential escape from what the clamp blocks of the
+            # motion without the safety task.
+            if result_off is None:
+                result_off = _solve(names, tasks, off, varpi, config,
+                                    damping)
+            escape, side = escape_task(d_o, result_off[0].velocity[:3],
+                                       safety.side, sc.escape_gain,
+                                       sc.escape_speed, m)
+            safety = replace(safety, side=side)
+            if (escape is not None and J_qa is not None and servo_ok
+                    and sc.gaze_gain > 0.0):
+                gaze = gaze_task(c_1, J_qa, sc.gaze_gain)
+                escape = [escape] + ([gaze] if gaze is not None else [])
+            elif escape is not None:
+                escape = [escape]
     else:
         on = off = None
 
-    result_on = (_solve(names, tasks, on, varpi, config, damping)
+    result_on = (_solve(names, tasks, on, varpi, config, damping, escape)
                  if activation > 0.0 else None)
     if activation < 1.0 and result_off is None:
         result_off = _solve(names, tasks, off, varpi, config, damping)
@@ -308,6 +356,9 @@ def _step(inputs: ControllerInputs, state: ControllerState, config,
                 + (1.0 - activation) * result_off[0].velocity)
     report = result_on if activation >= 0.5 else result_off
 
+    if brake is not None:
+        qdot = approach_brake(brake, qdot, config.safety.inflation_radius,
+                              config.safety.brake_gain)
     if acceleration_bound:
         command, s_v, s_a = limit_command(qdot, state.command,
                                           config.limits, period)
@@ -318,7 +369,10 @@ def _step(inputs: ControllerInputs, state: ControllerState, config,
         command, s_a = qdot * s_v, 1.0
     values = []
     result, level_tasks = report
-    for task, level in zip(level_tasks, result.levels):
+    level_pairs = [(task, level) for task, level in zip(level_tasks,
+                                                         result.levels)
+                   if task.name not in ESCAPE_TASKS]   # no slots of their own
+    for task, level in level_pairs:
         sv_values = level.singular_values.tolist()[:MAX_SINGULAR_VALUES]
         error = (math.sqrt(float(task.error @ task.error))
                  if task.name == "S" else float(task.error.sum())
@@ -327,7 +381,7 @@ def _step(inputs: ControllerInputs, state: ControllerState, config,
                    level.nullity] + sv_values + [0.0] * (
                        MAX_SINGULAR_VALUES - len(sv_values))
     values += [0.0] * (len(LEVEL_FIELDS) * (MAX_LEVELS
-                                             - len(level_tasks)))
+                                             - len(level_pairs)))
     values += [LAW_CODES[config.law], gamma, distance, obstacle_distance,
                float(safety.engaged), activation, s_v, s_a,
                float(servo_ok), 0.0]
@@ -340,7 +394,8 @@ def _step(inputs: ControllerInputs, state: ControllerState, config,
         if solved is None or weight <= 0.0:
             continue
         for task, level in zip(solved[1], solved[0].levels):
-            terms[TASK_VELOCITY_SLOTS.index(task.name)] += (
+            slot = "I" if task.name in ESCAPE_TASKS else task.name
+            terms[TASK_VELOCITY_SLOTS.index(slot)] += (
                 weight * level.contribution)
     terms = terms.reshape(-1)
     if not math.isfinite(float(command.sum()) + float(diag.sum())
@@ -349,14 +404,18 @@ def _step(inputs: ControllerInputs, state: ControllerState, config,
     return command, diag, safety, terms
 
 
-def _solve(names, tasks, safety, varpi, config, damping):
-    """The hierarchy (or weighted sum) for one safety variant; returns
+def _solve(names, tasks, safety, varpi, config, damping, escape=None):
+    """The hierarchy (or weighted sum) for one safety variant, with the
+    ``escape`` tasks (None or a list: E, and V when the target is tracked)
+    right under the safety task; returns
     (HierarchyResult, level tasks)."""
     stack = []
     for name in names:
         stack.append(safety if name == "I" else tasks[name])
+        if name == "I" and escape is not None:
+            stack.extend(escape)
     if config.law == "weighted_sum":
-        split = names.index("S") + 1
+        split = [t.name for t in stack].index("S") + 1
         subtasks = stack[split:]
         stack = stack[:split]
         if subtasks:
@@ -484,7 +543,8 @@ class TaskPriorityController(LeafSystem):
             "obstacle_vectors", BasicVector(3 * num_obstacle_vectors))
 
         # State: command (10), fault (1), diagnostics, safety engaged (1),
-        # safety ramp (1).
+        # safety ramp (1), task terms, the escape's side (1), the goal
+        # inside the margins' band (1).
         self._s_cmd = slice(0, NUM_DOF)
         self._s_fault = NUM_DOF
         self._s_diag = slice(NUM_DOF + 1, NUM_DOF + 1 + DIAGNOSTICS_SIZE)
@@ -492,7 +552,9 @@ class TaskPriorityController(LeafSystem):
         self._s_ramp = self._s_engaged + 1
         self._s_terms = slice(self._s_ramp + 1,
                               self._s_ramp + 1 + TASK_VELOCITIES_SIZE)
-        size = self._s_terms.stop
+        self._s_side = self._s_terms.stop       # the escape's side
+        self._s_inside = self._s_side + 1       # goal inside the band
+        size = self._s_inside + 1
         initial = np.zeros(size)
         initial[self._s_diag] = self._diagnostics_template()
         self._index = self.DeclareDiscreteState(initial)
@@ -581,7 +643,9 @@ class TaskPriorityController(LeafSystem):
         state = ControllerState(
             previous[self._s_cmd],
             SafetyState(bool(previous[self._s_engaged] > 0.5),
-                        float(previous[self._s_ramp])))
+                        float(previous[self._s_ramp]),
+                        float(previous[self._s_side]),
+                        float(previous[self._s_inside])))
         out, new = controller_step(self._read(context), state, self._config,
                                    self._kin)
         x[self._s_cmd] = out.command
@@ -589,5 +653,7 @@ class TaskPriorityController(LeafSystem):
         x[self._s_diag] = out.diagnostics
         x[self._s_engaged] = float(new.safety.engaged)
         x[self._s_ramp] = new.safety.ramp
+        x[self._s_side] = new.safety.side
+        x[self._s_inside] = new.safety.inside
         x[self._s_terms] = out.task_velocities
         discrete_state.get_mutable_vector(self._index).SetFromVector(x)

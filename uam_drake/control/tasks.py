@@ -253,11 +253,16 @@ def servo_task(J_qa, camera_twist, sigma_S=None, weight=None) -> Task:
 
 @dataclass(frozen=True)
 class SafetyState:
-    """Activation memory of the safety task: ``engaged`` (hysteresis) and
-    ``ramp`` ρ ∈ [0, 1] of the smooth activation."""
+    """Activation memory of the safety task: ``engaged`` (hysteresis),
+    ``ramp`` ρ ∈ [0, 1] of the smooth activation, the escape's latched
+    ``side`` (+1 / −1 about the vertical, 0 = not chosen; see
+    :func:`escape_task`) and ``inside`` (1 while the goal lies inside the
+    margins' band, :func:`goal_in_band`, :func:`safety_margins`)."""
 
     engaged: bool = False
     ramp: float = 0.0
+    side: float = 0.0
+    inside: float = 0.0     # 1: the goal lies inside the margins' band
 
 
 def obstacle_offset(obstacle_vectors) -> np.ndarray:
@@ -296,7 +301,7 @@ def update_safety(distance: float, state: SafetyState, radius: float,
     block motion AWAY from the obstacle and, pushing only asymptotically to
     r_I + b, would hold the vehicle on that sphere. The ramp ρ moves toward
     1 (engaged) or 0 by dt/τ per step (τ = ``activation_time``; τ = 0
-    jumps)."""
+    jumps). The escape's ``side`` is kept while ρ > 0 and cleared at 0."""
     if state.engaged:
         engaged = not (distance > radius + engage_margin + hysteresis
                        or (leaving and distance >= radius))
@@ -308,7 +313,167 @@ def update_safety(distance: float, state: SafetyState, radius: float,
         step = dt / activation_time
         ramp = (min(1.0, state.ramp + step) if engaged
                 else max(0.0, state.ramp - step))
-    return SafetyState(engaged=bool(engaged), ramp=float(ramp))
+    # The escape's side stays latched until the activation has ramped out.
+    return SafetyState(engaged=bool(engaged), ramp=float(ramp),
+                       side=state.side if ramp > 0.0 else 0.0,
+                       inside=state.inside)
+
+
+def escape_direction(d_o) -> np.ndarray:
+    """t̂ (3,) in B: the horizontal unit tangent of the obstacle's inflation
+    sphere, t̂ = (ẑ × d_o)/‖ẑ × d_o‖ = (−d_y, d_x, 0)/‖(d_x, d_y)‖ (a
+    counter-clockwise turn about the vehicle's vertical, seen from above);
+    zero when the obstacle is straight above or below (no horizontal way
+    round)."""
+    d = np.asarray(d_o, dtype=float).reshape(3)
+    horizontal = math.hypot(d[0], d[1])
+    if not horizontal > 1e-9:
+        return np.zeros(3)
+    return np.array([-d[1] / horizontal, d[0] / horizontal, 0.0])
+
+
+def obstacle_in_the_way(d_o, goal, radius: float) -> bool:
+    """Whether the straight way to a goal displacement ``goal`` (3, same
+    frame as d_o) passes the obstacle point o = −d_o closer than
+    ``radius``: with ĝ = goal/‖goal‖ and λ = oᵀĝ, the obstacle lies along
+    the way (0 < λ < ‖goal‖) and its lateral distance ‖o − λĝ‖ is under
+    ``radius``. Once the vehicle has gone round far enough for the
+    straight way to clear the obstacle (or when the goal lies short of it,
+    or behind the vehicle) going further round would only circle it."""
+    o = -np.asarray(d_o, dtype=float).reshape(3)
+    g = np.asarray(goal, dtype=float).reshape(3)
+    length = math.sqrt(float(g @ g))
+    if not length > 0.0:
+        return False
+    g_hat = g / length
+    along = float(o @ g_hat)
+    if not 0.0 < along < length:
+        return False
+    lateral = o - along * g_hat
+    return bool(float(lateral @ lateral) < radius * radius)
+
+
+def goal_in_band(d_o, goal, inner: float, outer: float,
+                 slack: float = 0.02, nearer: bool = True) -> bool:
+    """Whether a goal displacement ``goal`` (3, same frame as d_o) ends
+    inside the band inner ≤ ‖goal + d_o‖ < outer around the obstacle point
+    o = −d_o and, with ``nearer``, nearer to it than the vehicle is (by
+    more than ``slack`` [m]): to get there the vehicle must close in on
+    the obstacle. (Once that holds, callers drop ``nearer`` until the goal
+    leaves the band, so arriving at the goal does not flip it back.)"""
+    r = np.asarray(goal, dtype=float).reshape(3) + np.asarray(
+        d_o, dtype=float).reshape(3)
+    goal_distance = math.sqrt(float(r @ r))
+    distance = math.sqrt(float(np.asarray(d_o, dtype=float) @ np.asarray(
+        d_o, dtype=float)))
+    return bool(inner <= goal_distance < outer
+                and (not nearer or goal_distance < distance - slack))
+
+
+def safety_margins(config, goal_inside: bool):
+    """(engagement margin m, hysteresis band b) [m] of the safety task
+    (``config`` a SafetyTaskConfig): the configured ones, or
+    (``goal_band_margin`` (at most m), 0), close to the paper's rule of engaging and
+    pushing out at r_I, while the goal lies inside the band the margins
+    would hold the vehicle out of (``goal_inside``, :func:`goal_in_band`
+    between r_I + goal_band_margin and r_I + m + b): a goal there would
+    stay out of reach. The approach brake (:func:`approach_brake`) still
+    slows any closing in on r_I."""
+    if goal_inside:
+        return min(config.goal_band_margin, config.engage_margin), 0.0
+    return config.engage_margin, config.hysteresis
+
+
+def escape_task(d_o, base_velocity, side: float, gain: float,
+                max_speed: float = math.inf, num_arm_joints: int = 6):
+    """The tangential escape from the safety task's local minimum (beyond
+    the paper).
+
+    With the safety task engaged, the part of the desired base velocity ν
+    (the hierarchy WITHOUT the safety task) that heads into the obstacle,
+    b = max(0, −d̂ᵀν) with d̂ = d_o/‖d_o‖, is what the clamp takes away;
+    on a head-on approach it is all of ν and the vehicle stalls. The escape
+    task gives that speed back along the sphere's horizontal tangent:
+    J_E = [s t̂ᵀ, 0_{1×(m+1)}], σ̃_E = min(λ_E b, v_max) (``max_speed``:
+    slow enough for the servo below to keep the target in view), with t̂ of
+    :func:`escape_direction` and s = ±1 the side. It sits right under the
+    safety task, so the servo keeps what the two leave.
+
+    ``side`` is the latched side (0 = choose now: the sign of t̂ᵀν, the
+    shorter way round; +1 on a tie, exactly head-on). With ``goal`` (the
+    displacement to the goal, frame of d_o) the escape acts only while
+    :func:`obstacle_in_the_way` with ``clear_radius``. Returns (task or None when nothing is
+    blocked, the goal is on the near side or there is no horizontal
+    tangent, the side to latch)."""
+    d = np.asarray(d_o, dtype=float).reshape(3)
+    v = np.asarray(base_velocity, dtype=float).reshape(-1)[:3]
+    distance = math.sqrt(float(d @ d))
+    t = escape_direction(d)
+    if not distance > 0.0 or not t.any():
+        return None, side
+    blocked = max(0.0, -float(d @ v) / distance)
+    if not blocked > 0.0:
+        return None, side
+    if side == 0.0:
+        side = 1.0 if float(t @ v) >= 0.0 else -1.0
+    J = np.zeros((1, NUM_BASE + num_arm_joints))
+    J[0, :3] = side * t
+    rate = np.array([min(gain * blocked, max_speed)])
+    return Task("E", rate.copy(), J, np.zeros((1, 2)), rate), side
+
+
+def point_interaction_matrix(p_C) -> np.ndarray:
+    """L (2 × 6) of the normalized image point (x, y) = (p_x, p_y)/p_z of
+    the point p_C (in C, p_z > 0) for the camera twist [t; Ω] in C:
+    ẋ = −t_x/Z + x t_z/Z + x y Ω_x − (1 + x²) Ω_y + y Ω_z,
+    ẏ = −t_y/Z + y t_z/Z + (1 + y²) Ω_x − x y Ω_y − x Ω_z (Z = p_z)."""
+    p = np.asarray(p_C, dtype=float).reshape(3)
+    if not p[2] > 0.0:
+        raise ValueError("the point must be in front of the camera")
+    x, y, z = p[0] / p[2], p[1] / p[2], p[2]
+    return np.array([[-1.0 / z, 0.0, x / z, x * y, -(1.0 + x * x), y],
+                     [0.0, -1.0 / z, y / z, 1.0 + y * y, -x * y, -x]])
+
+
+def gaze_task(p_C, J_qa, gain: float):
+    """The gaze (visibility) task V (beyond the paper): keeps the target's
+    centroid p_C (the first control point c_1, in C) on the optical axis
+    while the escape moves the base, so the target stays in view. Error
+    σ_V = (x, y) = (p_x, p_y)/p_z, Jacobian J_V = L J_S and J̄_V = L J̄_S
+    (L of :func:`point_interaction_matrix`, J_S, J̄_S of Eq. 14), rate
+    σ̃_V = −λ_V σ_V. Returns None for a point not in front of the
+    camera."""
+    p = np.asarray(p_C, dtype=float).reshape(3)
+    if not p[2] > 1e-6:
+        return None
+    L = point_interaction_matrix(p)
+    J_S, Jbar_S = split_servo_jacobian(J_qa)
+    error = p[:2] / p[2]
+    return Task("V", error, L @ J_S, L @ Jbar_S, -gain * error)
+
+
+def approach_brake(d_o, base_velocity, radius: float, gain: float):
+    """The base velocity with its speed toward the obstacle capped at
+    λ_B max(0, ‖d_o‖ − r_I) (a velocity damper, beyond the paper): the
+    vehicle can close the last stretch to r_I only exponentially, so it
+    arrives at the safety task's engagement slowly enough for the task's
+    activation ramp and the velocity loop's lag (at cruise speed it would
+    overshoot into r_I). ν' = ν + d̂ max(0, −d̂ᵀν − cap), d̂ = d_o/‖d_o‖;
+    motion away from or along the obstacle is untouched, and so is the
+    whole ν far from any obstacle (returned as given). ``base_velocity``
+    (3,) or longer (only the first 3 entries change)."""
+    v = np.asarray(base_velocity, dtype=float)
+    d = np.asarray(d_o, dtype=float).reshape(3)
+    distance = math.sqrt(float(d @ d))
+    if not gain > 0.0 or not distance > 0.0:
+        return v
+    cap = gain * max(0.0, distance - radius)
+    toward = -float(d @ v[:3]) / distance
+    if toward <= cap:
+        return v
+    out = v.copy()
+    out[:3] += (toward - cap) / distance * d
+    return out
 
 
 def smooth_activation(ramp: float) -> float:

@@ -124,6 +124,9 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
     X_WB0 = parts.X_WB_initial if parts is not None else RigidTransform(
         RollPitchYaw(0, 0, np.deg2rad(st.initial_yaw_deg)),
         st.initial_base_position)
+    # The arm's stowed pose: the one it takes off with (known with the
+    # simulated station; the hardware's landing does not stow).
+    stow = parts.initial_arm_position if parts is not None else None
     supervisor = builder.AddSystem(MissionSupervisor(
         scenario.mission, scenario.success,
         desired_control_points_C=X_CdT.multiply(c_T.T).T,
@@ -132,7 +135,11 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
         period=period, offset=latency + SUPERVISOR_OFFSET,
         safety=(scenario.controller.safety if "I" in scenario.controller.tasks
                 else None),
-        num_obstacle_vectors=scenario.station.num_obstacle_vectors))
+        num_obstacle_vectors=scenario.station.num_obstacle_vectors,
+        stow_position=stow))
+    if stow is not None:
+        builder.Connect(station.GetOutputPort("arm_position"),
+                        supervisor.GetInputPort("arm_position"))
     if "I" in scenario.controller.tasks:
         builder.Connect(station.GetOutputPort("obstacle_vectors"),
                         supervisor.GetInputPort("obstacle_vectors"))
