@@ -126,7 +126,7 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
         st.initial_base_position)
     # The arm's stowed pose: the one it takes off with (known with the
     # simulated station; the hardware's landing does not stow).
-    stow = parts.initial_arm_position if parts is not None else None
+    stow = getattr(parts, "initial_arm_position", None)
     supervisor = builder.AddSystem(MissionSupervisor(
         scenario.mission, scenario.success,
         desired_control_points_C=X_CdT.multiply(c_T.T).T,
