@@ -3,7 +3,7 @@
 # wind with Dryden turbulence of moderate intensity (W20 = the mean wind:
 # σ_u = σ_v ≈ 0.69 m/s, σ_w = 0.35 m/s), RotorS' motor lag, rotor drag
 # and ground effect, body and arm drag, noisy and biased attitude and
-# gyro, a motion-capture odometry (100 Hz, 5 ms, 1 mm) and a 30 ms
+# gyro, a motion-capture odometry (100 Hz, 5 ms, 0.5 mm) and a 30 ms
 # camera latency, which the estimator compensates. Tuned for the wind: a
 # stiffer velocity loop (the default's lets gusts push the camera 10+ cm
 # off during the precision hold) and the adaptive servo gain of
@@ -40,7 +40,12 @@ station:
     mean_velocity: [-3.0, 1.8, 0.0]      # 3.5 m/s, the air moving this way
     turbulence: dryden
   sensors:
-    enabled: true              # the defaults of StationSensorConfig
+    enabled: true              # the defaults of StationSensorConfig, but:
+    # 0.5 mm position noise (a Vicon-class system): at the default 1 mm
+    # the supervisor's touchdown test (z still to 1.5 mm between 50 ms
+    # samples for 1 s) almost never passes on a landing above the start
+    # height, and the mission would run to its duration.
+    odometry_noise_std: 0.0005
   attitude_loop:               # stiffer velocity loop against the gusts
     velocity_kp: [4.0, 4.0, 5.0]
     velocity_ki: [3.0, 3.0, 3.0]
@@ -48,6 +53,9 @@ station:
   target_pose: {translation: [1.6, 0.0, 0.0], rpy_deg: [0.0, 0.0, 180.0]}
   camera_rate: 20.0            # the one rate of the controller half
 mission:
+  # In the gusts the estimated error seldom stays under the default 10 %
+  # of the thresholds: the precision hold starts at 30 % (1.5 cm, 7.8 mrad).
+  hold_settle_fraction: 0.3
   takeoff_altitude: 1.0
   # The rig in view from 1.0 m along the optical axis.
   waypoints: [[0.91, -0.051, 1.081]]
