@@ -78,8 +78,8 @@ ROTOR_MODEL = ("station: {start: hovering, render_camera: false, rotors: "
 
 
 # The velocity loop of uam_drake/scenarios/realistic.yaml (tuned for wind).
-WIND_TUNED_LOOP = ("attitude_loop: {velocity_kp: [4.0, 4.0, 5.0], "
-                   "velocity_ki: [3.0, 3.0, 3.0]}")
+WIND_TUNED_LOOP = ("attitude_loop: {velocity_kp: [5.0, 5.0, 5.0], "
+                   "velocity_ki: [5.0, 5.0, 3.0]}")
 
 
 def Characterize(rotor_model: bool = False, wind_tuned: bool = False

@@ -47,8 +47,8 @@ station:
     # height, and the mission would run to its duration.
     odometry_noise_std: 0.0005
   attitude_loop:               # stiffer velocity loop against the gusts
-    velocity_kp: [4.0, 4.0, 5.0]
-    velocity_ki: [3.0, 3.0, 3.0]
+    velocity_kp: [5.0, 5.0, 5.0]
+    velocity_ki: [5.0, 5.0, 3.0]
   start: landed
   target_pose: {translation: [1.6, 0.0, 0.0], rpy_deg: [0.0, 0.0, 180.0]}
   camera_rate: 20.0            # the one rate of the controller half
