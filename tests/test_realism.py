@@ -524,3 +524,6 @@ def test_realistic_mission_converges():
     assert summary["success"], summary
     assert summary["final_position_error"] < 0.05
     assert summary["controller_faults"] == 0
+    # Through the precision hold in the gusts (issue target: RMS ≤ 2 cm).
+    assert summary["hold_rms_position_error"] < 0.02
+    assert summary["wind_speed_mean"] > 2.0
