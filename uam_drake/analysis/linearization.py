@@ -424,7 +424,7 @@ def MakeServoClosedLoop(scenario, *, tasks=("S",), servo_gain=None,
     slices = {}
     parts_with_state = [("plant", plant), ("integrals", attitude),
                         ("arm_reference", integrator)]
-    if half.rotors.num_continuous_states() > 0:
+    if half.rotors is not attitude:
         # station.rotors.dynamics: the motor speeds (ContinuousMotorLag).
         parts_with_state.append(("motors", half.rotors))
     for name, system in parts_with_state:
