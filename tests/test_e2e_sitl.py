@@ -39,7 +39,7 @@ from uam_drake.scenario import LoadScenario
 
 SITL_START_TIMEOUT = 60.0   # [s] until the SITL has written its hardware file
 # [s] deploy's --duration and the process timeout for a whole mission: the
-# simulated default mission lands at 33.5 s with its precision hold (16.5 s
+# simulated default mission lands at 39.5 s with its precision hold (21.5 s
 # without; docs/precision_hold.md), deploy's take-off over MAVLink takes
 # longer, and deploy ends 1 s after landing, so the bound only costs time
 # when a run goes wrong.

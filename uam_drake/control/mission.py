@@ -260,6 +260,8 @@ def servo_commands(state: MissionState) -> bool:
     the precision hold while the servo is available."""
     return state.phase == SERVO or (state.phase == PRECISION
                                     and state.lost_time == 0.0)
+
+
 def phase_target(state: MissionState, p_WB, config: MissionConfig):
     """The position p_WB the supervisor's own command heads for in its
     non-servo phases (None when landed)."""
