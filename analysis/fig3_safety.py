@@ -42,7 +42,7 @@ PAPER_HEIGHT = -0.06
 
 def _run(args):
     """One mission → the numbers and curves of the report."""
-    from uam_drake.control.mission import HOLD, SERVO
+    from uam_drake.control.mission import HOLD, PRECISION, SERVO
     from uam_drake.control.task_priority import (
         TASK_VELOCITY_SLOTS, UnpackDiagnostics)
     from uam_drake.mission.diagram import RunMission
@@ -57,12 +57,16 @@ def _run(args):
                            for d in result.diagnostics])
     shares = BlockedShares(result, scenario.controller.safety.axis_threshold,
                            reading)
+    # The statistics cover the servo (servo, hold, precision hold): the
+    # controller's activation; the landing's safety filter is not Fig. 3.
+    servo = np.isin(result.phase, (SERVO, HOLD, PRECISION))
+    activation = np.where(servo, activation, 0.0)
+    shares[~servo] = 0.0
     full = activation >= 0.999
     nullity = [next((lv["nullity"] for lv in UnpackDiagnostics(d)["levels"]
                      if lv["task"] == "I"), None)
                for d in result.diagnostics[full]]
     present = result.obstacle_distance < 4.99
-    servo = (result.phase == SERVO) | (result.phase == HOLD)
     c, s = np.cos(path.heading), np.sin(path.heading)
     R_BW = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
     error_B = (result.state[:, 4:7] - path.near) @ R_BW.T
@@ -205,7 +209,9 @@ def main():
         "h_k; direction, u_k² of the blocked unit direction "
         "u = H d_o/‖H d_o‖ (N_I leaves 1 − u_k² of axis k) — at the first "
         "fully active sample, the mean over the fully active samples, and "
-        "the maximum. Time to target from the servo's start (baseline "
+        "the maximum, over the servo (servo, hold and precision-hold "
+        "phases; \"active\" likewise). Time to target from the servo's "
+        "start (baseline "
         f"without obstacle: {base_summary['time_to_target']:.1f} s).", "",
         "| case | reading | servo | time to target [s] | min distance B–"
         "obstacle [m] | active [s] | blocked x/y/z first | mean | max | "
