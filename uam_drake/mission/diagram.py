@@ -301,7 +301,8 @@ class MissionResult:
             < self.criteria.orientation_tolerance))
         success = bool(final.success and kept and
                        position < self.criteria.position_tolerance and
-                       orientation < self.criteria.orientation_tolerance)
+                       orientation < self.criteria.orientation_tolerance
+                       and collisions == 0)
         hold = HoldMetrics(self.time, self.phase, self.position_error,
                            self.orientation_error, final.hold_start)
         # Mean wind speed at the vehicle during the servo and the hold.
