@@ -1,11 +1,12 @@
-"""The paper's Fig. 3 case (uam_drake/analysis/fig3.py): an obstacle
-appearing 0.2 m to the left of the vehicle in the middle of its servo."""
+"""The paper's Fig. 3 (uam_drake/analysis/fig3.py): an obstacle appearing
+0.2 m to the left of the vehicle in the middle of its servo, and the
+head-on pole."""
 
 import numpy as np
 
 from uam_drake.analysis.fig3 import (
-    BlockedShares, Fig3Base, Fig3Mission, Fig3Path, MiddleOfPath,
-    PaperObstacle)
+    BlockedShares, Fig3Base, Fig3Mission, Fig3Path, HeadOnObstacle,
+    MiddleOfPath, PaperObstacle)
 from uam_drake.control.task_priority import UnpackDiagnostics
 from uam_drake.mission.diagram import RunMission
 
@@ -43,3 +44,15 @@ def test_paper_case_blocks_body_y_and_converges():
     nullity = {lv["nullity"] for d in result.diagnostics[full]
                for lv in UnpackDiagnostics(d)["levels"] if lv["task"] == "I"}
     assert nullity == {9}
+
+
+def test_head_on_case_converges_outside_the_inflation_radius():
+    base = Fig3Base()
+    path = Fig3Path(base)
+    scenario = Fig3Mission(base, path)
+    scenario.station.obstacles = [HeadOnObstacle(path)]
+    summary = RunMission(scenario).summary()
+    assert summary["success"], summary
+    assert summary["min_obstacle_distance"] >= 0.5
+    assert summary["collisions"] == 0
+    assert summary["max_joint_limit_violation"] < 0.02
