@@ -31,7 +31,7 @@ from uam_drake.hardware.arm_bus import (
     limit_joint_velocities)
 from uam_drake.hardware.camera_capture import FrameGrabber, FrameSnapshot
 from uam_drake.deploy.deploy import (
-    CheckDeployScenario, RealtimeLoop, RunDeploy, TimingSummary)
+    CheckDeployScenario, RealtimeLoop, RunDeploy)
 from uam_drake.hardware.mavlink_transport import ParseConnection
 from uam_drake.hardware.obstacles import obstacle_vectors
 from uam_drake.hardware.station import STATUS, HardwareStation
@@ -807,7 +807,6 @@ class _Clock:
 
 
 def _statustext_messages(text, severity, text_id=0):
-    mav = mavlink.MAVLink(None, 1, 1)
     if text_id == 0:
         return [mavlink.MAVLink_statustext_message(severity, text.encode(),
                                                    0, 0)]
@@ -968,7 +967,6 @@ def test_px4_link_engages_and_streams_converted_setpoints(px4):
     fake.rpy = (0.0, 0.0, np.deg2rad(90.0))
     time.sleep(0.1)
     n = len(fake.setpoints)
-    t_command = time.monotonic()
     link.command([0.4, 0.1, 0.2, 0.3])
     assert wait_for(lambda: any(m.vx != 0.0 for _, m in fake.setpoints[n:]),
                     1.0)

@@ -5,9 +5,7 @@ forged timestamps, the autopilots' unsigned lists; the link with a signed
 fake autopilot and with an unsigned or wrongly keyed one; deploy refusing
 a key file others can read (exit 2)."""
 
-import json
 import os
-import time
 
 import pytest
 import yaml

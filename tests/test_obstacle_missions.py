@@ -4,7 +4,6 @@ and the landing beside the rig (stow, return over the take-off point,
 descend). Every phase keeps B outside the inflation radius."""
 
 import numpy as np
-import pytest
 
 from uam_drake.analysis import sweep
 from uam_drake.control.mission import LAND, LANDED, PHASE_NAMES

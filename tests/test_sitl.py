@@ -5,7 +5,6 @@ client over a kinematic stand-in of the station (fast), fuzzing, and one
 flight of the real `uam-drake sitl` process. Loopback only, free ports,
 every wait bounded."""
 
-import math
 import os
 import random
 import signal
@@ -25,8 +24,6 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from uam_drake.hardware import dynamixel_table as dt
-from uam_drake.hardware import frames
-from uam_drake.sitl import px4
 from uam_drake.sitl.camera_stream import MjpegServer
 from uam_drake.sitl.dynamixel_server import (
     DynamixelBusServer, crc16, make_packet, stuff, unstuff)

@@ -16,7 +16,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from test_sitl import Client, KinematicPlant, free_udp_port, wait_for
+from test_sitl import Client, KinematicPlant, free_udp_port
 from uam_drake.hardware import frames
 from uam_drake.sitl import px4
 from uam_drake.sitl.cli import AddSitlArguments, SitlLinks

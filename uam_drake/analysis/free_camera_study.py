@@ -29,7 +29,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix  # noqa: E402
+from pydrake.math import RollPitchYaw, RotationMatrix  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from uam_drake.free_camera.outputs import PlotImageTrajectories  # noqa: E402

@@ -102,7 +102,7 @@ class UamKinematics:
         plant.Finalize()
         self.plant = plant
         self.context = plant.CreateDefaultContext()
-        self.num_arm_joints = m = len(self.arm_joints)
+        self.num_arm_joints = len(self.arm_joints)
         base = plant.GetBodyByName(BASE_BODY, self.instance)
         if not base.is_floating_base_body():
             raise ValueError(f"the model's {BASE_BODY} must be a free "
