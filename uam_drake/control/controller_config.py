@@ -226,6 +226,11 @@ def _positive(value, key):
     Require(value > 0, key, f"must be positive, got {value}")
 
 
+def _non_negative(value, key, unit=""):
+    Require(value >= 0, key, f"must be ≥ 0{' ' + unit if unit else ''}, "
+            f"got {value}")
+
+
 def _check_finite(node, key):
     """Every number in the dataclass tree is finite (a dataclass built in
     code can hold inf or NaN, which YAML loading already rejects)."""
@@ -275,21 +280,14 @@ def ValidateTaskPriorityConfig(config: TaskPriorityConfig,
     s = config.safety
     _positive(s.inflation_radius, f"{p}.safety.inflation_radius")
     _positive(s.gain, f"{p}.safety.gain")
-    Require(s.hysteresis >= 0, f"{p}.safety.hysteresis",
-            f"must be ≥ 0 m, got {s.hysteresis}")
-    Require(s.engage_margin >= 0, f"{p}.safety.engage_margin",
-            f"must be ≥ 0 m, got {s.engage_margin}")
-    Require(s.activation_time >= 0, f"{p}.safety.activation_time",
-            f"must be ≥ 0 s, got {s.activation_time}")
-    Require(s.escape_gain >= 0, f"{p}.safety.escape_gain",
-            f"must be ≥ 0, got {s.escape_gain}")
+    _non_negative(s.hysteresis, f"{p}.safety.hysteresis", "m")
+    _non_negative(s.engage_margin, f"{p}.safety.engage_margin", "m")
+    _non_negative(s.activation_time, f"{p}.safety.activation_time", "s")
+    _non_negative(s.escape_gain, f"{p}.safety.escape_gain")
     _positive(s.escape_speed, f"{p}.safety.escape_speed")
-    Require(s.gaze_gain >= 0, f"{p}.safety.gaze_gain",
-            f"must be ≥ 0, got {s.gaze_gain}")
-    Require(s.brake_gain >= 0, f"{p}.safety.brake_gain",
-            f"must be ≥ 0, got {s.brake_gain}")
-    Require(s.goal_band_margin >= 0, f"{p}.safety.goal_band_margin",
-            f"must be ≥ 0 m, got {s.goal_band_margin}")
+    _non_negative(s.gaze_gain, f"{p}.safety.gaze_gain")
+    _non_negative(s.brake_gain, f"{p}.safety.brake_gain")
+    _non_negative(s.goal_band_margin, f"{p}.safety.goal_band_margin", "m")
     Require(0 <= s.axis_threshold < s.inflation_radius,
             f"{p}.safety.axis_threshold",
             "must be in [0, inflation_radius) m, got "
