@@ -12,8 +12,8 @@ from pydrake.systems.framework import LeafSystem
 
 from uam_drake.errors import ScenarioError
 from uam_drake.plant.aerodynamics import (
-    aerodynamic_wrench, ground_effect_ratio, motor_speed_step,
-    quadratic_drag, speed_command)
+    aerodynamic_wrench, ground_effect_ratio, lag_step, motor_speed_step,
+    motor_step, quadratic_drag, speed_command)
 from uam_drake.plant.attitude_loop import AttitudeLoop
 from uam_drake.plant.attitude_loop_math import mixer_matrix
 from uam_drake.plant.config import AttitudeLoopConfig, DragConfig, RotorConfig
@@ -42,7 +42,7 @@ def _attitude_loop(rotors, thrust_state=None, speeds=None):
     loop.get_base_velocity_command_input_port().FixValue(context,
                                                          np.zeros(4))
     if speeds is not None:
-        context.SetDiscreteState(2, np.asarray(speeds, dtype=float))
+        loop.SetRotorSpeeds(context, speeds)
     return loop, context, mass * 9.81 / 4.0
 
 
@@ -78,6 +78,19 @@ def test_rotor_speed_and_thrust_are_limited():
     Simulator(loop, context).AdvanceTo(0.5)
     np.testing.assert_allclose(loop.GetOutputPort("rotor_speeds").Eval(
         context), 400.0, rtol=1e-6)
+
+
+def test_motor_step_is_the_lag_under_the_speed_command():
+    """The attitude loop's one-pass motor update gives the very floats of
+    speed_command → lag_step → k_f ω², out-of-range commands included."""
+    commands = [3.0, -1.0, float("nan"), 20.0, 0.0]
+    speeds = [500.0, 300.0, 200.0, 800.0, 0.0]
+    decays = (math.exp(-0.002 / 0.0125), math.exp(-0.002 / 0.025))
+    w, f = motor_step(commands, speeds, K_F, 838.0, *decays)
+    expected = lag_step(speeds, speed_command(commands, K_F, 838.0), *decays)
+    assert w == expected
+    assert f == [K_F * wi * wi for wi in expected]
+    assert w[3] > speeds[3] and w[1] < speeds[1]
 
 
 def test_motor_speed_step_picks_the_time_constant_by_direction():

@@ -28,6 +28,23 @@ def lag_step(speed, command, decay_up: float, decay_down: float) -> list:
             for w, c in zip(speed, command)]
 
 
+def motor_step(thrust_command, speed, motor_constant: float,
+               max_speed: float, decay_up: float, decay_down: float
+               ) -> tuple:
+    """One period of the motors in one pass: the speeds
+    :func:`lag_step` reaches from ``speed`` under the
+    :func:`speed_command` of ``thrust_command``, and the thrusts
+    k_f ω² they deliver. Returns (speeds, thrusts), lists of floats."""
+    speeds, thrusts = [], []
+    for f, w in zip(thrust_command, speed):
+        c = min(math.sqrt(f / motor_constant), max_speed) \
+            if math.isfinite(f) and f > 0.0 else 0.0
+        w = c + (w - c) * (decay_up if c > w else decay_down)
+        speeds.append(w)
+        thrusts.append(motor_constant * w * w)
+    return speeds, thrusts
+
+
 def speed_command(thrust_command, motor_constant: float,
                   max_speed: float) -> list:
     """The rotor speeds ω_c = √(f_c / k_f) that give the commanded

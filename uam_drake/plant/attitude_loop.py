@@ -15,7 +15,7 @@ from pydrake.systems.framework import (
     BasicVector, BasicVector_, LeafSystem, LeafSystem_)
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from uam_drake.plant.aerodynamics import lag_step, speed_command
+from uam_drake.plant.aerodynamics import motor_step, speed_command
 from uam_drake.plant.attitude_loop_math import (
     attitude_loop_gains, attitude_step, continuous_attitude_loop)
 from uam_drake.plant.config import AttitudeLoopConfig
@@ -44,7 +44,7 @@ class AttitudeLoop(LeafSystem):
     what the motors deliver instead: each update advances the rotor speeds
     to ω(t_k) under the speed command √(f/k_f) of the thrust commanded at
     the update before, by the exact first-order lag with RotorS' up and
-    down time constants (:func:`uam_drake.plant.aerodynamics.lag_step`),
+    down time constants (:func:`uam_drake.plant.aerodynamics.motor_step`),
     and holds k_f ω(t_k)² (within the speed limit) until the next: the
     thrust trails the ideal rotors' by one period. ``rotor_speeds`` (4,
     rad/s) is then also an output.
@@ -75,21 +75,24 @@ class AttitudeLoop(LeafSystem):
         self._state = self.DeclareVectorInputPort(
             "uam_state", BasicVector(2 * num_arm_joints + 13))
         hover = self._mass * 9.81 / 4.0
-        # State: rotor thrusts (4), velocity integral (3), attitude
-        # integral (2).
-        self._thrusts = self.DeclareDiscreteState(np.full(4, hover))
         # Trim: the roll/pitch integral starts at the value that balances
         # the gravity torque of a CoM at p_BCm_initial (in B, level hover),
         # τ = −p_BCm × (−m g e_z) = m g (p_y, −p_x) = −K_I ∫e_R.
         weight = self._mass * 9.81
-        trim = np.zeros(5)
+        trim = [0.0] * 5
         if config.attitude_ki > 0.0:
             trim[3] = -weight * p_BCm_initial[1] / config.attitude_ki
             trim[4] = weight * p_BCm_initial[0] / config.attitude_ki
-        self._integrals = self.DeclareDiscreteState(trim)
         self._rotors = rotors if rotors is not None and rotors.dynamics \
             else None
+        # State groups, few of them (each costs a call into Drake per
+        # update at 500 Hz): the loop's memory — the velocity integral (3)
+        # and the attitude integral (2), and with the motor lag also the
+        # thrusts commanded at the last update (4) — and what the output
+        # ports hold.
         if self._rotors is None:
+            self._memory = self.DeclareDiscreteState(np.array(trim))
+            self._thrusts = self.DeclareDiscreteState(np.full(4, hover))
             self.DeclareStateOutputPort("rotor_thrusts", self._thrusts)
         else:
             r = self._rotors
@@ -97,6 +100,8 @@ class AttitudeLoop(LeafSystem):
                             math.exp(-self._period / r.time_constant_down))
             speeds = speed_command([hover] * 4, r.motor_constant,
                                    r.max_rotor_speed)
+            self._memory = self.DeclareDiscreteState(
+                np.array(trim + [hover] * 4))
             # The motors: speeds ω (4) and the thrusts they deliver (4).
             self._speeds = self.DeclareDiscreteState(np.array(speeds))
             self._delivered = self.DeclareDiscreteState(
@@ -113,33 +118,40 @@ class AttitudeLoop(LeafSystem):
     def get_uam_state_input_port(self):
         return self._state
 
+    def SetRotorSpeeds(self, context, speeds):
+        """Sets the motors' speeds ω (4) [rad/s] in ``context`` (with the
+        motor lag only), and the thrusts they deliver."""
+        r = self._rotors
+        if r is None:
+            raise ValueError("the attitude loop has no motor lag "
+                             "(station.rotors.dynamics is off)")
+        speeds = np.asarray(speeds, dtype=float)
+        context.SetDiscreteState(self._speeds, speeds)
+        context.SetDiscreteState(self._delivered,
+                                 r.motor_constant * speeds ** 2)
+
     def _update(self, context, discrete_state):
         # ``discrete_state`` comes in holding the current values (Drake
-        # copies them in before the update), read from it: one call into
-        # Drake fewer per state group at 500 Hz.
+        # copies them in before the update): read from it and write
+        # through its arrays, the fewest calls into Drake at 500 Hz.
+        memory = discrete_state.get_value(self._memory).tolist()
         f, integrals = attitude_step(
             self._state.Eval(context).tolist(), self._nq,
-            self._command.Eval(context).tolist(),
-            discrete_state.get_value(self._integrals).tolist(),
+            self._command.Eval(context).tolist(), memory[:5],
             self._mass, self._inertia, self._mixer_inverse, self._gains,
             self._period)
-        discrete_state.get_mutable_vector(self._integrals).SetFromVector(
-            integrals)
-        if self._rotors is not None:
-            r = self._rotors
-            # The command held since the last update drives the motors.
-            command = speed_command(
-                discrete_state.get_value(self._thrusts).tolist(),
-                r.motor_constant, r.max_rotor_speed)
-            speeds = lag_step(
-                discrete_state.get_value(self._speeds).tolist(),
-                command, *self._decays)
-            k = r.motor_constant
-            discrete_state.get_mutable_vector(self._speeds).SetFromVector(
-                speeds)
-            discrete_state.get_mutable_vector(self._delivered).SetFromVector(
-                [k * w * w for w in speeds])
-        discrete_state.get_mutable_vector(self._thrusts).SetFromVector(f)
+        if self._rotors is None:
+            discrete_state.get_mutable_value(self._memory)[:] = integrals
+            discrete_state.get_mutable_value(self._thrusts)[:] = f
+            return
+        r = self._rotors
+        # The command held since the last update drives the motors.
+        speeds, delivered = motor_step(
+            memory[5:], discrete_state.get_value(self._speeds).tolist(),
+            r.motor_constant, r.max_rotor_speed, *self._decays)
+        discrete_state.get_mutable_value(self._memory)[:] = integrals + f
+        discrete_state.get_mutable_value(self._speeds)[:] = speeds
+        discrete_state.get_mutable_value(self._delivered)[:] = delivered
 
 
 @TemplateSystem.define("ContinuousAttitudeLoop_", T_list=[float, AutoDiffXd])

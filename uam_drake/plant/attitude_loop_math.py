@@ -208,7 +208,8 @@ def attitude_step(x, nq: int, command, integrals, mass: float, inertia,
           2 * (qy * qz - qw * qx)),
          (2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx),
           1 - 2 * (qx * qx + qy * qy)))
-    command = tuple(c if math.isfinite(c) else 0.0 for c in command)
+    if not math.isfinite(command[0] + command[1] + command[2] + command[3]):
+        command = tuple(c if math.isfinite(c) else 0.0 for c in command)
     f, (ex, ey, ez, eR0, eR1), saturated = attitude_law(
         r, (x[nq], x[nq + 1], x[nq + 2]), (x[nq + 3], x[nq + 4], x[nq + 5]),
         command, integrals, mass, inertia, mixer_inverse, gains)
@@ -216,11 +217,16 @@ def attitude_step(x, nq: int, command, integrals, mass: float, inertia,
     if not saturated:
         g = gains
         lim, rlim = g.integral_limit, g.attitude_integral_limit
-        ix = min(max(ix + ex * dt, -lim), lim)
-        iy = min(max(iy + ey * dt, -lim), lim)
-        iz = min(max(iz + ez * dt, -lim), lim)
-        iR0 = min(max(iR0 + eR0 * dt, -rlim), rlim)
-        iR1 = min(max(iR1 + eR1 * dt, -rlim), rlim)
+        # min(max(v, −l), l) without the builtins' calls (the same value,
+        # NaN included).
+        ix, iy, iz = ix + ex * dt, iy + ey * dt, iz + ez * dt
+        iR0, iR1 = iR0 + eR0 * dt, iR1 + eR1 * dt
+        lo, rlo = -lim, -rlim
+        ix = lim if lim < ix else (lo if lo > ix else ix)
+        iy = lim if lim < iy else (lo if lo > iy else iy)
+        iz = lim if lim < iz else (lo if lo > iz else iz)
+        iR0 = rlim if rlim < iR0 else (rlo if rlo > iR0 else iR0)
+        iR1 = rlim if rlim < iR1 else (rlo if rlo > iR1 else iR1)
     return f, [ix, iy, iz, iR0, iR1]
 
 
