@@ -1,7 +1,8 @@
 """The package's layers, read from its source: every ``uam_drake`` import
 (lazy ones inside functions included) points down.
 
-- bottom: contract, model, geometry, errors, logfile, meshcat_server;
+- bottom: contract, model, geometry, errors, logfile, meshcat_server,
+  signal_log;
 - configuration: scenario (it aggregates the layers' configuration types,
   each in its layer's ``config`` module, which imports only the bottom,
   other ``config`` modules and its own layer);
@@ -30,7 +31,7 @@ RULES = [
     ("sensors", ("control", "hardware", "sitl", "mission", "deploy")),
 ]
 BOTTOM = ("contract", "model", "geometry", "errors", "logfile",
-          "meshcat_server")
+          "meshcat_server", "signal_log")
 TOP = ("cli", "analysis")
 CONFIG = ("config", "controller_config")
 

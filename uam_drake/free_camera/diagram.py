@@ -17,7 +17,6 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import LogVectorOutput
 
 from uam_drake.control.estimator import STATUS_OK, MakeServoEstimator
 from uam_drake.geometry import exp_se3, pose_error
@@ -26,6 +25,7 @@ from uam_drake.scenario import Scenario
 from uam_drake.sensors.config import NoiseConfig
 from uam_drake.sensors.feature_sources import AddFreeCameraFeatureSource
 from uam_drake.sensors.ground_truth import GroundTruthFeatures
+from uam_drake.signal_log import SignalLog
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.upnp import prepare_target
 
@@ -102,7 +102,7 @@ class FreeCameraDiagram:
     camera: FreeCamera
     features: object
     estimator: object
-    loggers: dict
+    log: SignalLog
     p_T: np.ndarray
 
 
@@ -145,7 +145,6 @@ def MakeFreeCameraDiagram(scenario: Scenario) -> FreeCameraDiagram:
                         estimator.get_depths_input_port())
     builder.Connect(estimator.GetOutputPort("camera_twist"),
                     camera.get_camera_twist_input_port())
-    loggers = {}
     ports = [("pose", camera.GetOutputPort("pose_vector")),
              ("twist", estimator.GetOutputPort("camera_twist")),
              ("focal_length", estimator.GetOutputPort("focal_length")),
@@ -158,11 +157,10 @@ def MakeFreeCameraDiagram(scenario: Scenario) -> FreeCameraDiagram:
              ("visibility_true", truth.GetOutputPort("visibility"))]
     if source.zoom is not None:
         ports.append(("zoom", source.zoom.GetOutputPort("zoom_factor")))
-    for name, port in ports:
-        loggers[name] = LogVectorOutput(port, builder, period)
+    log = SignalLog(builder, dict(ports), period)
     diagram = builder.Build()
     diagram.set_name("free_camera")
-    return FreeCameraDiagram(diagram, camera, features, estimator, loggers,
+    return FreeCameraDiagram(diagram, camera, features, estimator, log,
                              p_T)
 
 
@@ -237,25 +235,23 @@ def RunFreeCamera(scenario: Scenario) -> FreeCameraResult:
     context = simulator.get_mutable_context()
     simulator.Initialize()
     simulator.AdvanceTo(scenario.free_camera.duration)
-    logs = {name: logger.FindLog(context)
-            for name, logger in built.loggers.items()}
-    time = logs["pose"].sample_times()
-    poses = [vector_to_pose(x) for x in logs["pose"].data().T]
+    time, logs = built.log.Read(context)
+    poses = [vector_to_pose(x) for x in logs["pose"]]
     X_TCd = scenario.servo.desired_camera_pose.ToRigidTransform()
     errors = np.array([pose_error(X, X_TCd) for X in poses])
     c_T = prepare_target(built.p_T).control_points_T
-    alpha_true = logs["focal_length_true"].data()[0]
-    zoom = logs["zoom"].data()[0] if "zoom" in logs else np.ones_like(
+    alpha_true = logs["focal_length_true"][:, 0]
+    zoom = logs["zoom"][:, 0] if "zoom" in logs else np.ones_like(
         alpha_true)
     # An image zoom scales the effective focal length and the true image
     # about the principal point.
     alpha_true = alpha_true * zoom
     pp = np.asarray(scenario.camera.principal_point, dtype=float)
-    uv = logs["features"].data().T.reshape(len(time), -1, 2)
+    uv = logs["features"].reshape(len(time), -1, 2)
     uv_true = pp + zoom[:, None, None] * (
-        logs["features_true"].data().T.reshape(len(time), -1, 2) - pp)
-    both = ((logs["visibility"].data().T > 0.5)
-            & (logs["visibility_true"].data().T > 0.5))
+        logs["features_true"].reshape(len(time), -1, 2) - pp)
+    both = ((logs["visibility"] > 0.5)
+            & (logs["visibility_true"] > 0.5))
     detection_error = np.full(len(time), np.nan)
     for i in range(len(time)):
         if both[i].any():
@@ -278,10 +274,10 @@ def RunFreeCamera(scenario: Scenario) -> FreeCameraResult:
         time_to_target = float(time[first])
     return FreeCameraResult(
         time=time, position_error=errors[:, 0],
-        orientation_error=errors[:, 1], twist=logs["twist"].data().T,
-        focal_length=logs["focal_length"].data()[0],
-        focal_length_true=alpha_true, status=logs["status"].data()[0],
-        control_point_pixels=pixels, pose=logs["pose"].data().T,
+        orientation_error=errors[:, 1], twist=logs["twist"],
+        focal_length=logs["focal_length"][:, 0],
+        focal_length_true=alpha_true, status=logs["status"][:, 0],
+        control_point_pixels=pixels, pose=logs["pose"],
         desired_pose=X_TCd,
         desired_control_point_pixels=project(
             X_TCd.inverse().multiply(c_T.T).T, scenario.camera.focal_length,

@@ -13,7 +13,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput
 
 from uam_drake.contract import (
     CONTROLLER_OFFSET, DETECTOR_OFFSET, ESTIMATOR_OFFSET, SUPERVISOR_OFFSET)
@@ -25,6 +24,7 @@ from uam_drake.plant.station import MakeUamStation
 from uam_drake.sensors.feature_sources import AddImageFeatureSource
 from uam_drake.sensors.ground_truth import GroundTruthFeatures
 from uam_drake.sensors.occlusion import FeatureOcclusion
+from uam_drake.signal_log import SignalLog
 from uam_drake.vision.upnp import prepare_target
 
 
@@ -169,47 +169,44 @@ class MissionDiagram:
     diagram: object
     station: object
     half: ControllerHalf
-    loggers: dict
+    log: SignalLog
 
 
 def MakeMissionDiagram(scenario: Scenario, *, meshcat=None) -> MissionDiagram:
-    """The simulated station and the controller half, with loggers."""
+    """The simulated station and the controller half, with their signals
+    logged at the mission period (one :class:`SignalLog`)."""
     builder = DiagramBuilder()
     station = builder.AddSystem(MakeUamStation(scenario, meshcat=meshcat))
     half = AddControllerHalf(builder, scenario, station)
     period = scenario.MissionPeriod()
-    loggers = {}
-    for name, port in (
-            ("state", station.GetOutputPort("ground_truth.uam_state")),
-            ("camera_pose",
-             station.GetOutputPort("ground_truth.camera_pose_vector")),
-            ("obstacles", station.GetOutputPort("obstacle_vectors")),
-            ("phase", half.supervisor.GetOutputPort("phase")),
-            ("mission", half.supervisor.GetOutputPort("mission_state")),
-            ("error_estimate",
-             half.supervisor.GetOutputPort("camera_error_estimate")),
-            ("command_base",
-             half.supervisor.GetOutputPort("base_velocity_command")),
-            ("command_arm",
-             half.supervisor.GetOutputPort("arm_velocity_command")),
-            ("focal_length", half.estimator.GetOutputPort("focal_length")),
-            ("status", half.estimator.GetOutputPort("status")),
-            ("features", half.features.GetOutputPort("features")),
-            ("visibility", half.features.GetOutputPort("visibility")),
-            ("diagnostics", half.controller.GetOutputPort("diagnostics")),
-            ("task_velocities",
-             half.controller.GetOutputPort("task_velocities")),
-            ("fault", half.controller.GetOutputPort("fault")),
-            ("collisions",
-             station.GetOutputPort("ground_truth.collisions"))):
-        loggers[name] = LogVectorOutput(port, builder, period)
+    ports = {
+        "state": station.GetOutputPort("ground_truth.uam_state"),
+        "camera_pose": station.GetOutputPort(
+            "ground_truth.camera_pose_vector"),
+        "obstacles": station.GetOutputPort("obstacle_vectors"),
+        "phase": half.supervisor.GetOutputPort("phase"),
+        "mission": half.supervisor.GetOutputPort("mission_state"),
+        "error_estimate": half.supervisor.GetOutputPort(
+            "camera_error_estimate"),
+        "command_base": half.supervisor.GetOutputPort(
+            "base_velocity_command"),
+        "command_arm": half.supervisor.GetOutputPort(
+            "arm_velocity_command"),
+        "focal_length": half.estimator.GetOutputPort("focal_length"),
+        "status": half.estimator.GetOutputPort("status"),
+        "features": half.features.GetOutputPort("features"),
+        "visibility": half.features.GetOutputPort("visibility"),
+        "diagnostics": half.controller.GetOutputPort("diagnostics"),
+        "task_velocities": half.controller.GetOutputPort("task_velocities"),
+        "fault": half.controller.GetOutputPort("fault"),
+        "collisions": station.GetOutputPort("ground_truth.collisions")}
     if station.HasOutputPort(WIND_PORT):
-        loggers["wind"] = LogVectorOutput(station.GetOutputPort(WIND_PORT),
-                                          builder, period)
+        ports["wind"] = station.GetOutputPort(WIND_PORT)
+    log = SignalLog(builder, ports, period)
     diagram = builder.Build()
     diagram.set_name("uam_mission")
     return MissionDiagram(diagram=diagram, station=station, half=half,
-                          loggers=loggers)
+                          log=log)
 
 
 #: The station's output of the wind velocity at the vehicle (m/s, in W), when
@@ -384,9 +381,7 @@ def RunMission(scenario: Scenario, *, duration: float = None,
                 break
     if replay_path is not None:
         built.station.WriteReplay(replay_path)
-    logs = {name: logger.FindLog(context).data().T
-            for name, logger in built.loggers.items()}
-    time = built.loggers["state"].FindLog(context).sample_times()
+    time, logs = built.log.Read(context)
     X_WT = scenario.station.target_pose.ToRigidTransform()
     X_WCd = X_WT.multiply(scenario.servo.desired_camera_pose.ToRigidTransform())
     errors = np.array([pose_error(vector_to_pose(x), X_WCd)
