@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, PacketHandler, PortHandler
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import LeafSystem
 
 from uam_drake.deploy.deploy import RealtimeLoop, TimingSummary
 from uam_drake.hardware import dynamixel_table as dt
 from uam_drake.hardware.arm_bus import DynamixelArmBus
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.sitl.dynamixel_server import DynamixelBusServer
 
 try:

@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.scenario import LoadScenario
 from uam_drake.plant.station import MakeUamStation
 

@@ -2,7 +2,7 @@
 (lazy ones inside functions included) points down.
 
 - bottom: contract, model, geometry, errors, logfile, meshcat_server,
-  signal_log;
+  signal_log, leaf_system;
 - configuration: scenario (it aggregates the layers' configuration types,
   each in its layer's ``config`` module, which imports only the bottom,
   other ``config`` modules and its own layer);
@@ -31,7 +31,7 @@ RULES = [
     ("sensors", ("control", "hardware", "sitl", "mission", "deploy")),
 ]
 BOTTOM = ("contract", "model", "geometry", "errors", "logfile",
-          "meshcat_server", "signal_log")
+          "meshcat_server", "signal_log", "leaf_system")
 TOP = ("cli", "analysis")
 CONFIG = ("config", "controller_config")
 

@@ -11,13 +11,14 @@ import math
 
 import cv2
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
 
 from uam_drake.control.uibvs import (
     AdaptiveGain, ServoSingularError, classical_ibvs_step, rescale_to_focal,
     uibvs_step)
 from uam_drake.control.config import ServoConfig
 from uam_drake.control.latency import predict_control_points
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.vision.upnp import (
     FocalFilterState, UpnpTarget, focal_filter_init, focal_filter_update,
     prepare_target, refine_upnp, solve_upnp, subset_target)

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
 
 from uam_drake.control.controller_config import SafetyTaskConfig
 from uam_drake.control.estimator import STATUS_OK
@@ -22,6 +22,7 @@ from uam_drake.control.tasks import (
     SafetyState, approach_brake, escape_task, goal_relations,
     obstacle_offset, safety_task, smooth_activation, update_safety)
 from uam_drake.control.config import MissionConfig, SuccessCriteria
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.vision.upnp import fit_rigid_transform
 
 # HOLD: the marker is lost (or the controller faulted) during the servo,

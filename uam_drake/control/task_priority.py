@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
 
 from uam_drake.control.controller_config import (
     TaskPriorityConfig, ValidateTaskPriorityConfig)
@@ -23,6 +23,7 @@ from uam_drake.control.tasks import (
     escape_task, gaze_task, goal_relations, joint_limit_task, motion_gamma,
     motion_weight, obstacle_offset, safety_task, servo_task,
     smooth_activation, update_safety)
+from uam_drake.leaf_system import LeafSystem
 
 # Diagnostics layout: MAX_LEVELS blocks of LEVEL_FIELDS (in the order of the
 # configured stack; absent levels are zero with present = 0), then

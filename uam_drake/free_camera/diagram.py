@@ -16,11 +16,12 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import BasicVector, DiagramBuilder
 
 from uam_drake.control.estimator import STATUS_OK, MakeServoEstimator
 from uam_drake.geometry import exp_se3, pose_error
 from uam_drake.geometry import pose_to_vector, vector_to_pose
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.scenario import Scenario
 from uam_drake.sensors.config import NoiseConfig
 from uam_drake.sensors.feature_sources import AddFreeCameraFeatureSource

@@ -37,7 +37,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
 from pydrake.systems.sensors import ImageRgba8U
 
 from uam_drake.contract import SUPERVISOR_OFFSET
@@ -50,6 +50,7 @@ from uam_drake.hardware.camera_capture import FrameGrabber
 from uam_drake.hardware.mavlink_link import (
     DISENGAGED, ENGAGED, FAILED, AutopilotLink)
 from uam_drake.hardware.obstacles import obstacle_vectors
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.model import ARM_JOINTS, AddModel, InitialBasePose
 from uam_drake.scenario import Scenario
 from uam_drake.contract import HARDWARE_PREFIX, ContractPorts

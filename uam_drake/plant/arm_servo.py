@@ -12,10 +12,11 @@ gains and the servos' reflected inertia.
 import math
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder
 from pydrake.systems.primitives import (
     Adder, Integrator, MatrixGain, Multiplexer, Saturation)
 
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.plant.config import ArmServoConfig
 
 

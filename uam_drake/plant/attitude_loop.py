@@ -11,10 +11,10 @@ import math
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd
 from pydrake.math import RollPitchYaw_
-from pydrake.systems.framework import (
-    BasicVector, BasicVector_, LeafSystem, LeafSystem_)
+from pydrake.systems.framework import BasicVector, BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.plant.aerodynamics import motor_step, speed_command
 from uam_drake.plant.attitude_loop_math import (
     attitude_loop_gains, attitude_step, continuous_attitude_loop)

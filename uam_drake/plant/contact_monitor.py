@@ -13,7 +13,8 @@ rotor disc touching anything (the ground included) is."""
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import ContactResults
-from pydrake.systems.framework import LeafSystem
+
+from uam_drake.leaf_system import LeafSystem
 
 
 #: A pair apart for longer than this [s] touches again as a new event.

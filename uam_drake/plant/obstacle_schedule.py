@@ -31,7 +31,8 @@ obstacle.) A moving obstacle tracks its path within 2 mm at 0.5 m/s
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.tree import PrismaticJoint, SpatialInertia
-from pydrake.systems.framework import LeafSystem
+
+from uam_drake.leaf_system import LeafSystem
 
 #: Bandwidth of the obstacle joints' PD [rad/s] (ω·dt = 0.3 at the 2 ms
 #: plant step: well inside the explicit PD's stability bound of 2).

@@ -16,10 +16,10 @@ from pydrake.math import sqrt
 from pydrake.multibody.math import SpatialForce, SpatialVelocity
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce
 from pydrake.multibody.tree import BodyIndex
-from pydrake.systems.framework import (
-    BasicVector, BasicVector_, LeafSystem, LeafSystem_)
+from pydrake.systems.framework import BasicVector, BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.plant.aerodynamics import (
     aerodynamic_wrench, quadratic_drag)
 

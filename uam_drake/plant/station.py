@@ -18,11 +18,12 @@ from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import (
     ExternallyAppliedSpatialForceMultiplexer, Propeller, PropellerInfo)
-from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 from pydrake.systems.sensors import ImageRgba8U
 
 from uam_drake.contract import GROUND_TRUTH_PREFIX, ContractPorts
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.meshcat_server import StartMeshcat
 from uam_drake.plant.contact_monitor import AddContactMonitor
 from uam_drake.plant.arm_servo import AddContinuousArmServo, ArmServo, JointPd

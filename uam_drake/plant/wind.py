@@ -6,9 +6,9 @@ exports it as ``ground_truth.wind_velocity``."""
 import math
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.plant.config import WindConfig
 from uam_drake.plant.dryden import dryden_filters
 from uam_drake.sensors.seeded_noise import SeededNoise

@@ -15,10 +15,11 @@ from pydrake.geometry import (
     FramePoseVector, GeometryFrame, MakeRenderEngineVtk, RenderCameraCore,
     RenderEngineVtkParams, Role, SceneGraph)
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
 from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import CameraInfo, ImageRgba8U, RgbdSensor
 
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.vision.config import CameraIntrinsics
 
 RENDERER = "uam_drake_vtk"

@@ -6,8 +6,8 @@ intrinsics, adds seeded pixel noise and an optional focal-length disturbance.
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
 
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.sensors.config import NoiseConfig
 from uam_drake.vision.config import CameraIntrinsics
 from uam_drake.vision.upnp import UsableSubsets, spans_space

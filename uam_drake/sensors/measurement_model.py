@@ -7,8 +7,9 @@ then the station's ports are the exact state (StationSensors)."""
 import math
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
 
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.plant.attitude_loop_math import (
     quaternion_to_rotation, roll_pitch_yaw)
 from uam_drake.sensors.config import StationSensorConfig

@@ -2,7 +2,9 @@
 window, as when something passes in front of the camera."""
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
+
+from uam_drake.leaf_system import LeafSystem
 
 
 class FeatureOcclusion(LeafSystem):

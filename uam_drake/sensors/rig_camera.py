@@ -16,10 +16,11 @@ from pydrake.geometry import (
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import ImageRgba8U, RgbdSensor
 
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.model import ConfigureParser
 from uam_drake.sensors.camera import MakeCameraInfo
 from uam_drake.vision.config import CameraIntrinsics

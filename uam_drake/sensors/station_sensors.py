@@ -5,9 +5,10 @@ SceneGraph distance queries."""
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
 from pydrake.math import RollPitchYaw
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
 
 from uam_drake.contract import nearest_obstacle_vectors
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.plant.attitude_loop_math import (
     quaternion_to_rotation, roll_pitch_yaw)
 

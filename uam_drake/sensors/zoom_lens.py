@@ -7,9 +7,9 @@ import math
 import cv2
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.sensors.config import ZoomConfig
 
 

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
+from uam_drake.leaf_system import LeafSystem
 from uam_drake.vision.target import ArucoDictionary, RigMarkerIds, RigPoints
 from uam_drake.vision.upnp import UsableSubsets, spans_space
 
