@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RollPitchYaw
+from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import LeafSystem
 
@@ -177,6 +178,43 @@ def test_aerodynamics_system_reads_the_state_layout():
     out = system.GetOutputPort("generalized_forces").Eval(context)
     np.testing.assert_allclose(out[:6], expected, atol=1e-12)
     np.testing.assert_array_equal(out[6:], np.zeros(6))
+
+
+def test_aerodynamics_system_drags_each_arm_link_in_the_wind():
+    """The links' forces are quadratic_drag of each listed body origin's
+    velocity relative to the air, to the bit, applied at that origin."""
+    drag = DragConfig(arm_link_drag_area=0.002, air_density=1.2)
+    links = [2, 5]
+    system = Aerodynamics(RotorConfig(), drag, num_arm_joints=6,
+                          rotor_positions_B=P_BR, link_indices=links,
+                          period=0.01)
+    context = system.CreateDefaultContext()
+    x = np.zeros(25)
+    x[0] = 1.0
+    wind = np.array([2.0, -1.0, 0.5])
+    rng = np.random.default_rng(3)
+    velocities = [SpatialVelocity(rng.normal(size=3), rng.normal(size=3))
+                  for _ in range(8)]
+    system.GetInputPort("uam_state").FixValue(context, x)
+    system.GetInputPort("wind_velocity").FixValue(context, wind)
+    system.GetInputPort("rotor_thrusts").FixValue(context, np.full(4, 3.0))
+    system.GetInputPort("body_spatial_velocities").FixValue(context,
+                                                            velocities)
+    Simulator(system, context).AdvanceTo(0.005)
+    forces = system.GetOutputPort("spatial_forces").Eval(context)
+    v = np.array([velocities[i].translational() for i in links]) - wind
+    expected = quadratic_drag(v, 0.002, 1.2)
+    assert [int(f.body_index) for f in forces] == links
+    np.testing.assert_array_equal(
+        [f.F_Bq_W.translational() for f in forces], expected)
+    np.testing.assert_array_equal(
+        [f.F_Bq_W.rotational() for f in forces], np.zeros((2, 3)))
+    np.testing.assert_array_equal([f.p_BoBq_B for f in forces],
+                                  np.zeros((2, 3)))
+    # By hand for the first link: −½ ρ C_dA |v| v.
+    np.testing.assert_allclose(
+        forces[0].F_Bq_W.translational(),
+        -0.5 * 1.2 * 0.002 * np.linalg.norm(v[0]) * v[0], rtol=1e-14)
 
 
 def test_station_leans_into_the_wind_against_the_body_drag():

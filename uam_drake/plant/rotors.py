@@ -20,8 +20,7 @@ from pydrake.systems.framework import BasicVector, BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from uam_drake.leaf_system import LeafSystem
-from uam_drake.plant.aerodynamics import (
-    aerodynamic_wrench, quadratic_drag)
+from uam_drake.plant.aerodynamics import aerodynamic_wrench
 
 
 class Aerodynamics(LeafSystem):
@@ -48,7 +47,8 @@ class Aerodynamics(LeafSystem):
     floating base's generalized forces [τ_W, f_W] (the moment about B's
     origin and the force, in W; zero on the arm joints), for the plant's
     ``applied_generalized_force`` input; ``spatial_forces``: for each body
-    of ``link_indices`` −½ ρ C_dA |v| v (:func:`quadratic_drag`) of its
+    of ``link_indices`` −½ ρ C_dA |v| v
+    (:func:`uam_drake.plant.aerodynamics.quadratic_drag`) of its
     origin's velocity v relative to the air, at its origin.
 
     Sampled every ``period`` (the wind's) and held: the forces change with
@@ -108,15 +108,20 @@ class Aerodynamics(LeafSystem):
 
     def _update_with_links(self, context, state):
         d = self._drag
-        wind = self._wind.Eval(context)
+        wind = self._wind.Eval(context).tolist()
         state.get_mutable_discrete_state(self._wrench).SetFromVector(
-            self._base_wrench(context, wind.tolist()))
+            self._base_wrench(context, wind))
         velocities = self._velocities.Eval(context)
-        v = np.array([velocities[i].translational() for i in self._links]
-                     ) - wind
-        forces = quadratic_drag(v, d.arm_link_drag_area, d.air_density)
-        for applied, f in zip(self._applied, forces):
-            applied.F_Bq_W = SpatialForce(self._zero, f)
+        # quadratic_drag per link on floats (the same operations in the
+        # same order, so the same forces): −½ ρ C_dA |v| v.
+        wx, wy, wz = wind
+        c = -0.5 * d.air_density * d.arm_link_drag_area
+        for applied, i in zip(self._applied, self._links):
+            vx, vy, vz = velocities[i].translational().tolist()
+            vx, vy, vz = vx - wx, vy - wy, vz - wz
+            k = c * math.sqrt(vx * vx + vy * vy + vz * vz)
+            applied.F_Bq_W = SpatialForce(
+                self._zero, np.array((k * vx, k * vy, k * vz)))
         state.get_mutable_abstract_state(self._forces).set_value(
             self._applied)
 
