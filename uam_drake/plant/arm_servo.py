@@ -40,22 +40,20 @@ def bounded_velocity_step(q, v, v_command, lower, upper, max_velocity,
     # (≈ √(2 a d) for d ≫ a dt²).
     k = 8.0 / (a_dt * dt)
     two_a = 2.0 * max_acceleration
-
-    def stop(d):
-        return a_dt * math.floor(
-            0.5 * (math.sqrt(1.0 + k * max(d, 0.0)) - 1.0) + 1e-6)
-
+    # (min/max written as conditionals: the same values, fewer calls.)
     q_out, v_out = [], []
     for qi, vi, ci, lo, hi in zip(q, v, v_command, lower, upper):
         target = ci if math.isfinite(ci) else 0.0
-        target = min(max(target, -max_velocity), max_velocity)
+        target = max_velocity if max_velocity < target else (
+            -max_velocity if -max_velocity > target else target)
         # stop(d) ≥ √(2 a d) − 1.5 a dt: skip it when far from the limit.
         if target > 0.0 and (target + 1.5 * a_dt) ** 2 > two_a * (hi - qi):
-            target = min(target, stop(hi - qi))
+            target = min(target, _stop(hi - qi, a_dt, k))
         elif target < 0.0 and (target - 1.5 * a_dt) ** 2 > two_a * (qi - lo):
-            target = max(target, -stop(qi - lo))
+            target = max(target, -_stop(qi - lo, a_dt, k))
         incoming = vi
-        vi = vi + min(max(target - vi, -a_dt), a_dt)
+        dv = target - vi
+        vi = vi + (a_dt if a_dt < dv else (-a_dt if -a_dt > dv else dv))
         qi = qi + vi * dt
         if qi < lo or qi > hi:
             # At the limit (reached, or passed by rounding): hold there; the
@@ -67,6 +65,12 @@ def bounded_velocity_step(q, v, v_command, lower, upper, max_velocity,
         q_out.append(qi)
         v_out.append(vi)
     return q_out, v_out
+
+
+def _stop(d, a_dt, k):
+    """The braking ladder's largest velocity that stops within ``d``."""
+    return a_dt * math.floor(
+        0.5 * (math.sqrt(1.0 + k * max(d, 0.0)) - 1.0) + 1e-6)
 
 
 class ArmServo(LeafSystem):
@@ -110,13 +114,15 @@ class ArmServo(LeafSystem):
         return self._command
 
     def _update(self, context, discrete_state):
-        x = context.get_discrete_state(self._state).value().tolist()
+        # ``discrete_state`` comes in holding the current values: read it
+        # and write through its array (the fewest calls into Drake).
+        x = discrete_state.get_value(self._state).tolist()
         m = self._m
         c = self._config
         q, v = bounded_velocity_step(
             x[:m], x[m:], self._command.Eval(context).tolist(), self._lower,
             self._upper, c.max_velocity, c.max_acceleration, self._period)
-        discrete_state.get_mutable_vector(self._state).SetFromVector(q + v)
+        discrete_state.get_mutable_value(self._state)[:] = q + v
 
 
 class JointPd(Diagram):
