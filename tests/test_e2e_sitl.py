@@ -73,7 +73,7 @@ class Sitl:
 
     def __init__(self, folder: Path, port: int, *, render: bool,
                  duration: float, autopilot: str = "px4",
-                 signing_key: Path = None):
+                 signing_key: Path = None, scenario: str = None):
         self.hardware_file = folder / "hardware.yaml"
         self.log_path = folder / "sitl.log"
         self.log = open(self.log_path, "w")
@@ -81,6 +81,8 @@ class Sitl:
                 "--mavlink", f"udpout:127.0.0.1:{port}",
                 "--write-hardware", self.hardware_file,
                 "--duration", duration]
+        if scenario is not None:
+            args.append(scenario)
         if signing_key is not None:
             args += ["--signing-key", signing_key]
         if not render:
@@ -110,9 +112,10 @@ def sitl_factory(tmp_path):
     started = []
 
     def make(port, render=True, duration=120.0, autopilot="px4",
-             signing_key=None):
+             signing_key=None, scenario=None):
         sitl = Sitl(tmp_path, port, render=render, duration=duration,
-                    autopilot=autopilot, signing_key=signing_key)
+                    autopilot=autopilot, signing_key=signing_key,
+                    scenario=scenario)
         started.append(sitl)
         return sitl
     yield make
@@ -174,6 +177,22 @@ def test_sitl_and_deploy_complete_the_servo(sitl_factory, tmp_path,
     assert_servo_completed(summary)
     assert summary["phase_reached"] == "landed"
     assert sitl.autopilot_in_hardware_file() == autopilot
+
+
+def no_hold_scenario(folder: Path) -> Path:
+    """The default mission without its precision hold, for the tests of
+    the link itself (signing, a router): they need the servo and the
+    landing over MAVLink, not the hold, which
+    test_sitl_and_deploy_complete_the_servo flies."""
+    import uam_drake.scenarios
+    default = Path(uam_drake.scenarios.__path__[0]) / "default.yaml"
+    text = default.read_text()
+    assert "\nmission:\n" in text and "hold_duration" not in text
+    path = folder / "no_hold.yaml"
+    path.write_text(text.replace("\nmission:\n",
+                                 "\nmission:\n  hold_duration: 0.0\n"))
+    assert LoadScenario(path).mission.hold_duration == 0.0
+    return path
 
 
 def sitl_local_port(sitl) -> int:
@@ -273,7 +292,8 @@ class Intruder:
 def test_signed_sitl_and_deploy_fly_the_mission_past_intruders(
         sitl_factory, tmp_path, autopilot):
     """`uam-drake sitl --signing-key` and `uam-drake deploy` with the same
-    key (named in the written hardware file) fly the whole mission, every
+    key (named in the written hardware file) fly the mission (without
+    its precision hold), every
     message signed both ways, while an unsigned and a wrongly keyed sender
     stream LAND, RTL, forced disarm, mode changes and descents at the
     vehicle: nothing of theirs is answered or obeyed (the vehicle counts
@@ -282,7 +302,8 @@ def test_signed_sitl_and_deploy_fly_the_mission_past_intruders(
     key_file = tmp_path / "signing.key"
     WriteSigningKey(key_file)
     port = free_udp_port()
-    sitl = sitl_factory(port, autopilot=autopilot, signing_key=key_file)
+    sitl = sitl_factory(port, autopilot=autopilot, signing_key=key_file,
+                        scenario=no_hold_scenario(tmp_path))
     hardware = LoadScenario(sitl.hardware_file).hardware.mavlink
     assert hardware.signing.key_file == str(key_file)
     target = sitl_local_port(sitl)
@@ -336,7 +357,8 @@ def test_sitl_and_deploy_through_a_mavproxy_router(sitl_factory, tmp_path,
                    f"--state-basedir={tmp_path}"],
         stdout=router_log, stderr=subprocess.STDOUT, cwd=tmp_path)
     try:
-        sitl = sitl_factory(vehicle_port, autopilot=autopilot)
+        sitl = sitl_factory(vehicle_port, autopilot=autopilot,
+                            scenario=no_hold_scenario(tmp_path))
         routed = reroute(sitl.hardware_file, companion_port,
                          tmp_path / "routed.yaml")
         summary = run_deploy(routed, tmp_path / "deploy", MISSION_DURATION,
