@@ -47,7 +47,7 @@ class AttitudeLoop(LeafSystem):
     down time constants (:func:`uam_drake.plant.aerodynamics.motor_step`),
     and holds k_f ω(t_k)² (within the speed limit) until the next: the
     thrust trails the ideal rotors' by one period. ``rotor_speeds`` (4,
-    rad/s) is then also an output.
+    rad/s) is then also an output (computed only when read).
 
     The velocity loop (PI per world axis) gives a thrust vector, tilt- and
     thrust-saturated; its direction sets the desired z_B with the heading
@@ -85,11 +85,11 @@ class AttitudeLoop(LeafSystem):
             trim[4] = weight * p_BCm_initial[0] / config.attitude_ki
         self._rotors = rotors if rotors is not None and rotors.dynamics \
             else None
-        # State groups, few of them (each costs a call into Drake per
-        # update at 500 Hz): the loop's memory — the velocity integral (3)
-        # and the attitude integral (2), and with the motor lag also the
-        # thrusts commanded at the last update (4) — and what the output
-        # ports hold.
+        # State groups, few of them (each costs calls into Drake at every
+        # update, at 500 Hz): the loop's memory — the velocity integral (3)
+        # and the attitude integral (2), with the motor lag also the
+        # thrusts commanded at the last update (4) and the motor speeds
+        # (4) — and the thrusts the rotor_thrusts port holds.
         if self._rotors is None:
             self._memory = self.DeclareDiscreteState(np.array(trim))
             self._thrusts = self.DeclareDiscreteState(np.full(4, hover))
@@ -100,14 +100,17 @@ class AttitudeLoop(LeafSystem):
                             math.exp(-self._period / r.time_constant_down))
             speeds = speed_command([hover] * 4, r.motor_constant,
                                    r.max_rotor_speed)
+            # Memory: the integrals (5), the thrusts commanded at the last
+            # update (4) and the motors' speeds ω (4); the output group:
+            # the thrusts k_f ω² they deliver (4).
             self._memory = self.DeclareDiscreteState(
-                np.array(trim + [hover] * 4))
-            # The motors: speeds ω (4) and the thrusts they deliver (4).
-            self._speeds = self.DeclareDiscreteState(np.array(speeds))
+                np.array(trim + [hover] * 4 + speeds))
             self._delivered = self.DeclareDiscreteState(
                 r.motor_constant * np.array(speeds) ** 2)
             self.DeclareStateOutputPort("rotor_thrusts", self._delivered)
-            self.DeclareStateOutputPort("rotor_speeds", self._speeds)
+            self.DeclareVectorOutputPort(
+                "rotor_speeds", 4, self._rotor_speeds,
+                {self.discrete_state_ticket(self._memory)})
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=self._period, offset_sec=0.0, update=self._update)
         self.DeclareForcedDiscreteUpdateEvent(self._update)
@@ -126,9 +129,15 @@ class AttitudeLoop(LeafSystem):
             raise ValueError("the attitude loop has no motor lag "
                              "(station.rotors.dynamics is off)")
         speeds = np.asarray(speeds, dtype=float)
-        context.SetDiscreteState(self._speeds, speeds)
+        memory = context.get_discrete_state(self._memory).value().copy()
+        memory[9:13] = speeds
+        context.SetDiscreteState(self._memory, memory)
         context.SetDiscreteState(self._delivered,
                                  r.motor_constant * speeds ** 2)
+
+    def _rotor_speeds(self, context, output):
+        output.SetFromVector(
+            context.get_discrete_state(self._memory).value()[9:13])
 
     def _update(self, context, discrete_state):
         # ``discrete_state`` comes in holding the current values (Drake
@@ -147,10 +156,10 @@ class AttitudeLoop(LeafSystem):
         r = self._rotors
         # The command held since the last update drives the motors.
         speeds, delivered = motor_step(
-            memory[5:], discrete_state.get_value(self._speeds).tolist(),
-            r.motor_constant, r.max_rotor_speed, *self._decays)
-        discrete_state.get_mutable_value(self._memory)[:] = integrals + f
-        discrete_state.get_mutable_value(self._speeds)[:] = speeds
+            memory[5:9], memory[9:13], r.motor_constant, r.max_rotor_speed,
+            *self._decays)
+        discrete_state.get_mutable_value(self._memory)[:] = \
+            integrals + f + speeds
         discrete_state.get_mutable_value(self._delivered)[:] = delivered
 
 
