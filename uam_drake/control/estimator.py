@@ -390,7 +390,7 @@ class ClassicalIbvs(_ServoEstimatorBase):
         error[mask] = step.error.reshape(-1, 2)
         values = dict(camera_twist=step.twist, servo_error=step.sigma,
                       image_error=error.reshape(-1), focal_length=self._alpha0,
-                      status=[STATUS_OK])
+                      status=STATUS_OK)
         if pose is not None:
             R, t = pose
             values["control_points_C"] = (

@@ -10,7 +10,7 @@ give X_CCd by a rigid fit (c_C = X_CCd c_Cd).
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.systems.framework import BasicVector
@@ -386,7 +386,7 @@ def safety_filter(command, obstacle_vectors, state: SafetyState,
         escape, side = escape_task(d_o, u[:3], state.side,
                                    config.escape_gain, config.escape_speed,
                                    num_arm_joints=0)
-        state = SafetyState(state.engaged, state.ramp, side, state.inside)
+        state = replace(state, side=side)
         if escape is not None:
             jacobians.append(escape.jacobian)
             rates.append(escape.rate)

@@ -8,7 +8,7 @@ bounds and guards against bad values.
 """
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.systems.framework import BasicVector
@@ -345,8 +345,7 @@ def _step(inputs: ControllerInputs, state: ControllerState, config,
             escape, side = escape_task(d_o, result_off[0].velocity[:3],
                                        safety.side, sc.escape_gain,
                                        sc.escape_speed, m)
-            safety = SafetyState(safety.engaged, safety.ramp, side,
-                                 safety.inside)
+            safety = replace(safety, side=side)
             if (escape is not None and J_qa is not None and servo_ok
                     and sc.gaze_gain > 0.0):
                 gaze = gaze_task(c_1, J_qa, sc.gaze_gain)

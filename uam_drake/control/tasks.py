@@ -18,7 +18,7 @@ Eq. 15's ξ).
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -416,7 +416,7 @@ def goal_relations(d_o, goal_B, config, state: SafetyState):
         inside = goal_in_band(d_o, goal_B, r_I + config.goal_band_margin,
                               r_I + config.engage_margin + config.hysteresis,
                               nearer=not state.inside > 0.5)
-    state = SafetyState(state.engaged, state.ramp, state.side, float(inside))
+    state = replace(state, inside=float(inside))
     margin, band = safety_margins(config, inside)
     return blocking, state, margin, band
 

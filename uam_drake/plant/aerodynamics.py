@@ -31,18 +31,14 @@ def lag_step(speed, command, decay_up: float, decay_down: float) -> list:
 def motor_step(thrust_command, speed, motor_constant: float,
                max_speed: float, decay_up: float, decay_down: float
                ) -> tuple:
-    """One period of the motors in one pass: the speeds
-    :func:`lag_step` reaches from ``speed`` under the
-    :func:`speed_command` of ``thrust_command``, and the thrusts
-    k_f ω² they deliver. Returns (speeds, thrusts), lists of floats."""
-    speeds, thrusts = [], []
-    for f, w in zip(thrust_command, speed):
-        c = min(math.sqrt(f / motor_constant), max_speed) \
-            if math.isfinite(f) and f > 0.0 else 0.0
-        w = c + (w - c) * (decay_up if c > w else decay_down)
-        speeds.append(w)
-        thrusts.append(motor_constant * w * w)
-    return speeds, thrusts
+    """One period of the motors: the speeds :func:`lag_step` reaches from
+    ``speed`` under the :func:`speed_command` of ``thrust_command``, and
+    the thrusts k_f ω² they deliver. Returns (speeds, thrusts), lists of
+    floats."""
+    speeds = lag_step(speed, speed_command(thrust_command, motor_constant,
+                                           max_speed),
+                      decay_up, decay_down)
+    return speeds, [motor_constant * w * w for w in speeds]
 
 
 def speed_command(thrust_command, motor_constant: float,

@@ -20,6 +20,10 @@ from uam_drake.plant.attitude_loop_math import (
     attitude_loop_gains, attitude_step, continuous_attitude_loop)
 from uam_drake.plant.config import AttitudeLoopConfig
 
+# The memory state group: [∫e_v (3), ∫e_R (2)], with the motor lag then
+# the thrusts commanded at the last update (4) and the motor speeds (4).
+_INTEGRALS, _COMMANDS, _SPEEDS = slice(0, 5), slice(5, 9), slice(9, 13)
+
 
 class AttitudeLoop(LeafSystem):
     """Cascaded velocity → attitude → rotor-thrust controller.
@@ -130,14 +134,14 @@ class AttitudeLoop(LeafSystem):
                              "(station.rotors.dynamics is off)")
         speeds = np.asarray(speeds, dtype=float)
         memory = context.get_discrete_state(self._memory).value().copy()
-        memory[9:13] = speeds
+        memory[_SPEEDS] = speeds
         context.SetDiscreteState(self._memory, memory)
         context.SetDiscreteState(self._delivered,
                                  r.motor_constant * speeds ** 2)
 
     def _rotor_speeds(self, context, output):
         output.SetFromVector(
-            context.get_discrete_state(self._memory).value()[9:13])
+            context.get_discrete_state(self._memory).value()[_SPEEDS])
 
     def _update(self, context, discrete_state):
         # ``discrete_state`` comes in holding the current values (Drake
@@ -146,7 +150,7 @@ class AttitudeLoop(LeafSystem):
         memory = discrete_state.get_value(self._memory).tolist()
         f, integrals = attitude_step(
             self._state.Eval(context).tolist(), self._nq,
-            self._command.Eval(context).tolist(), memory[:5],
+            self._command.Eval(context).tolist(), memory[_INTEGRALS],
             self._mass, self._inertia, self._mixer_inverse, self._gains,
             self._period)
         if self._rotors is None:
@@ -156,8 +160,8 @@ class AttitudeLoop(LeafSystem):
         r = self._rotors
         # The command held since the last update drives the motors.
         speeds, delivered = motor_step(
-            memory[5:9], memory[9:13], r.motor_constant, r.max_rotor_speed,
-            *self._decays)
+            memory[_COMMANDS], memory[_SPEEDS], r.motor_constant,
+            r.max_rotor_speed, *self._decays)
         discrete_state.get_mutable_value(self._memory)[:] = \
             integrals + f + speeds
         discrete_state.get_mutable_value(self._delivered)[:] = delivered

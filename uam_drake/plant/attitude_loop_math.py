@@ -217,16 +217,11 @@ def attitude_step(x, nq: int, command, integrals, mass: float, inertia,
     if not saturated:
         g = gains
         lim, rlim = g.integral_limit, g.attitude_integral_limit
-        # min(max(v, −l), l) without the builtins' calls (the same value,
-        # NaN included).
-        ix, iy, iz = ix + ex * dt, iy + ey * dt, iz + ez * dt
-        iR0, iR1 = iR0 + eR0 * dt, iR1 + eR1 * dt
-        lo, rlo = -lim, -rlim
-        ix = lim if lim < ix else (lo if lo > ix else ix)
-        iy = lim if lim < iy else (lo if lo > iy else iy)
-        iz = lim if lim < iz else (lo if lo > iz else iz)
-        iR0 = rlim if rlim < iR0 else (rlo if rlo > iR0 else iR0)
-        iR1 = rlim if rlim < iR1 else (rlo if rlo > iR1 else iR1)
+        ix = _clip(ix + ex * dt, -lim, lim)
+        iy = _clip(iy + ey * dt, -lim, lim)
+        iz = _clip(iz + ez * dt, -lim, lim)
+        iR0 = _clip(iR0 + eR0 * dt, -rlim, rlim)
+        iR1 = _clip(iR1 + eR1 * dt, -rlim, rlim)
     return f, [ix, iy, iz, iR0, iR1]
 
 

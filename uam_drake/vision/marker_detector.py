@@ -229,8 +229,7 @@ def _rig_usable() -> UsableSubsets:
 
 
 def detect_features(image, *, detector=None, marker_ids=None,
-                    p_T=None, refine: bool = True,
-                    usable=None) -> FeatureDetection:
+                    p_T=None, refine: bool = True) -> FeatureDetection:
     """Detects the rig's markers in ``image`` and returns every corner.
 
     Only ids of the rig count; an id seen twice in one image (a reflection,
@@ -238,10 +237,8 @@ def detect_features(image, *, detector=None, marker_ids=None,
     estimator; a marker touching the image border is dropped (its corners
     there are the border's). ``valid`` needs ≥ 6 detected corners that are not coplanar
     in T (one marker face alone is planar and not enough). With ``refine``
-    the corners go through :func:`refine_corners`. ``usable``: that test
-    as a function of the visibility mask (a :class:`UsableSubsets` of
-    ``p_T``, which caches it); by default the rig's, or
-    :func:`spans_space` of a given ``p_T``.
+    the corners go through :func:`refine_corners`. For the rig's own
+    points the test is cached per visibility mask (:class:`UsableSubsets`).
     """
     gray = to_gray(image)
     detector = detector or make_detector()
@@ -274,9 +271,7 @@ def detect_features(image, *, detector=None, marker_ids=None,
             slots = [index[marker_id] for marker_id in found]
             uv.reshape(-1, 4, 2)[slots] = quads[keep]
             visible.reshape(-1, 4)[slots] = True
-    if usable is not None:
-        valid = bool(usable(visible))
-    elif p_T is default_p_T:
+    if p_T is default_p_T:
         valid = _rig_usable()(visible)
     else:
         valid = spans_space(np.asarray(p_T, dtype=float), visible)
@@ -365,6 +360,5 @@ class MarkerDetector(ImageFeatureSystem):
     def _detect(self, image):
         detection = detect_features(image, detector=self._detector,
                                     marker_ids=self._ids, p_T=self._p_T,
-                                    refine=self._refine,
-                                    usable=_rig_usable())
+                                    refine=self._refine)
         return detection.uv, detection.visible, detection.valid
