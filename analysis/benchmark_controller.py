@@ -14,7 +14,8 @@ processes spreads over all of them alike.
 Cases: the paper's stack with the safety task inactive (the usual case),
 engaged, and ramping (two hierarchies blended); the weighted-sum baseline;
 the servo task alone; and the parts alone (plant Jacobians, the hierarchy
-math). Target: ≤ 300 µs median; the camera period is 50 ms.
+math). Target: ≤ 150 µs median (issue 17; the first goal was 300 µs); the
+camera period is 50 ms.
 """
 
 import argparse
@@ -34,7 +35,7 @@ from uam_drake.control.task_priority import (
 from uam_drake.control.tasks import (
     UamKinematics, cog_task, joint_limit_task, motion_weight, servo_task)
 
-TARGET_MEDIAN_US = 300.0
+TARGET_MEDIAN_US = 150.0
 
 
 def _stats(samples_ns) -> dict:

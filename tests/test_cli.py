@@ -90,8 +90,10 @@ def test_simulate_writes_the_mission_outputs(tmp_path):
 
 
 def test_analyze_writes_the_stability_report(tmp_path):
+    # 8 rays of the region of attraction, not 100: its sampling is
+    # tested in test_linearization; here the verb's wiring and report.
     assert main(["analyze", "--out", str(tmp_path), "--features",
-                 "ground-truth"]) == 0
+                 "ground-truth", "--roa-rays", "8"]) == 0
     summary = json.loads((tmp_path / "stability.json").read_text())
     for key in ("hurwitz", "max_real_eigenvalue", "nullspace_dims",
                 "independence_max", "orthogonality_max"):
@@ -102,3 +104,5 @@ def test_analyze_writes_the_stability_report(tmp_path):
     linearization = summary["linearization"]
     assert linearization["hurwitz"] is True
     assert linearization["transversal_max_real_eigenvalue"] < 0.0
+    roa = linearization["region_of_attraction"]
+    assert roa["best"] in roa["sets"]

@@ -434,32 +434,6 @@ def test_level_term_realizes_a_lower_task_only_in_the_projected_form(rng):
 
 @given(seeds)
 @examples
-def test_lapack_kernels_match_numpy_bit_for_bit(seed):
-    """_svd / _eigh (numpy's LAPACK kernels without the wrapper) give
-    exactly numpy.linalg.svd(full_matrices=False) / eigh."""
-    from uam_drake.control.hierarchy import _eigh, _svd
-    rng = np.random.default_rng(seed)
-    for shape in [(6, 10), (2, 10), (3, 4), (10, 10), (1, 10)]:
-        A = rng.normal(size=shape)
-        for mine, ref in zip(_svd(A), np.linalg.svd(A, full_matrices=False)):
-            assert np.array_equal(mine, ref)
-        G = A @ A.T
-        for mine, ref in zip(_eigh(G), np.linalg.eigh(G)):
-            assert np.array_equal(mine, ref)
-
-
-def test_lapack_kernels_raise_on_non_finite_input():
-    from uam_drake.control.hierarchy import _eigh, _svd
-    A = np.ones((3, 5))
-    A[1, 2] = np.nan
-    with pytest.raises(np.linalg.LinAlgError):
-        _svd(A)
-    with pytest.raises(np.linalg.LinAlgError):
-        _eigh(A @ A.T)
-
-
-@given(seeds)
-@examples
 def test_shared_level_inverse_gives_the_same_hierarchy(seed):
     """Passing a level's J^# from level_inverse (``inverses``) changes
     nothing, bit for bit, whatever sits above it; the inverse is the

@@ -2,7 +2,7 @@
 (lazy ones inside functions included) points down.
 
 - bottom: contract, model, geometry, errors, logfile, meshcat_server,
-  signal_log, leaf_system;
+  signal_log, leaf_system, linalg;
 - configuration: scenario (it aggregates the layers' configuration types,
   each in its layer's ``config`` module, which imports only the bottom,
   other ``config`` modules and its own layer);
@@ -31,7 +31,7 @@ RULES = [
     ("sensors", ("control", "hardware", "sitl", "mission", "deploy")),
 ]
 BOTTOM = ("contract", "model", "geometry", "errors", "logfile",
-          "meshcat_server", "signal_log", "leaf_system")
+          "meshcat_server", "signal_log", "leaf_system", "linalg")
 TOP = ("cli", "analysis")
 CONFIG = ("config", "controller_config")
 

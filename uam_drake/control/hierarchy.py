@@ -48,32 +48,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.linalg import LinAlgError
 
+from uam_drake.linalg import eigh, svd
 
-def _probe_lapack():
-    """The LAPACK kernels behind numpy.linalg.svd / eigh (the same
-    routines, so the same bits) without the wrapper's per-call checks
-    (~6 / 3 µs, as much as the 6 × 10 factorization itself). They are
-    numpy's private module: used only if they are there, take the
-    signatures used here and agree with the public functions on a probe
-    matrix; otherwise None, and the public functions are used."""
-    try:
-        from numpy.linalg import _umath_linalg as lapack
-        probe = np.array([[2.0, 1.0, 0.5], [0.0, 1.0, 3.0]])
-        svd = lapack.svd_s(probe, signature="d->ddd")
-        eigh = lapack.eigh_lo(probe @ probe.T, signature="d->dd")
-        same = all(np.array_equal(a, b) for a, b in zip(
-            (*svd, *eigh), (*np.linalg.svd(probe, full_matrices=False),
-                            *np.linalg.eigh(probe @ probe.T))))
-        if not same:
-            return None
-        return lapack
-    except Exception:       # pragma: no cover - another numpy layout
-        return None
-
-
-_lapack = _probe_lapack()
 
 # Relative cut-off of the undamped pseudo-inverse (singular values below
 # RCOND × σ_max are treated as zero).
@@ -127,31 +104,8 @@ def _scalar_factor(s: float, damping: Damping | None) -> float:
     return s / (s * s + lam2)
 
 
-def _svd(J):
-    """np.linalg.svd(J, full_matrices=False) of a real float matrix."""
-    if _lapack is None:
-        return np.linalg.svd(J, full_matrices=False)
-    with np.errstate(invalid="ignore"):
-        U, s, Vt = _lapack.svd_s(J, signature="d->ddd")
-    if s.size and not (s[0] == s[0] and s[-1] == s[-1]):
-        # LAPACK failed (NaN-filled outputs) or a non-finite input.
-        raise LinAlgError("SVD did not converge")
-    return U, s, Vt
-
-
-def _eigh(G):
-    """np.linalg.eigh(G) (lower triangle) of a real symmetric matrix."""
-    if _lapack is None:
-        return np.linalg.eigh(G)
-    with np.errstate(invalid="ignore"):
-        w, V = _lapack.eigh_lo(G, signature="d->dd")
-    if w.size and not (w[0] == w[0] and w[-1] == w[-1]):
-        raise LinAlgError("Eigenvalues did not converge")
-    return w, V
-
-
 def _inverse_from_svd(J, damping, rcond):
-    U, s, Vt = _svd(J)
+    U, s, Vt = svd(J)
     return (Vt.T * damping_factors(s, damping, rcond)) @ U.T
 
 
@@ -321,7 +275,7 @@ def _inverse_from_gram(J, damping):
 def _gram_inverse_factor(G, damping):
     """U diag(f_i/σ_i) Uᵀ for the Gram matrix G = U diag(σ²) Uᵀ, i.e.
     (G)⁻¹ (pseudo-inverse), or the damped (G + U Λ² Uᵀ)⁻¹."""
-    s2, U = _eigh(G)
+    s2, U = eigh(G)
     s2 = np.maximum(s2, 0.0)
     if damping is None or damping.max_damping == 0.0:
         cut = (RCOND * math.sqrt(float(s2[-1]))) ** 2
@@ -344,7 +298,7 @@ def _project(J, N, tolerance):
         basis = (v * (1.0 / s)).reshape(1, -1) if rank else None
         return np.array([s]), rank, basis
     scale = math.sqrt(float(np.vdot(J, J)))
-    _, s, Vt = _svd(JN)
+    _, s, Vt = svd(JN)
     rank = int(np.count_nonzero(s > tolerance * scale)) if scale > 0 else 0
     return s, rank, Vt[:rank]
 

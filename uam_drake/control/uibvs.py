@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uam_drake import linalg
 from uam_drake.vision.image_jacobian import (
     validate_points, image_jacobian, image_jacobian_checked, project_checked)
 
@@ -86,7 +87,7 @@ def servo_law(jacobian: np.ndarray, error: np.ndarray, gain) -> tuple:
     if callable(gain):
         gain = gain(error)
     JtJ = jacobian.T @ jacobian
-    eigenvalues, eigenvectors = np.linalg.eigh(JtJ)
+    eigenvalues, eigenvectors = linalg.eigh(JtJ)
     # σ_i² = eigenvalues of JᵀJ (ascending).
     if not eigenvalues[0] > SINGULAR_TOLERANCE**2 * eigenvalues[-1]:
         ratio = np.sqrt(max(eigenvalues[0], 0.0) / max(eigenvalues[-1], 1e-300))

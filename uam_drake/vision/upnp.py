@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from uam_drake import linalg
 from uam_drake.geometry import exp_so3
 from uam_drake.vision.config import FocalFilterConfig
 
@@ -253,11 +254,11 @@ def _null_vector(M: np.ndarray):
     relative to the largest, so its error (≈ ε λ_max / (λ_2 − λ_1)) stays
     below 1e-8, far under any pixel-noise effect; otherwise (near-degenerate
     sets, N = 6) falls back to the SVD of M."""
-    eigenvalues, eigenvectors = np.linalg.eigh(M.T @ M)
+    eigenvalues, eigenvectors = linalg.eigh(M.T @ M)
     if eigenvalues[1] - eigenvalues[0] > 1e-8 * eigenvalues[-1]:
         return (eigenvectors[:, 0],
                 np.sqrt(np.maximum(eigenvalues[::-1], 0.0)))
-    _, singular_values, Vt = np.linalg.svd(M, full_matrices=False)
+    _, singular_values, Vt = linalg.svd(M)
     return Vt[-1], singular_values
 
 
@@ -342,7 +343,7 @@ def fit_rigid_transform(p_A: np.ndarray, p_B: np.ndarray):
     mean_A = p_A.sum(axis=0) / len(p_A)  # p_A.mean(axis=0), faster
     mean_B = p_B.sum(axis=0) / len(p_B)
     H = (p_A - mean_A).T @ (p_B - mean_B)
-    U, _, Vt = np.linalg.svd(H)
+    U, _, Vt = linalg.svd(H, full_matrices=True)
     sign = _sign_of_det3(Vt.T @ U.T)  # ±1: Vt.T @ U.T is orthogonal
     D = _REFLECT if sign < 0.0 else _KEEP if sign > 0.0 else np.diag(
         [1.0, 1.0, sign])
@@ -425,7 +426,7 @@ def refine_upnp(p_T, uv, principal_point, solution: UpnpSolution = None, *,
         damped = JtJ + 0.0
         diagonal = JtJ.diagonal()
         damped.flat[::8] = diagonal + 1e-12 * diagonal + 1e-300
-        step = -np.linalg.solve(damped, J.T @ residual)
+        step = -linalg.solve(damped, J.T @ residual)
         R = exp_so3(step[0:3]) @ R
         t = t + step[3:6]
         alpha = alpha + step[6]
@@ -445,7 +446,7 @@ def refine_upnp(p_T, uv, principal_point, solution: UpnpSolution = None, *,
     dof = max(2 * n - 7, 1)
     sigma2 = rms**2 * 2 * n / dof
     try:
-        focal_variance = float(np.linalg.inv(JtJ)[6, 6] * sigma2)
+        focal_variance = float(linalg.inv(JtJ)[6, 6] * sigma2)
     except np.linalg.LinAlgError:
         focal_variance = float("inf")
     c_C = solution.control_points_T @ R.T + t

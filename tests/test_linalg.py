@@ -1,0 +1,57 @@
+"""uam_drake.linalg: numpy's LAPACK kernels without the public wrappers
+give numpy.linalg's results bit for bit, and fail as numpy.linalg does."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from uam_drake import linalg
+
+seeds = st.integers(min_value=0, max_value=2**32 - 1)
+
+
+def test_the_kernels_are_in_use():
+    # Otherwise every function silently falls back to the public one and
+    # the other tests below prove nothing about the kernels.
+    assert linalg._kernels is not None
+
+
+@given(seeds)
+@settings(max_examples=40, deadline=None)
+def test_same_bits_as_numpy_linalg(seed):
+    rng = np.random.default_rng(seed)
+    for shape in [(6, 10), (2, 10), (3, 4), (10, 10), (1, 10), (40, 12),
+                  (3, 3)]:
+        A = rng.normal(size=shape)
+        for mine, ref in zip(linalg.svd(A),
+                             np.linalg.svd(A, full_matrices=False)):
+            assert np.array_equal(mine, ref)
+        for mine, ref in zip(linalg.svd(A, full_matrices=True),
+                             np.linalg.svd(A)):
+            assert np.array_equal(mine, ref)
+        G = A @ A.T
+        for mine, ref in zip(linalg.eigh(G), np.linalg.eigh(G)):
+            assert np.array_equal(mine, ref)
+        S = G + np.eye(len(G))
+        b = rng.normal(size=len(G))
+        assert np.array_equal(linalg.solve(S, b), np.linalg.solve(S, b))
+        assert np.array_equal(linalg.inv(S), np.linalg.inv(S))
+
+
+def test_non_finite_input_raises_like_numpy():
+    A = np.ones((3, 5))
+    A[1, 2] = np.nan
+    with pytest.raises(np.linalg.LinAlgError):
+        linalg.svd(A)
+    with pytest.raises(np.linalg.LinAlgError):
+        linalg.svd(A, full_matrices=True)
+    with pytest.raises(np.linalg.LinAlgError):
+        linalg.eigh(A @ A.T)
+
+
+def test_singular_systems_raise_like_numpy():
+    singular = np.array([[1.0, 2.0], [2.0, 4.0]])
+    for function in (lambda: linalg.solve(singular, np.ones(2)),
+                     lambda: linalg.inv(singular)):
+        with pytest.raises(np.linalg.LinAlgError):
+            function()
