@@ -17,3 +17,16 @@ def random_scene(rng, n=20, distance=0.8, half_extent=0.1):
                      distance])
     X_CT = RigidTransform(rpy, p_CT)
     return p_T, X_CT, X_CT.multiply(p_T.T).T
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` (pyproject.toml): one worker per core the process may
+    use, at most 8 — each worker holds its own pydrake and renderer
+    (about 0.3 GB), and the suite gains little beyond that."""
+    import os
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:          # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, 8))
