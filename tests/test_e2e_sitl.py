@@ -46,6 +46,11 @@ SITL_START_TIMEOUT = 60.0   # [s] until the SITL has written its hardware file
 MISSION_DURATION = 90.0
 MISSION_TIMEOUT = 150.0
 
+# One flight at a time (pytest-xdist's loadgroup, pyproject.toml): each is
+# a SITL and a deploy process pacing themselves by the wall clock, and two
+# at once beside the other tests load two cores three times over.
+pytestmark = pytest.mark.xdist_group("real-time flights")
+
 
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

@@ -572,23 +572,44 @@ def test_sitl_process_flight(tmp_path):
             return float(dt.ticks_to_angle(dt.to_signed32(ticks),
                                            h.arm_bus.zero_ticks[0],
                                            h.arm_bus.directions[0]))
+        def present_velocity():
+            units, result, _ = ph.read4ByteTxRx(bus, j1,
+                                                dt.ADDR_PRESENT_VELOCITY)
+            assert result == COMM_SUCCESS
+            return float(dt.units_to_velocity(dt.to_signed32(units),
+                                              h.arm_bus.directions[0]))
         q0 = present()
         assert ph.write1ByteTxRx(bus, j1, dt.ADDR_OPERATING_MODE, 1)[1] == 0
         assert ph.write1ByteTxRx(bus, j1, dt.ADDR_TORQUE_ENABLE, 1)[1] == 0
         units = int(dt.velocity_to_units(0.4, h.arm_bus.directions[0]))
+        commanded = float(dt.units_to_velocity(units,
+                                               h.arm_bus.directions[0]))
         assert ph.write4ByteTxRx(bus, j1, dt.ADDR_GOAL_VELOCITY,
                                  units)[1] == 0
         moving = time.monotonic()
-        time.sleep(0.5)
+        time.sleep(0.25)
+        speeds = [present_velocity()]
+        time.sleep(0.25)
+        speeds.append(present_velocity())
         assert ph.write4ByteTxRx(bus, j1, dt.ADDR_GOAL_VELOCITY, 0)[1] == 0
         moved = time.monotonic() - moving
         time.sleep(0.3)
-        # The station's servo ramps at 4 rad/s², a step of latency; the SITL
-        # simulates in real time, so on a loaded machine it may lag the
-        # wall clock (it never runs ahead of it).
+        # The SITL simulates in real time: on a loaded machine it lags the
+        # wall clock and then catches up in a burst, so the angle turned
+        # between two commands follows the simulated time between them,
+        # not the wall time. What holds whatever the load: the joint never
+        # turns faster than commanded (one velocity unit of rounding), it
+        # turned (the lag is under 3/4 of the half second), and once the
+        # stop is acknowledged every later step has the zero goal: at most
+        # the 4 rad/s² ramp-down (0.02 rad) follows.
         turned = present() - q0
-        assert 0.25 * 0.4 * moved < turned < 0.4 * moved + 0.05, (
+        assert max(speeds) <= commanded + dt.RAD_S_PER_VELOCITY_UNIT + 1e-9, (
+            speeds, os.getloadavg())
+        assert turned > 0.25 * commanded * moved, (
             turned, moved, os.getloadavg())
+        time.sleep(0.2)
+        assert abs(present() - q0 - turned) < 0.025, (
+            turned, os.getloadavg())
         bus.closePort()
 
         # The camera stream.
