@@ -565,19 +565,20 @@ def test_sitl_process_flight(tmp_path):
         ph = PacketHandler(2.0)
         j1 = h.arm_bus.ids[0]
 
-        def present():
-            ticks, result, _ = ph.read4ByteTxRx(bus, j1,
-                                                dt.ADDR_PRESENT_POSITION)
+        def read(address):
+            value, result, _ = ph.read4ByteTxRx(bus, j1, address)
             assert result == COMM_SUCCESS
-            return float(dt.ticks_to_angle(dt.to_signed32(ticks),
+            return dt.to_signed32(value)
+
+        def present():
+            return float(dt.ticks_to_angle(read(dt.ADDR_PRESENT_POSITION),
                                            h.arm_bus.zero_ticks[0],
                                            h.arm_bus.directions[0]))
+
         def present_velocity():
-            units, result, _ = ph.read4ByteTxRx(bus, j1,
-                                                dt.ADDR_PRESENT_VELOCITY)
-            assert result == COMM_SUCCESS
-            return float(dt.units_to_velocity(dt.to_signed32(units),
+            return float(dt.units_to_velocity(read(dt.ADDR_PRESENT_VELOCITY),
                                               h.arm_bus.directions[0]))
+
         q0 = present()
         assert ph.write1ByteTxRx(bus, j1, dt.ADDR_OPERATING_MODE, 1)[1] == 0
         assert ph.write1ByteTxRx(bus, j1, dt.ADDR_TORQUE_ENABLE, 1)[1] == 0

@@ -38,6 +38,13 @@ def _probe():
 _kernels = _probe()
 
 
+def _call(name: str, signature: str, *args):
+    """The kernel ``name`` on ``args`` with its floating-point flags
+    ignored: a LAPACK failure shows as NaN in the output instead."""
+    with np.errstate(invalid="ignore"):
+        return getattr(_kernels, name)(*args, signature=signature)
+
+
 def _finite_ends(x) -> bool:
     """A LAPACK failure fills the output with NaN: its first and last
     entries tell."""
@@ -48,9 +55,7 @@ def svd(a, full_matrices: bool = False):
     """np.linalg.svd(a, full_matrices) of a real matrix: (U, s, Vt)."""
     if _kernels is None:    # pragma: no cover
         return np.linalg.svd(a, full_matrices=full_matrices)
-    kernel = _kernels.svd_f if full_matrices else _kernels.svd_s
-    with np.errstate(invalid="ignore"):
-        U, s, Vt = kernel(a, signature="d->ddd")
+    U, s, Vt = _call("svd_f" if full_matrices else "svd_s", "d->ddd", a)
     if not _finite_ends(s):
         raise LinAlgError("SVD did not converge")
     return U, s, Vt
@@ -61,8 +66,7 @@ def eigh(a):
     (eigenvalues ascending, eigenvectors as columns)."""
     if _kernels is None:    # pragma: no cover
         return np.linalg.eigh(a)
-    with np.errstate(invalid="ignore"):
-        w, V = _kernels.eigh_lo(a, signature="d->dd")
+    w, V = _call("eigh_lo", "d->dd", a)
     if not _finite_ends(w):
         raise LinAlgError("Eigenvalues did not converge")
     return w, V
@@ -72,19 +76,14 @@ def solve(a, b):
     """np.linalg.solve(a, b) for a square a and a vector b."""
     if _kernels is None:    # pragma: no cover
         return np.linalg.solve(a, b)
-    with np.errstate(invalid="ignore"):
-        x = _kernels.solve1(a, b, signature="dd->d")
-    if not np.isfinite(x).all():
-        return np.linalg.solve(a, b)    # raises LinAlgError if singular
-    return x
+    x = _call("solve1", "dd->d", a, b)
+    # Not finite: the public function raises LinAlgError if a is singular.
+    return x if np.isfinite(x).all() else np.linalg.solve(a, b)
 
 
 def inv(a):
     """np.linalg.inv(a) of a square matrix."""
     if _kernels is None:    # pragma: no cover
         return np.linalg.inv(a)
-    with np.errstate(invalid="ignore"):
-        x = _kernels.inv(a, signature="d->d")
-    if not np.isfinite(x).all():
-        return np.linalg.inv(a)         # raises LinAlgError if singular
-    return x
+    x = _call("inv", "d->d", a)
+    return x if np.isfinite(x).all() else np.linalg.inv(a)
