@@ -21,12 +21,12 @@ camera period is 50 ms.
 import argparse
 import dataclasses
 import json
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 
+from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.control.controller_config import (
     SafetyTaskConfig, TaskPriorityConfig)
 from uam_drake.control.hierarchy import Damping, solve_hierarchy
@@ -139,6 +139,7 @@ def Benchmark(repeats: int = 3000, rounds: int = 6) -> dict:
     """Times every case in ``rounds`` interleaved rounds of
     ``repeats // rounds`` steps (after a warm-up), so that load from other
     processes spreads over all cases alike."""
+    machine = MachineInfo()
     kin = UamKinematics()
     base = TaskPriorityConfig()
     instant = dataclasses.replace(
@@ -165,9 +166,7 @@ def Benchmark(repeats: int = 3000, rounds: int = 6) -> dict:
     cases.update(_parts(kin, repeats))
     headline = cases["hierarchical_ISGL_safety_inactive"]
     return dict(
-        machine=dict(python=platform.python_version(),
-                     processor=platform.processor() or platform.machine(),
-                     system=platform.platform()),
+        machine=machine,
         target_median_us=TARGET_MEDIAN_US,
         meets_target=bool(headline["median_us"] <= TARGET_MEDIAN_US),
         camera_period_ms=1e3 * base.period,
@@ -183,6 +182,7 @@ def main():
                         help="interleaved rounds the steps are split into")
     args = parser.parse_args()
     results = Benchmark(args.repeats, args.rounds)
+    Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")

@@ -14,6 +14,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import ImageRgba8U
 
+from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.vision.config import CameraIntrinsics
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.marker_detector import detect_features, make_detector
@@ -32,7 +33,7 @@ def _look_at(p, aim, roll):
 
 
 def Benchmark(frames: int = 40, repeats: int = 5) -> dict:
-    results = {}
+    results = dict(machine=MachineInfo())
     for scale in (1, 2):
         intrinsics = CameraIntrinsics(
             width=640 * scale, height=480 * scale,
@@ -85,10 +86,13 @@ def main():
     parser.add_argument("--out", default="out/benchmark_detector.json")
     args = parser.parse_args()
     results = Benchmark()
+    Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")
     for size, methods in results.items():
+        if size == "machine":
+            continue
         for method, r in methods.items():
             print(f"{size:9s} {method:7s} median {r['median_ms']:.2f} ms  "
                   f"p95 {r['p95_ms']:.2f} ms  corner error median "

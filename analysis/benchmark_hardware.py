@@ -11,7 +11,6 @@ and CPU count it ran under.
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
@@ -19,6 +18,7 @@ import numpy as np
 from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, PacketHandler, PortHandler
 from pydrake.systems.analysis import Simulator
 
+from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.deploy.deploy import RealtimeLoop, TimingSummary
 from uam_drake.hardware import dynamixel_table as dt
 from uam_drake.hardware.arm_bus import DynamixelArmBus
@@ -116,10 +116,11 @@ def main():
     parser.add_argument("--seconds", type=float, default=3.0)
     args = parser.parse_args()
     results = dict(
-        machine=dict(cpus=os.cpu_count(), load_average=os.getloadavg()),
+        machine=MachineInfo(),
         sync_read=SyncReads(args.reads),
         arm_bus=ArmBusRate(args.seconds),
         realtime_loop=RealtimePacing(args.seconds))
+    Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.analysis.sweep import RunSweep, SweepCase
 from uam_drake.mission.diagram import RunMission
 from uam_drake.scenario import LoadScenario, WithFeatureSource
@@ -36,7 +37,7 @@ def main():
     parser.add_argument("--repeats", type=int, default=3,
                         help="timed runs per mission after one warm-up")
     args = parser.parse_args()
-    results = {}
+    results = dict(machine=MachineInfo())
     for features in ("ground_truth", "rendered"):
         scenario = _scenario(features, args.scenario)
         RunMission(scenario)                      # warm-up
@@ -78,6 +79,7 @@ def main():
 
 
 def _write(results, path):
+    Remeasure(results["machine"])
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")

@@ -19,13 +19,13 @@ Target (issue 17): ≤ 2 ms.
 
 import argparse
 import json
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
+from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.mission.diagram import MakeMissionDiagram
 from uam_drake.scenario import LoadScenario, WithFeatureSource
 
@@ -40,6 +40,7 @@ def _stats(samples_s) -> dict:
 
 
 def Benchmark(times=(12.0, 14.0, 16.0), repeats=300) -> dict:
+    machine = MachineInfo()
     scenario = WithFeatureSource(LoadScenario(), "rendered")
     mission = MakeMissionDiagram(scenario)
     simulator = Simulator(mission.diagram)
@@ -69,8 +70,7 @@ def Benchmark(times=(12.0, 14.0, 16.0), repeats=300) -> dict:
     stages = {name: _stats(s) for name, s in samples.items()}
     total = sum(s["median_us"] for s in stages.values())
     return dict(
-        machine=dict(python=platform.python_version(),
-                     system=platform.platform()),
+        machine=machine,
         frame=dict(width=scenario.camera.width,
                    height=scenario.camera.height),
         mission_times=[float(t) for t in sorted(times)],
@@ -92,6 +92,7 @@ def main():
               f"p95 {s['p95_us']:7.0f} µs")
     print(f"pixels → command {results['pixels_to_command_median_us']:.0f} µs"
           f" (target {TARGET_US:.0f} µs)")
+    Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")

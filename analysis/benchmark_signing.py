@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.hardware import mavlink_link as ml
 from uam_drake.hardware import mavlink_signing as ms
 from uam_drake.hardware.config import MavlinkConfig, MavlinkSigningConfig
@@ -247,12 +248,11 @@ def main():
         key_file = os.path.join(folder, "k.key")
         ms.WriteSigningKey(key_file, KEY)
         results = dict(
-            machine=dict(cpus=os.cpu_count(),
-                         load_average_before=os.getloadavg()),
+            machine=MachineInfo(),
             pack_setpoint=Pack(args.repeats),
             receive_attitude=Receive(args.repeats, key_file),
             link_loop=LinkLoop(args.seconds, key_file))
-    results["machine"]["load_average_after"] = os.getloadavg()
+    Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")

@@ -16,6 +16,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.leaf_system import LeafSystem
 from uam_drake.scenario import LoadScenario
 from uam_drake.plant.station import MakeUamStation
@@ -73,12 +74,15 @@ def main():
     parser.add_argument("--duration", type=float, default=10.0)
     args = parser.parse_args()
     results = dict(
+        machine=MachineInfo(),
         without_rendering=RealTimeFactor(False, args.duration),
         with_rendering=RealTimeFactor(True, args.duration))
+    Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")
-    for name, r in results.items():
+    for name in ("without_rendering", "with_rendering"):
+        r = results[name]
         print(f"{name:18s} real-time factor {r['real_time_factor']:.2f}")
     print(f"wrote {out}")
 

@@ -22,7 +22,6 @@ on its feet, and one 640×480 render of the on-arm camera.
 import argparse
 import cProfile
 import json
-import platform
 import pstats
 import time
 from collections import defaultdict
@@ -30,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.mission.diagram import MakeMissionDiagram, RunMission
 from uam_drake.scenario import LoadScenario, WithFeatureSource
 
@@ -231,11 +231,11 @@ def main():
     parser.add_argument("--out", default="analysis/results/profile")
     args = parser.parse_args()
     results = dict(
-        machine=dict(python=platform.python_version(),
-                     system=platform.platform()),
+        machine=MachineInfo(),
         missions=[ProfileMission("ground_truth"),
                   ProfileMission("rendered")],
         plant_step=PlantStep(), render=RenderFrame())
+    Remeasure(results["machine"])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "profile.json").write_text(json.dumps(results, indent=2) + "\n")

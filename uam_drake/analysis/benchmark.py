@@ -8,13 +8,13 @@ filter), for N = 10, 20, 50 points; median and p95 in µs. Run it with
 
 import json
 import logging
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
+from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.control.estimator import UibvsEstimator
 from uam_drake.control.uibvs import uibvs_step
 from uam_drake.control.config import ServoConfig
@@ -54,6 +54,7 @@ def _estimator_step(p_T, uv, refine, focal_filter):
 
 
 def Benchmark(repeats=2000) -> dict:
+    machine = MachineInfo()
     rng = np.random.default_rng(0)
     results = {}
     for n in (10, 20, 50):
@@ -82,10 +83,8 @@ def Benchmark(repeats=2000) -> dict:
                 _estimator_step(p_T, uv, False, False), repeats),
             estimator_step_refined_filtered=_time(
                 _estimator_step(p_T, uv, True, True), repeats))
-    return dict(machine=dict(python=platform.python_version(),
-                             processor=platform.processor(),
-                             machine=platform.machine()),
-                units="microseconds", results=results)
+    return dict(machine=Remeasure(machine), units="microseconds",
+                results=results)
 
 
 def WriteBenchmark(results: dict, path) -> Path:
