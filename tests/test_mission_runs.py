@@ -40,9 +40,16 @@ def check_success(result):
     return summary
 
 
-def test_short_ground_truth_mission_succeeds():
-    result = RunMission(mission(GROUND_TRUTH, {"noise": {"pixel_std": 0.5}}))
+def test_short_ground_truth_mission_succeeds(capsys):
+    result = RunMission(mission(GROUND_TRUTH, {"noise": {"pixel_std": 0.5}}),
+                        progress=True)
     summary = check_success(result)
+    # The progress bar (stderr) ends full at the simulated time, not at the
+    # longest the mission could have lasted.
+    last = capsys.readouterr().err.rstrip().split("\r")[-1]
+    ended = float(last.split("| ")[1].split("/")[0])
+    assert "100%" in last and f"{ended:.1f}/{ended:.1f} s" in last, last
+    assert ended == pytest.approx(result.time[-1], abs=0.06)
     assert abs(summary["focal_length_estimate"] / 800.0 - 1) < 0.01
     check_precision_hold(result, summary, 5.0)
 

@@ -367,17 +367,22 @@ def RunMission(scenario: Scenario, *, duration: float = None,
     if stop_phase is None:
         stop_phase = LANDED
     chunk = 1.0
+    # The bar's total is the longest the mission may last; when it lands
+    # sooner the total becomes the simulated time, so the bar ends full.
     with tqdm(total=duration, disable=not progress, unit="sim s",
-              desc="mission", bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f}"
+              desc="mission", bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f}"
               " s [{elapsed}<{remaining}]") as bar:
         t = 0.0
         while t < duration - 1e-9:
-            t = min(t + chunk, duration)
-            simulator.AdvanceTo(t)
-            bar.update(chunk)
+            t_next = min(t + chunk, duration)
+            simulator.AdvanceTo(t_next)
+            bar.update(t_next - t)
+            t = t_next
             if phase_port.Eval(supervisor_context)[0] == stop_phase:
                 # Log a little of that phase, then stop.
                 simulator.AdvanceTo(t + 0.5)
+                bar.total = t + 0.5
+                bar.update(0.5)
                 break
     if replay_path is not None:
         built.station.WriteReplay(replay_path)
