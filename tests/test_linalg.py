@@ -10,13 +10,24 @@ from uam_drake import linalg
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
 
 
-def test_the_kernels_are_in_use():
+def test_the_kernels_are_in_use(monkeypatch):
     # Without them every function falls back to the public one (correct,
     # only slower) and the tests below compare numpy with itself: say so.
     if linalg._kernels is None:
         pytest.skip("numpy.linalg._umath_linalg is not there: "
                     "uam_drake.linalg uses numpy.linalg (slower)")
-    assert callable(linalg._kernels.svd_s)
+    # With them, no function goes through numpy.linalg's public ones.
+    def public(*args, **kwargs):
+        raise AssertionError("numpy.linalg's public function was called")
+    for name in ("svd", "eigh", "solve", "inv"):
+        monkeypatch.setattr(np.linalg, name, public)
+    S = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]])
+    U, s, Vt = linalg.svd(S[:2])
+    assert np.allclose(U * s @ Vt, S[:2])
+    w, V = linalg.eigh(S)
+    assert np.allclose(V * w @ V.T, S)
+    assert np.allclose(S @ linalg.solve(S, np.ones(3)), np.ones(3))
+    assert np.allclose(S @ linalg.inv(S), np.eye(3))
 
 
 @given(seeds)
