@@ -19,8 +19,9 @@ code does not change with the project, timed just before the benchmark:
 
 Each is the median over rounds, in µs. The speed moves within seconds too:
 on that machine, with nothing else running, the Python loop took about
-190 µs for a few seconds, then about 320 µs, and back, over 40 s. So a
-benchmark measures the references again when it ends (:func:`Remeasure`:
+160–170 µs for a few seconds, then about 315–350 µs, and back, several
+times a minute (``analysis/machine_speed.py`` traces it). So a benchmark
+measures the references again when it ends (:func:`Remeasure`:
 ``reference_us_after``). The workload functions return
 what they computed so that tests can check them against closed forms.
 """
