@@ -174,7 +174,7 @@ def Benchmark(repeats: int = 3000, rounds: int = 6) -> dict:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/benchmark_controller.json")
     parser.add_argument("--repeats", type=int, default=3000,
                         help="timed steps per case")

@@ -82,7 +82,7 @@ def Benchmark(frames: int = 40, repeats: int = 5) -> dict:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/benchmark_detector.json")
     args = parser.parse_args()
     results = Benchmark()

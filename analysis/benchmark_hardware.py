@@ -110,7 +110,7 @@ def RealtimePacing(seconds: float, period: float = 0.05) -> dict:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/benchmark_hardware.json")
     parser.add_argument("--reads", type=int, default=500)
     parser.add_argument("--seconds", type=float, default=3.0)

@@ -29,7 +29,7 @@ def _scenario(features, name=None):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/benchmark_mission.json")
     parser.add_argument("--sweep-runs", type=int, default=8)
     parser.add_argument("--scenario", default=None,

@@ -80,7 +80,7 @@ def Benchmark(times=(12.0, 14.0, 16.0), repeats=300) -> dict:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/benchmark_pipeline.json")
     parser.add_argument("--repeats", type=int, default=300)
     parser.add_argument("--times", type=float, nargs="+",

@@ -239,7 +239,7 @@ def LinkLoop(seconds: float, key_file: str) -> dict:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/benchmark_signing.json")
     parser.add_argument("--repeats", type=int, default=20000)
     parser.add_argument("--seconds", type=float, default=5.0)

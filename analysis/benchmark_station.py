@@ -69,7 +69,7 @@ station: {{start: hovering, render_camera: {str(render).lower()}}}
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/benchmark_station.json")
     parser.add_argument("--duration", type=float, default=10.0)
     args = parser.parse_args()

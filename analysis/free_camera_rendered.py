@@ -40,7 +40,7 @@ CASES = {
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out",
                         default="analysis/results/free_camera_rendered")
     args = parser.parse_args()

@@ -32,7 +32,7 @@ def SpeedTrace(seconds: float, bucket: float) -> list:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/machine_speed.json")
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--bucket", type=float, default=2.0)

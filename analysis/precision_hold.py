@@ -86,7 +86,7 @@ KEYS = ("success", "time_to_target", "final_position_error",
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/precision_hold")
     parser.add_argument("--features", nargs="+", default=["rendered"],
                         choices=["rendered", "ground_truth"])

@@ -227,7 +227,7 @@ def _markdown(results: dict) -> str:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="analysis/results/profile")
     args = parser.parse_args()
     results = dict(

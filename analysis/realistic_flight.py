@@ -45,7 +45,7 @@ def _run(args):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--features", nargs="*",
                         default=["ground_truth", "rendered"])
     parser.add_argument("--cases", nargs="*", default=list(CASES))

@@ -15,7 +15,7 @@ from uam_drake.analysis.station_response import Characterize
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/station_characterization.json")
     args = parser.parse_args()
     results = {"ideal": Characterize(),
