@@ -31,6 +31,11 @@ def _files(tmp_path):
     }
     for name, text in files.items():
         (tmp_path / name).write_text(text)
+    (tmp_path / "points.yaml").write_text("target: {kind: random}\n")
+    for name, text in (("damaged", "{"), ("incomplete", "{}")):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.json").write_text(text)
+        (tmp_path / name / "monte_carlo.csv").write_text("a,b\n")
     (tmp_path / "binary.yaml").write_bytes(b"\xff\xfe\x00servo")
     (tmp_path / "a_file").write_text("not a folder\n")
     (tmp_path / "empty").mkdir()
@@ -59,6 +64,9 @@ ERROR_CASES = [
     ("obstacle without a kind", ["sweep", "--obstacle"], "--obstacle"),
     ("bad number", ["simulate", "--duration", "soon"], "--duration"),
     ("bad choice", ["simulate", "--features", "lidar"], "--features"),
+    ("bad choice lists the spellings of --help",
+     ["simulate", "--features", "lidar"],
+     "rendered, ground-truth, planar-marker, got 'lidar'"),
     ("unknown flag", ["free-camera", "--gain", "2"], "--gain"),
     ("unknown verb", ["fly"], "'fly'"),
     ("two scenarios", ["analyze", "default.yaml", "--scenario",
@@ -67,6 +75,23 @@ ERROR_CASES = [
     ("report of nothing", ["fig2", "--report-only", "--out", "{d}/empty"],
      "results.json"),
     ("benchmark into a folder", ["benchmark", "--out", "{d}/empty"], "--out"),
+    ("bad task stack", ["sweep", "--tasks", "S", "X+Y", "--out", "{d}/sw"],
+     "'X+Y'"),
+    ("repeated task", ["sweep", "--tasks", "S+S", "--out", "{d}/sw"],
+     "distinct"),
+    ("feature source the scenario cannot see",
+     ["simulate", "{d}/points.yaml", "--features", "rendered", "--out",
+      "{d}/m"], "points.yaml with --features rendered: 'target.kind'"),
+    ("damaged results to report",
+     ["fig2", "--report-only", "--out", "{d}/damaged"], "unreadable"),
+    ("incomplete results to report",
+     ["fig2", "--report-only", "--out", "{d}/incomplete"], "incomplete"),
+    ("bad MAVLink connection", ["sitl", "--mavlink", "nonsense"],
+     "udpout:HOST:PORT"),
+    ("port out of range", ["sitl", "--camera-port", "70000"],
+     "--camera-port"),
+    ("port in the connection out of range",
+     ["sitl", "--mavlink", "udpout:127.0.0.1:99999"], "--mavlink"),
 ]
 
 
@@ -84,6 +109,7 @@ def test_user_errors_are_one_line_and_exit_2(case, argv, named, tmp_path,
     assert named in lines[0]
     assert "Traceback" not in captured.err
     assert captured.out == ""
+    assert not (folder / "sw").exists() and not (folder / "m").exists()
 
 
 def test_user_error_in_a_real_process_has_no_traceback(tmp_path):
@@ -227,3 +253,57 @@ def test_sweep_obstacle_kind_reaches_the_cases_and_skips_are_no_crash(
     assert summary["default"]["skipped"] == 1
     assert summary["default"]["runs"] == 2
     assert "1 seeds skipped (1)" in captured.err
+
+
+def test_sweep_warns_that_wind_speed_needs_wind(monkeypatch, tmp_path,
+                                               capsys):
+    """``--wind-speed`` on a calm base scenario draws nothing: a warning
+    says so (the runs go on)."""
+    from uam_drake.analysis import sweep
+    monkeypatch.setattr(sweep, "RunSweep", _fake_run_sweep(
+        None, {}, min_obstacle_distance=1.0))
+    assert main(["sweep", "--runs", "1", "--wind-speed", "--out",
+                 str(tmp_path / "calm"), "--jobs", "1"]) == 0
+    assert "--wind-speed does nothing" in capsys.readouterr().err
+    assert main(["sweep", "realistic.yaml", "--runs", "1", "--wind-speed",
+                 "--out", str(tmp_path / "windy"), "--jobs", "1"]) == 0
+    assert "--wind-speed" not in capsys.readouterr().err
+
+
+def test_sitl_on_a_port_in_use_is_a_user_error(capsys):
+    """A camera port another process holds: one line, exit 2 (it was an
+    internal error with the socket's traceback)."""
+    import socket
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        port = held.getsockname()[1]
+        code = main(["sitl", "--camera-port", str(port), "--duration", "1",
+                     "--no-render", "--gcs-port", "0",
+                     "--offboard-local-port", "0"])
+    captured = capsys.readouterr()
+    assert code == 2, captured.err
+    assert captured.err.strip().splitlines() == [
+        "uam-drake: error: sitl: cannot open its endpoints: Address "
+        "already in use"]
+
+
+def test_a_failed_mission_says_why_on_stderr(tmp_path, capsys):
+    """An empty scenario file is the dataclasses' defaults (a random point
+    target, no approach waypoint), not default.yaml: its mission gives up
+    looking for the target and lands. Exit 1 with the reason on stderr;
+    stdout is still only the summary."""
+    (tmp_path / "empty.yaml").write_text("")
+    code = main(["simulate", str(tmp_path / "empty.yaml"), "--features",
+                 "ground-truth", "--no-replay", "--no-progress", "--out",
+                 str(tmp_path / "m")])
+    captured = capsys.readouterr()
+    assert code == 1
+    summary = json.loads(captured.out)
+    assert summary["aborted"] and summary["servo_start_time"] is None
+    failures = [line for line in captured.err.splitlines()
+                if "mission failed" in line]
+    assert failures == [
+        "uam-drake: warning: mission failed: aborted: the target never "
+        "came into view on the approach (given up 5 s after the last of 0 "
+        "waypoint(s), mission.lost_timeout)"]

@@ -209,3 +209,54 @@ def test_free_camera_image_trajectories_mark_start_and_goal(free_camera):
     for line, uv in zip(starts, result.control_point_pixels[0]):
         assert np.allclose(np.ravel(line.get_xydata()), uv)
     plt.close(fig)
+
+
+def _summary(**fields):
+    """A successful mission's summary (10 mm / 5 mrad at convergence and
+    at most in the hold, no contact) with ``fields`` changed."""
+    summary = dict(success=False, supervisor_success=True, aborted=False,
+                   servo_start_time=7.0, mission_time=40.0,
+                   final_position_error=0.010, final_orientation_error=0.005,
+                   hold_max_position_error=0.010,
+                   hold_max_orientation_error=0.005, collisions=0,
+                   collision_events=[])
+    summary.update(fields)
+    return summary
+
+
+@pytest.mark.parametrize("fields, servo_time, expected", [
+    (dict(success=True), 10.0, []),
+    (dict(supervisor_success=False, aborted=True, servo_start_time=None),
+     0.0, ["never came into view", "5 s after the last of 1 waypoint"]),
+    (dict(supervisor_success=False, aborted=True), 121.0,
+     ["mission.servo_timeout = 120 s"]),
+    (dict(supervisor_success=False, aborted=True), 30.0,
+     ["out of view", "mission.lost_timeout = 5 s"]),
+    (dict(supervisor_success=False, mission_time=12.5), 5.0,
+     ["ended at 12.5 s", "before the servo converged"]),
+    (dict(final_position_error=0.06), 10.0,
+     ["60.0 mm / 5.0 mrad, is not under", "(50 mm / 26 mrad)"]),
+    (dict(hold_max_orientation_error=0.03), 10.0,
+     ["during the precision hold (max 10.0 mm / 30.0 mrad)"]),
+    (dict(collisions=2, collision_events=[dict(
+        time=3.25, a="uam::disc", b="rig::top", events=2)]), 10.0,
+     ["2 contact event(s)", "3.25 s: uam::disc – rig::top"]),
+])
+def test_failure_reasons_name_what_failed(fields, servo_time, expected):
+    """One sentence per reason, from the supervisor's last state (servo
+    time against the timeout) and the summary against the scenario's
+    tolerances (default.yaml: 5 cm, 0.026 rad; one waypoint; timeouts
+    5 s lost, 120 s servo)."""
+    from types import SimpleNamespace
+
+    from uam_drake.control.mission import MissionState
+    scenario = LoadScenario()
+    assert (scenario.mission.lost_timeout, scenario.mission.servo_timeout,
+            len(scenario.mission.waypoints)) == (5.0, 120.0, 1)
+    result = SimpleNamespace(mission_state=np.array([
+        MissionState(servo_time=servo_time).to_vector()]))
+    reasons = mo.FailureReasons(result, scenario, _summary(**fields))
+    text = " | ".join(reasons)
+    assert len(reasons) == (1 if expected else 0), reasons
+    for part in expected:
+        assert part in text

@@ -55,6 +55,11 @@ def test_text_overrides_only_given_keys():
      "servo.adaptive_gain.slope_at_zero"),
     ("servo: {adaptive_gain: {gain_at_zero: .nan}}",
      "servo.adaptive_gain.gain_at_zero"),
+    # A zero rate was divided by before it was checked.
+    ("station: {camera_rate: 0}", "station.camera_rate"),
+    ("seed: -1", "seed"),
+    ("target: {kind: rig}\nvision: {feature_source: planar_marker, "
+     "planar_marker_id: 99}", "vision.planar_marker_id"),
 ])
 def test_bad_keys_and_values_name_the_key(text, key):
     with pytest.raises(ScenarioError, match=key.replace(".", r"\.")
@@ -108,3 +113,33 @@ def test_package_map_resolves_models():
     assert (ModelsDirectory() / "package.xml").is_file()
     assert ResolveModelUrl("package://uam_drake/package.xml").endswith(
         "package.xml")
+
+
+@pytest.mark.parametrize("text, line, first", [
+    ("servo:\n  method: classical\nservo:\n  gain: 0.2\n", 3, 1),
+    ("servo:\n  gain: 0.1\n  refine: true\n  gain: 0.2\n", 4, 2),
+])
+def test_a_key_given_twice_is_refused_with_both_lines(text, line, first):
+    """YAML lets a reader keep either of two equal keys; yaml_load_typed
+    kept the last block whole, dropping the first block's keys."""
+    with pytest.raises(ScenarioError) as error:
+        LoadScenario(text=text)
+    assert f"line {line}:" in str(error.value)
+    assert f"first on line {first}" in str(error.value)
+    # The same keys once each load.
+    assert LoadScenario(text="servo:\n  method: classical\n  gain: 0.2\n"
+                        ).servo.gain == 0.2
+
+
+def test_a_feature_source_set_after_loading_is_checked():
+    """WithFeatureSource (the command line's --features) checks the
+    source against the rest of the scenario as a file would be."""
+    from uam_drake.scenario import WithFeatureSource
+    scenario = LoadScenario(text="vision: {planar_marker_id: 42}\n"
+                                 "target: {kind: rig}")
+    with pytest.raises(ScenarioError, match=r"'vision\.planar_marker_id'"):
+        WithFeatureSource(scenario, "planar-marker")
+    with pytest.raises(ScenarioError, match=r"'target\.kind'"):
+        WithFeatureSource(LoadScenario(text=""), "rendered")
+    assert WithFeatureSource(LoadScenario(), "planar-marker"
+                             ).vision.feature_source == "planar_marker"

@@ -112,14 +112,19 @@ def _out_file(path) -> Path:
 def _load(name, features=None, *, meshcat=False):
     from uam_drake.scenario import LoadScenario, WithFeatureSource
 
-    scenario = WithFeatureSource(LoadScenario(name), features)
+    scenario = LoadScenario(name)
+    try:
+        WithFeatureSource(scenario, features)
+    except ScenarioError as e:
+        raise ScenarioError(f"{name or 'default.yaml'} with --features "
+                            f"{features}: {e}") from None
     if meshcat:
         scenario.station.meshcat = True
     return scenario
 
 
 def _simulate(args) -> int:
-    from uam_drake.mission.outputs import WriteMissionOutputs
+    from uam_drake.mission.outputs import FailureReasons, WriteMissionOutputs
     from uam_drake.mission.diagram import RunMission
 
     scenario = _load(args.scenario, args.features, meshcat=args.meshcat)
@@ -133,13 +138,16 @@ def _simulate(args) -> int:
               "actuator_velocities.png, task_velocities.png, "
               "focal_length.png, image_trajectories.png%s", out,
               "" if args.no_replay else ", replay.html")
+    for reason in FailureReasons(result, scenario, summary):
+        _log.warning("mission failed: %s", reason)
     _print_result(summary)
     return EXIT_OK if summary["success"] else EXIT_FAILED
 
 
 def _sweep(args) -> int:
     from uam_drake.analysis.sweep import (
-        RunSweep, SweepCase, WriteSweep, is_skipped)
+        ApplyPatch, RunSweep, SweepCase, WriteSweep, is_skipped)
+    from uam_drake.scenario import ValidateScenario
 
     if args.dask is not None and importlib.util.find_spec(
             "distributed") is None:
@@ -147,6 +155,10 @@ def _sweep(args) -> int:
                          "is an optional extra: pip install "
                          "'uam-drake[cluster]'")
     scenario = _load(args.scenario, args.features)
+    if args.wind_speed and not any(scenario.station.wind.mean_velocity[:2]):
+        _log.warning("sweep: --wind-speed does nothing here: the base "
+                     "scenario has no horizontal mean wind "
+                     "(station.wind.mean_velocity)")
     if scenario.station.meshcat:
         _log.info("sweep: station.meshcat ignored (a batch run starts no "
                   "Meshcat server)")
@@ -160,6 +172,12 @@ def _sweep(args) -> int:
         variants = {f"{name}, {law}": dict(patch, controller=dict(
             patch.get("controller", {}), law=law))
             for name, patch in variants.items() for law in args.law}
+    for name, patch in variants.items():
+        try:
+            ValidateScenario(ApplyPatch(scenario, patch))
+        except ScenarioError as e:
+            raise UsageError(f"variant '{name}' (--tasks/--law): {e}"
+                             ) from None
     cases = [SweepCase(seed, name, patch, obstacle=args.obstacle,
                        wind_speed=args.wind_speed)
              for name, patch in variants.items()
@@ -255,8 +273,16 @@ def _fig2(args) -> int:
         if not (out / "results.json").is_file():
             raise UsageError(f"--report-only: no results.json in {out}/ "
                              "(run without --report-only first)")
-        _log.info("rewrote %s", RewriteReport(out))
-        _print_result(json.loads((out / "results.json").read_text()))
+        try:
+            results = json.loads((out / "results.json").read_text())
+            report = RewriteReport(out)
+        except (OSError, ValueError, KeyError, TypeError, IndexError) as e:
+            raise UsageError(
+                f"--report-only: the results in {out}/ are unreadable or "
+                f"incomplete ({type(e).__name__}: {e}); run without "
+                "--report-only to make them again") from None
+        _log.info("rewrote %s", report)
+        _print_result(results)
         return EXIT_OK
     results = RunStudy(_out_dir(out), seeds=args.seeds, jobs=args.jobs,
                        accuracy_scenes=args.accuracy_scenes,
@@ -343,11 +369,31 @@ def _number(text, kind, ok, what):
     return value
 
 
-def _feature_source(text):
-    return text.replace("-", "_")
-
-
 FEATURE_SOURCES = ["rendered", "ground_truth", "planar_marker"]
+
+
+def _feature_source(text):
+    source = text.replace("-", "_")
+    if source not in FEATURE_SOURCES:
+        raise argparse.ArgumentTypeError(
+            f"expected one of rendered, ground-truth, planar-marker, got "
+            f"'{text}'")
+    return source
+
+
+def _task_stack(text):
+    """A ``--tasks`` stack such as ``I+S+G+L``, checked as the scenario's
+    ``controller.tasks`` would be."""
+    from uam_drake.control.controller_config import (
+        TaskPriorityConfig, ValidateTaskPriorityConfig)
+    tasks = text.split("+")
+    try:
+        ValidateTaskPriorityConfig(TaskPriorityConfig(tasks=tasks),
+                                   "controller")
+    except ScenarioError as e:
+        raise argparse.ArgumentTypeError(
+            f"'{text}': {' '.join(str(e).split())}") from None
+    return text
 
 
 class _Parser(argparse.ArgumentParser):
@@ -422,7 +468,9 @@ def MakeParser() -> argparse.ArgumentParser:
                    help="output folder (default: %(default)s)")
     p.add_argument("--runs", type=_positive_int, default=20,
                    help="seeds per variant (default: %(default)s)")
-    p.add_argument("--first-seed", type=_count, default=0)
+    p.add_argument("--first-seed", type=_count, default=0,
+                   help="the first seed; runs take seeds FIRST_SEED to "
+                        "FIRST_SEED + RUNS - 1 (default: %(default)s)")
     p.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
                    help="local worker processes (default: the core count)")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
@@ -431,6 +479,7 @@ def MakeParser() -> argparse.ArgumentParser:
     _features(p, default="ground_truth",
               help="feature source (default: ground-truth, fast)")
     p.add_argument("--tasks", nargs="*", default=None, metavar="STACK",
+                   type=_task_stack,
                    help="task stacks to compare, e.g. S S+G S+G+L I+S+G+L")
     p.add_argument("--law", nargs="*", default=None,
                    choices=["hierarchical", "weighted_sum"],
@@ -503,7 +552,7 @@ def MakeParser() -> argparse.ArgumentParser:
         help="the free-camera study: Fig. 2 and a Monte Carlo past it",
         description="Reproduces the paper's Fig. 2 (focal-noise velocities, "
                     "image trajectories) and runs a seeded Monte Carlo over "
-                    "focal errors −50…+100 %% and pixel noise 0–3 px for "
+                    "focal errors −50…+100 % and pixel noise 0–3 px for "
                     "classical IBVS, UIBVS and UIBVS with refinement and "
                     "filter, plus teach-by-showing. Writes plots, "
                     "results.json, monte_carlo.csv and report.md.")
@@ -580,10 +629,11 @@ def MakeParser() -> argparse.ArgumentParser:
 
     from uam_drake.sitl.cli import AddSitlArguments
     p = verb(
-        "sitl", help="the simulated vehicle behind PX4-like MAVLink, a "
-                     "Dynamixel pty and an MJPEG camera stream",
+        "sitl", help="the simulated vehicle behind PX4- or ArduPilot-like "
+                     "MAVLink, a Dynamixel pty and an MJPEG camera stream",
         description="Runs the simulated station in real time as a PX4-like "
-                    "MAVLink vehicle (offboard velocity set-points), with "
+                    "MAVLink vehicle (offboard velocity set-points; "
+                    "--autopilot ardupilot: ArduCopter-like, GUIDED), with "
                     "the arm as a Dynamixel Protocol 2.0 bus on a "
                     "pseudo-terminal and the camera as MJPEG over HTTP, for "
                     "`uam-drake deploy` (see uam_drake/sitl/vehicle.py).")
@@ -594,7 +644,7 @@ def MakeParser() -> argparse.ArgumentParser:
 
 def _features(parser, default=None, help="override vision.feature_source"):
     parser.add_argument("--features", type=_feature_source,
-                        choices=FEATURE_SOURCES, default=default,
+                        default=default,
                         metavar="{rendered,ground-truth,planar-marker}",
                         help=help + " (- or _ both work)")
 

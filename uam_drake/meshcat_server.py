@@ -28,5 +28,5 @@ def StartMeshcat(*, live: bool = False, host: str = "localhost"):
     finally:
         drake_logger.setLevel(level)
     if live:
-        _log.warning("Meshcat: open %s to watch", meshcat.web_url())
+        _log.info("Meshcat: open %s to watch", meshcat.web_url())
     return meshcat

@@ -15,11 +15,13 @@ that read it:
 - ``uam_drake.geometry``: Pose.
 
 A scenario file is YAML whose keys mirror these dataclasses; anything not
-given keeps its default. :func:`LoadScenario` parses a file once, with
-Drake's ``yaml_load_typed``; unknown keys, values of the wrong type and
-values out of range fail with a message that names the key (for example
+given keeps its default. :func:`LoadScenario` parses a file with Drake's
+``yaml_load_typed``; unknown keys, values of the wrong type and values
+out of range fail with a message that names the key (for example
 ``servo.gain``) — for a file ``yaml_load_typed`` refuses, whose messages
-name no key, a second look on that error path finds it.
+name no key, a second look on that error path finds it. A key given twice
+in one mapping (which ``yaml_load_typed`` resolves by dropping the first)
+fails too, found by a PyYAML pass that names both lines.
 
 One camera period: every system of a mission's controller half runs at
 1/``station.camera_rate`` (the free camera at 1/``free_camera.camera_rate``);
@@ -170,6 +172,7 @@ def ValidateScenario(s: Scenario) -> Scenario:
     """Checks ranges and choices of every section, and the choices that
     span sections; raises ScenarioError naming the key. Sets
     ``controller.period`` to the camera period. Returns ``s``."""
+    Require(s.seed >= 0, "seed", f"must be an integer ≥ 0, got {s.seed}")
     ValidateCameraIntrinsics(s.camera)
     ValidateTargetConfig(s.target)
     ValidateNoiseConfig(s.noise)
@@ -182,6 +185,12 @@ def ValidateScenario(s: Scenario) -> Scenario:
         Require(s.target.kind == "rig", "target.kind",
                 f"the '{s.vision.feature_source}' feature source sees the "
                 "ArUco rig: set target.kind: rig")
+    if s.vision.feature_source == "planar_marker":
+        from uam_drake.vision.target import RigMarkerIds
+        ids = RigMarkerIds()
+        Require(s.vision.planar_marker_id in ids, "vision.planar_marker_id",
+                f"the rig has no marker {s.vision.planar_marker_id} (its "
+                f"markers: {', '.join(map(str, ids))})")
     ValidateHardwareConfig(s.hardware)
     ValidateMissionConfig(s.mission)
     s.controller.period = s.MissionPeriod()
@@ -239,10 +248,11 @@ def LoadScenario(filename=None, *, text: str = None) -> Scenario:
 
 
 def _ParseScenario(text: str) -> Scenario:
-    """The scenario of YAML ``text``: parsed once, by ``yaml_load_typed``
-    (keys not given keep the defaults of ``Scenario()``). Its messages do
-    not name the key, so a text it refuses is diagnosed again on that path
-    alone (:func:`_Diagnose`)."""
+    """The scenario of YAML ``text``: parsed by ``yaml_load_typed`` (keys
+    not given keep the defaults of ``Scenario()``). Its messages do not
+    name the key, so a text it refuses is diagnosed again on that path
+    alone (:func:`_Diagnose`); a text it takes is checked for repeated keys
+    (:func:`_CheckUniqueKeys`)."""
     defaults = Scenario()
     # TaskPriorityConfig keeps a period field (the controller reads it) that
     # the camera rate sets: a NaN default tells whether a file gave it.
@@ -256,8 +266,11 @@ def _ParseScenario(text: str) -> Scenario:
         key = "controller.period"
         raise ScenarioError(f"'{key}': is the camera period, not a key: set "
                             f"{_CAMERA_PERIOD_KEYS[key]} [Hz] instead")
-    scenario.controller.period = scenario.MissionPeriod()
+    # A finite placeholder: ValidateScenario sets the period once the
+    # camera rate is known to be positive.
+    scenario.controller.period = 0.0
     _CheckFinite(scenario, "")
+    _CheckUniqueKeys(text)
     return ValidateScenario(scenario)
 
 
@@ -280,6 +293,29 @@ def _Diagnose(text: str, error: Exception) -> Scenario:
         return scenario
     _Check(Scenario, data, "")
     raise ScenarioError(" ".join(str(error).split())) from None
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key given twice in one mapping
+    (YAML leaves that to the reader; ``yaml_load_typed`` keeps the last
+    block whole, silently dropping the first)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise ScenarioError(
+                    f"line {key_node.start_mark.line + 1}: key '{key}' "
+                    f"given twice in one mapping (first on line "
+                    f"{seen[key] + 1})")
+            seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep=deep)
+
+
+def _CheckUniqueKeys(text: str):
+    """ScenarioError naming the line of a key given twice in a mapping."""
+    yaml.load(text or "{}", Loader=_UniqueKeyLoader)
 
 
 def _CheckFinite(value, path: str):
@@ -311,10 +347,12 @@ def WithFeatureSource(scenario: Scenario, feature_source: str = None
                       ) -> Scenario:
     """Sets ``vision.feature_source`` when given ("ground-truth" is read as
     "ground_truth") and, when the source is ground truth, switches the
-    station camera off: nothing reads its image then. Returns the scenario
-    (changed in place)."""
+    station camera off: nothing reads its image then. A source given is
+    checked against the rest of the scenario as a file's would be
+    (ScenarioError). Returns the scenario (changed in place)."""
     if feature_source is not None:
         scenario.vision.feature_source = feature_source.replace("-", "_")
+        ValidateScenario(scenario)
     if scenario.vision.feature_source == "ground_truth":
         scenario.station.render_camera = False
     return scenario

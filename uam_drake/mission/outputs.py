@@ -368,6 +368,69 @@ def MissionLog(result: MissionResult, scenario: Scenario):
     return arrays, columns, axes
 
 
+def FailureReasons(result: MissionResult, scenario: Scenario,
+                   summary: dict) -> list[str]:
+    """Why the mission of ``summary`` (``result.summary()``) failed, one
+    sentence per reason, from the supervisor's last state and the summary's
+    criteria; empty when it succeeded. For the user's stderr: the summary's
+    fields stay the record."""
+    from uam_drake.control.mission import MissionState
+
+    if summary["success"]:
+        return []
+    final = MissionState.from_vector(result.mission_state[-1])
+    mission = scenario.mission
+    reasons = []
+    if summary["aborted"]:
+        if summary["servo_start_time"] is None:
+            reasons.append(
+                f"aborted: the target never came into view on the approach "
+                f"(given up {mission.lost_timeout:g} s after the last of "
+                f"{len(mission.waypoints)} waypoint(s), "
+                "mission.lost_timeout)")
+        elif final.servo_time > mission.servo_timeout:
+            reasons.append(f"aborted: the servo did not converge within "
+                           f"mission.servo_timeout = "
+                           f"{mission.servo_timeout:g} s")
+        else:
+            reasons.append(f"aborted: the target was out of view (or the "
+                           f"controller faulted) for more than "
+                           f"mission.lost_timeout = {mission.lost_timeout:g} "
+                           "s during the servo")
+    elif not summary["supervisor_success"]:
+        reasons.append(f"the run ended at {summary['mission_time']:g} s "
+                       "(--duration or the time limit) before the servo "
+                       "converged")
+    criteria = scenario.success
+    if summary["supervisor_success"]:
+        if summary["final_position_error"] >= criteria.position_tolerance or (
+                summary["final_orientation_error"]
+                >= criteria.orientation_tolerance):
+            reasons.append(
+                f"the true camera error at convergence, "
+                f"{1e3 * summary['final_position_error']:.1f} mm / "
+                f"{1e3 * summary['final_orientation_error']:.1f} mrad, is "
+                f"not under success.position_tolerance / "
+                f"orientation_tolerance "
+                f"({1e3 * criteria.position_tolerance:g} mm / "
+                f"{1e3 * criteria.orientation_tolerance:g} mrad)")
+        held = [summary["hold_max_position_error"],
+                summary["hold_max_orientation_error"]]
+        if held[0] >= criteria.position_tolerance or (
+                held[1] >= criteria.orientation_tolerance):
+            reasons.append(
+                f"the true camera error left the tolerances during the "
+                f"precision hold (max {1e3 * held[0]:.1f} mm / "
+                f"{1e3 * held[1]:.1f} mrad)")
+    if summary["collisions"]:
+        first = summary["collision_events"][0]
+        reasons.append(f"{summary['collisions']} contact event(s) with "
+                       f"something other than the ground under its feet "
+                       f"(first at {first['time']:.2f} s: {first['a']} – "
+                       f"{first['b']})")
+    return reasons
+
+
 def WriteMissionOutputs(result: MissionResult, scenario: Scenario,
                         folder) -> dict:
     folder = Path(folder)

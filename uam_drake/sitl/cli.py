@@ -47,8 +47,34 @@ import tempfile
 import threading
 from pathlib import Path
 
+from uam_drake.errors import UsageError
+
 
 _log = logging.getLogger(__name__)
+
+
+def _port(text):
+    """A UDP/TCP port number, 0–65535 (argparse error otherwise)."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(
+            f"expected a port number 0-65535, got '{text}'")
+    return port
+
+
+def _connection(text):
+    """``--mavlink``, checked by the vehicle's own parser (argparse error,
+    exit 2, when it is not udpout:HOST:PORT or udpin:HOST:PORT)."""
+    from uam_drake.sitl.vehicle import ParseConnection
+    try:
+        _, (_, port) = ParseConnection(text)
+        _port(str(port))
+    except (ValueError, argparse.ArgumentTypeError) as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
 
 
 def AddSitlArguments(parser: argparse.ArgumentParser):
@@ -60,7 +86,7 @@ def AddSitlArguments(parser: argparse.ArgumentParser):
                         default="px4",
                         help="the autopilot personality (default: "
                              "%(default)s)")
-    parser.add_argument("--mavlink", default=None,
+    parser.add_argument("--mavlink", default=None, type=_connection,
                         metavar="udpout:HOST:PORT",
                         help="the offboard link's target (it replies to "
                              "the first peer that talks to it, as PX4 "
@@ -68,24 +94,24 @@ def AddSitlArguments(parser: argparse.ArgumentParser):
                              "given, the GCS link is off unless "
                              "--gcs-port is given (default: "
                              "udpout:127.0.0.1:OFFBOARD_PORT)")
-    parser.add_argument("--offboard-port", type=int, default=None,
+    parser.add_argument("--offboard-port", type=_port, default=None,
                         metavar="PORT",
                         help="remote port of the offboard/API link on "
                              "127.0.0.1 (default 14540; ardupilot: 14551)")
     parser.add_argument("--offboard-local-port", "--mavlink-local-port",
-                        type=int, default=None, metavar="PORT",
+                        type=_port, default=None, metavar="PORT",
                         dest="offboard_local_port",
                         help="local port of the offboard link (default "
                              "14580; with --mavlink a free one; 0: free)")
-    parser.add_argument("--gcs-port", type=int, default=None,
+    parser.add_argument("--gcs-port", type=_port, default=None,
                         metavar="PORT",
                         help="remote port of the ground-station link on "
                              "127.0.0.1 (default 14550; 0: no GCS link)")
-    parser.add_argument("--gcs-local-port", type=int, default=None,
+    parser.add_argument("--gcs-local-port", type=_port, default=None,
                         metavar="PORT",
                         help="local port of the ground-station link "
                              "(default 18570; 0: a free one)")
-    parser.add_argument("--camera-port", type=int, default=0,
+    parser.add_argument("--camera-port", type=_port, default=0,
                         help="TCP port of the MJPEG camera stream on "
                              "127.0.0.1 (default 0: a free one)")
     parser.add_argument("--write-hardware", default=None, metavar="FILE",
@@ -181,13 +207,18 @@ def RunSitl(args) -> int:
     if args.no_render:
         sitl_scenario.station.render_camera = False
     links = SitlLinks(args)
-    vehicle = SitlVehicle(sitl_scenario, links["mavlink"],
-                          camera_port=args.camera_port, step=args.step,
-                          mavlink_bind_port=links["mavlink_bind_port"],
-                          gcs=links["gcs"],
-                          gcs_bind_port=links["gcs_bind_port"],
-                          autopilot=args.autopilot,
-                          signing_key_file=args.signing_key)
+    try:
+        vehicle = SitlVehicle(sitl_scenario, links["mavlink"],
+                              camera_port=args.camera_port, step=args.step,
+                              mavlink_bind_port=links["mavlink_bind_port"],
+                              gcs=links["gcs"],
+                              gcs_bind_port=links["gcs_bind_port"],
+                              autopilot=args.autopilot,
+                              signing_key_file=args.signing_key)
+    except OSError as e:
+        # A port in use or not ours to bind: the user's to change.
+        raise UsageError(f"sitl: cannot open its endpoints: "
+                         f"{e.strerror or e}") from None
     stop = threading.Event()
     stats = vehicle.stats
 

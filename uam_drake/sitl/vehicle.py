@@ -852,18 +852,27 @@ class SitlVehicle:
         bus = self.scenario.hardware.arm_bus
         self.arm_bus = DynamixelBusServer(bus.ids, bus.zero_ticks,
                                           bus.directions)
-        self.camera = MjpegServer(camera_host, camera_port)
-        self.autopilot = autopilot
-        self.commander = MakeCommander(autopilot, params,
-                                       now=time.monotonic())
-        m = self.scenario.hardware.mavlink
-        signing = (None if key is None
-                   else VehicleSigning(self.commander, key))
-        self.mavlink = MavlinkVehicle(
-            self.commander, mavlink, gcs_connection=gcs,
-            system_id=m.target_system, component_id=m.target_component,
-            bind_port=mavlink_bind_port, gcs_bind_port=gcs_bind_port,
-            signing=signing)
+        self.camera = None
+        try:
+            self.camera = MjpegServer(camera_host, camera_port)
+            self.autopilot = autopilot
+            self.commander = MakeCommander(autopilot, params,
+                                           now=time.monotonic())
+            m = self.scenario.hardware.mavlink
+            signing = (None if key is None
+                       else VehicleSigning(self.commander, key))
+            self.mavlink = MavlinkVehicle(
+                self.commander, mavlink, gcs_connection=gcs,
+                system_id=m.target_system, component_id=m.target_component,
+                bind_port=mavlink_bind_port, gcs_bind_port=gcs_bind_port,
+                signing=signing)
+        except BaseException:
+            # A port in use, say: close what is open (the bus's
+            # pseudo-terminal, the camera's socket) before passing it on.
+            self.arm_bus.stop()
+            if self.camera is not None:
+                self.camera.stop()
+            raise
         self.stats = dict(sim_time=0.0, wall_time=0.0, realtime_factor=0.0,
                           frames=0, steps=0)
         self._started = False
