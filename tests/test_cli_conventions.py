@@ -299,8 +299,17 @@ def test_a_failed_mission_says_why_on_stderr(tmp_path, capsys):
                  str(tmp_path / "m")])
     captured = capsys.readouterr()
     assert code == 1
-    summary = json.loads(captured.out)
+
+    def refuse(token):
+        raise ValueError(f"non-standard JSON token {token}")
+
+    # Strict JSON: the undefined time to target and hold metrics are null.
+    summary = json.loads(captured.out, parse_constant=refuse)
     assert summary["aborted"] and summary["servo_start_time"] is None
+    assert summary["time_to_target"] is None
+    assert summary["hold_rms_position_error"] is None
+    assert json.loads((tmp_path / "m" / "summary.json").read_text(),
+                      parse_constant=refuse) == summary
     failures = [line for line in captured.err.splitlines()
                 if "mission failed" in line]
     assert failures == [

@@ -106,3 +106,28 @@ def test_target_point_names():
     features, visibility = C.FeatureNames(["a", "b"])
     assert features == ["a.u [px]", "a.v [px]", "b.u [px]", "b.v [px]"]
     assert visibility == ["a seen [0/1]", "b seen [0/1]"]
+
+
+def test_json_text_is_strict_json():
+    """NaN and ±inf (which Python's json writes as bare NaN/Infinity, a
+    syntax error for JavaScript's, Go's or Rust's parsers) become null,
+    through dicts, lists, tuples, numpy scalars and arrays; finite values
+    keep every digit."""
+    import json
+
+    from uam_drake.logfile import JsonText
+
+    def refuse(token):
+        raise ValueError(f"non-standard JSON token {token}")
+
+    data = dict(nan=float("nan"), inf=float("inf"), x=0.1 + 0.2,
+                f32=np.float32(np.nan), i=np.int64(3), b=np.bool_(True),
+                array=np.array([1.5, np.nan, -np.inf]),
+                nested=[{"t": (np.float64(-np.inf), 2)}], none=None,
+                text="NaN")
+    text = JsonText(data)
+    assert text.endswith("}\n")
+    assert json.loads(text, parse_constant=refuse) == dict(
+        nan=None, inf=None, x=0.30000000000000004, f32=None, i=3, b=True,
+        array=[1.5, None, None], nested=[{"t": [None, 2]}], none=None,
+        text="NaN")

@@ -13,8 +13,10 @@
 ``uam-drake VERB --help`` documents each. Conventions shared by every verb:
 
 - stdout carries only the verb's result, one JSON document (the summary),
-  so ``uam-drake simulate | jq .success`` works; messages and progress
-  bars go to stderr through :mod:`logging` (``--log-level``).
+  so ``uam-drake simulate | jq .success`` works; it is strict JSON
+  (:func:`uam_drake.logfile.JsonText`: an undefined value is null, never
+  NaN); messages and progress bars go to stderr through :mod:`logging`
+  (``--log-level``).
 - Exit codes: 0 done and successful; 1 the mission or servo failed, a
   sweep run crashed, or (deploy) the link or arm failed; 2 a user error —
   a missing or unreadable file, bad YAML, an unknown key or bad value, a
@@ -40,7 +42,7 @@ from pathlib import Path
 
 from uam_drake import __version__
 from uam_drake.errors import ScenarioError, UsageError
-from uam_drake.logfile import JsonDefault
+from uam_drake.logfile import JsonText
 
 PROG = "uam-drake"
 # Exit codes of every verb.
@@ -82,8 +84,7 @@ def ConfigureLogging(level: str = "info"):
 
 def _print_result(data: dict):
     """The verb's result on stdout, as JSON (nothing else goes there)."""
-    sys.stdout.write(json.dumps(data, indent=2, default=JsonDefault)
-                     + "\n")
+    sys.stdout.write(JsonText(data))
     sys.stdout.flush()
 
 

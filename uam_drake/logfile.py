@@ -30,6 +30,7 @@ and removes the folder; after a crash or a SIGKILL the folder stays and
 """
 
 import collections
+import json
 import math
 import os
 import threading
@@ -452,6 +453,31 @@ def ReadLog(path) -> tuple:
         arrays, columns, _ = ReadChunks(path / CHUNK_DIR)
         return arrays, columns
     raise FileNotFoundError(f"no log in {path} (log.npz or {CHUNK_DIR}/)")
+
+
+def _Strict(value):
+    """``value`` with numpy scalars and arrays as Python ones and every
+    NaN or infinity as None, through dicts, lists and tuples."""
+    if isinstance(value, dict):
+        return {key: _Strict(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_Strict(item) for item in value]
+    if isinstance(value, np.ndarray):
+        return _Strict(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def JsonText(data) -> str:
+    """``data`` as strict JSON text (RFC 8259, which has no NaN or
+    infinity: those are written as null, so any JSON parser reads it),
+    indented, with a final newline: every summary the package writes or
+    prints goes through here."""
+    return json.dumps(_Strict(data), indent=2, default=JsonDefault,
+                      allow_nan=False) + "\n"
 
 
 def JsonDefault(value):

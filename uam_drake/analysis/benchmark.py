@@ -6,7 +6,6 @@ filter), for N = 10, 20, 50 points; median and p95 in µs. Run it with
 ``uam-drake benchmark`` or ``python analysis/benchmark_vision.py``.
 """
 
-import json
 import logging
 import time
 from pathlib import Path
@@ -18,6 +17,7 @@ from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.control.estimator import UibvsEstimator
 from uam_drake.control.uibvs import uibvs_step
 from uam_drake.control.config import ServoConfig
+from uam_drake.logfile import JsonText
 from uam_drake.vision.image_jacobian import image_jacobian, project
 from uam_drake.vision.upnp import prepare_target, refine_upnp, solve_upnp
 
@@ -90,7 +90,7 @@ def Benchmark(repeats=2000) -> dict:
 def WriteBenchmark(results: dict, path) -> Path:
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    out.write_text(JsonText(results))
     for n, rows in results["results"].items():
         for name, r in rows.items():
             _log.info("N=%3s %-34s median %8.1f µs  p95 %8.1f µs", n, name,

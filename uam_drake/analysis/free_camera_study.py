@@ -35,6 +35,7 @@ from tqdm import tqdm  # noqa: E402
 from uam_drake.free_camera.outputs import PlotImageTrajectories  # noqa: E402
 from uam_drake.free_camera.diagram import RunFreeCamera  # noqa: E402
 from uam_drake.geometry import Pose  # noqa: E402
+from uam_drake.logfile import JsonText  # noqa: E402
 from uam_drake.scenario import LoadScenario, Scenario  # noqa: E402
 from uam_drake.sensors.ground_truth import observe_points  # noqa: E402
 from uam_drake.vision.image_jacobian import project  # noqa: E402
@@ -572,7 +573,7 @@ def RunStudy(folder, *, seeds: int = 20, jobs: int = 2,
                    focal_accuracy=accuracy, monte_carlo=summary,
                    seconds=seconds, seeds=seeds)
     (folder / "results.json").write_text(
-        json.dumps(results, indent=2, default=str) + "\n")
+        JsonText(results))
     # Written from the JSON round trip, so --report-only gives the same.
     WriteReport(folder, json.loads((folder / "results.json").read_text()),
                 len(rows))

@@ -23,6 +23,7 @@ import numpy as np
 
 from uam_drake.control.hierarchy import nullspace_projector, pinv, \
     weighted_pinv
+from uam_drake.logfile import JsonText
 
 
 @dataclass(frozen=True)
@@ -198,7 +199,6 @@ def WriteStabilityReport(analysis: dict, folder, *, linearization=None,
     ``timing``, completed with ``report_s`` and, given ``started`` (a
     ``time.perf_counter()`` value), ``total_s`` up to the JSON written
     last. Returns the JSON content."""
-    import json
     import time
     from pathlib import Path
 
@@ -297,7 +297,7 @@ def WriteStabilityReport(analysis: dict, folder, *, linearization=None,
                                "(interpreter start-up and imports not "
                                "included)")
         s["timing"] = timing
-    (folder / "stability.json").write_text(json.dumps(s, indent=2) + "\n")
+    (folder / "stability.json").write_text(JsonText(s))
     return s
 
 

@@ -8,7 +8,6 @@ dropped.
 
 import copy
 import csv
-import json
 import multiprocessing
 import time
 from dataclasses import dataclass, field
@@ -19,6 +18,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from tqdm import tqdm
 
 from uam_drake.geometry import Pose
+from uam_drake.logfile import JsonText
 from uam_drake.scenario import Scenario
 
 # Summary fields aggregated in the table.
@@ -399,8 +399,7 @@ def WriteSweep(rows, folder) -> dict:
         writer.writeheader()
         writer.writerows(rows)
     summary = Summarize(rows)
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2)
-                                         + "\n")
+    (folder / "summary.json").write_text(JsonText(summary))
 
     def fmt(stat, scale=1.0, digits=1):
         if stat["mean"] is None:

@@ -76,7 +76,6 @@ the arm joints read NaN meanwhile, so the controller faults and the
 supervisor holds); 2 — the start failed (a device or the configuration).
 """
 
-import json
 import logging
 import math
 import os
@@ -89,7 +88,7 @@ from pathlib import Path
 import numpy as np
 
 from uam_drake.errors import ScenarioError
-from uam_drake.logfile import JsonDefault
+from uam_drake.logfile import JsonText
 from uam_drake.scenario import Scenario
 
 # The files of one run in its output folder.
@@ -777,5 +776,5 @@ def _write(summary: dict, out):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / (SUMMARY_FILE + ".tmp")
-    tmp.write_text(json.dumps(summary, indent=2, default=JsonDefault))
+    tmp.write_text(JsonText(summary))
     os.replace(tmp, out / SUMMARY_FILE)

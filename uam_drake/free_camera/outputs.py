@@ -2,7 +2,6 @@
 (a self-describing log, :mod:`uam_drake.logfile`), PNG plots and a
 self-contained Meshcat HTML replay."""
 
-import json
 from pathlib import Path
 
 import matplotlib
@@ -14,7 +13,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 
 from uam_drake import log_columns as C  # noqa: E402
 from uam_drake.free_camera.diagram import FreeCameraResult  # noqa: E402
-from uam_drake.logfile import SaveLog  # noqa: E402
+from uam_drake.logfile import JsonText, SaveLog  # noqa: E402
 from uam_drake.scenario import Scenario  # noqa: E402
 
 
@@ -28,7 +27,7 @@ def WriteSummary(result: FreeCameraResult, scenario: Scenario, path: Path):
         position_tolerance=scenario.success.position_tolerance,
         orientation_tolerance=scenario.success.orientation_tolerance,
         duration=scenario.free_camera.duration, seed=scenario.seed)
-    path.write_text(json.dumps(summary, indent=2) + "\n")
+    path.write_text(JsonText(summary))
     return summary
 
 

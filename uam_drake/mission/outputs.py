@@ -2,7 +2,6 @@
 self-describing log, :mod:`uam_drake.logfile`) and PNG plots (the replay is
 written by RunMission while it records)."""
 
-import json
 from pathlib import Path
 
 import matplotlib
@@ -17,7 +16,7 @@ from uam_drake import log_columns as C  # noqa: E402
 from uam_drake.control.estimator import STATUS_OK  # noqa: E402
 from uam_drake.control.mission import HOLD, PHASE_NAMES, SERVO  # noqa: E402
 from uam_drake.mission.diagram import MissionResult  # noqa: E402
-from uam_drake.logfile import SaveLog  # noqa: E402
+from uam_drake.logfile import JsonText, SaveLog  # noqa: E402
 from uam_drake.scenario import Scenario  # noqa: E402
 
 #: gid and legend label of the grey servo-phase band.
@@ -442,8 +441,7 @@ def WriteMissionOutputs(result: MissionResult, scenario: Scenario,
                    position_tolerance=scenario.success.position_tolerance,
                    orientation_tolerance=(
                        scenario.success.orientation_tolerance))
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2)
-                                         + "\n")
+    (folder / "summary.json").write_text(JsonText(summary))
     SaveLog(folder / "log.npz", *MissionLog(result, scenario))
     PlotMission(result, scenario, folder)
     return summary

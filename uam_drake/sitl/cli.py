@@ -38,7 +38,6 @@ few more). The written hardware file then names the same key file.
 """
 
 import argparse
-import json
 import logging
 import os
 import signal
@@ -48,6 +47,7 @@ import threading
 from pathlib import Path
 
 from uam_drake.errors import UsageError
+from uam_drake.logfile import JsonText
 
 
 _log = logging.getLogger(__name__)
@@ -256,9 +256,9 @@ def RunSitl(args) -> int:
               vehicle.commander.mode_name,
               "armed" if vehicle.commander.armed else "disarmed")
     signing = vehicle.mavlink.signing
-    sys.stdout.write(json.dumps(dict(
+    sys.stdout.write(JsonText(dict(
         stats, signing=None if signing is None else signing.snapshot(),
         mode=vehicle.commander.mode_name,
-        armed=bool(vehicle.commander.armed)), indent=2, default=str) + "\n")
+        armed=bool(vehicle.commander.armed))))
     sys.stdout.flush()
     return 0
