@@ -7,8 +7,9 @@ controller half against the hardware station).
   router;
 - a hung controller → the vehicle receives zero set-points within 0.3 s of
   the controller's last update; a killed deploy process → the vehicle's own
-  offboard-loss failsafe (COM_OBL_RC_ACT 0: Position mode, holding with no
-  sticks) 1 s after the last set-point;
+  offboard-loss failsafe 1 s after the last set-point (COM_OBL_RC_ACT 0,
+  Position mode, which with no RC is NAV_RCL_ACT's action, by default
+  Return: it flies home, lands and disarms);
 - the vehicle's heartbeats stop → deploy reports unhealthy within 3.5 s and
   commands no motion afterwards.
 
@@ -635,12 +636,13 @@ def recent_speed(tap, window: float = 0.5) -> float:
                default=math.inf)
 
 
-def test_killed_deploy_leaves_the_vehicle_in_its_offboard_loss_hold(
+def test_killed_deploy_leaves_the_vehicle_to_its_offboard_loss_return(
         sitl_factory, tmp_path):
     """SIGKILL of the whole deploy process mid-climb: nothing can send a
-    last zero, so the vehicle's own PX4 rule takes over — COM_OBL_RC_ACT 0:
-    Position mode (POSCTL, main 3, sub 0) 1 s after the last set-point, and
-    it holds still (no RC: centred sticks)."""
+    last zero, so the vehicle's own PX4 rule takes over 1 s after the last
+    set-point — COM_OBL_RC_ACT 0 (Position mode) with no RC is NAV_RCL_ACT's
+    action, by default Return (AUTO.RTL, main 4, sub 5): over the take-off
+    point it descends, lands and disarms."""
     companion_port = free_udp_port()
     tap = MavlinkTap(companion_port)
     deploy = None
@@ -654,17 +656,24 @@ def test_killed_deploy_leaves_the_vehicle_in_its_offboard_loss_hold(
         deploy.wait(5.0)
         t_last = tap.setpoints[-1][0]
 
-        def loiter_since():
+        def return_since():
             with tap._lock:
                 return next((t for t, m in tap.heartbeats
-                             if t > t_last and px4_mode(m) == (3, 0)), None)
-        assert wait_for(lambda: loiter_since() is not None, 3.0)
+                             if t > t_last and px4_mode(m) == (4, 5)), None)
+        assert wait_for(lambda: return_since() is not None, 3.0)
         # PX4's 1 s offboard loss (COM_OF_LOSS_T); the upper margin is for
         # a loaded machine (the SITL's clock is the wall clock).
-        assert 0.9 <= loiter_since() - t_last <= 2.0, context(
-            delay=loiter_since() - t_last)
-        # Holding: the vehicle's speed settles (it brakes, then holds).
-        time.sleep(3.0)
+        t_return = return_since()
+        assert 0.9 <= t_return - t_last <= 2.0, context(
+            delay=t_return - t_last)
+
+        # Home is right below (it was climbing over the take-off point):
+        # it lands and disarms (COM_DISARM_LAND 2 s).
+        def disarmed():
+            with tap._lock:
+                return any(t > t_return and not m.base_mode & 128
+                           for t, m in tap.heartbeats)
+        assert wait_for(disarmed, 30.0)
         assert recent_speed(tap) < 0.1
     finally:
         if deploy is not None and deploy.poll() is None:
@@ -882,11 +891,11 @@ def test_sigterm_ends_the_flight_safely_and_closes_the_logs(sitl_factory,
         assert is_zero(last)
         print(f"last set-point (zero) {t_last - t_term:.3f} s after SIGTERM")
 
-        def loiter_since():
+        def return_since():
             with tap._lock:
                 return next((t for t, m in tap.heartbeats
-                             if t > t_last and px4_mode(m) == (3, 0)), None)
-        assert wait_for(lambda: loiter_since() is not None, 3.0)
+                             if t > t_last and px4_mode(m) == (4, 5)), None)
+        assert wait_for(lambda: return_since() is not None, 3.0)
         with tap._lock:
             setpoints_seen = len(tap.setpoints)
     finally:

@@ -27,7 +27,7 @@ from uam_drake.hardware import dynamixel_table as dt
 from uam_drake.sitl.camera_stream import MjpegServer
 from uam_drake.sitl.dynamixel_server import (
     DynamixelBusServer, crc16, make_packet, stuff, unstuff)
-from uam_drake.sitl.px4 import Px4Commander, VehicleState
+from uam_drake.sitl.px4 import Px4Commander, VehicleState, int_to_wire
 from uam_drake.sitl.vehicle import MavlinkVehicle
 
 IDS = [1, 2, 3, 4, 5, 6]
@@ -629,10 +629,16 @@ def test_sitl_process_flight(tmp_path):
         start = client.stream(0.2, vz=-1.0)
         climbed = client.stream(1.8, vz=-1.0)
         assert climbed.z < start.z - 0.6 and climbed.vz < -0.4
-        # Stop streaming: Position mode (COM_OBL_RC_ACT 0), holding.
+        # Stop streaming with NAV_RCL_ACT 1: COM_OBL_RC_ACT 0 (Position
+        # mode) with no RC is NAV_RCL_ACT's action, here Hold, holding.
+        client.link.mav.param_set_send(1, 1, b"NAV_RCL_ACT",
+                                       int_to_wire(1),
+                                       mavlink.MAV_PARAM_TYPE_INT32)
+        assert client.recv("PARAM_VALUE", 2.0) is not None
+        client.setpoint(vz=-1.0)
         stopped = client.last_setpoint
         hb = client.recv("HEARTBEAT", 4.0,
-                         lambda m: mavutil.mode_string_v10(m) == "POSCTL")
+                         lambda m: mavutil.mode_string_v10(m) == "LOITER")
         assert hb is not None and hb.base_mode & 128
         took = time.monotonic() - stopped
         assert took < 3.0, (took, os.getloadavg())   # COM_OF_LOSS_T = 1 s
@@ -646,7 +652,7 @@ def test_sitl_process_flight(tmp_path):
         assert process.poll() is None
         client.drain()
         mode, armed, _ = client.mode(2.0)
-        assert (mode, armed) == ("POSCTL", True)
+        assert (mode, armed) == ("LOITER", True)
         assert client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                               mavlink.MAVLINK_MSG_ID_ATTITUDE, 1e4) == 0
         client.drain()

@@ -703,6 +703,7 @@ def test_loopback_heartbeat_and_default_streams(sitl):
     assert version.flight_sw_version >> 8 == (4 << 16 | 5 << 8 | 7)
     assert version.capabilities & (
         mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+    assert not version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_FTP
 
 
 def test_loopback_refusals_ack_codes_and_statustext(sitl):

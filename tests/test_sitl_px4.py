@@ -112,18 +112,20 @@ def test_rule_disarmed_offboard_accepted_arming_needs_the_signal():
     assert "Armed by external command\t" in _texts(c)
 
 
-def test_rule_offboard_loss_position_mode_and_back():
+def test_rule_offboard_loss_returns_by_default_and_comes_back():
+    """COM_OBL_RC_ACT 0 (Position mode) with no manual control is
+    NAV_RCL_ACT's action, by default 2: Return (failsafe.cpp ::
+    checkModeFallback, PX4 1.17 on)."""
     c = Px4Commander()
     _airborne_offboard(c, 0.0)
     c.update(_state(0.99, z=-2.0), 0.99)
     assert c.mode_name == "OFFBOARD" and not c.failsafe
     c.update(_state(1.0, z=-2.0), 1.0)                # COM_OF_LOSS_T = 1 s
     assert (c.mode_name, c.failsafe, c.user_intention) == (
-        "POSCTL", True, px4.NAV_OFFBOARD)
+        "AUTO.RTL", True, px4.NAV_OFFBOARD)
     assert c.system_status == px4.MAV_STATE_CRITICAL
     assert _texts(c) == ["Failsafe activated\t"]      # once
     c.update(_state(1.5, z=-2.1), 1.5)
-    assert c.desired[0][2] == pytest.approx(0.1)      # back to its hold
     assert _texts(c) == []
     _sp(c, 2.0, v=(0.0, 0.0, -0.5))                   # set-points resume
     assert (c.mode_name, c.failsafe) == ("OFFBOARD", False)
@@ -131,10 +133,26 @@ def test_rule_offboard_loss_position_mode_and_back():
     assert c.desired[0][2] == pytest.approx(-0.5)
 
 
+def test_rule_offboard_loss_position_hold_with_nav_rcl_act_hold():
+    """NAV_RCL_ACT 1 (Hold): the offboard loss holds position in Hold
+    (AUTO.LOITER), braking from the last set-point, and clears when the
+    set-points return."""
+    c = Px4Commander({"NAV_RCL_ACT": 1})
+    _airborne_offboard(c, 0.0)
+    c.update(_state(1.0, z=-2.0), 1.0)
+    assert (c.mode_name, c.failsafe) == ("AUTO.LOITER", True)
+    c.update(_state(1.5, z=-2.1), 1.5)
+    assert c.desired[0][2] == pytest.approx(0.1)      # back to its hold
+    _sp(c, 2.0, v=(0.0, 0.0, -0.5))
+    assert (c.mode_name, c.failsafe) == ("OFFBOARD", False)
+
+
 @pytest.mark.parametrize("action, mode", [
-    (1, "ALTCTL"), (2, "STABILIZED"), (3, "AUTO.RTL"), (4, "AUTO.LAND"),
+    (1, "AUTO.RTL"), (2, "AUTO.RTL"), (3, "AUTO.RTL"), (4, "AUTO.LAND"),
     (5, "AUTO.LOITER"), (6, "MANUAL")])
 def test_rule_offboard_loss_action_com_obl_rc_act(action, mode):
+    """COM_OBL_RC_ACT's own actions 3-6; its manual-mode ones (1
+    Altitude, 2 Stabilized, like 0) become NAV_RCL_ACT's (2: Return)."""
     c = Px4Commander()
     _airborne_offboard(c, 0.0)
     assert c.param_set("COM_OBL_RC_ACT", px4.int_to_wire(action),
@@ -148,6 +166,26 @@ def test_rule_offboard_loss_action_com_obl_rc_act(action, mode):
     else:
         _sp(c, 1.3)
         assert c.mode_name == "OFFBOARD"
+
+
+@pytest.mark.parametrize("obl", [0, 1, 2])
+@pytest.mark.parametrize("rcl, mode, failsafe, armed", [
+    (1, "AUTO.LOITER", True, True), (2, "AUTO.RTL", True, True),
+    (3, "AUTO.LAND", True, True), (5, "MANUAL", True, True),
+    (6, "OFFBOARD", False, False), (7, "OFFBOARD", False, True),
+    (0, "OFFBOARD", False, True)])
+def test_rule_offboard_loss_manual_fallbacks_take_nav_rcl_act(
+        obl, rcl, mode, failsafe, armed):
+    """fromNavDllOrRclActParam: 1 Hold, 2 Return, 3 Land, 5 Terminate,
+    6 Disarm; 7 (a plain mode change, made only on an RC loss in a manual
+    mode) and 0 give no failsafe action at all, so the nav state stays
+    OFFBOARD with the signal lost."""
+    c = Px4Commander({"COM_OBL_RC_ACT": obl, "NAV_RCL_ACT": rcl})
+    _airborne_offboard(c, 0.0)
+    c.update(_state(1.2, z=-2.0), 1.2)
+    assert (c.armed, c.failsafe) == (armed, failsafe)
+    if armed:
+        assert c.mode_name == mode
 
 
 def test_rule_offboard_loss_disarm_action_and_live_timeout():
@@ -485,6 +523,9 @@ def test_wire_autopilot_version(px4_vehicle):
     version = api.link.messages["AUTOPILOT_VERSION"]
     assert version.capabilities == px4.PX4_CAPABILITIES
     assert version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    # No FTP server, so no FTP bit: a client would wait for FTP first.
+    assert not version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_FTP
+    assert px4.PX4_FIRMWARE_CAPABILITIES & mavlink.MAV_PROTOCOL_CAPABILITY_FTP
     assert version.flight_sw_version == 0x011000FF        # v1.16.0 release
     assert version.middleware_sw_version == 0x011000FF
     assert (version.board_version, version.vendor_id) == (1, 0)
@@ -590,7 +631,8 @@ def test_wire_parameter_protocol(px4_vehicle):
 
 def test_wire_common_client_sequence(px4_vehicle):
     """As a common client library does it: one set-point, arm, offboard at
-    once; climb; stop → Position mode; resume → offboard; land through the
+    once; climb; stop → Return (Position mode with no RC is NAV_RCL_ACT's
+    action); resume → offboard; land through the
     command; then take off through the command and land again."""
     endpoint, api, gcs = px4_vehicle
     heartbeat(api)
@@ -603,12 +645,12 @@ def test_wire_common_client_sequence(px4_vehicle):
     assert mavutil.mode_string_v10(hb) == "OFFBOARD" and hb.base_mode & 128
     stopped = api.last_setpoint
     hb = api.recv("HEARTBEAT", 4.0,
-                  lambda m: mavutil.mode_string_v10(m) == "POSCTL")
+                  lambda m: mavutil.mode_string_v10(m) == "RTL")
     assert hb is not None and hb.base_mode & 128
     assert hb.system_status == mavlink.MAV_STATE_CRITICAL
     took = time.monotonic() - stopped
     # COM_OF_LOSS_T is 1 s on the vehicle's clock (the exact timing is
-    # test_rule_offboard_loss_position_mode_and_back's, on an injected
+    # test_rule_offboard_loss_returns_by_default_and_comes_back's, on an injected
     # clock); here only that it comes, not early, on a possibly loaded
     # machine.
     assert 0.9 <= took <= 3.0, (took, os.getloadavg())

@@ -95,7 +95,7 @@ from uam_drake.sitl.px4 import (  # noqa: F401 (re-exported constants)
     MAV_LANDED_STATE_ON_GROUND, MAV_LANDED_STATE_TAKEOFF,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_GUIDED_ENABLED,
     MAV_MODE_FLAG_MANUAL_INPUT_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED,
-    MAV_MODE_FLAG_STABILIZE_ENABLED,
+    MAV_MODE_FLAG_STABILIZE_ENABLED, MAV_PROTOCOL_CAPABILITY_FTP,
     MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED,
     MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_UNSUPPORTED,
     MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO, MAV_SEVERITY_WARNING,
@@ -437,9 +437,11 @@ class ArduCopterCommander(StatusTextQueue):
         (MISSION_FLOAT, MISSION_INT, COMMAND_INT, SET_POSITION_TARGET_
         LOCAL_NED and _GLOBAL_INT, FLIGHT_TERMINATION, SET_ATTITUDE_TARGET)
         with the common ones (PARAM_FLOAT, COMPASS_CALIBRATION, MAVLINK2,
-        MISSION_RALLY, MISSION_FENCE, FTP)."""
+        MISSION_RALLY, MISSION_FENCE, FTP), less FTP: this vehicle has no
+        MAVLink FTP server (px4.PX4_CAPABILITIES says why)."""
         capabilities = (0x1 | 0x4 | 0x8 | 0x80 | 0x100 | 0x800 | 0x40
-                        | 0x2 | 0x1000 | 0x2000 | 0x8000 | 0x4000 | 0x20)
+                        | 0x2 | 0x1000 | 0x2000 | 0x8000 | 0x4000 | 0x20
+                        ) & ~MAV_PROTOCOL_CAPABILITY_FTP
         return dict(capabilities=capabilities,
                     flight_sw_version=FLIGHT_SW_VERSION,
                     middleware_sw_version=0, os_sw_version=0,

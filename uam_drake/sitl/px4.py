@@ -10,7 +10,8 @@ simulated station (its commander interface is documented there).
 Structure as PX4's commander: a *user intention* (the mode asked for:
 ``UserModeIntention``) and the *nav state* flown, which differs from it
 only while a failsafe action is selected (``Failsafe::checkModeFallback``:
-offboard loss → ``COM_OBL_RC_ACT``). Health and arming checks per mode:
+offboard loss → ``COM_OBL_RC_ACT``, whose manual-mode actions become
+``NAV_RCL_ACT``'s since there is no RC). Health and arming checks per mode:
 :meth:`Px4Commander.can_run` and :meth:`Px4Commander.can_arm` from the
 mode requirements (``mode_requirements.cpp``), the estimate validity in
 :class:`VehicleState`, the offboard signal (``offboardCheck.cpp``: the
@@ -137,9 +138,14 @@ SENSOR_MOTORS, SENSOR_AHRS, SENSOR_BATTERY = 0x8000, 0x200000, 0x2000000
 SYS_STATUS_PREARM_CHECK = 0x10000000
 # MAV_PROTOCOL_CAPABILITY of PX4: MISSION_FLOAT, PARAM_FLOAT, MISSION_INT,
 # COMMAND_INT, FTP, SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED,
-# SET_ACTUATOR_TARGET, MAVLINK2, MISSION_FENCE, MISSION_RALLY.
-PX4_CAPABILITIES = (0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x40 | 0x80 | 0x400
-                    | 0x2000 | 0x4000 | 0x8000)
+# SET_ACTUATOR_TARGET, MAVLINK2, MISSION_FENCE, MISSION_RALLY ...
+MAV_PROTOCOL_CAPABILITY_FTP = 0x20
+PX4_FIRMWARE_CAPABILITIES = (0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x40 | 0x80
+                             | 0x400 | 0x2000 | 0x4000 | 0x8000)
+# ... less FTP: this vehicle has no MAVLink FTP server, and a client that
+# sees the bit (MAVProxy, QGroundControl) asks for the parameters over FTP
+# first and waits for its time-out before PARAM_REQUEST_LIST.
+PX4_CAPABILITIES = PX4_FIRMWARE_CAPABILITIES & ~MAV_PROTOCOL_CAPABILITY_FTP
 
 # A result meaning "send no COMMAND_ACK" (vehicle.py's interface).
 NO_ACK = object()
@@ -176,6 +182,7 @@ INT, FLOAT = MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
 PARAM_DEFINITIONS = {
     "COM_OF_LOSS_T": (FLOAT, 1.0),      # offboard-loss timeout [s]
     "COM_OBL_RC_ACT": (INT, 0),         # offboard-loss action (0 Position)
+    "NAV_RCL_ACT": (INT, 2),            # manual-control-loss action (2 Return)
     "COM_DISARM_LAND": (FLOAT, 2.0),    # auto-disarm after landing [s]
     "COM_DISARM_PRFLT": (FLOAT, 10.0),  # auto-disarm without take-off [s]
     "COM_TAKEOFF_ACT": (INT, 0),        # after take-off: 0 Hold
@@ -205,6 +212,16 @@ OBL_NAV = {OBL_POSCTL: NAV_POSCTL, OBL_ALTCTL: NAV_ALTCTL,
            OBL_STAB: NAV_STAB, OBL_RTL: NAV_AUTO_RTL,
            OBL_LAND: NAV_AUTO_LAND, OBL_HOLD: NAV_AUTO_LOITER,
            OBL_TERMINATE: NAV_TERMINATION}
+# The offboard-loss actions that are manual-mode fallbacks
+# (failsafe.cpp :: manualControlFallbackAction).
+OBL_MANUAL_FALLBACKS = (OBL_POSCTL, OBL_ALTCTL, OBL_STAB)
+# NAV_RCL_ACT's actions (failsafe.cpp :: fromNavDllOrRclActParam): 1 Hold,
+# 2 Return, 3 Land, 5 Terminate, 6 Disarm; 0, 7 (Hold as a plain mode
+# change, which Commander makes only on an RC loss in a manual mode) and
+# anything else: no failsafe action.
+RCL_NAV = {1: NAV_AUTO_LOITER, 2: NAV_AUTO_RTL, 3: NAV_AUTO_LAND,
+           5: NAV_TERMINATION}
+RCL_DISARM = 6
 
 # Mode requirements (ModeUtil/mode_requirements.cpp, multicopter). Every
 # mode also needs angular velocity and attitude (always valid here).
@@ -921,17 +938,26 @@ class Px4Commander(StatusTextQueue):
             nav = NAV_TERMINATION          # "Terminate never clears"
         elif self.armed and intention == NAV_OFFBOARD and \
                 not self.offboard_available(now):
-            action = int(self.params["COM_OBL_RC_ACT"])
-            if action not in OBL_NAV and action != OBL_DISARM:
-                action = OBL_POSCTL
-            if action == OBL_DISARM:
+            obl = int(self.params["COM_OBL_RC_ACT"])
+            if obl not in OBL_NAV and obl != OBL_DISARM:
+                obl = OBL_POSCTL
+            action, disarm = OBL_NAV.get(obl), obl == OBL_DISARM
+            if obl in OBL_MANUAL_FALLBACKS:
+                # A manual-mode fallback with the manual control lost (this
+                # vehicle has no RC): NAV_RCL_ACT's action instead
+                # (checkModeFallback, manualControlLossFallbackAction;
+                # PX4 1.17 on).
+                rcl = int(self.params["NAV_RCL_ACT"])
+                action, disarm = RCL_NAV.get(rcl), rcl == RCL_DISARM
+            if disarm:
                 self._say(MAV_SEVERITY_CRITICAL, "Failsafe activated\t")
                 self._disarm(now, "failsafe")
                 return
-            nav = OBL_NAV[action]
-            if not self.can_run(nav, now):
-                nav = NAV_AUTO_LAND if self.can_run(NAV_AUTO_LAND, now) \
-                    else NAV_DESCEND
+            if action is not None:
+                nav = action
+                if not self.can_run(nav, now):
+                    nav = NAV_AUTO_LAND if self.can_run(NAV_AUTO_LAND, now) \
+                        else NAV_DESCEND
         failsafe = action is not None
         if failsafe and not self.failsafe:
             self._say(MAV_SEVERITY_CRITICAL, "Failsafe activated\t")
