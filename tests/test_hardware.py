@@ -2269,3 +2269,17 @@ def test_slow_velocity_goals_average_to_the_rate_instead_of_rounding_to_zero():
     exact = directions * qdot / dt.RAD_S_PER_VELOCITY_UNIT
     assert np.all(np.abs(written - exact) <= 1.0)
     assert np.all(written[:, 2] == 0)
+
+
+@pytest.mark.parametrize("autopilot, pilot", [
+    ("px4", "the pilot arms and selects offboard."),
+    ("ardupilot", "the pilot arms, selects GUIDED and takes off.")])
+def test_deploy_intent_without_engage_names_what_the_pilot_does(
+        autopilot, pilot):
+    from uam_drake.deploy.deploy import DeployIntent
+    from uam_drake.hardware.config import MavlinkConfig
+    text = DeployIntent(MavlinkConfig(autopilot=autopilot, engage=False),
+                        1.0)
+    assert text.startswith("deploy: NOT engaging (")
+    assert pilot in text and "UNSIGNED" in text
+    assert "takes off)" not in text

@@ -117,12 +117,12 @@ def DeployIntent(mavlink, takeoff_altitude: float) -> str:
              + (f"signed (link id {mavlink.signing.link_id})"
                 if mavlink.signing.key_file else "UNSIGNED"))
     if not mavlink.engage:
+        pilot = ("arms and selects offboard" if mavlink.autopilot == "px4"
+                 else "arms, selects GUIDED and takes off")
         return (f"deploy: NOT engaging ({where}): connecting, checking "
                 f"health and streaming zero set-points; no mode, arm or "
                 f"take-off command is sent. The controller flies only if "
-                f"the pilot arms and selects "
-                f"{'offboard' if mavlink.autopilot == 'px4' else 'GUIDED'}"
-                f" (and, on ArduPilot, takes off). Pass --engage (or "
+                f"the pilot {pilot}. Pass --engage (or "
                 f"write hardware.mavlink.engage: true) to arm and fly.")
     if mavlink.autopilot == "px4":
         steps = (f"switch to offboard, ARM, and fly the mission (take-off to "
