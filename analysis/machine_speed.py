@@ -8,13 +8,13 @@ themselves.
 """
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
 from uam_drake.analysis.machine import MachineInfo, Remeasure, python_floats
+from uam_drake.logfile import JsonText
 
 
 def SpeedTrace(seconds: float, bucket: float) -> list:
@@ -49,7 +49,7 @@ def main():
         python_floats_max_over_min=float(medians.max() / medians.min()))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    out.write_text(JsonText(results))
     print(" ".join(f"{m:.0f}" for m in medians))
     print(f"python_floats per {args.bucket:g} s: {medians.min():.0f}–"
           f"{medians.max():.0f} µs; wrote {out}")

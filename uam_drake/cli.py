@@ -164,7 +164,6 @@ def _sweep(args) -> int:
         _log.info("sweep: station.meshcat ignored (a batch run starts no "
                   "Meshcat server)")
         scenario.station.meshcat = False
-    out = _out_dir(args.out)
     variants = {"default": {}}
     if args.tasks:
         variants = {stack: {"controller": {"tasks": list(stack.split("+"))}}
@@ -179,6 +178,7 @@ def _sweep(args) -> int:
         except ScenarioError as e:
             raise UsageError(f"variant '{name}' (--tasks/--law): {e}"
                              ) from None
+    out = _out_dir(args.out)
     cases = [SweepCase(seed, name, patch, obstacle=args.obstacle,
                        wind_speed=args.wind_speed)
              for name, patch in variants.items()
@@ -382,21 +382,6 @@ def _feature_source(text):
     return source
 
 
-def _task_stack(text):
-    """A ``--tasks`` stack such as ``I+S+G+L``, checked as the scenario's
-    ``controller.tasks`` would be."""
-    from uam_drake.control.controller_config import (
-        TaskPriorityConfig, ValidateTaskPriorityConfig)
-    tasks = text.split("+")
-    try:
-        ValidateTaskPriorityConfig(TaskPriorityConfig(tasks=tasks),
-                                   "controller")
-    except ScenarioError as e:
-        raise argparse.ArgumentTypeError(
-            f"'{text}': {' '.join(str(e).split())}") from None
-    return text
-
-
 class _Parser(argparse.ArgumentParser):
     """argparse with the package's error convention: one line
     ``uam-drake: error: …`` on stderr and exit code 2 (via UsageError)."""
@@ -480,7 +465,6 @@ def MakeParser() -> argparse.ArgumentParser:
     _features(p, default="ground_truth",
               help="feature source (default: ground-truth, fast)")
     p.add_argument("--tasks", nargs="*", default=None, metavar="STACK",
-                   type=_task_stack,
                    help="task stacks to compare, e.g. S S+G S+G+L I+S+G+L")
     p.add_argument("--law", nargs="*", default=None,
                    choices=["hierarchical", "weighted_sum"],
