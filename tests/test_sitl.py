@@ -452,7 +452,7 @@ def test_message_interval(vehicle):
                           -1) == 0
     assert rate("ATTITUDE", 0.5) == 0
     assert client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 99999,
-                          1e4) == mavlink.MAV_RESULT_DENIED
+                          1e4) == mavlink.MAV_RESULT_FAILED      # PX4
 
 
 def fuzz_datagrams(n, seed=1) -> list:

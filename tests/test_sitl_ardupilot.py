@@ -706,6 +706,34 @@ def test_loopback_heartbeat_and_default_streams(sitl):
     assert not version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_FTP
 
 
+def test_loopback_message_interval_results(sitl):
+    """ArduPilot's answers (GCS_Common.cpp): an id without an ap_message
+    FAILS SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL (after a
+    MESSAGE_INTERVAL with interval 0) and REQUEST_MESSAGE; HEARTBEAT's
+    interval can be set; param 1 is truncated to an id."""
+    endpoint, client, _ = sitl
+    SET = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    GET = mavlink.MAV_CMD_GET_MESSAGE_INTERVAL
+    HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+    ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE               # 30
+    NO_STREAM = mavlink.MAVLINK_MSG_ID_VFR_HUD                # not sent here
+    assert client.recv("HEARTBEAT") is not None
+    assert client.command(SET, NO_STREAM, 1e5) == mavlink.MAV_RESULT_FAILED
+    assert client.command(GET, NO_STREAM) == mavlink.MAV_RESULT_FAILED
+    reply = client.link.messages["MESSAGE_INTERVAL"]
+    assert (reply.message_id, reply.interval_us) == (NO_STREAM, 0)
+    assert client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, NO_STREAM) == \
+        mavlink.MAV_RESULT_FAILED
+    assert client.command(GET, 99999) == mavlink.MAV_RESULT_FAILED
+    assert client.command(SET, HEARTBEAT, 5e5) == 0
+    assert endpoint.message_interval(HEARTBEAT, "offboard") == \
+        pytest.approx(0.5)
+    # (uint32_t) 30.9 is ATTITUDE.
+    assert client.command(SET, ATTITUDE + 0.9, 1e5) == 0
+    assert endpoint.message_interval(ATTITUDE, "offboard") == \
+        pytest.approx(0.1)
+
+
 def test_loopback_refusals_ack_codes_and_statustext(sitl):
     endpoint, client, _ = sitl
     assert client.recv("HEARTBEAT") is not None

@@ -537,6 +537,33 @@ def test_wire_autopilot_version(px4_vehicle):
     assert ack is not None and ack.result == 0
 
 
+def test_wire_message_interval_results(px4_vehicle):
+    """PX4's answers (mavlink_receiver.cpp): SET_MESSAGE_INTERVAL FAILS for
+    HEARTBEAT and for an id without a stream; GET_MESSAGE_INTERVAL of one
+    answers interval 0, ACCEPTED; REQUEST_MESSAGE of one is DENIED;
+    param 1 is rounded to the nearest id."""
+    endpoint, api, gcs = px4_vehicle
+    SET = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    GET = mavlink.MAV_CMD_GET_MESSAGE_INTERVAL
+    HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+    ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE               # 30
+    NO_STREAM = mavlink.MAVLINK_MSG_ID_VFR_HUD                # not sent here
+    assert api.command(SET, HEARTBEAT, 2e6) == mavlink.MAV_RESULT_FAILED
+    assert endpoint.message_interval(HEARTBEAT, "offboard") == \
+        pytest.approx(1.0)
+    assert api.command(SET, NO_STREAM, 1e5) == mavlink.MAV_RESULT_FAILED
+    assert api.command(SET, 60000, 1e5) == mavlink.MAV_RESULT_FAILED
+    assert api.command(GET, NO_STREAM) == mavlink.MAV_RESULT_ACCEPTED
+    reply = api.link.messages["MESSAGE_INTERVAL"]
+    assert (reply.message_id, reply.interval_us) == (NO_STREAM, 0)
+    assert api.command(mavlink.MAV_CMD_REQUEST_MESSAGE, NO_STREAM) == \
+        mavlink.MAV_RESULT_DENIED
+    # roundf: 29.6 is ATTITUDE.
+    assert api.command(SET, ATTITUDE - 0.4, 1e5) == 0
+    assert endpoint.message_interval(ATTITUDE, "offboard") == \
+        pytest.approx(0.1)
+
+
 def test_wire_command_ack_codes_and_targets(px4_vehicle):
     endpoint, api, gcs = px4_vehicle
     heartbeat(api)

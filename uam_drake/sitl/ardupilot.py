@@ -298,6 +298,15 @@ class ArduCopterCommander(StatusTextQueue):
     # for all channels; link id = the channel number.
     signing_unsigned_ids = frozenset({109, 166})
     signing_link_ids = {"offboard": 1, "gcs": 2}
+    # Message-interval commands (libraries/GCS_MAVLink/GCS_Common.cpp):
+    # param 1 is cast to uint32_t (truncated); an id without an ap_message
+    # FAILS in set_message_interval, handle_command_get_message_interval
+    # (after a MESSAGE_INTERVAL with interval 0) and
+    # handle_command_request_message. HEARTBEAT's interval can be set.
+    message_id_rounding = "truncate"
+    unknown_message_results = {"set": MAV_RESULT_FAILED,
+                               "get": MAV_RESULT_FAILED,
+                               "request": MAV_RESULT_FAILED}
     param_error_on_unknown = False      # an unknown name: no reply
     # PARAM_VALUE replying to a read by name, and PARAM_SET's echo, carry
     # param_index -1 (GCS_Param: req.param_index; send_parameter_value),

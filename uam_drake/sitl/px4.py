@@ -422,6 +422,16 @@ class Px4Commander(StatusTextQueue):
     # one 1, in px4-rc.mavlink's order).
     signing_unsigned_ids = frozenset({109, 246, 247})
     signing_link_ids = {"gcs": 0, "offboard": 1}
+    # Message-interval commands (src/modules/mavlink/mavlink_receiver.cpp):
+    # param 1 is rounded (roundf); set_message_interval returns PX4_ERROR,
+    # i.e. FAILED, for HEARTBEAT and for an id without a stream;
+    # get_message_interval of such an id answers interval 0 and ACCEPTED;
+    # handle_request_message_command DENIES it.
+    message_id_rounding = "nearest"
+    fixed_interval_ids = frozenset({0})         # HEARTBEAT
+    unknown_message_results = {"set": MAV_RESULT_FAILED,
+                               "get": MAV_RESULT_ACCEPTED,
+                               "request": MAV_RESULT_DENIED}
 
     def __init__(self, params: dict = None, now: float = 0.0):
         self.params = dict(DEFAULT_PARAMS)

@@ -23,7 +23,10 @@ Two classes:
   default home 47.397742° N, 8.545594° E, 488 m, ``HOME_POSITION``) at the
   commander's default rates, ``MAV_CMD_SET_MESSAGE_INTERVAL`` (511),
   ``GET_MESSAGE_INTERVAL`` (510), ``REQUEST_MESSAGE`` (512),
-  ``REQUEST_AUTOPILOT_CAPABILITIES`` (520), ``TIMESYNC``, the parameter
+  ``REQUEST_AUTOPILOT_CAPABILITIES`` (520) (the result for a message id
+  without a stream, HEARTBEAT's fixed interval and the rounding of the id
+  are the commander's: ``unknown_message_results``,
+  ``fixed_interval_ids``, ``message_id_rounding``), ``TIMESYNC``, the parameter
   protocol's framing, STATUSTEXT chunking (50 characters a chunk, ``id``
   and ``chunk_seq``). A mode, arming or system-status change sends a
   HEARTBEAT at once (beyond PX4, whose heartbeat is a constant 1 Hz; so
@@ -559,13 +562,27 @@ class MavlinkVehicle:
             return
         self._ack(links, command, result, src)
 
+    def _message_id(self, value: float) -> int:
+        """The message id of a command's param 1: PX4 rounds it
+        (``roundf``), ArduPilot truncates (a ``uint32_t`` cast)."""
+        if getattr(self.commander, "message_id_rounding", "") == "nearest":
+            return int(math.floor(value + 0.5))
+        return int(value)
+
+    def _unknown_result(self, command: str) -> int:
+        return getattr(self.commander, "unknown_message_results",
+                       {}).get(command, mavlink.MAV_RESULT_DENIED)
+
     def _set_interval(self, link, message_id, interval_us) -> int:
         if not (math.isfinite(message_id) and math.isfinite(interval_us)):
             return mavlink.MAV_RESULT_DENIED
+        message_id = self._message_id(message_id)
+        if message_id in getattr(self.commander, "fixed_interval_ids", ()):
+            return mavlink.MAV_RESULT_FAILED
         with self._lock:
-            entry = link.streams.get(int(message_id))
+            entry = link.streams.get(message_id)
             if entry is None:
-                return mavlink.MAV_RESULT_DENIED
+                return self._unknown_result("set")
             if interval_us == 0:
                 entry[2] = entry[1]
             elif interval_us < 0:
@@ -578,20 +595,24 @@ class MavlinkVehicle:
     def _get_interval(self, link, message_id) -> int:
         if not math.isfinite(message_id):
             return mavlink.MAV_RESULT_DENIED
+        message_id = self._message_id(message_id)
         with self._lock:
-            entry = link.streams.get(int(message_id))
+            entry = link.streams.get(message_id)
         if entry is None:
             interval_us = 0
         else:
             interval_us = -1 if entry[2] is None else int(entry[2] * 1e6)
-        self._send(link, link.encoder.message_interval_encode(
-            int(message_id), interval_us))
+        if 0 <= message_id <= 0xFFFF:  # MESSAGE_INTERVAL's uint16 field
+            self._send(link, link.encoder.message_interval_encode(
+                message_id, interval_us))
+        if entry is None:
+            return self._unknown_result("get")
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _request_message(self, link, message_id) -> int:
         if not math.isfinite(message_id):
             return mavlink.MAV_RESULT_DENIED
-        message_id = int(message_id)
+        message_id = self._message_id(message_id)
         if message_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             self._send(link, link.encoder.autopilot_version_encode(
                 **self.commander.autopilot_version()))
@@ -599,7 +620,7 @@ class MavlinkVehicle:
         if message_id in link.streams:
             self._send_stream(link, message_id)
             return mavlink.MAV_RESULT_ACCEPTED
-        return mavlink.MAV_RESULT_DENIED
+        return self._unknown_result("request")
 
     # -- parameters -----------------------------------------------------------
     def _param(self, link, kind, m, src):
