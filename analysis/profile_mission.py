@@ -16,12 +16,23 @@ time is reported beside them.
 
 Two measurements split the C++ part further: one discrete plant step of the
 station's MultibodyPlant alone (no Python systems) in the air and resting
-on its feet, and one 640×480 render of the on-arm camera.
+on its feet, and one 640×480 render of the on-arm camera, in each of
+RenderEngineVtk's three pipelines (the colour image the detector reads;
+depth and label images of the same scene, which skip the colour
+pipeline's lighting and anti-aliasing passes).
+
+From those it writes the *floors*: the real-time factor a mission could
+not exceed on this machine even if every Python system cost nothing —
+rendered, 1 / (camera rate × one colour render); on ground truth, 1 /
+(plant steps per simulated second × one airborne plant step), and the
+simulated time over the profiled mission's C++ remainder — and the
+real-time factor per process a sweep of default missions needs for a
+given number of missions a minute on the machine's cores.
 """
 
 import argparse
 import cProfile
-import json
+import os
 import pstats
 import time
 from collections import defaultdict
@@ -30,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from uam_drake.analysis.machine import MachineInfo, Remeasure
+from uam_drake.logfile import JsonText
 from uam_drake.mission.diagram import MakeMissionDiagram, RunMission
 from uam_drake.scenario import LoadScenario, WithFeatureSource
 
@@ -61,6 +73,9 @@ def _callbacks(stats: pstats.Stats) -> tuple:
     return cpp_self, {k: tuple(v) for k, v in groups.items()}
 
 
+CPP = "Drake C++ (plant, contact, geometry, rendering, loggers)"
+
+
 def ProfileMission(features: str) -> dict:
     scenario = WithFeatureSource(LoadScenario(), features)
     RunMission(scenario)                       # warm-up (VTK, imports)
@@ -80,8 +95,7 @@ def ProfileMission(features: str) -> dict:
     simulate_profiled = sum(stats.stats[f][3] for f in advance)
     cpp_self, groups = _callbacks(stats)
     rows = sorted(groups.items(), key=lambda kv: -kv[1][1])
-    share = {"Drake C++ (plant, contact, geometry, rendering, loggers)":
-             dict(calls=None, seconds=cpp_self,
+    share = {CPP: dict(calls=None, seconds=cpp_self,
                   share=cpp_self / simulate_profiled)}
     for name, (calls, seconds) in rows:
         share[name] = dict(calls=int(calls), seconds=seconds,
@@ -158,9 +172,12 @@ def PlantStep() -> dict:
     return out
 
 
-def RenderFrame() -> dict:
+def RenderFrame(renders: int = 300) -> dict:
     """ms per 640×480 render of the station's camera (the RgbdSensor's
-    colour image, re-rendered after each small move of the base)."""
+    colour image, re-rendered after each small move of the base), and the
+    same for its depth and label images: the median of ``renders`` renders
+    each, and for the colour image also the 5th percentile (the machine's
+    speed moves within seconds; this is about the fastest it gives)."""
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.sensors import RgbdSensor
 
@@ -174,19 +191,61 @@ def RenderFrame() -> dict:
         port.FixValue(context, np.zeros(port.size()))
     (sensor,) = [s for s in station.GetSystems() if isinstance(s, RgbdSensor)]
     sensor_context = sensor.GetMyContextFromRoot(context)
-    image = sensor.color_image_output_port()
-    image.Eval(sensor_context)
     plant = station.parts.plant
     plant_context = plant.GetMyMutableContextFromRoot(context)
-    q = plant.GetPositions(plant_context)
-    samples = []
-    for _ in range(60):
-        q[6] += 1e-4
-        plant.SetPositions(plant_context, q)
-        start = time.perf_counter()
+    out = dict(camera_rate=scenario.station.camera_rate,
+               width=scenario.camera.width,
+               height=scenario.camera.height)
+    for name, image in (
+            ("color", sensor.color_image_output_port()),
+            ("depth", sensor.depth_image_32F_output_port()),
+            ("label", sensor.label_image_output_port())):
         image.Eval(sensor_context)
-        samples.append(time.perf_counter() - start)
-    return dict(ms_per_frame=1e3 * float(np.median(samples)))
+        q = plant.GetPositions(plant_context)
+        samples = []
+        for _ in range(renders):
+            q[6] += 1e-6
+            plant.SetPositions(plant_context, q)
+            start = time.perf_counter()
+            image.Eval(sensor_context)
+            samples.append(time.perf_counter() - start)
+        out[f"{name}_ms"] = 1e3 * float(np.median(samples))
+        if name == "color":
+            out["color_ms_p5"] = 1e3 * float(np.percentile(samples, 5))
+    out["ms_per_frame"] = out["color_ms"]
+    return out
+
+
+SWEEP_TARGET = 140.0  # missions a minute (the throughput issue's target)
+
+
+def Floors(results: dict) -> dict:
+    """The ceilings the measured C++ costs put on the real-time factor, and
+    the factor per process a sweep of the default ground-truth mission
+    needs for :data:`SWEEP_TARGET` missions a minute on this machine's
+    cores (``os.cpu_count()`` processes)."""
+    render = results["render"]
+    step = results["plant_step"]["airborne"]["us_per_step"] * 1e-6
+    time_step = LoadScenario().station.time_step
+    (ground_truth,) = [m for m in results["missions"]
+                       if m["features"] == "ground_truth"]
+    processes = os.cpu_count() or 1
+    mission = ground_truth["simulated_seconds"]
+    return dict(
+        rendered_ceiling=1.0 / (render["camera_rate"]
+                                * render["color_ms"] * 1e-3),
+        rendered_ceiling_fastest=1.0 / (render["camera_rate"]
+                                        * render["color_ms_p5"] * 1e-3),
+        ground_truth_ceiling=time_step / step,
+        ground_truth_cpp_remainder_ceiling=ground_truth["simulated_seconds"]
+        / ground_truth["profile"][CPP]["seconds"],
+        sweep_processes=processes,
+        default_mission_seconds=mission,
+        sweep_target_per_minute=SWEEP_TARGET,
+        sweep_needs_real_time_factor=SWEEP_TARGET * mission
+        / (60.0 * processes),
+        sweep_at_measured_factor=60.0 * processes
+        * ground_truth["real_time_factor"] / mission)
 
 
 def _markdown(results: dict) -> str:
@@ -210,7 +269,7 @@ def _markdown(results: dict) -> str:
             lines.append(f"| {name} | {calls} | {r['seconds']:.3f} | {per} | "
                          f"{100 * r['share']:.1f} % |")
         lines.append("")
-    p = results["plant_step"]
+    p, r, f = results["plant_step"], results["render"], results["floors"]
     lines += ["## Drake's share, measured apart", "",
               f"- One plant step (MultibodyPlant alone, 2 ms): "
               f"{p['airborne']['us_per_step']:.1f} µs in the air with the "
@@ -221,8 +280,29 @@ def _markdown(results: dict) -> str:
               f"joints), "
               f"{p['on_ground']['us_per_step']:.1f} µs on its feet "
               f"({p['on_ground']['contacts_at_end']} contact points).",
-              f"- One 640×480 render: {results['render']['ms_per_frame']:.1f}"
-              " ms.", ""]
+              f"- One 640×480 render: {r['color_ms']:.1f} ms for the colour"
+              f" image ({r['depth_ms']:.1f} ms depth, {r['label_ms']:.1f} ms"
+              " label, of the same scene).", "",
+              "## Floors on this machine", "",
+              f"- Rendered: at most {f['rendered_ceiling']:.2f}× real time "
+              f"with every Python system free ({r['camera_rate']:g} colour "
+              f"renders a simulated second at {r['color_ms']:.1f} ms; "
+              f"{f['rendered_ceiling_fastest']:.2f}× at the fastest 5 % of "
+              f"renders, {r['color_ms_p5']:.1f} ms).",
+              f"- Ground truth: at most {f['ground_truth_ceiling']:.1f}× real"
+              " time from the airborne plant step alone; at most "
+              f"{f['ground_truth_cpp_remainder_ceiling']:.1f}× from the "
+              "whole C++ remainder of the profiled mission (the plant with "
+              "its contacts, the framework around every step, the "
+              "logger, and pybind11's calls into the Python systems, which "
+              "cProfile cannot tell apart from the C++).",
+              f"- Sweep: the default mission simulates "
+              f"{f['default_mission_seconds']:.1f} s, so "
+              f"{f['sweep_target_per_minute']:g} missions a minute on "
+              f"{f['sweep_processes']} processes need "
+              f"{f['sweep_needs_real_time_factor']:.1f}× real time per "
+              f"process; the measured ground-truth factor gives "
+              f"{f['sweep_at_measured_factor']:.1f} a minute.", ""]
     return "\n".join(lines)
 
 
@@ -235,10 +315,11 @@ def main():
         missions=[ProfileMission("ground_truth"),
                   ProfileMission("rendered")],
         plant_step=PlantStep(), render=RenderFrame())
+    results["floors"] = Floors(results)
     Remeasure(results["machine"])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "profile.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "profile.json").write_text(JsonText(results))
     (out / "profile.md").write_text(_markdown(results))
     print(_markdown(results))
 

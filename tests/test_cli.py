@@ -53,11 +53,17 @@ def test_free_camera_writes_outputs(tmp_path):
 
 
 def test_free_camera_exit_code_reports_failure(tmp_path):
+    # An earlier run's replay would be taken for this run's: removed;
+    # a file the verb never writes stays.
+    (tmp_path / "replay.html").write_text("<html>an earlier run</html>")
+    (tmp_path / "notes.txt").write_text("mine")
     code = main(["free-camera", "free_camera_classical.yaml", "--out",
                  str(tmp_path), "--no-replay"])
     assert code == 1
     assert json.loads((tmp_path / "summary.json").read_text())[
         "success"] is False
+    assert not (tmp_path / "replay.html").exists()
+    assert (tmp_path / "notes.txt").read_text() == "mine"
 
 
 def test_bad_scenario_is_a_clear_error(tmp_path):

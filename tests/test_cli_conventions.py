@@ -316,3 +316,17 @@ def test_a_failed_mission_says_why_on_stderr(tmp_path, capsys):
         "uam-drake: warning: mission failed: aborted: the target never "
         "came into view on the approach (given up 5 s after the last of 0 "
         "waypoint(s), mission.lost_timeout)"]
+
+
+def test_out_dir_removes_only_the_verbs_files_this_run_skips(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    for name in ("replay.html", "summary.json", "mine.txt"):
+        (out / name).write_text(name)
+    (out / "linearization_eigenvalues.png").mkdir()   # not a file: kept
+    assert cli._out_dir(out, ["replay.html", "absent.png",
+                              "linearization_eigenvalues.png"]) == out
+    assert sorted(p.name for p in out.iterdir()) == [
+        "linearization_eigenvalues.png", "mine.txt", "summary.json"]
+    with pytest.raises(cli.UsageError, match="not a folder"):
+        cli._out_dir(out / "mine.txt")

@@ -88,16 +88,23 @@ def _print_result(data: dict):
     sys.stdout.flush()
 
 
-def _out_dir(path) -> Path:
-    """``--out`` as a folder, made if needed (UsageError if it cannot)."""
+def _out_dir(path, not_written=()) -> Path:
+    """``--out`` as a folder, made if needed (UsageError if it cannot).
+    ``not_written``: names of files this verb writes on other runs but not
+    on this one (``replay.html`` under ``--no-replay``): an earlier run's
+    copy is removed, so the folder holds one run's outputs only."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {path}: exists and is not a folder")
     try:
         out.mkdir(parents=True, exist_ok=True)
+        for name in not_written:
+            if (out / name).is_file():
+                (out / name).unlink()
+                _log.info("removed %s/%s of an earlier run (this run does "
+                          "not write it)", out, name)
     except OSError as e:
-        raise UsageError(f"--out {path}: cannot make the folder: "
-                         f"{e.strerror or e}") from None
+        raise UsageError(f"--out {path}: {e.strerror or e}") from None
     return out
 
 
@@ -129,7 +136,7 @@ def _simulate(args) -> int:
     from uam_drake.mission.diagram import RunMission
 
     scenario = _load(args.scenario, args.features, meshcat=args.meshcat)
-    out = _out_dir(args.out)
+    out = _out_dir(args.out, ["replay.html"] if args.no_replay else [])
     result = RunMission(scenario, duration=args.duration,
                         progress=not args.no_progress,
                         replay_path=None if args.no_replay
@@ -218,7 +225,8 @@ def _analyze(args) -> int:
     started = time.perf_counter()
     scenario = _load(args.scenario or args.scenario_flag, args.features,
                      meshcat=args.meshcat)
-    out = _out_dir(args.out)
+    out = _out_dir(args.out, ["linearization_eigenvalues.png"]
+                   if args.skip_linearization else [])
     result = RunMission(scenario, progress=not args.no_progress)
     timing = dict(mission_s=round(time.perf_counter() - started, 3))
     analysis = AnalyzeMission(result, scenario)
@@ -255,7 +263,7 @@ def _free_camera(args) -> int:
     scenario = _load(args.scenario or "free_camera.yaml")
     if args.duration is not None:
         scenario.free_camera.duration = args.duration
-    out = _out_dir(args.out)
+    out = _out_dir(args.out, ["replay.html"] if args.no_replay else [])
     result = RunFreeCamera(scenario)
     summary = WriteRunOutputs(result, scenario, result.p_T, out,
                               replay=not args.no_replay)
