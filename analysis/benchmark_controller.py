@@ -20,7 +20,6 @@ camera period is 50 ms.
 
 import argparse
 import dataclasses
-import json
 import time
 from pathlib import Path
 
@@ -34,6 +33,7 @@ from uam_drake.control.task_priority import (
     TaskPriorityController, UnpackDiagnostics)
 from uam_drake.control.tasks import (
     UamKinematics, cog_task, joint_limit_task, motion_weight, servo_task)
+from uam_drake.logfile import JsonText
 
 TARGET_MEDIAN_US = 150.0
 
@@ -185,7 +185,7 @@ def main():
     Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    out.write_text(JsonText(results))
     for name, r in results["cases"].items():
         extra = (f"  nullities {r['nullities']}" if "nullities" in r else "")
         print(f"{name:36s} median {r['median_us']:7.1f} µs  "

@@ -6,7 +6,6 @@ cornerSubPix alone, with the corner accuracy of each. Writes JSON.
 """
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.marker_detector import detect_features, make_detector
 from uam_drake.sensors.rig_camera import RigRenderer
 from uam_drake.vision.target import RigPoints
+from uam_drake.logfile import JsonText
 
 
 def _look_at(p, aim, roll):
@@ -89,7 +89,7 @@ def main():
     Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    out.write_text(JsonText(results))
     for size, methods in results.items():
         if size == "machine":
             continue

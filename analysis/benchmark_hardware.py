@@ -10,7 +10,6 @@ and CPU count it ran under.
 """
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from uam_drake.hardware import dynamixel_table as dt
 from uam_drake.hardware.arm_bus import DynamixelArmBus
 from uam_drake.leaf_system import LeafSystem
 from uam_drake.sitl.dynamixel_server import DynamixelBusServer
+from uam_drake.logfile import JsonText
 
 try:
     from uam_drake.hardware.config import ArmBusConfig
@@ -123,7 +123,7 @@ def main():
     Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    out.write_text(JsonText(results))
     print(f"sync read {results['sync_read']['read_ms']['mean']:.2f} ms mean; "
           f"arm bus {results['arm_bus']['rate_hz_mean']:.0f} Hz; "
           f"real-time rate {results['realtime_loop']['realtime_rate']:.3f}")

@@ -11,7 +11,6 @@ warm up) and then ``--repeats`` times; the factors are of the fastest run
 """
 
 import argparse
-import json
 import os
 import time
 from pathlib import Path
@@ -22,6 +21,7 @@ from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.analysis.sweep import RunSweep, SweepCase
 from uam_drake.mission.diagram import RunMission
 from uam_drake.scenario import LoadScenario, WithFeatureSource
+from uam_drake.logfile import JsonText
 
 
 def _scenario(features, name=None):
@@ -82,7 +82,7 @@ def _write(results, path):
     Remeasure(results["machine"])
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    out.write_text(JsonText(results))
     print(f"wrote {out}")
 
 

@@ -18,7 +18,6 @@ Target (issue 17): ≤ 2 ms.
 """
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -28,6 +27,7 @@ from pydrake.systems.analysis import Simulator
 from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.mission.diagram import MakeMissionDiagram
 from uam_drake.scenario import LoadScenario, WithFeatureSource
+from uam_drake.logfile import JsonText
 
 TARGET_US = 2000.0
 STAGES = ("features", "estimator", "controller")
@@ -95,7 +95,7 @@ def main():
     Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    out.write_text(JsonText(results))
     print(f"wrote {out}")
 
 

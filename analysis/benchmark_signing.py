@@ -18,7 +18,6 @@ Writes JSON with the load average and CPU count it ran under.
 """
 
 import argparse
-import json
 import os
 import socket
 import tempfile
@@ -33,6 +32,7 @@ from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.hardware import mavlink_link as ml
 from uam_drake.hardware import mavlink_signing as ms
 from uam_drake.hardware.config import MavlinkConfig, MavlinkSigningConfig
+from uam_drake.logfile import JsonText
 
 KEY = bytes(range(32))
 
@@ -255,7 +255,7 @@ def main():
     Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    out.write_text(JsonText(results))
     loop = results["link_loop"]
     print(f"pack +{results['pack_setpoint']['overhead_us']:.1f} µs, "
           f"receive +{results['receive_attitude']['overhead_us']:.1f} µs "

@@ -8,7 +8,6 @@ rendering. Writes JSON.
 """
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from uam_drake.analysis.machine import MachineInfo, Remeasure
 from uam_drake.leaf_system import LeafSystem
 from uam_drake.scenario import LoadScenario
 from uam_drake.plant.station import MakeUamStation
+from uam_drake.logfile import JsonText
 
 
 class ArmWave(LeafSystem):
@@ -80,7 +80,7 @@ def main():
     Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    out.write_text(JsonText(results))
     for name in ("without_rendering", "with_rendering"):
         r = results[name]
         print(f"{name:18s} real-time factor {r['real_time_factor']:.2f}")

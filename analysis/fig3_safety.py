@@ -18,7 +18,6 @@ target, the minimum distance from B and the collisions; plots Fig. 3a
 """
 
 import argparse
-import json
 import multiprocessing
 import time
 from pathlib import Path
@@ -32,6 +31,7 @@ import numpy as np  # noqa: E402
 from uam_drake.analysis.fig3 import (  # noqa: E402
     BlockedShares, Fig3Base, Fig3Mission, Fig3Path, HeadOnObstacle,
     MiddleOfPath, PaperObstacle)
+from uam_drake.logfile import JsonText  # noqa: E402
 
 READINGS = ("direction", "per_axis")
 # The paper case's sphere sits this far below B [m]: at B's height it is
@@ -188,7 +188,7 @@ def main():
             "time", "activation", "error_B", "servo_velocity", "servo")}
             for r in runs],
         seconds=time.perf_counter() - start)
-    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "results.json").write_text(JsonText(results))
 
     lines = [
         "# Fig. 3: the safety task", "",

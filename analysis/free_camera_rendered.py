@@ -8,7 +8,6 @@ classical IBVS. Writes results.json, report.md and plots.
 """
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import numpy as np  # noqa: E402
 from uam_drake.analysis.sweep import ApplyPatch  # noqa: E402
 from uam_drake.free_camera.diagram import RunFreeCamera  # noqa: E402
 from uam_drake.scenario import LoadScenario  # noqa: E402
+from uam_drake.logfile import JsonText
 
 CASES = {
     "rendered (UIBVS, refined + filtered)": {},
@@ -68,7 +68,7 @@ def main():
             wall_seconds=seconds)
         results[name] = result
         print(f"{name}: {rows[name]}")
-    (out / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
+    (out / "results.json").write_text(JsonText(rows))
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for name, result in results.items():

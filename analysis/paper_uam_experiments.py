@@ -19,7 +19,6 @@ PNGs.
 """
 
 import argparse
-import json
 import multiprocessing
 import time
 from pathlib import Path
@@ -34,6 +33,7 @@ from tqdm import tqdm  # noqa: E402
 from uam_drake.analysis.sweep import ApplyPatch, RandomMission  # noqa: E402
 from uam_drake.control.mission import HOLD, SERVO  # noqa: E402
 from uam_drake.scenario import LoadScenario, WithFeatureSource  # noqa: E402
+from uam_drake.logfile import JsonText
 
 PAPER = {"S": (42.1, 17.4), "S+G": (30.0, 12.8), "S+G+L": (29.0, 11.9),
          "weighted_sum": (85.4, 46.6), "hierarchical": (51.0, 21.5)}
@@ -219,7 +219,7 @@ def main():
         servo_sigma_min_safety_off=_median_where(fig3[1], False))
     results["seconds"] = time.perf_counter() - start
     results["features"] = args.features
-    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "results.json").write_text(JsonText(results))
 
     # Figures.
     fig, ax = plt.subplots(figsize=(7, 4))

@@ -12,7 +12,6 @@ About 5 min on 2 cores for the rendered cases alone.
 """
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -23,6 +22,7 @@ from uam_drake.geometry import vector_to_pose
 from uam_drake.mission.diagram import RunMission
 from uam_drake.mission.outputs import TargetPoints
 from uam_drake.scenario import LoadScenario, WithFeatureSource
+from uam_drake.logfile import JsonText
 
 #: name → (adaptive gain on, patch of the mission config)
 CASES = {
@@ -122,7 +122,7 @@ def main():
                   f"{1000 * row['hold_rms_position_error']:.1f} mm, "
                   f"{1000 * row['hold_rms_orientation_error']:.2f} mrad; "
                   f"time to target {row['time_to_target']:.2f} s")
-    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "results.json").write_text(JsonText(results))
     lines = ["| case | success | time to target [s] | settling [s] | "
              "hold RMS pos. [mm] | hold max pos. [mm] | hold RMS orient. "
              "[mrad] | depth / lateral RMS [mm] | 1st / 2nd half RMS [mm] "

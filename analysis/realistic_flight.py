@@ -11,12 +11,12 @@ speed. Writes JSON and a Markdown table.
 """
 
 import argparse
-import json
 import multiprocessing
 from pathlib import Path
 
 from uam_drake.analysis.sweep import ApplyPatch
 from uam_drake.scenario import LoadScenario, WithFeatureSource
+from uam_drake.logfile import JsonText
 
 CASES = {
     "shipped": {},
@@ -60,7 +60,7 @@ def main():
         results.setdefault(features, {})[case] = row
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "results.json").write_text(JsonText(results))
     lines = ["| features | case | success | time to target [s] | "
              "hold RMS pos. [mm] | hold max pos. [mm] | hold RMS orient. "
              "[mrad] | mean wind [m/s] |", "|---|---|---|---|---|---|---|---|"]

@@ -8,10 +8,10 @@ and realistic.yaml's wind-tuned velocity loop. Writes JSON.
 """
 
 import argparse
-import json
 from pathlib import Path
 
 from uam_drake.analysis.station_response import Characterize
+from uam_drake.logfile import JsonText
 
 
 def main():
@@ -24,7 +24,7 @@ def main():
                    rotor_model=True, wind_tuned=True)}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    out.write_text(JsonText(results))
     print(f"{'':32s} {'ideal':>10s} {'rotor model':>12s} "
           f"{'+ wind-tuned loop':>18s}")
     for key, value in results["ideal"].items():
