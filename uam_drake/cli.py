@@ -154,8 +154,7 @@ def _simulate(args) -> int:
 
 def _sweep(args) -> int:
     from uam_drake.analysis.sweep import (
-        ApplyPatch, RunSweep, SweepCase, WriteSweep, is_skipped)
-    from uam_drake.scenario import ValidateScenario
+        CheckCases, RunSweep, SweepCase, WriteSweep, is_skipped)
 
     if args.dask is not None and importlib.util.find_spec(
             "distributed") is None:
@@ -179,17 +178,15 @@ def _sweep(args) -> int:
         variants = {f"{name}, {law}": dict(patch, controller=dict(
             patch.get("controller", {}), law=law))
             for name, patch in variants.items() for law in args.law}
-    for name, patch in variants.items():
-        try:
-            ValidateScenario(ApplyPatch(scenario, patch))
-        except ScenarioError as e:
-            raise UsageError(f"variant '{name}' (--tasks/--law): {e}"
-                             ) from None
-    out = _out_dir(args.out)
     cases = [SweepCase(seed, name, patch, obstacle=args.obstacle,
                        wind_speed=args.wind_speed)
              for name, patch in variants.items()
              for seed in range(args.first_seed, args.first_seed + args.runs)]
+    try:
+        CheckCases(scenario, cases)
+    except ScenarioError as e:
+        raise UsageError(f"{e} (--tasks/--law)") from None
+    out = _out_dir(args.out)
     rows = RunSweep(scenario, cases, jobs=args.jobs,
                     dask_address=args.dask, progress=not args.no_progress)
     summary = WriteSweep(rows, out)

@@ -30,6 +30,7 @@ no other key sets it.
 
 import dataclasses
 import math
+import os
 import typing
 from dataclasses import dataclass, field
 from importlib.resources import files
@@ -172,7 +173,9 @@ def ValidateScenario(s: Scenario) -> Scenario:
     """Checks ranges and choices of every section, and the choices that
     span sections; raises ScenarioError naming the key. Sets
     ``controller.period`` to the camera period. Returns ``s``."""
-    Require(s.seed >= 0, "seed", f"must be an integer ≥ 0, got {s.seed}")
+    Require(isinstance(s.seed, int) and not isinstance(s.seed, bool)
+            and s.seed >= 0, "seed", f"must be an integer ≥ 0, got "
+            f"{s.seed!r}")
     ValidateCameraIntrinsics(s.camera)
     ValidateTargetConfig(s.target)
     ValidateNoiseConfig(s.noise)
@@ -220,6 +223,9 @@ def LoadScenario(filename=None, *, text: str = None) -> Scenario:
         filename = ScenarioDirectory() / DEFAULT_SCENARIO
     source = None
     if filename is not None:
+        if not isinstance(filename, (str, os.PathLike)):
+            raise ScenarioError(f"a scenario file name or path, got "
+                                f"{type(filename).__name__} {filename!r}")
         path = Path(filename)
         if not path.is_file():
             shipped = ScenarioDirectory() / path.name
@@ -347,12 +353,14 @@ def WithFeatureSource(scenario: Scenario, feature_source: str = None
                       ) -> Scenario:
     """Sets ``vision.feature_source`` when given ("ground-truth" is read as
     "ground_truth") and, when the source is ground truth, switches the
-    station camera off: nothing reads its image then. A source given is
-    checked against the rest of the scenario as a file's would be
-    (ScenarioError). Returns the scenario (changed in place)."""
+    station camera off: nothing reads its image then; a source given that
+    reads images switches it on. A source given is checked against the
+    rest of the scenario as a file's would be (ScenarioError). Returns the
+    scenario (changed in place)."""
     if feature_source is not None:
         scenario.vision.feature_source = feature_source.replace("-", "_")
         ValidateScenario(scenario)
+        scenario.station.render_camera = True
     if scenario.vision.feature_source == "ground_truth":
         scenario.station.render_camera = False
     return scenario

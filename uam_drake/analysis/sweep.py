@@ -8,6 +8,7 @@ dropped.
 
 import copy
 import csv
+import dataclasses
 import multiprocessing
 import time
 from dataclasses import dataclass, field
@@ -17,9 +18,10 @@ import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 from tqdm import tqdm
 
+from uam_drake.errors import ScenarioError
 from uam_drake.geometry import Pose
 from uam_drake.logfile import JsonText
-from uam_drake.scenario import Scenario
+from uam_drake.scenario import Scenario, ValidateScenario
 
 # Summary fields aggregated in the table.
 METRICS = ("time_to_target", "final_position_error",
@@ -45,17 +47,40 @@ class SweepCase:
 
 def ApplyPatch(scenario: Scenario, patch: dict) -> Scenario:
     """A copy of ``scenario`` with nested attributes set from
-    {"section": {"key": value}} (dicts of dicts descend)."""
+    {"section": {"key": value}} (dicts of dicts descend). A key the
+    configuration does not have is a ScenarioError naming it (a typo would
+    otherwise add a stray attribute and run the unpatched mission); the
+    values are checked by :func:`CheckCases` or when the mission is built."""
     scenario = copy.deepcopy(scenario)
 
-    def apply(node, values):
+    def apply(node, values, path):
         for key, value in values.items():
+            name = f"{path}.{key}" if path else str(key)
+            if not (dataclasses.is_dataclass(node) and key in {
+                    f.name for f in dataclasses.fields(node)}):
+                raise ScenarioError(f"'{name}': no such key in the scenario")
             if isinstance(value, dict):
-                apply(getattr(node, key), value)
+                apply(getattr(node, key), value, name)
             else:
                 setattr(node, key, value)
-    apply(scenario, patch)
+    apply(scenario, patch, "")
     return scenario
+
+
+def CheckCases(base: Scenario, cases) -> None:
+    """Raises ScenarioError, naming the variant and the key, when a case's
+    patch names a key the scenario does not have or a value it refuses, so
+    a bad variant stops the sweep before any mission runs."""
+    checked = set()
+    for case in cases:
+        key = (case.variant, repr(case.patch))
+        if key in checked:
+            continue
+        checked.add(key)
+        try:
+            ValidateScenario(ApplyPatch(base, case.patch))
+        except ScenarioError as e:
+            raise ScenarioError(f"variant '{case.variant}': {e}") from None
 
 
 def _camera_in_body(scenario: Scenario) -> RigidTransform:
@@ -326,8 +351,10 @@ def _run_case_tuple(args):
 def RunSweep(base: Scenario, cases, *, jobs: int = 2, dask_address=None,
              progress: bool = True) -> list[dict]:
     """Runs every case on a local process pool (``jobs``) or, with
-    ``dask_address``, on that Dask distributed scheduler."""
+    ``dask_address``, on that Dask distributed scheduler. The variants are
+    checked first (:func:`CheckCases`: ScenarioError before any run)."""
     cases = list(cases)
+    CheckCases(base, cases)
     rows = []
     bar = tqdm(total=len(cases), disable=not progress, desc="sweep",
                unit="mission")

@@ -3,6 +3,7 @@ its unit and meaning in the comment beside it;
 :func:`ValidateFreeCameraConfig` raises ScenarioError naming the key.
 Imports only the bottom of the package."""
 
+import math
 from dataclasses import dataclass, field
 
 from uam_drake.errors import Require
@@ -27,5 +28,6 @@ class FreeCameraConfig:
 
 def ValidateFreeCameraConfig(f: FreeCameraConfig, p: str = "free_camera"):
     CheckPose(f.initial_pose, f"{p}.initial_pose")
-    Require(f.duration > 0, f"{p}.duration", "must be positive")
+    Require(0 < f.duration < math.inf, f"{p}.duration",
+            f"must be a finite number of seconds > 0, got {f.duration}")
     Require(f.camera_rate > 0, f"{p}.camera_rate", "must be positive")

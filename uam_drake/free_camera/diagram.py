@@ -22,7 +22,7 @@ from uam_drake.control.estimator import STATUS_OK, MakeServoEstimator
 from uam_drake.geometry import exp_se3, pose_error
 from uam_drake.geometry import pose_to_vector, vector_to_pose
 from uam_drake.leaf_system import LeafSystem
-from uam_drake.scenario import Scenario
+from uam_drake.scenario import Scenario, ValidateScenario
 from uam_drake.sensors.config import NoiseConfig
 from uam_drake.sensors.feature_sources import AddFreeCameraFeatureSource
 from uam_drake.sensors.ground_truth import GroundTruthFeatures
@@ -116,6 +116,7 @@ def MakeFreeCameraDiagram(scenario: Scenario) -> FreeCameraDiagram:
     planar-marker mode). With a rendered source, a noise-free
     GroundTruthFeatures of the same points is logged too (``features`` and
     ``features_true``), so detection errors can be measured in the loop."""
+    ValidateScenario(scenario)     # a scenario changed in Python, too
     servo = scenario.servo
     period = scenario.FreeCameraPeriod()
     builder = DiagramBuilder()

@@ -8,7 +8,9 @@ the simulated station and loggers; ``RunMission`` simulates it.
 Timing: the offsets within a camera period of :mod:`uam_drake.contract`.
 """
 
+import math
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -175,6 +177,13 @@ class MissionDiagram:
 def MakeMissionDiagram(scenario: Scenario, *, meshcat=None) -> MissionDiagram:
     """The simulated station and the controller half, with their signals
     logged at the mission period (one :class:`SignalLog`)."""
+    if (scenario.vision.feature_source != "ground_truth"
+            and not scenario.station.render_camera):
+        from uam_drake.errors import ScenarioError
+        raise ScenarioError(
+            f"'station.render_camera': the '{scenario.vision.feature_source}'"
+            " feature source reads the station camera's image; set it true"
+            " (or use the ground_truth source)")
     builder = DiagramBuilder()
     station = builder.AddSystem(MakeUamStation(scenario, meshcat=meshcat))
     half = AddControllerHalf(builder, scenario, station)
@@ -296,7 +305,10 @@ class MissionResult:
             < self.criteria.position_tolerance and
             self.orientation_error[precision].max()
             < self.criteria.orientation_tolerance))
-        success = bool(final.success and kept and
+        # A run cut off (duration) during the precision hold has not shown
+        # the hold: the supervisor leaves PRECISION only when it has ended.
+        hold_ended = final.phase != PRECISION
+        success = bool(final.success and kept and hold_ended and
                        position < self.criteria.position_tolerance and
                        orientation < self.criteria.orientation_tolerance
                        and collisions == 0)
@@ -351,6 +363,12 @@ def RunMission(scenario: Scenario, *, duration: float = None,
     from uam_drake.geometry import pose_error
     from uam_drake.geometry import vector_to_pose
 
+    if duration is not None and not 0.0 < duration < math.inf:
+        raise ValueError(f"RunMission: duration must be a finite number of "
+                         f"seconds > 0, got {duration}")
+    if replay_path is not None and not Path(replay_path).parent.is_dir():
+        raise FileNotFoundError(f"RunMission: no folder for the replay "
+                                f"{replay_path}")
     if replay_path is not None and meshcat is None:
         from uam_drake.meshcat_server import StartMeshcat
         meshcat = StartMeshcat()

@@ -373,7 +373,7 @@ def FailureReasons(result: MissionResult, scenario: Scenario,
     sentence per reason, from the supervisor's last state and the summary's
     criteria; empty when it succeeded. For the user's stderr: the summary's
     fields stay the record."""
-    from uam_drake.control.mission import MissionState
+    from uam_drake.control.mission import PRECISION, MissionState
 
     if summary["success"]:
         return []
@@ -400,6 +400,10 @@ def FailureReasons(result: MissionResult, scenario: Scenario,
         reasons.append(f"the run ended at {summary['mission_time']:g} s "
                        "(--duration or the time limit) before the servo "
                        "converged")
+    elif final.phase == PRECISION:
+        reasons.append(f"the run ended at {summary['mission_time']:g} s "
+                       "(--duration or the time limit) during the precision "
+                       "hold, so the hold was not shown")
     criteria = scenario.success
     if summary["supervisor_success"]:
         if summary["final_position_error"] >= criteria.position_tolerance or (

@@ -36,7 +36,7 @@ from uam_drake.sensors.measurement_model import MeasurementModel
 from uam_drake.sensors.station_sensors import ObstacleSensor, StationSensors
 from uam_drake.plant.uam_plant import (
     ROTOR_MOMENT_RATIO, ROTOR_SPIN, AddUamPlant, UamPlant)
-from uam_drake.scenario import Scenario
+from uam_drake.scenario import Scenario, ValidateScenario
 
 # The bodies whose drag ``station.drag.arm_link_drag_area`` sets.
 LINK_NAMES = ["arm_base"] + [f"arm_link_{i}" for i in range(1, 7)] + [
@@ -372,5 +372,8 @@ def MakeUamStation(scenario: Scenario, *, meshcat: Meshcat = None,
                    continuous: bool = False):
     """The simulated station of ``scenario`` (the hardware station with the
     same contract is :class:`uam_drake.hardware.station.HardwareStation`);
-    ``continuous``: the continuous-time model of it (see UamStation)."""
+    ``continuous``: the continuous-time model of it (see UamStation).
+    The scenario is validated first (ScenarioError naming the key), so one
+    changed in Python is checked as a loaded file is."""
+    ValidateScenario(scenario)
     return UamStation(scenario, meshcat, continuous=continuous)
