@@ -205,3 +205,31 @@ def test_recording_without_meshcat_is_a_clear_error():
         text="station: {render_camera: false}"))
     with pytest.raises(RuntimeError, match="meshcat"):
         station.StartRecording()
+
+
+def test_continuous_station_starts_with_the_arm_reference_at_its_pose():
+    """Simulated on its own with zero commands, the continuous station
+    (the linearization's model) holds the arm near its initial pose: the
+    reference integrator starts there, as the discrete servo's does (it
+    had started at q = 0 and swung the arm there)."""
+    from pydrake.systems.analysis import Simulator
+    scenario = LoadScenario(text="station: {start: hovering}")
+    station = MakeUamStation(scenario, continuous=True)
+    simulator = Simulator(station)
+    context = simulator.get_mutable_context()
+    for name in ("base_velocity_command", "arm_velocity_command"):
+        port = station.GetInputPort(name)
+        port.FixValue(context, np.zeros(port.size()))
+    half = station.half
+    q0 = station.parts.initial_arm_position
+    assert np.abs(q0).max() > 0.5        # a pose away from q = 0
+    reference = half.arm_reference
+    x_ref = reference.GetMyContextFromRoot(context) \
+        .get_continuous_state_vector().CopyToVector()
+    np.testing.assert_allclose(x_ref, q0)
+    simulator.AdvanceTo(0.5)
+    plant = station.parts.plant
+    q = plant.GetPositions(plant.GetMyContextFromRoot(context))
+    arm = np.array([j.position_start() for j in station.parts.arm_joints])
+    # Gravity sags it by τ_g / k_p at most (a few hundredths of a radian).
+    assert np.abs(q[arm] - q0).max() < 0.1

@@ -200,6 +200,9 @@ def AddPlantHalf(builder, config, parts: UamPlant, seed: int = 0
     if continuous:
         arm_command, reference, desired = AddContinuousArmServo(
             builder, config.arm_servo, m)
+        # Its reference starts at the arm's initial pose, as the discrete
+        # servo's does (the linearization sets its own trim state).
+        reference.set_default_integral_value(parts.initial_arm_position)
         servo = None
         lay = parts.layout
         size, q_start, v_start = lay.size, lay.q_a.start, lay.v_a.start
