@@ -668,12 +668,24 @@ def test_killed_deploy_leaves_the_vehicle_to_its_offboard_loss_return(
             delay=t_return - t_last)
 
         # Home is right below (it was climbing over the take-off point):
-        # it lands and disarms (COM_DISARM_LAND 2 s).
+        # it lands and disarms (COM_DISARM_LAND 2 s), about 9 s after the
+        # Return on a quiet machine. A CI run on a loaded machine did not see
+        # the disarm within 30 s (the SITL paces real time and lags when
+        # overloaded), so the wait is generous: this checks the outcome;
+        # the 1 s rule's timing is checked above. On failure it says where
+        # the vehicle was.
         def disarmed():
             with tap._lock:
                 return any(t > t_return and not m.base_mode & 128
                            for t, m in tap.heartbeats)
-        assert wait_for(disarmed, 30.0)
+        def where():
+            with tap._lock:
+                last = tap.positions[-1][1] if tap.positions else None
+                mode = px4_mode(tap.heartbeats[-1][1])
+            return context(mode=mode, since_return=time.monotonic() - t_return,
+                           position_ned=None if last is None else (
+                               last.x, last.y, last.z))
+        assert wait_for(disarmed, 60.0), where()
         assert recent_speed(tap) < 0.1
     finally:
         if deploy is not None and deploy.poll() is None:
