@@ -212,7 +212,6 @@ def RenderFrame(renders: int = 300) -> dict:
         out[f"{name}_ms"] = 1e3 * float(np.median(samples))
         if name == "color":
             out["color_ms_p5"] = 1e3 * float(np.percentile(samples, 5))
-    out["ms_per_frame"] = out["color_ms"]
     return out
 
 
@@ -231,13 +230,13 @@ def Floors(results: dict) -> dict:
                        if m["features"] == "ground_truth"]
     processes = os.cpu_count() or 1
     mission = ground_truth["simulated_seconds"]
+    def rendered(ms):       # 1 / (frames a simulated second × one frame)
+        return 1.0 / (render["camera_rate"] * ms * 1e-3)
     return dict(
-        rendered_ceiling=1.0 / (render["camera_rate"]
-                                * render["color_ms"] * 1e-3),
-        rendered_ceiling_fastest=1.0 / (render["camera_rate"]
-                                        * render["color_ms_p5"] * 1e-3),
+        rendered_ceiling=rendered(render["color_ms"]),
+        rendered_ceiling_fastest=rendered(render["color_ms_p5"]),
         ground_truth_ceiling=time_step / step,
-        ground_truth_cpp_remainder_ceiling=ground_truth["simulated_seconds"]
+        ground_truth_cpp_remainder_ceiling=mission
         / ground_truth["profile"][CPP]["seconds"],
         sweep_processes=processes,
         default_mission_seconds=mission,
