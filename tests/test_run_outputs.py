@@ -89,6 +89,25 @@ def test_mission_log_is_self_describing(mission):
     assert np.array_equal(arrays["phase"], result.phase)
 
 
+def test_summary_intrinsics_are_the_estimate_at_the_end_of_the_hold(mission):
+    """The lens keys report the estimate after the precision hold (its
+    last sample), α̂ beside them; focal_length_estimate stays the
+    servo's."""
+    from uam_drake.control.supervisor import HOLD, PRECISION, SERVO
+    result, scenario, folder = mission
+    summary = result.summary()
+    held = np.flatnonzero(result.phase == PRECISION)
+    assert held.size
+    last = held[-1]
+    assert summary["intrinsics_time"] == result.time[last]
+    assert summary["intrinsics_focal_length"] == result.intrinsics[last, 0]
+    assert summary["principal_point_estimate"] == list(
+        result.intrinsics[last, 1:3])
+    assert summary["distortion_estimate"] == list(result.intrinsics[last, 3:])
+    servo = np.flatnonzero((result.phase == SERVO) | (result.phase == HOLD))
+    assert summary["focal_length_estimate"] == result.focal_length[servo[-1]]
+
+
 def test_mission_feature_columns_name_the_right_corners(mission):
     """The column 'm<id>.tl.u [px]' holds that corner's image: compare it
     with the corner projected from the logged true camera pose."""

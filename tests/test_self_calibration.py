@@ -83,11 +83,11 @@ def test_the_fit_jacobian_matches_finite_differences():
     rng = np.random.default_rng(3)
     p_T = RigPoints()
     R, t = _view(rng)
-    uv = rng.uniform(0.0, 600.0, (len(p_T), 2))
+    uv_T = rng.uniform(0.0, 600.0, (2, len(p_T)))
     lens = np.concatenate([TRUE_PP, [-0.2, 0.07, 0.002, -0.001, 0.03]])
     alpha = 812.0
     columns = np.arange(7)
-    residual, intermediates = _project(p_T, uv, R, t, alpha, lens)
+    residual, intermediates = _project(p_T, uv_T, R, t, alpha, lens)
     J = _jacobian(alpha, columns, intermediates)
     h = 1e-6
     for k in range(14):
@@ -96,7 +96,7 @@ def test_the_fit_jacobian_matches_finite_differences():
             step[k] = sign * h
             lens_k = lens.copy()
             lens_k += step[7:]
-            return _project(p_T, uv, exp_so3(step[:3]) @ R, t + step[3:6],
+            return _project(p_T, uv_T, exp_so3(step[:3]) @ R, t + step[3:6],
                             alpha + step[6], lens_k)[0]
         numeric = (shifted(1.0) - shifted(-1.0)) / (2.0 * h)
         assert np.allclose(J[:, k], numeric, rtol=1e-5,
@@ -109,7 +109,7 @@ def test_the_fit_projects_as_opencv_does():
     R, t = _view(rng)
     lens = np.concatenate([TRUE_PP, TRUE_D])
     uv = _cv2_pixels(p_T @ R.T + t, TRUE_F, TRUE_PP, TRUE_D)
-    residual, _ = _project(p_T, uv, R, t, TRUE_F, lens)
+    residual, _ = _project(p_T, uv.T, R, t, TRUE_F, lens)
     assert np.abs(residual).max() < 1e-9
 
 

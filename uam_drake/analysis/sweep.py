@@ -482,7 +482,10 @@ def LensColumns(scenario: Scenario, summary: dict | None) -> dict:
     row.update(zip(ESTIMATED_LENS_COLUMNS, estimated))
     alpha_true = float(summary.get("focal_length_true", camera.focal_length))
     row["focal_length_true"] = alpha_true
-    alpha = summary.get("focal_length_estimate")
+    # α̂ when the lens estimate was taken (the end of the precision hold),
+    # else the servo's.
+    alpha = summary.get("intrinsics_focal_length",
+                        summary.get("focal_length_estimate"))
     row["focal_length_error_fraction"] = (
         (float(alpha) - alpha_true) / alpha_true if alpha is not None
         else None)

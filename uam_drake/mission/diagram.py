@@ -153,17 +153,26 @@ class MissionResult:
 
 
     def _lens_summary(self, end: int) -> dict:
-        """The estimator's principal point and distortion when the servo
-        ended (as the focal length), their standard deviations (0 where
-        held fixed, ``servo.intrinsics``) and the true ones."""
+        """The estimator's intrinsics at the end of the precision hold (the
+        servo's end, ``end``, without one): the longest the views flown
+        have informed them. The principal point, the distortion, their
+        standard deviations (0 where held fixed, ``servo.intrinsics``),
+        α̂ then (``intrinsics_focal_length``; ``focal_length_estimate``
+        stays the servo's), the time they were taken, and the true
+        ones."""
+        from uam_drake.control.supervisor import PRECISION
+
         if self.intrinsics is None:
             return {}
+        held = np.flatnonzero(self.phase == PRECISION)
+        if held.size:
+            end = held[-1]
         summary = IntrinsicsSummary(self.intrinsics[end],
                                     self.intrinsics_std[end])
-        # α̂ keeps its place in the summary: the focal_length log.
-        del summary["focal_length_estimate"]
+        summary["intrinsics_focal_length"] = summary.pop(
+            "focal_length_estimate")
         return dict(
-            **summary,
+            **summary, intrinsics_time=float(self.time[end]),
             principal_point_true=[float(x) for x in
                                   self.principal_point_true],
             distortion_true=[float(x) for x in self.distortion_true])

@@ -21,13 +21,14 @@ from dataclasses import dataclass
 
 import math
 
+import cv2
 import numpy as np
 
 from uam_drake import linalg
 from uam_drake.geometry import exp_so3
 from uam_drake.vision.config import LensFilterConfig
 from uam_drake.vision.lens import (
-    DISTORTION_SIZE, distortion_partials, pixels_to_pinhole)
+    DISTORTION_SIZE, distort, distortion_partials)
 from uam_drake.vision.upnp import (
     UpnpSolution, fit_rigid_transform, prepare_target)
 
@@ -35,6 +36,13 @@ from uam_drake.vision.upnp import (
 # distortion.
 LENS_NAMES = ("u0", "v0", "k1", "k2", "p1", "p2", "k3")
 LENS_SIZE = len(LENS_NAMES)
+# cv2.undistortPoints's stopping rule in pinhole_pixels: at most 50
+# iterations, or the implied pixel within 1e-6 px of the measured one.
+UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
+                      50, 1e-6)
+# A pinhole pixel whose distorted image misses the measured pixel by more
+# than this [px] has no preimage (beyond the fold): NaN.
+UNDISTORT_MISFIT = 1e-3
 # The intrinsics a frame reports: α, then the lens.
 INTRINSIC_NAMES = ("alpha",) + LENS_NAMES
 INTRINSIC_SIZE = len(INTRINSIC_NAMES)
@@ -152,10 +160,11 @@ class CalibratedFrame:
     iterations: int
 
 
-def _project(p_T, uv, R, t, alpha, lens):
-    """The pixel residuals (2N,) of the target seen from (R, t) through
-    (α, lens) and the intermediates of their Jacobian, or None when a point
-    is on or behind the camera plane or where the lens's radial map has
+def _project(p_T, uv_T, R, t, alpha, lens):
+    """The pixel residuals (2N,: every u, then every v) of the target seen
+    from (R, t) through (α, lens) against the measured pixels ``uv_T``
+    (2, N), and the intermediates of their Jacobian; None when a point is
+    on or behind the camera plane or where the lens's radial map has
     folded (its slope 1 + 3 k1 r² + 5 k2 r⁴ + 7 k3 r⁶ not positive: no lens
     images there; without this check a tiny α and a wide-angle polynomial
     fit any few corners)."""
@@ -172,44 +181,52 @@ def _project(p_T, uv, R, t, alpha, lens):
     if not (1.0 + 3.0 * k1 * r2 + 5.0 * k2 * r4
             + 7.0 * k3 * r4 * r2).min() > 0.0:
         return None
-    residual = np.empty(2 * len(p_T))
-    residual[0::2] = alpha * parts[0] + (lens[0] - uv[:, 0])
-    residual[1::2] = alpha * parts[1] + (lens[1] - uv[:, 1])
+    n = len(p_T)
+    residual = np.empty(2 * n)
+    np.multiply(alpha, parts[0], out=residual[:n])
+    np.multiply(alpha, parts[1], out=residual[n:])
+    residual.reshape(2, n)[...] += lens[:2, None] - uv_T
     return residual, (q, inv_z, x, y, parts)
 
 
 def _jacobian(alpha, columns, intermediates) -> np.ndarray:
-    """(2N, 7 + len(columns)): d residual / d (δθ (left rotation), δt, δα,
-    the estimated lens parameters ``columns`` of :data:`LENS_NAMES`)."""
+    """(2N, 7 + len(columns)), rows as :func:`_project`'s residual:
+    d residual / d (δθ (left rotation), δt, δα, the estimated lens
+    parameters ``columns`` of :data:`LENS_NAMES`)."""
     q, inv_z, x, y, (x_d, y_d, dxx, cross, dyy, r2, r4, xy2) = intermediates
     n = len(q)
-    J = np.empty((2 * n, 7 + len(columns)))
-    u, v = J[0::2], J[1::2]
+    J = np.empty((2, n, 7 + len(columns)))
     # d pixel / d p_C through d (x, y) / d p_C = [[1, 0, −x], [0, 1, −y]]/z.
     a_z = alpha * inv_z
-    for row, (gx, gy) in ((u, (dxx, cross)), (v, (cross, dyy))):
-        ax, ay = a_z * gx, a_z * gy
-        az = -(ax * x + ay * y)
-        row[:, 3], row[:, 4], row[:, 5] = ax, ay, az
-        # p_C = Exp(δθ) q + t + δt: the rotation columns are q × a.
-        row[:, 0] = q[:, 1] * az - q[:, 2] * ay
-        row[:, 1] = q[:, 2] * ax - q[:, 0] * az
-        row[:, 2] = q[:, 0] * ay - q[:, 1] * ax
-    u[:, 6], v[:, 6] = x_d, y_d
+    ax, ay = J[:, :, 3], J[:, :, 4]
+    np.multiply(a_z, dxx, out=ax[0])
+    np.multiply(a_z, cross, out=ax[1])
+    ay[0] = ax[1]
+    np.multiply(a_z, dyy, out=ay[1])
+    az = J[:, :, 5]
+    np.negative(ax * x + ay * y, out=az)
+    # p_C = Exp(δθ) q + t + δt: the rotation columns are q × a.
+    qx, qy, qz = q[:, 0], q[:, 1], q[:, 2]
+    J[:, :, 0] = qy * az - qz * ay
+    J[:, :, 1] = qz * ax - qx * az
+    J[:, :, 2] = qx * ay - qy * ax
+    J[0, :, 6], J[1, :, 6] = x_d, y_d
     if len(columns):
         # d pixel / d lens, in LENS_NAMES order: (u0, v0), then α times
         # d (x_d, y_d) / d [k1, k2, p1, p2, k3].
+        L = np.zeros((2, n, LENS_SIZE))
+        L[0, :, 0] = L[1, :, 1] = 1.0
+        a_x, a_y = alpha * x, alpha * y
+        L[0, :, 2], L[1, :, 2] = a_x * r2, a_y * r2
+        L[0, :, 3], L[1, :, 3] = a_x * r4, a_y * r4
+        a_xy2 = alpha * xy2
+        L[0, :, 4] = L[1, :, 5] = a_xy2
+        L[0, :, 5] = alpha * (r2 + 2.0 * x * x)
+        L[1, :, 4] = alpha * (r2 + 2.0 * y * y)
         r6 = r4 * r2
-        ones, zeros = np.ones(n), np.zeros(n)
-        lens_u = np.stack([ones, zeros, alpha * x * r2, alpha * x * r4,
-                           alpha * xy2, alpha * (r2 + 2.0 * x * x),
-                           alpha * x * r6], axis=1)
-        lens_v = np.stack([zeros, ones, alpha * y * r2, alpha * y * r4,
-                           alpha * (r2 + 2.0 * y * y), alpha * xy2,
-                           alpha * y * r6], axis=1)
-        u[:, 7:] = lens_u[:, columns]
-        v[:, 7:] = lens_v[:, columns]
-    return J
+        L[0, :, 6], L[1, :, 6] = a_x * r6, a_y * r6
+        J[:, :, 7:] = L[:, :, columns]
+    return J.reshape(2 * n, -1)
 
 
 def _rms(residual: np.ndarray) -> float:
@@ -243,6 +260,7 @@ def refine_with_lens(p_T, uv, solution: UpnpSolution, prior: LensState,
     target = prepare_target(p_T)
     p_T = target.p_T
     uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+    uv_T = np.ascontiguousarray(uv.T)
     R, t = fit_rigid_transform(p_T, solution.points_C)
     alpha = float(solution.focal_length)
     lens = prior.mean.astype(float).copy()
@@ -261,7 +279,7 @@ def refine_with_lens(p_T, uv, solution: UpnpSolution, prior: LensState,
 
     def evaluate(R, t, alpha, lens):
         """(cost, residual, intermediates) or None."""
-        out = _project(p_T, uv, R, t, alpha, lens)
+        out = _project(p_T, uv_T, R, t, alpha, lens)
         if out is None:
             return None
         residual, intermediates = out
@@ -358,12 +376,29 @@ def refine_with_lens(p_T, uv, solution: UpnpSolution, prior: LensState,
 def pinhole_pixels(uv, focal_length: float, lens: np.ndarray) -> np.ndarray:
     """The measured pixels with the lens ``lens`` (:data:`LENS_NAMES`)
     removed: where a pinhole with the same α and principal point sees
-    them (UPnP's input). Newton's iteration stops once the misfit before
-    its last step is under 1e-5 in normalized coordinates; that step,
-    quadratic, leaves about 1e-10 (10⁻⁷ px at α = 1000), and the fit
-    after UPnP goes through the exact lens model anyway."""
-    return pixels_to_pinhole(uv, focal_length, lens[:2], lens[2:],
-                             tolerance=1e-5)
+    them (UPnP's input), NaN for a pixel the lens cannot have imaged.
+
+    OpenCV's ``cv2.undistortPoints`` inverts the lens by a damped
+    fixed-point iteration, stopping once the pixel it implies is within
+    :data:`UNDISTORT_CRITERIA`'s epsilon of the measured one
+    (modules/calib3d/src/undistort.dispatch.cpp,
+    cvUndistortPointsInternal). It returns a point for every pixel,
+    settled or not, so each is distorted back: one that misses its pixel
+    by more than :data:`UNDISTORT_MISFIT` (beyond the lens's fold, where
+    no point maps to it) is NaN. The fit after UPnP goes through the
+    exact lens model anyway; this is only its start."""
+    uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+    lens = np.asarray(lens, dtype=float)
+    if not lens[2:].any():
+        return uv.copy()
+    pp = lens[:2]
+    K = np.array([[focal_length, 0.0, pp[0]], [0.0, focal_length, pp[1]],
+                  [0.0, 0.0, 1.0]])
+    out = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, lens[2:], None, K,
+                              criteria=UNDISTORT_CRITERIA).reshape(-1, 2)
+    back = focal_length * distort((out - pp) / focal_length, lens[2:]) + pp
+    out[~(np.abs(back - uv).max(axis=1) <= UNDISTORT_MISFIT)] = np.nan
+    return out
 
 
 def lens_filter_update(prior: LensState, frame: CalibratedFrame,
