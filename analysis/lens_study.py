@@ -35,6 +35,7 @@ from uam_drake.control.supervisor import PRECISION
 from uam_drake.logfile import JsonText
 from uam_drake.mission.diagram import RunMission
 from uam_drake.scenario import LoadScenario, WithFeatureSource
+from uam_drake.vision.lens import camera_pixel_error
 
 MODES = ("centre", "estimate", "known")
 OFFSETS = (0.0, 10.0, 20.0, 30.0)
@@ -98,6 +99,14 @@ def _fly(scenario, mode, row: dict) -> dict:
     held = np.flatnonzero(result.phase == PRECISION)
     last = held[-1] if held.size else len(result.time) - 1
     values = result.intrinsics[last]
+    # The estimate's pixel error on every corner seen over the flight.
+    n = result.visibility.shape[1]
+    seen = result.visibility > 0.5
+    uv = result.features.reshape(len(result.time), n, 2)[seen]
+    uv = uv[np.isfinite(uv).all(axis=1)]
+    camera_error = camera_pixel_error(
+        uv, (scenario.camera.focal_length, pp, distortion),
+        (values[0], values[1:3], values[3:8]))
     return dict(
         **row,
         true_u0=pp[0], true_v0=pp[1], true_k1=distortion[0],
@@ -114,6 +123,8 @@ def _fly(scenario, mode, row: dict) -> dict:
                                                   - np.asarray(pp)))),
         k1_error=float(values[3] - distortion[0]),
         k2_error=float(values[4] - distortion[1]),
+        camera_error_rms_px=float(np.sqrt(np.mean(camera_error ** 2))),
+        camera_error_max_px=float(camera_error.max()),
         wall_time_s=time.perf_counter() - start)
 
 
@@ -140,8 +151,8 @@ def _fmt(x, digits=1, scale=1.0):
 def Table(rows) -> str:
     lines = ["| source | offset [px] | k1 | mode | success | hold RMS "
              "[mm / mrad] | final [mm / mrad] | α err [%] | (u0, v0) err "
-             "[px] | k1 err | time to target [s] |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "[px] | k1 err | camera err. RMS / max [px] | time to target "
+             "[s] |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
             f"| {r['source']} | {r['offset_px']:g} | {r['k1']:g} | "
@@ -152,7 +163,10 @@ def Table(rows) -> str:
             f"{_fmt(r['final_orientation_error'], 1, 1e3)} | "
             f"{_fmt(r['alpha_error_fraction'], 2, 100)} | "
             f"{_fmt(r['principal_point_error_px'], 2)} | "
-            f"{_fmt(r['k1_error'], 3)} | {_fmt(r['time_to_target'], 2)} |")
+            f"{_fmt(r['k1_error'], 3)} | "
+            f"{_fmt(r['camera_error_rms_px'], 2)} / "
+            f"{_fmt(r['camera_error_max_px'], 2)} | "
+            f"{_fmt(r['time_to_target'], 2)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -198,8 +212,9 @@ def Figure(rows, path: Path):
 
 def CamerasTable(rows) -> str:
     lines = ["| camera | mode | success | hold RMS [mm / mrad] | α err [%] | "
-             "(u0, v0) err [px] | k1 err | time to target [s] | all "
-             "targets |", "|---|---|---|---|---|---|---|---|---|"]
+             "(u0, v0) err [px] | k1 err | camera err. RMS / max [px] | "
+             "time to target [s] | all targets |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
             f"| {r['camera']} | {r['mode']} | {_fmt(r['success'])} | "
@@ -207,7 +222,10 @@ def CamerasTable(rows) -> str:
             f"{_fmt(r['hold_rms_orientation_error'], 2, 1e3)} | "
             f"{_fmt(r['alpha_error_fraction'], 2, 100)} | "
             f"{_fmt(r['principal_point_error_px'], 2)} | "
-            f"{_fmt(r['k1_error'], 3)} | {_fmt(r['time_to_target'], 2)} | "
+            f"{_fmt(r['k1_error'], 3)} | "
+            f"{_fmt(r['camera_error_rms_px'], 2)} / "
+            f"{_fmt(r['camera_error_max_px'], 2)} | "
+            f"{_fmt(r['time_to_target'], 2)} | "
             f"{_fmt(r['all_targets_met'])} |")
     return "\n".join(lines) + "\n"
 
@@ -228,9 +246,9 @@ def RunCameras(out: Path, jobs: int):
 def SweepTargets(folder: Path) -> dict:
     """The real-lens targets over a ``sweep --lens random`` folder's
     results.csv: the success rate, and the fraction of runs whose estimate
-    (the summary's, when the servo ended) has its principal point within
-    2 px, k1 within 0.02 and α within 0.5 % of the truth, each and all
-    three; written to ``targets.json`` beside it."""
+    (the summary's, at the end of the precision hold) has its principal
+    point within 2 px, k1 within 0.02 and α within 0.5 % of the truth,
+    each and all three; written to ``targets.json`` beside it."""
     rows = list(csv.DictReader(open(Path(folder) / "results.csv")))
     pp = np.array([float(r["principal_point_error"]) for r in rows])
     k1 = np.abs([float(r["k1_error"]) for r in rows])

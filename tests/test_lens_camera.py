@@ -295,3 +295,26 @@ def test_the_refinement_straightens_the_sides_through_a_given_lens():
     assert np.median(straightened) < 0.75 * np.median(plain)
     assert np.percentile(straightened, 90) < np.percentile(plain, 90)
     assert np.median(straightened) < 0.22
+
+
+def test_camera_pixel_error_is_the_distance_between_the_two_cameras_images():
+    rng = np.random.default_rng(7)
+    uv = rng.uniform([0.0, 0.0], [640.0, 480.0], (50, 2))
+    true = (800.0, (320.0, 240.0), DISTORTION)
+    assert lens.camera_pixel_error(uv, true, true).max() < 1e-6
+    # A principal point 3, 4 px off moves every pixel by 5 px.
+    shifted = (800.0, (323.0, 244.0), DISTORTION)
+    assert np.allclose(lens.camera_pixel_error(uv, true, shifted), 5.0)
+    # Without a lens, α 1 % long moves a pixel 1 % of its distance from the
+    # principal point outward.
+    pinhole = (800.0, (320.0, 240.0), None)
+    longer = (808.0, (320.0, 240.0), None)
+    assert np.allclose(lens.camera_pixel_error(uv, pinhole, longer),
+                       0.01 * np.linalg.norm(uv - [320.0, 240.0], axis=1))
+    # Against the lens itself: the estimate without it misses by the
+    # distortion's displacement, cv2.projectPoints' reference.
+    p_C = np.column_stack([(uv - [320.0, 240.0]) / 800.0, np.ones(50)])
+    distorted = _reference(p_C, 800.0, (320.0, 240.0), DISTORTION)
+    expected = np.linalg.norm(distorted - uv, axis=1)
+    assert np.allclose(lens.camera_pixel_error(distorted, true, pinhole),
+                       expected, atol=1e-6)

@@ -236,3 +236,19 @@ def distortion_maps(width: int, height: int, focal_length: float,
     source = np.where(np.isfinite(source), source, -1.0)
     return (source[:, 0].reshape(height, width).astype(np.float32),
             source[:, 1].reshape(height, width).astype(np.float32))
+
+
+def camera_pixel_error(uv, true_camera, estimated_camera) -> np.ndarray:
+    """How far an estimated camera puts what the true one images: for each
+    pixel ``uv`` (N, 2) of the true camera, the distance [px] from it to
+    the pixel the estimated camera gives the same ray. Cameras are
+    (α [px], (u0, v0) [px], distortion). It measures the intrinsics where
+    they were used: coefficients that trade against each other (k1, k2
+    and k3 over a small radius) can be off while their map is right."""
+    focal, pp, distortion = true_camera
+    xy = pixels_to_normalized(uv, focal, pp, distortion)
+    focal_e, pp_e, distortion_e = estimated_camera
+    seen = focal_e * distort(xy, distortion_e) \
+        + np.asarray(pp_e, dtype=float).reshape(2)
+    return np.linalg.norm(seen - np.asarray(uv, dtype=float).reshape(-1, 2),
+                          axis=1)
