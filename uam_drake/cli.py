@@ -117,8 +117,14 @@ def _out_file(path) -> Path:
     return out
 
 
-def _load(name, features=None, *, meshcat=False):
+def _load(name, features=None, *, meshcat=False, renders="station"):
+    """The scenario ``name`` with ``--features`` applied. ``renders``: the
+    camera the verb renders ("station", "free_camera" or None); its
+    renderer key is resolved here, before any diagram is built, so a gl
+    that cannot run here stops the verb at once (exit 2) and "auto" is
+    decided (and logged) once for every run of the verb."""
     from uam_drake.scenario import LoadScenario, WithFeatureSource
+    from uam_drake.sensors.renderer import ResolveRenderer
 
     scenario = LoadScenario(name)
     try:
@@ -128,6 +134,18 @@ def _load(name, features=None, *, meshcat=False):
                             f"{features}: {e}") from None
     if meshcat:
         scenario.station.meshcat = True
+    section = None
+    if renders == "station" and scenario.station.render_camera:
+        section = scenario.station
+    elif (renders == "free_camera"
+          and scenario.vision.feature_source != "ground_truth"):
+        section = scenario.free_camera
+    if section is not None:
+        try:
+            section.renderer = ResolveRenderer(section.renderer,
+                                               f"{renders}.renderer")
+        except ScenarioError as e:
+            raise ScenarioError(f"{name or 'default.yaml'}: {e}") from None
     return scenario
 
 
@@ -298,7 +316,8 @@ def _free_camera(args) -> int:
     from uam_drake.free_camera.outputs import WriteRunOutputs
     from uam_drake.free_camera.diagram import RunFreeCamera
 
-    scenario = _load(args.scenario or "free_camera.yaml")
+    scenario = _load(args.scenario or "free_camera.yaml",
+                     renders="free_camera")
     if args.duration is not None:
         scenario.free_camera.duration = args.duration
     out = _out_dir(args.out, ["replay.html"] if args.no_replay else [])
@@ -353,7 +372,7 @@ def _benchmark(args) -> int:
 def _deploy(args) -> int:
     from uam_drake.deploy.deploy import CheckDeployScenario, RunDeploy
 
-    scenario = _load(args.scenario)
+    scenario = _load(args.scenario, renders=None)
     try:
         CheckDeployScenario(scenario)
     except ScenarioError as e:

@@ -96,7 +96,8 @@ def AddFreeCameraFeatureSource(builder, scenario: Scenario,
                                  "camera_pose"))
     frame, image = AddRigCamera(builder, scenario.camera,
                                 rate=scenario.free_camera.camera_rate,
-                                X_WT=X_WT)
+                                X_WT=X_WT,
+                                renderer=scenario.free_camera.renderer)
     source = AddImageFeatureSource(builder, scenario, image, period=period)
     source.camera_pose_input = frame.GetInputPort("camera_pose")
     return source

@@ -74,7 +74,8 @@ class UamStation(Diagram):
         elif config.render_camera:
             camera = AddUamCamera(builder, parts.scene_graph, plant, uam,
                                   intrinsics, config.camera_rate,
-                                  config.camera_latency)
+                                  config.camera_latency,
+                                  renderer=config.renderer)
             builder.ExportOutput(camera.get_output_port(0),
                                  "camera.rgb_image")
             if config.camera_latency > 0.0:

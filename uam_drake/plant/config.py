@@ -13,7 +13,7 @@ from pathlib import Path
 from uam_drake.errors import Require, ScenarioError
 from uam_drake.geometry import CheckPose, Pose
 from uam_drake.sensors.config import (
-    StationSensorConfig, ValidateStationSensorConfig)
+    StationSensorConfig, ValidateRenderer, ValidateStationSensorConfig)
 
 
 @dataclass
@@ -219,6 +219,10 @@ class StationConfig:
     # Render the camera (off: `camera.rgb_image` is a blank image; for
     # ground-truth features and fast runs).
     render_camera: bool = True
+    # The camera's render engine: "vtk" (Drake's RenderEngineVtk, needs no
+    # display), "gl" (RenderEngineGl: faster, needs an X display such as
+    # Xvfb) or "auto" (gl where an X display answers, else vtk).
+    renderer: str = "auto"
     # Obstacles (static or scheduled, see ObstacleConfig).
     obstacles: list[ObstacleConfig] = field(default_factory=list)
     # Number k of nearest-obstacle vectors on `obstacle_vectors`.
@@ -294,6 +298,7 @@ def ValidateStationConfig(st: StationConfig, p: str = "station"):
             f"must be ≥ 0 kg, got {st.payload_mass}")
     CheckPose(st.target_pose, f"{p}.target_pose")
     Require(st.camera_rate > 0, f"{p}.camera_rate", "must be positive")
+    ValidateRenderer(st.renderer, f"{p}.renderer")
     Require(st.num_obstacle_vectors >= 1, f"{p}.num_obstacle_vectors",
             "must be ≥ 1")
     Require(st.obstacle_range > 0, f"{p}.obstacle_range",
@@ -384,6 +389,9 @@ class FreeCameraConfig:
     # source and the servo run at its period; the paper's Sec. V-A uses
     # 0.1 s).
     camera_rate: float = 10.0
+    # The render engine of the rig camera (rendered feature sources):
+    # "vtk", "gl" or "auto", as `station.renderer`.
+    renderer: str = "auto"
 
 
 def ValidateFreeCameraConfig(f: FreeCameraConfig, p: str = "free_camera"):
@@ -391,3 +399,4 @@ def ValidateFreeCameraConfig(f: FreeCameraConfig, p: str = "free_camera"):
     Require(0 < f.duration < math.inf, f"{p}.duration",
             f"must be a finite number of seconds > 0, got {f.duration}")
     Require(f.camera_rate > 0, f"{p}.camera_rate", "must be positive")
+    ValidateRenderer(f.renderer, f"{p}.renderer")

@@ -1,4 +1,5 @@
-"""The on-arm camera: an RgbdSensor with RenderEngineVtk on ``camera_link``,
+"""The on-arm camera: an RgbdSensor on ``camera_link`` with the render
+engine ``station.renderer`` names (uam_drake.sensors.renderer),
 sampled at the camera rate, with the scenario's true intrinsics: the
 pinhole renders with the true principal point and, behind a distorting
 lens, a larger pinhole canvas warped through the distortion once per frame
@@ -15,8 +16,7 @@ factor; the mirror updates 20 times a second.
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera,
-    FramePoseVector, GeometryFrame, MakeRenderEngineVtk, RenderCameraCore,
-    RenderEngineVtkParams, Role, SceneGraph)
+    FramePoseVector, GeometryFrame, RenderCameraCore, Role, SceneGraph)
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector
 from pydrake.systems.primitives import ZeroOrderHold
@@ -25,17 +25,19 @@ from pydrake.systems.sensors import CameraInfo, ImageRgba8U, RgbdSensor
 from uam_drake.leaf_system import LeafSystem
 from uam_drake.sensors.lens_distortion import (
     LensCanvas, LensDistortion, RenderCanvas)
+from uam_drake.sensors.renderer import MakeRenderEngine
 from uam_drake.vision.config import CameraIntrinsics
 
-RENDERER = "uam_drake_vtk"
+RENDERER = "uam_drake_camera"
 
 
 def MakeCameraInfo(intrinsics: CameraIntrinsics,
                    canvas: RenderCanvas = None) -> CameraInfo:
     """CameraInfo for the true intrinsics, or for the pinhole ``canvas``
     rendered for them (its size and principal point, the same α). Drake's
-    VTK renderer draws a point at (u − ½, v − ½) of the pinhole pixel
-    CameraInfo documents (tests/test_models.py pins this), so the centre
+    VTK and GL renderers draw a point at (u − ½, v − ½) of the pinhole
+    pixel CameraInfo documents (tests/test_models.py pins this for VTK,
+    tests/test_renderer.py compares GL with it), so the centre
     passed here is the principal point plus ½ pixel: the rendered image
     then follows u = α x/z + u0 with pixel centres at integers, as OpenCV
     assumes."""
@@ -149,8 +151,11 @@ class ImageDelivery(LeafSystem):
 
 def AddUamCamera(builder, scene_graph, plant, uam,
                  intrinsics: CameraIntrinsics, rate: float,
-                 latency: float = 0.0):
-    """Adds the perception mirror with its renderer, the camera on
+                 latency: float = 0.0, renderer: str = "vtk",
+                 renderer_key: str = "station.renderer"):
+    """Adds the perception mirror with its ``renderer`` ("vtk", "gl" or
+    "auto": :func:`uam_drake.sensors.renderer.MakeRenderEngine`, whose
+    errors name ``renderer_key``), the camera on
     ``camera_link`` and a zero-order hold at ``rate`` [Hz] on its colour
     image (so only the colour image is rendered, once per frame, at the
     exposure). Behind a distorting lens the camera renders the pinhole
@@ -161,7 +166,7 @@ def AddUamCamera(builder, scene_graph, plant, uam,
     ``rgb_image`` and ``exposure_time``)."""
     mirror = builder.AddSystem(SceneGraph())
     mirror.set_name("perception_scene_graph")
-    mirror.AddRenderer(RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams()))
+    mirror.AddRenderer(RENDERER, MakeRenderEngine(renderer, renderer_key))
     source = builder.AddSystem(PerceptionMirror(scene_graph, mirror))
     builder.Connect(plant.get_geometry_pose_output_port(),
                     source.GetInputPort("plant_poses"))

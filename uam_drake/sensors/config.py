@@ -61,6 +61,20 @@ class StationSensorConfig:
     odometry_noise_std: float = 0.001
 
 
+# The camera's render engines (uam_drake.sensors.renderer): Drake's
+# RenderEngineVtk, its RenderEngineGl (needs an X display), or "auto": gl
+# where an X display answers, vtk otherwise.
+RENDERERS = ("auto", "vtk", "gl")
+
+
+def ValidateRenderer(name: str, key: str):
+    """ScenarioError naming ``key`` unless ``name`` is one of
+    :data:`RENDERERS` (whether gl can run here is checked where the camera
+    is built: it depends on the machine, not the file)."""
+    Require(name in RENDERERS, key,
+            f"must be one of {', '.join(RENDERERS)}, got {name!r}")
+
+
 def ValidateStationSensorConfig(c: StationSensorConfig,
                                 p: str = "station.sensors"):
     for name in ("imu_rate", "odometry_rate"):

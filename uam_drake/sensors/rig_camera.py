@@ -1,6 +1,7 @@
 """A free-flying rendered camera looking at the target rig: a SceneGraph
 with the rig (and optionally a ground), a camera frame whose pose comes from
-an input port, and an RgbdSensor with RenderEngineVtk on it.
+an input port, and an RgbdSensor on it rendered by RenderEngineVtk or
+RenderEngineGl (uam_drake.sensors.renderer).
 
 Used by the rendered free-camera experiment and by the detector's tests and
 benchmark. The world frame W is the rig frame T (the rig sits at the
@@ -11,8 +12,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     Box, ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera,
-    FramePoseVector, GeometryFrame, MakeRenderEngineVtk, RenderCameraCore,
-    RenderEngineVtkParams)
+    FramePoseVector, GeometryFrame, RenderCameraCore)
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
@@ -24,9 +24,10 @@ from uam_drake.leaf_system import LeafSystem
 from uam_drake.model import ConfigureParser
 from uam_drake.sensors.camera import MakeCameraInfo
 from uam_drake.sensors.lens_distortion import LensCanvas, LensDistortion
+from uam_drake.sensors.renderer import MakeRenderEngine
 from uam_drake.vision.config import CameraIntrinsics
 
-RENDERER = "rig_camera_vtk"
+RENDERER = "rig_camera"
 RIG_URL = "package://uam_drake/target_rig.sdf"
 
 
@@ -59,10 +60,15 @@ class CameraFrameSource(LeafSystem):
 
 
 def AddRigCamera(builder, intrinsics: CameraIntrinsics, *, rate: float = None,
-                 X_WT: RigidTransform = None, ground: bool = True):
+                 X_WT: RigidTransform = None, ground: bool = True,
+                 renderer: str = "vtk",
+                 renderer_key: str = "free_camera.renderer"):
     """Adds the rig, a ground plane (grey, below the rig), a pose-driven
     camera frame and an RgbdSensor with the true ``intrinsics`` (behind a
-    distorting lens: the pinhole canvas and a :class:`LensDistortion`).
+    distorting lens: the pinhole canvas and a :class:`LensDistortion`),
+    rendered by ``renderer`` ("vtk", "gl" or "auto":
+    :func:`uam_drake.sensors.renderer.MakeRenderEngine`, whose errors name
+    ``renderer_key``).
 
     Returns (frame source, image port): connect an X_WC to the source's
     ``camera_pose`` input; the image port is the colour image (width ×
@@ -82,7 +88,7 @@ def AddRigCamera(builder, intrinsics: CameraIntrinsics, *, rate: float = None,
                                      np.array([0.5, 0.52, 0.5, 1.0]))
     plant.Finalize()
     scene_graph.AddRenderer(RENDERER,
-                            MakeRenderEngineVtk(RenderEngineVtkParams()))
+                            MakeRenderEngine(renderer, renderer_key))
     source = builder.AddSystem(CameraFrameSource(scene_graph))
     builder.Connect(source.GetOutputPort("geometry_pose"),
                     scene_graph.get_source_pose_port(source.source_id()))
@@ -115,11 +121,15 @@ def AddRigCamera(builder, intrinsics: CameraIntrinsics, *, rate: float = None,
 class RigRenderer:
     """Renders the rig from given camera poses (for tests and benchmarks).
 
-    ``Render(X_TC)`` returns an (H, W, 3) uint8 RGB image."""
+    ``Render(X_TC)`` returns an (H, W, 3) uint8 RGB image, rendered by
+    ``renderer`` ("vtk", "gl" or "auto", as :func:`AddRigCamera`)."""
 
-    def __init__(self, intrinsics: CameraIntrinsics, ground: bool = True):
+    def __init__(self, intrinsics: CameraIntrinsics, ground: bool = True,
+                 renderer: str = "vtk"):
         builder = DiagramBuilder()
-        source, image = AddRigCamera(builder, intrinsics, ground=ground)
+        source, image = AddRigCamera(builder, intrinsics, ground=ground,
+                                     renderer=renderer,
+                                     renderer_key="renderer")
         builder.ExportInput(source.GetInputPort("camera_pose"), "camera_pose")
         builder.ExportOutput(image, "image")
         self._diagram = builder.Build()
