@@ -1,0 +1,257 @@
+"""RenderEngineVtk against RenderEngineGl in one run: the time of one
+640×480 colour frame of the rig, the marker detector's corner error on
+each engine's frames against the true projection, how far the two engines'
+detected corners lie apart, and (``--mission``) the default rendered
+mission's wall time and summary with each. Writes JSON beside the
+machine's speed reference (uam_drake.analysis.machine).
+
+RenderEngineGl needs an X display; on a machine without one run it under
+a virtual display:
+
+    xvfb-run -a python analysis/benchmark_renderer.py \\
+        [--out analysis/results/renderer/benchmark_renderer.json] [--mission]
+
+Each engine renders in a process of its own (one process renders
+through one OpenGL window system: uam_drake.sensors.renderer), so vtk is
+measured on its default EGL backend. The rounds alternate the engines so
+that a change in the machine's speed during the run reaches both alike; a
+frame's time is the median over its round's poses, the figure the median
+over rounds.
+"""
+
+import argparse
+import multiprocessing
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+
+from uam_drake.analysis.machine import MachineInfo, Remeasure
+from uam_drake.logfile import JsonText
+from uam_drake.sensors.renderer import GlUnavailable
+from uam_drake.sensors.rig_camera import RigRenderer
+from uam_drake.vision.config import CameraIntrinsics
+from uam_drake.vision.image_jacobian import project
+from uam_drake.vision.marker_detector import detect_features, make_detector
+from uam_drake.vision.target import RigPoints
+
+ENGINES = ("vtk", "gl")
+# The summary keys compared between the engines' missions.
+MISSION_KEYS = ("success", "time_to_target", "mission_time",
+                "final_position_error", "final_orientation_error",
+                "focal_length_estimate", "min_obstacle_distance")
+
+
+def RandomView(rng) -> RigidTransform:
+    """A camera 0.5–1.2 m from the rig, 15–60° above it, aimed near its
+    centre and rolled by up to 20° (the detector tests' views)."""
+    azimuth = np.deg2rad(rng.uniform(-40, 40))
+    elevation = np.deg2rad(rng.uniform(15, 60))
+    d = rng.uniform(0.5, 1.2)
+    p = np.array([d * np.cos(elevation) * np.cos(azimuth),
+                  d * np.cos(elevation) * np.sin(azimuth),
+                  0.15 + d * np.sin(elevation)])
+    aim = np.array([0.0, 0.0, 0.15]) + rng.uniform(-0.05, 0.05, 3)
+    z = (aim - p) / np.linalg.norm(aim - p)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    R = np.column_stack((x, np.cross(z, x), z)) @ RotationMatrix.MakeZRotation(
+        np.deg2rad(rng.uniform(-20, 20))).matrix()
+    return RigidTransform(RotationMatrix(R), p)
+
+
+class EngineProcess:
+    """A process of its own for one engine (one process renders through one
+    OpenGL window system: uam_drake.sensors.renderer), holding a
+    RigRenderer and answering :meth:`Times`, :meth:`Corners` and
+    :meth:`Mission`."""
+
+    def __init__(self, engine: str):
+        context = multiprocessing.get_context("spawn")
+        self._pipe, child = context.Pipe()
+        self._process = context.Process(target=_Serve, args=(engine, child),
+                                        daemon=True)
+        self._process.start()
+        self.first_frame_ms = self._call("ready")
+
+    def _call(self, *request):
+        self._pipe.send(request)
+        ok, answer = self._pipe.recv()
+        if not ok:
+            raise RuntimeError(answer)
+        return answer
+
+    def Times(self, views) -> list:
+        """ms of each view's colour frame."""
+        return self._call("times", views)
+
+    def Corners(self, views) -> list:
+        """(uv, visible, marker count, valid) of each view's detection."""
+        return self._call("corners", views)
+
+    def Mission(self) -> dict:
+        return self._call("mission")
+
+    def close(self):
+        self._pipe.send(("stop",))
+        self._process.join(timeout=30)
+
+
+def _Serve(engine: str, pipe):
+    renderer = None
+    while True:
+        request = pipe.recv()
+        try:
+            if request[0] == "stop":
+                return
+            if request[0] == "ready":
+                start = time.perf_counter()
+                renderer = RigRenderer(CameraIntrinsics(), renderer=engine)
+                renderer.Render(RandomView(np.random.default_rng(0)))
+                answer = (time.perf_counter() - start) * 1e3
+            elif request[0] == "times":
+                answer = []
+                for X_TC in request[1]:
+                    start = time.perf_counter()
+                    renderer.Render(X_TC)
+                    answer.append((time.perf_counter() - start) * 1e3)
+            elif request[0] == "corners":
+                detector = make_detector()
+                answer = []
+                for X_TC in request[1]:
+                    d = detect_features(renderer.Render(X_TC),
+                                        detector=detector)
+                    answer.append((d.uv, d.visible, len(d.ids),
+                                   bool(d.valid)))
+            elif request[0] == "mission":
+                answer = Mission(engine)
+            pipe.send((True, answer))
+        except Exception as e:            # noqa: BLE001 — to the parent
+            pipe.send((False, f"{engine}: {type(e).__name__}: {e}"))
+
+
+def FrameTimes(engines: dict, views, rounds: int) -> dict:
+    """{engine: [median ms per frame of each round]}: each round renders
+    every view once with each engine (the engines' order alternating)."""
+    times = {name: [] for name in engines}
+    for k in range(rounds):
+        order = list(engines) if k % 2 == 0 else list(engines)[::-1]
+        for name in order:
+            times[name].append(float(np.median(engines[name].Times(views))))
+    return times
+
+
+def Accuracy(engines: dict, views, intrinsics) -> dict:
+    """Per engine: the detected corners' error against the true projection
+    (median, p90, max [px]), corners and markers seen, frames whose
+    detection is valid; and between the engines: the distance of the same
+    corner detected in both [px]."""
+    p_T = RigPoints()
+    truth = [project(X_TC.inverse().multiply(p_T.T).T,
+                     intrinsics.focal_length, intrinsics.principal_point)
+             for X_TC in views]
+    out, uv = {}, {}
+    for name, engine in engines.items():
+        detections = engine.Corners(views)
+        errors = np.concatenate([
+            np.linalg.norm(d_uv - t, axis=1)[visible]
+            for (d_uv, visible, _, _), t in zip(detections, truth)])
+        uv[name] = np.concatenate([
+            np.where(visible[:, None], d_uv, np.nan)
+            for d_uv, visible, _, _ in detections])
+        out[name] = dict(
+            corner_error_median_px=float(np.median(errors)),
+            corner_error_p90_px=float(np.percentile(errors, 90)),
+            corner_error_max_px=float(np.max(errors)),
+            corners=len(errors),
+            markers_per_frame=float(np.mean([d[2] for d in detections])),
+            valid_fraction=float(np.mean([d[3] for d in detections])),
+            frames=len(views))
+    a, b = (uv[name] for name in engines)
+    both = ~np.isnan(a[:, 0]) & ~np.isnan(b[:, 0])
+    gap = np.linalg.norm(a[both] - b[both], axis=1)
+    out["between_engines"] = dict(
+        corner_gap_median_px=float(np.median(gap)),
+        corner_gap_p90_px=float(np.percentile(gap, 90)),
+        corner_gap_max_px=float(np.max(gap)), corners=int(both.sum()),
+        detected_by_one_only=int((np.isnan(a[:, 0])
+                                  != np.isnan(b[:, 0])).sum()))
+    return out
+
+
+def Mission(engine: str) -> dict:
+    """The default rendered mission with ``engine``: wall time, real-time
+    factor and the summary's :data:`MISSION_KEYS`."""
+    from uam_drake.mission.diagram import RunMission
+    from uam_drake.scenario import LoadScenario, WithFeatureSource
+
+    scenario = WithFeatureSource(LoadScenario(), "rendered")
+    scenario.station.renderer = engine
+    start = time.perf_counter()
+    result = RunMission(scenario)
+    wall = time.perf_counter() - start
+    summary = result.summary()
+    simulated = float(result.time[-1])
+    return dict(wall_seconds=wall, simulated_seconds=simulated,
+                real_time_factor=simulated / wall,
+                summary={key: summary[key] for key in MISSION_KEYS})
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--out", default="analysis/results/renderer/benchmark_renderer.json")
+    parser.add_argument("--views", type=int, default=40,
+                        help="camera poses (timed and detected) per engine")
+    parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--mission", action="store_true",
+                        help="also fly the default rendered mission with "
+                             "each engine")
+    args = parser.parse_args()
+    reason = GlUnavailable()
+    if reason:
+        sys.exit(f"benchmark_renderer: gl cannot render here: {reason}; run "
+                 "under xvfb-run -a")
+    results = dict(machine=MachineInfo())
+    intrinsics = CameraIntrinsics()
+    rng = np.random.default_rng(20261213)
+    views = [RandomView(rng) for _ in range(args.views)]
+    engines = {name: EngineProcess(name) for name in ENGINES}
+    try:
+        results["first_frame_ms"] = {
+            name: e.first_frame_ms for name, e in engines.items()}
+        times = FrameTimes(engines, views, args.rounds)
+        size = f"{intrinsics.width}x{intrinsics.height}"
+        results["frame_ms"] = {
+            name: dict(median=float(np.median(t)), rounds=t, size=size,
+                       views=len(views)) for name, t in times.items()}
+        results["gl_over_vtk_frame_time"] = (
+            results["frame_ms"]["gl"]["median"]
+            / results["frame_ms"]["vtk"]["median"])
+        results["accuracy"] = Accuracy(engines, views, intrinsics)
+        for name in ENGINES:
+            print(f"{name}: {results['frame_ms'][name]['median']:.2f} ms "
+                  f"per {size} colour frame, corner error median "
+                  f"{results['accuracy'][name]['corner_error_median_px']:.3f}"
+                  " px")
+        if args.mission:
+            results["mission"] = {
+                name: e.Mission() for name, e in engines.items()}
+            for name, m in results["mission"].items():
+                print(f"{name}: default rendered mission "
+                      f"{m['wall_seconds']:.1f} s wall, real-time factor "
+                      f"{m['real_time_factor']:.2f}")
+    finally:
+        for e in engines.values():
+            e.close()
+    Remeasure(results["machine"])
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(JsonText(results))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
