@@ -91,6 +91,10 @@ class EngineProcess:
         """(uv, visible, marker count, valid) of each view's detection."""
         return self._call("corners", views)
 
+    def StationTimes(self, frames: int) -> list:
+        """ms of each of ``frames`` colour frames of the station camera."""
+        return self._call("station_times", frames)
+
     def Mission(self) -> dict:
         return self._call("mission")
 
@@ -125,6 +129,8 @@ def _Serve(engine: str, pipe):
                                         detector=detector)
                     answer.append((d.uv, d.visible, len(d.ids),
                                    bool(d.valid)))
+            elif request[0] == "station_times":
+                answer = StationFrameTimes(engine, request[1])
             elif request[0] == "mission":
                 answer = Mission(engine)
             pipe.send((True, answer))
@@ -181,20 +187,51 @@ def Accuracy(engines: dict, views, intrinsics) -> dict:
     return out
 
 
+def StationFrameTimes(engine: str, frames: int) -> list:
+    """ms of each of ``frames`` colour renders of the station's on-arm
+    camera (the default scenario's scene: the UAM, the rig, the ground),
+    the base moved 2 mm toward the rig between frames."""
+    from uam_drake.assembly.station import MakeUamStation
+    from uam_drake.scenario import LoadScenario
+
+    scenario = LoadScenario()
+    scenario.station.renderer = engine
+    station = MakeUamStation(scenario)
+    context = station.CreateDefaultContext()
+    plant = station.parts.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    sensor = station.GetSubsystemByName("camera_sensor")
+    sensor_context = sensor.GetMyContextFromRoot(context)
+    image = sensor.color_image_output_port()
+    body = plant.GetBodyByName("base_link", station.parts.uam)
+    X_WB = station.parts.X_WB_initial
+    image.Eval(sensor_context)
+    times = []
+    for k in range(frames):
+        plant.SetFreeBodyPose(plant_context, body, RigidTransform(
+            X_WB.rotation(), X_WB.translation() + [0.002 * k, 0.0, 1.0]))
+        start = time.perf_counter()
+        image.Eval(sensor_context)
+        times.append((time.perf_counter() - start) * 1e3)
+    return times
+
+
 def Mission(engine: str) -> dict:
-    """The default rendered mission with ``engine``: wall time, real-time
-    factor and the summary's :data:`MISSION_KEYS`."""
+    """The default rendered mission with ``engine``: wall and CPU time (of
+    this process and its threads), real-time factor and the summary's
+    :data:`MISSION_KEYS`."""
     from uam_drake.mission.diagram import RunMission
     from uam_drake.scenario import LoadScenario, WithFeatureSource
 
     scenario = WithFeatureSource(LoadScenario(), "rendered")
     scenario.station.renderer = engine
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     result = RunMission(scenario)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     summary = result.summary()
     simulated = float(result.time[-1])
-    return dict(wall_seconds=wall, simulated_seconds=simulated,
+    return dict(wall_seconds=wall, cpu_seconds=cpu,
+                simulated_seconds=simulated,
                 real_time_factor=simulated / wall,
                 summary={key: summary[key] for key in MISSION_KEYS})
 
@@ -236,13 +273,34 @@ def main():
                   f"per {size} colour frame, corner error median "
                   f"{results['accuracy'][name]['corner_error_median_px']:.3f}"
                   " px")
+        station = {name: [] for name in engines}
+        for k in range(args.rounds):
+            order = list(engines) if k % 2 == 0 else list(engines)[::-1]
+            for name in order:
+                station[name].append(float(np.median(
+                    engines[name].StationTimes(args.views))))
+        results["station_frame_ms"] = {
+            name: dict(median=float(np.median(t)), rounds=t, size=size,
+                       frames=args.views) for name, t in station.items()}
+        for name in ENGINES:
+            print(f"{name}: {results['station_frame_ms'][name]['median']:.2f}"
+                  f" ms per {size} colour frame of the station camera")
         if args.mission:
+            # vtk, gl, gl, vtk: each engine once early and once late.
+            runs = {name: [] for name in engines}
+            for name in ENGINES + ENGINES[::-1]:
+                runs[name].append(engines[name].Mission())
             results["mission"] = {
-                name: e.Mission() for name, e in engines.items()}
+                name: dict(runs=r, median_wall_seconds=float(np.median(
+                    [m["wall_seconds"] for m in r])),
+                    median_cpu_seconds=float(np.median(
+                        [m["cpu_seconds"] for m in r])))
+                for name, r in runs.items()}
             for name, m in results["mission"].items():
                 print(f"{name}: default rendered mission "
-                      f"{m['wall_seconds']:.1f} s wall, real-time factor "
-                      f"{m['real_time_factor']:.2f}")
+                      f"{m['median_wall_seconds']:.1f} s wall, "
+                      f"{m['median_cpu_seconds']:.1f} s CPU (median of "
+                      f"{len(m['runs'])})")
     finally:
         for e in engines.values():
             e.close()

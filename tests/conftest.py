@@ -1,6 +1,18 @@
+import os
+
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
+
+# The suite renders with vtk wherever it runs: "auto" (the renderer
+# default) would take gl on a machine with an X display, and a test's
+# rendered numbers would then depend on the machine (and on whether its
+# worker had rendered with vtk first: uam_drake.sensors.renderer). The
+# display is kept for tests/test_renderer.py, which renders gl in a
+# process of its own.
+_display = os.environ.pop("DISPLAY", None)
+if _display:
+    os.environ["UAM_DRAKE_TEST_DISPLAY"] = _display
 
 
 @pytest.fixture
