@@ -52,7 +52,8 @@ def test_the_default_is_auto():
     assert scenario.free_camera.renderer == "auto"
 
 
-def test_gl_without_display_names_the_key_and_the_fix(caplog):
+def test_gl_without_display_names_the_key_and_the_fix(caplog, monkeypatch):
+    monkeypatch.setattr(renderer, "_logged", set())
     assert "DISPLAY is not set" in GlUnavailable(environ={})
     assert "DISPLAY is not set" in GlUnavailable(environ={"DISPLAY": ""})
     with pytest.raises(ScenarioError) as error:
@@ -66,6 +67,10 @@ def test_gl_without_display_names_the_key_and_the_fix(caplog):
         assert ResolveRenderer("auto", "station.renderer", environ={}) \
             == "vtk"
     assert "station.renderer auto: vtk (it needs an X display" in caplog.text
+    caplog.clear()
+    with caplog.at_level("INFO", logger="uam_drake.sensors.renderer"):
+        ResolveRenderer("auto", "station.renderer", environ={})
+    assert caplog.text == ""        # said once a process
     assert ResolveRenderer("vtk", "station.renderer", environ={}) == "vtk"
 
 
@@ -91,6 +96,7 @@ def test_one_window_system_per_process(monkeypatch, caplog):
     assert ResolveRenderer("gl", "station.renderer", environ) == "gl"
     assert ResolveRenderer("auto", "station.renderer", environ) == "gl"
     monkeypatch.setattr(renderer, "_window_systems", {"egl"})
+    monkeypatch.setattr(renderer, "_logged", set())
     with pytest.raises(ScenarioError, match="process of its own"):
         ResolveRenderer("gl", "station.renderer", environ)
     with caplog.at_level("INFO", logger="uam_drake.sensors.renderer"):

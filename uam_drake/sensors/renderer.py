@@ -44,6 +44,7 @@ _open_displays = {}   # DISPLAY → the probe's open connection
 # The OpenGL window systems this process's engines use: "egl" (a vtk
 # engine on VTK's EGL backend), "glx" (a gl engine).
 _window_systems = set()
+_logged = set()       # the "auto" choices logged
 
 
 def _LibX11():
@@ -110,7 +111,7 @@ def ResolveRenderer(name: str, key: str, environ=None) -> str:
     key ``key``) stands for with ``environ`` (default ``os.environ``) in
     this process: "vtk" or "gl". "auto" is gl where
     :func:`GlUnavailable` finds no reason against it, else vtk (the choice
-    and its reason logged at info).
+    and its reason logged at info, once a process).
 
     Raises:
         ScenarioError: ``name`` is not an engine, or is "gl" where gl
@@ -124,11 +125,12 @@ def ResolveRenderer(name: str, key: str, environ=None) -> str:
         if reason:
             raise _Unavailable(key, reason)
         return "gl"
-    if reason:
-        _log.info("%s auto: vtk (%s)", key, reason)
-        return "vtk"
-    _log.info("%s auto: gl", key)
-    return "gl"
+    choice = "vtk" if reason else "gl"
+    message = f"{key} auto: {choice}" + (f" ({reason})" if reason else "")
+    if message not in _logged:      # once a process, not once a run
+        _logged.add(message)
+        _log.info("%s", message)
+    return choice
 
 
 def MakeRenderEngine(name: str, key: str):
