@@ -197,7 +197,8 @@ def test_filter_adapts_to_a_truly_varying_focal_length():
 
 
 def test_filter_hand_computed_update():
-    config = FocalFilterConfig(process_std_fraction=0.0, adapt_rate=0.5)
+    config = FocalFilterConfig(process_std_fraction=0.0, adapt_rate=0.5,
+                               adapt_margin=1.0)
     state = FocalFilterState(estimate=1000.0, variance=100.0)
     new = focal_filter_update(state, 1010.0, 100.0, dt=1.0, config=config)
     assert new.estimate == pytest.approx(1005.0)
@@ -207,6 +208,43 @@ def test_filter_hand_computed_update():
     new = focal_filter_update(state, 1030.0, 100.0, dt=1.0, config=config)
     # ν² = 900 is inside the 4σ gate (16·200): adapted = 0.5·(900 − 200).
     assert new.process_variance == pytest.approx(350.0)
+    # With the margin 2, twice P + R is left to noise: 0.5·(900 − 400).
+    config.adapt_margin = 2.0
+    new = focal_filter_update(state, 1030.0, 100.0, dt=1.0, config=config)
+    assert new.process_variance == pytest.approx(250.0)
+    # ν² = 300 is within 2 (P + R): noise, nothing to adapt.
+    new = focal_filter_update(state, 1000.0 + 300.0 ** 0.5, 100.0, dt=1.0,
+                              config=config)
+    assert new.process_variance == 0.0
+
+
+def test_a_steady_focal_length_is_not_read_as_varying():
+    """Constant α measured with 5 px noise at 20 Hz: the adaptation leaves
+    the filter smoothing (its error near the non-adaptive filter's), and
+    it still follows a zoom of 20 % over 5 s."""
+    def rms_error(config, zoom):
+        rng = np.random.default_rng(11)
+        state = focal_filter_init(960.0, config)
+        errors = []
+        for k in range(800):
+            t = 0.05 * k
+            alpha = 800.0 * (1.0 + (0.2 * min(max((t - 15.0) / 5.0, 0.0),
+                                                1.0) if zoom else 0.0))
+            state = focal_filter_update(state, alpha + 5.0 * rng.normal(),
+                                        25.0, dt=0.05, config=config)
+            if t > 10.0:
+                errors.append(state.estimate - alpha)
+        return float(np.sqrt(np.mean(np.square(errors))))
+    fixed = rms_error(FocalFilterConfig(adapt_rate=0.0), zoom=False)
+    adaptive = rms_error(FocalFilterConfig(), zoom=False)
+    assert adaptive < 2.0 * fixed
+    # The same filter with the margin of 1 jitters at 2.5 times the fixed.
+    assert rms_error(FocalFilterConfig(adapt_margin=1.0, adapt_rate=0.2),
+                     zoom=False) > 2.2 * fixed
+    # Through the zoom the adaptive filter stays within 0.5 % RMS, the
+    # fixed one does not.
+    assert rms_error(FocalFilterConfig(), zoom=True) < 4.0
+    assert rms_error(FocalFilterConfig(adapt_rate=0.0), zoom=True) > 4.0
 
 
 @pytest.mark.parametrize("n, noise", [(6, 0.0), (6, 1.0), (20, 0.0),

@@ -87,7 +87,13 @@ class FocalFilterConfig:
     process_std_fraction: float = 0.002
     # Rate of the covariance-matching adaptation of the process noise, in
     # (0, 1]; 0 switches the adaptation off.
-    adapt_rate: float = 0.2
+    adapt_rate: float = 0.1
+    # Innovation power the adaptation leaves to noise, in units of the
+    # innovation's expected variance, ≥ 1 [-]: an average of a few squared
+    # innovations exceeds 1 by chance about half the time, and read as α
+    # varying, that kept a steady α̂ jittering; a true zoom's innovations
+    # pass 2 within a few frames.
+    adapt_margin: float = 2.0
     # Measurement standard deviation as a fraction of α, used when the
     # refinement gives no covariance.
     measurement_std_fraction: float = 0.03
@@ -238,6 +244,8 @@ def ValidateFocalFilterConfig(f: FocalFilterConfig, p: str = "servo.filter"):
     Require(f.measurement_std_fraction > 0, f"{p}.measurement_std_fraction",
             "must be positive")
     Require(0 <= f.adapt_rate <= 1, f"{p}.adapt_rate", "must be in [0, 1]")
+    Require(math.isfinite(f.adapt_margin) and f.adapt_margin >= 1,
+            f"{p}.adapt_margin", "must be finite and ≥ 1")
     Require(f.gate_sigma > 0, f"{p}.gate_sigma", "must be positive")
     Require(f.reset_after >= 1, f"{p}.reset_after", "must be ≥ 1")
 

@@ -502,7 +502,8 @@ def focal_filter_update(state: FocalFilterState, measurement: float,
     Model: α is a random walk. Its process variance per second is the larger
     of the floor (``process_std_fraction``·α̂)² and an adapted value matched
     to the innovations (covariance matching: an exponential average, rate
-    ``adapt_rate``, of ν² − P − R, with ν clipped at the gate), so the filter
+    ``adapt_rate``, of ν² − m (P + R), with ν clipped at the gate and m
+    ``adapt_margin``, the power left to noise), so the filter
     smooths pixel noise when α is steady and passes α through when it truly
     varies frame to frame (optics vibration, zoom). Each frame measures α
     with variance ``measurement_variance`` (the refinement's covariance) or,
@@ -531,7 +532,8 @@ def focal_filter_update(state: FocalFilterState, measurement: float,
     # the estimate upward by about half the innovation variance); only the
     # average is kept non-negative.
     adapted = max((1.0 - rho) * state.process_variance + rho * (
-        clipped - prior - measurement_variance) / dt, 0.0)
+        clipped - config.adapt_margin * (prior + measurement_variance))
+        / dt, 0.0)
     if innovation**2 > gate:
         if state.rejections + 1 >= config.reset_after:
             return FocalFilterState(float(measurement),
