@@ -34,6 +34,9 @@ class ControllerHalf:
     controller: object
     supervisor: object
     p_T: np.ndarray
+    # The image feature source (its image port and timing), or None for
+    # the ground-truth source.
+    image_source: object = None
 
 
 def CheckMissionPeriods(scenario: Scenario):
@@ -67,6 +70,7 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
     # The frame exposed at t_k arrives at t_k + latency: every update of
     # the controller half shifts by as much (docs/design.md §6).
     latency = scenario.station.camera_latency
+    image_source = None
     if scenario.vision.feature_source == "ground_truth":
         p_T = scenario.target.Points(scenario.seed)
         features = builder.AddSystem(GroundTruthFeatures(
@@ -80,6 +84,7 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
             builder, scenario, station.GetOutputPort("camera.rgb_image"),
             period=period, offset=latency + DETECTOR_OFFSET)
         features, p_T = source.system, source.p_T
+        image_source = source
     source = features
     vision = scenario.vision
     if vision.occlusion_start >= 0.0 and vision.occlusion_duration > 0.0:
@@ -159,4 +164,4 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
                         sink.GetInputPort(input_name))
     return ControllerHalf(features=features, estimator=estimator,
                           controller=controller, supervisor=supervisor,
-                          p_T=p_T)
+                          p_T=p_T, image_source=image_source)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.math import RigidTransform
 
+from uam_drake.recording.frames import FrameTap
 from uam_drake.scenario import Scenario
 from uam_drake.sensors.ground_truth import GroundTruthFeatures
 from uam_drake.sensors.rig_camera import AddRigCamera
@@ -32,12 +33,19 @@ class FeatureSource:
         camera_pose_input: the input port that takes X_WC (the free
             camera's pose), or None when the source reads an image port.
         zoom: the ZoomLens, or None.
+        image_port: the image output the source reads (after the zoom),
+            or None for the ground-truth source.
+        period: [s] the source's update period.
+        offset: [s] its update's offset within the period.
     """
 
     system: object
     p_T: np.ndarray
     camera_pose_input: object = None
     zoom: object = None
+    image_port: object = None
+    period: float = None
+    offset: float = 0.0
 
 
 def AddImageFeatureSource(builder, scenario: Scenario, image_port, *,
@@ -77,7 +85,8 @@ def AddImageFeatureSource(builder, scenario: Scenario, image_port, *,
         raise ValueError("AddImageFeatureSource needs the 'rendered' or "
                          "'planar_marker' feature source")
     builder.Connect(image_port, system.GetInputPort("rgb_image"))
-    return FeatureSource(system=system, p_T=p_T, zoom=zoom)
+    return FeatureSource(system=system, p_T=p_T, zoom=zoom,
+                         image_port=image_port, period=period, offset=offset)
 
 
 def AddFreeCameraFeatureSource(builder, scenario: Scenario,
@@ -93,10 +102,26 @@ def AddFreeCameraFeatureSource(builder, scenario: Scenario,
             period=period, seed=scenario.seed, X_WT=X_WT))
         return FeatureSource(system=system, p_T=p_T,
                              camera_pose_input=system.GetInputPort(
-                                 "camera_pose"))
+                                 "camera_pose"), period=period)
     frame, image = AddRigCamera(builder, scenario.camera,
                                 rate=scenario.free_camera.camera_rate,
                                 X_WT=X_WT)
     source = AddImageFeatureSource(builder, scenario, image, period=period)
     source.camera_pose_input = frame.GetInputPort("camera_pose")
     return source
+
+
+def AddFrameTap(builder, source, sink):
+    """A FrameTap on the image feature ``source`` (a FeatureSource: its
+    image port, at its period and offset, so it reads the frames it
+    reads); nothing for None (the ground-truth source has no image).
+    Returns the tap or None."""
+    if source is None or source.image_port is None:
+        return None
+    image = source.image_port.Allocate().get_value()
+    tap = builder.AddSystem(FrameTap(sink, width=image.width(),
+                                     height=image.height(),
+                                     period=source.period,
+                                     offset=source.offset))
+    builder.Connect(source.image_port, tap.GetInputPort("rgb_image"))
+    return tap

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
-from uam_drake.assembly.feature_sources import AddFreeCameraFeatureSource
+from uam_drake.assembly.feature_sources import (
+    AddFrameTap, AddFreeCameraFeatureSource)
 from uam_drake.control.estimator import MakeServoEstimator
 from uam_drake.plant.kinematic_camera import FreeCamera
 from uam_drake.scenario import Scenario, ValidateScenario
@@ -52,7 +53,8 @@ class FreeCameraDiagram:
     p_T: np.ndarray
 
 
-def MakeFreeCameraDiagram(scenario: Scenario) -> FreeCameraDiagram:
+def MakeFreeCameraDiagram(scenario: Scenario, *,
+                          frame_sink=None) -> FreeCameraDiagram:
     """Builds the free-camera diagram of ``scenario`` with loggers on the
     camera pose, the twist, α̂, the true α, the image error and the status.
 
@@ -60,7 +62,9 @@ def MakeFreeCameraDiagram(scenario: Scenario) -> FreeCameraDiagram:
     rendered camera on the ArUco rig into the detector (or the paper's
     planar-marker mode). With a rendered source, a noise-free
     GroundTruthFeatures of the same points is logged too (``features`` and
-    ``features_true``), so detection errors can be measured in the loop."""
+    ``features_true``), so detection errors can be measured in the loop.
+    With ``frame_sink`` and a rendered source, a FrameTap hands it every
+    frame the detector reads."""
     ValidateScenario(scenario)     # a scenario changed in Python, too
     servo = scenario.servo
     period = scenario.FreeCameraPeriod()
@@ -68,6 +72,8 @@ def MakeFreeCameraDiagram(scenario: Scenario) -> FreeCameraDiagram:
     X_WC0 = scenario.free_camera.initial_pose.ToRigidTransform()
     camera = builder.AddSystem(FreeCamera(X_WC0, period))
     source = AddFreeCameraFeatureSource(builder, scenario)
+    if frame_sink is not None:
+        AddFrameTap(builder, source, frame_sink)
     p_T = source.p_T
     features = source.system
     desired = (taught_features(scenario, p_T)

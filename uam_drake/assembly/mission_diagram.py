@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pydrake.systems.framework import DiagramBuilder
 
 from uam_drake.assembly.controller_half import AddControllerHalf, ControllerHalf
+from uam_drake.assembly.feature_sources import AddFrameTap
 from uam_drake.assembly.station import MakeUamStation
 from uam_drake.scenario import Scenario
 from uam_drake.signal_log import SignalLog
@@ -24,9 +25,12 @@ class MissionDiagram:
     log: SignalLog
 
 
-def MakeMissionDiagram(scenario: Scenario, *, meshcat=None) -> MissionDiagram:
+def MakeMissionDiagram(scenario: Scenario, *, meshcat=None,
+                       frame_sink=None) -> MissionDiagram:
     """The simulated station and the controller half, with their signals
-    logged at the mission period (one :class:`SignalLog`)."""
+    logged at the mission period (one :class:`SignalLog`); with
+    ``frame_sink`` and an image feature source, a :func:`AddFrameTap`
+    hands it every frame the source reads."""
     if (scenario.vision.feature_source != "ground_truth"
             and not scenario.station.render_camera):
         from uam_drake.errors import ScenarioError
@@ -37,6 +41,8 @@ def MakeMissionDiagram(scenario: Scenario, *, meshcat=None) -> MissionDiagram:
     builder = DiagramBuilder()
     station = builder.AddSystem(MakeUamStation(scenario, meshcat=meshcat))
     half = AddControllerHalf(builder, scenario, station)
+    if frame_sink is not None:
+        AddFrameTap(builder, half.image_source, frame_sink)
     period = scenario.MissionPeriod()
     ports = {
         "state": station.GetOutputPort("ground_truth.uam_state"),
@@ -68,3 +74,4 @@ def MakeMissionDiagram(scenario: Scenario, *, meshcat=None) -> MissionDiagram:
     diagram.set_name("uam_mission")
     return MissionDiagram(diagram=diagram, station=station, half=half,
                           log=log)
+

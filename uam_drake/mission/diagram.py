@@ -180,19 +180,20 @@ class MissionResult:
 
 def RunMission(scenario: Scenario, *, duration: float = None,
                progress: bool = False, meshcat=None, replay_path=None,
-               stop_phase: int = None) -> MissionResult:
+               stop_phase: int = None, recording=None) -> MissionResult:
     """Simulates the mission until it has landed (or ``duration``, default
     take-off + approach + the servo timeout + landing). With
     ``stop_phase`` (a phase of uam_drake.control.supervisor, e.g. LAND) it
     stops once the supervisor is in that phase instead (checked every
     simulated second, then 0.5 s more are logged); the samples before
-    are the same as a whole run's."""
+    are the same as a whole run's. With ``recording`` (a
+    :class:`uam_drake.mission.recording.MissionRecording`), the run is
+    recorded as it goes: its frames tapped, the new samples handed to it
+    after every simulated second; the caller closes it."""
     from pydrake.systems.analysis import Simulator
     from tqdm import tqdm
 
     from uam_drake.control.supervisor import LANDED
-    from uam_drake.geometry import pose_error
-    from uam_drake.geometry import vector_to_pose
 
     if duration is not None and not 0.0 < duration < math.inf:
         raise ValueError(f"RunMission: duration must be a finite number of "
@@ -203,12 +204,16 @@ def RunMission(scenario: Scenario, *, duration: float = None,
     if replay_path is not None and meshcat is None:
         from uam_drake.meshcat_server import StartMeshcat
         meshcat = StartMeshcat()
-    built = MakeMissionDiagram(scenario, meshcat=meshcat)
+    built = MakeMissionDiagram(
+        scenario, meshcat=meshcat,
+        frame_sink=None if recording is None else recording.OnFrame)
     simulator = Simulator(built.diagram)
     context = simulator.get_mutable_context()
     simulator.Initialize()
     if replay_path is not None:
         built.station.StartRecording()
+    if recording is not None:
+        recording.Start(built)
     if duration is None:
         duration = 30.0 + scenario.mission.servo_timeout + 20.0
     phase_port = built.half.supervisor.GetOutputPort("phase")
@@ -227,6 +232,8 @@ def RunMission(scenario: Scenario, *, duration: float = None,
             simulator.AdvanceTo(t_next)
             bar.update(t_next - t)
             t = t_next
+            if recording is not None:
+                recording.Advance(built, context)
             if phase_port.Eval(supervisor_context)[0] == stop_phase:
                 # Log a little of that phase, then stop.
                 simulator.AdvanceTo(t + 0.5)
@@ -235,20 +242,41 @@ def RunMission(scenario: Scenario, *, duration: float = None,
                 break
     if replay_path is not None:
         built.station.WriteReplay(replay_path)
+    if recording is not None:
+        recording.Advance(built, context)
     time, logs = built.log.Read(context)
-    X_WT = scenario.station.target_pose.ToRigidTransform()
-    X_WCd = X_WT.multiply(scenario.servo.desired_camera_pose.ToRigidTransform())
-    errors = np.array([pose_error(vector_to_pose(x), X_WCd)
-                       for x in logs["camera_pose"]])
-    parts = built.station.parts
-    q = logs["state"][:, 7:13]
-    violation = np.maximum(np.maximum(q - parts.arm_upper,
-                                      parts.arm_lower - q), 0.0).max(axis=1)
-    obstacles = logs["obstacles"].reshape(len(time), -1, 3)
+    rows = MissionRows(logs, scenario, built.station.parts)
     monitor = built.station.contact_monitor
     events = monitor.Events(monitor.GetMyContextFromRoot(context))
     return MissionResult(
-        time=time, phase=logs["phase"][:, 0].round().astype(int),
+        time=time, **rows,
+        focal_length_true=scenario.camera.focal_length,
+        criteria=scenario.success, collision_events=events,
+        principal_point_true=tuple(scenario.camera.principal_point),
+        distortion_true=tuple(scenario.camera.distortion))
+
+
+def MissionRows(logs: dict, scenario: Scenario, parts) -> dict:
+    """The :class:`MissionResult` time series of the mission diagram's raw
+    log samples ``logs`` ({port name: (n, size)}, any n ≥ 0, e.g. the new
+    ones of a recording): the true camera error to the goal, the arm's
+    joint-limit violation (``parts``: the station's UamPlant), the
+    nearest obstacle and the rest as logged."""
+    from uam_drake.geometry import pose_error, vector_to_pose
+
+    n = len(logs["phase"])
+    X_WT = scenario.station.target_pose.ToRigidTransform()
+    X_WCd = X_WT.multiply(
+        scenario.servo.desired_camera_pose.ToRigidTransform())
+    errors = np.array([pose_error(vector_to_pose(x), X_WCd)
+                       for x in logs["camera_pose"]]).reshape(n, 2)
+    q = logs["state"][:, 7:13]
+    violation = np.maximum(np.maximum(q - parts.arm_upper,
+                                      parts.arm_lower - q), 0.0).max(
+        axis=1, initial=0.0)
+    obstacles = logs["obstacles"].reshape(n, -1, 3)
+    return dict(
+        phase=logs["phase"][:, 0].round().astype(int),
         camera_pose=logs["camera_pose"], position_error=errors[:, 0],
         orientation_error=errors[:, 1], error_estimate=logs["error_estimate"],
         state=logs["state"], base_command=logs["command_base"],
@@ -258,13 +286,8 @@ def RunMission(scenario: Scenario, *, duration: float = None,
         obstacle_distance=np.linalg.norm(obstacles, axis=2).min(axis=1),
         joint_limit_violation=violation, mission_state=logs["mission"],
         diagnostics=logs["diagnostics"],
-        task_velocities=logs["task_velocities"].reshape(len(time), -1, 10),
-        fault=logs["fault"][:, 0],
-        focal_length_true=scenario.camera.focal_length,
-        criteria=scenario.success,
-        collisions=logs["collisions"][:, 0], collision_events=events,
+        task_velocities=logs["task_velocities"].reshape(n, -1, 10),
+        fault=logs["fault"][:, 0], collisions=logs["collisions"][:, 0],
         obstacle_vectors=obstacles,
-        wind_velocity=logs.get("wind", np.zeros((len(time), 3))),
-        intrinsics=logs["intrinsics"], intrinsics_std=logs["intrinsics_std"],
-        principal_point_true=tuple(scenario.camera.principal_point),
-        distortion_true=tuple(scenario.camera.distortion))
+        wind_velocity=logs.get("wind", np.zeros((n, 3))),
+        intrinsics=logs["intrinsics"], intrinsics_std=logs["intrinsics_std"])

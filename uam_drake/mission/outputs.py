@@ -95,13 +95,19 @@ def ControlPointPixels(result: MissionResult, scenario: Scenario):
     """(T, 4, 2) the true image of the four UPnP control points c_j (the
     points the UIBVS law servos, docs/equations.md §3) from the logged
     camera pose with the true α, and (4, 2) their image at the desired pose."""
+    return ControlPointPixelsOf(result.camera_pose, scenario)
+
+
+def ControlPointPixelsOf(camera_pose: np.ndarray, scenario: Scenario):
+    """:func:`ControlPointPixels` of the camera pose rows ``camera_pose``
+    (T, 7) X_WC [p, quaternion wxyz]."""
     from uam_drake.geometry import vector_to_pose
     from uam_drake.vision.upnp import prepare_target
     c_T = prepare_target(TargetPoints(scenario)).control_points_T
     X_WT = scenario.station.target_pose.ToRigidTransform()
     X_TCd = scenario.servo.desired_camera_pose.ToRigidTransform()
     camera = scenario.camera
-    poses = [vector_to_pose(x) for x in result.camera_pose]
+    poses = [vector_to_pose(x) for x in camera_pose]
     pixels = _project_all(c_T, poses, X_WT, camera.focal_length,
                           camera.principal_point)
     goal = _project_all(c_T, [X_WT.multiply(X_TCd)], X_WT,
@@ -357,7 +363,6 @@ def PlotMission(result: MissionResult, scenario: Scenario, folder: Path):
 
 def MissionLog(result: MissionResult, scenario: Scenario):
     """(arrays, columns, axes) of the mission's ``log.npz``."""
-    features, visibility = C.FeatureNames(FeaturePointNames(scenario))
     pixels, goal = ControlPointPixels(result, scenario)
     arrays = dict(
         time=result.time, phase=result.phase, camera_pose=result.camera_pose,
@@ -375,6 +380,13 @@ def MissionLog(result: MissionResult, scenario: Scenario):
         collisions=result.collisions,
         control_point_pixels=pixels, desired_control_point_pixels=goal,
         intrinsics=result.intrinsics, intrinsics_std=result.intrinsics_std)
+    columns, axes = MissionLogColumns(scenario)
+    return arrays, columns, axes
+
+
+def MissionLogColumns(scenario: Scenario):
+    """(columns, axes) of the mission's ``log.npz`` arrays."""
+    features, visibility = C.FeatureNames(FeaturePointNames(scenario))
     columns = dict(
         time=C.TIME, phase=C.PHASE, camera_pose=C.Pose("WC"),
         position_error=C.POSITION_ERROR,
@@ -393,7 +405,7 @@ def MissionLog(result: MissionResult, scenario: Scenario):
     axes = dict(
         task_velocities=C.TASK_VELOCITIES_AXES,
         control_point_pixels=C.CONTROL_POINT_PIXELS_AXES)
-    return arrays, columns, axes
+    return columns, axes
 
 
 def FailureReasons(result: MissionResult, scenario: Scenario,
