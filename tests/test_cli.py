@@ -10,7 +10,7 @@ import pytest
 from uam_drake.cli import MakeParser, main
 
 SUBCOMMANDS = ["simulate", "sweep", "analyze", "free-camera", "fig2",
-               "benchmark", "deploy", "sitl"]
+               "benchmark", "export", "deploy", "sitl"]
 
 
 def assert_log_has_columns(path):

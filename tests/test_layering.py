@@ -6,7 +6,8 @@ DAG.
   signal_log, leaf_system, linalg, seeded_noise, plot_style;
 - pieces: plant (the simulated plant), sensors (simulated sensors),
   vision (perception), control, hardware (drivers and the hardware
-  station); each takes its own configuration types, in its ``config``
+  station), recording (run.mcap and its ROS 2 bag; it imports only the
+  bottom); each takes its own configuration types, in its ``config``
   module (which imports only the bottom, other ``config`` modules and its
   own folder), and never reads the scenario;
 - configuration: scenario (it aggregates the pieces' configuration types);
@@ -37,6 +38,8 @@ RULES = [
     ("control", ("plant", "hardware", "sensors") + ABOVE_PIECES),
     ("vision", ("control", "plant", "hardware", "sensors") + ABOVE_PIECES),
     ("sensors", ("control", "hardware", "plant") + ABOVE_PIECES),
+    ("recording", ("plant", "control", "hardware", "sensors", "vision")
+     + ABOVE_PIECES),
     ("scenario", ("assembly",) + APPLICATIONS),
     ("assembly", APPLICATIONS),
 ]

@@ -6,6 +6,7 @@
     uam-drake free-camera [SCENARIO.yaml] [--out DIR] [--no-replay]
     uam-drake fig2 [--out DIR] [--seeds N] [--jobs J]
     uam-drake benchmark [--out FILE]
+    uam-drake export --ros2 RUN_DIR --out BAG_DIR
     uam-drake deploy HARDWARE.yaml [--engage] [--wait S] [--duration S] [--out DIR] [--camera-calibration FILE] [--speedup N]
     uam-drake sitl [SCENARIO.yaml] [--mavlink udpout:127.0.0.1:PORT] [--write-hardware FILE] [--speedup N]
     uam-drake --version
@@ -51,6 +52,8 @@ EXIT_FAILED = 1       # ran, but the mission/servo failed or a run crashed
 EXIT_USAGE = 2        # a user error: nothing (or nothing useful) was run
 EXIT_INTERNAL = 3     # a bug: the traceback is printed
 LOG_LEVELS = ("debug", "info", "warning", "error")
+# The recording simulate and free-camera write (uam_drake.recording).
+RUN_MCAP = "run.mcap"
 
 _log = logging.getLogger("uam_drake.cli")    # also when run as __main__
 _handler = None
@@ -136,16 +139,25 @@ def _simulate(args) -> int:
     from uam_drake.mission.diagram import RunMission
 
     scenario = _load(args.scenario, args.features, meshcat=args.meshcat)
-    out = _out_dir(args.out, ["replay.html"] if args.no_replay else [])
-    result = RunMission(scenario, duration=args.duration,
-                        progress=not args.no_progress,
-                        replay_path=None if args.no_replay
-                        else out / "replay.html")
+    out = _out_dir(args.out, (["replay.html"] if args.no_replay else [])
+                   + ([RUN_MCAP] if args.no_mcap else []))
+    recording = None
+    if not args.no_mcap:
+        from uam_drake.mission.recording import MissionRecording
+        recording = MissionRecording(scenario, out / RUN_MCAP)
+    try:
+        result = RunMission(scenario, duration=args.duration,
+                            progress=not args.no_progress,
+                            replay_path=None if args.no_replay
+                            else out / "replay.html", recording=recording)
+    finally:
+        _close_recording(recording)
     summary = WriteMissionOutputs(result, scenario, out)
     _log.info("wrote %s/: summary.json, log.npz, pose_error.png, "
               "actuator_velocities.png, task_velocities.png, "
-              "focal_length.png, image_trajectories.png%s", out,
-              "" if args.no_replay else ", replay.html")
+              "focal_length.png, image_trajectories.png%s%s", out,
+              "" if args.no_replay else ", replay.html",
+              "" if args.no_mcap else f", {RUN_MCAP}")
     for reason in FailureReasons(result, scenario, summary):
         _log.warning("mission failed: %s", reason)
     _print_result(summary)
@@ -301,15 +313,51 @@ def _free_camera(args) -> int:
     scenario = _load(args.scenario or "free_camera.yaml")
     if args.duration is not None:
         scenario.free_camera.duration = args.duration
-    out = _out_dir(args.out, ["replay.html"] if args.no_replay else [])
-    result = RunFreeCamera(scenario)
+    out = _out_dir(args.out, (["replay.html"] if args.no_replay else [])
+                   + ([RUN_MCAP] if args.no_mcap else []))
+    recording = None
+    if not args.no_mcap:
+        from uam_drake.free_camera.recording import FreeCameraRecording
+        recording = FreeCameraRecording(scenario, out / RUN_MCAP)
+    try:
+        result = RunFreeCamera(scenario, recording=recording)
+    finally:
+        _close_recording(recording)
     summary = WriteRunOutputs(result, scenario, result.p_T, out,
                               replay=not args.no_replay)
     _log.info("wrote %s/: summary.json, log.npz, pose_error.png, "
-              "camera_twist.png, focal_length.png, image_trajectories.png%s",
-              out, "" if args.no_replay else ", replay.html")
+              "camera_twist.png, focal_length.png, image_trajectories.png"
+              "%s%s", out, "" if args.no_replay else ", replay.html",
+              "" if args.no_mcap else f", {RUN_MCAP}")
     _print_result(summary)
     return EXIT_OK if summary["success"] else EXIT_FAILED
+
+
+def _close_recording(recording):
+    """Closes a run's recording (its summary and footer written) and
+    reports what it could not write."""
+    if recording is None:
+        return
+    stats = recording.Close()
+    if stats["errors"] or stats["dropped"]:
+        _log.warning("%s: %d write errors, %d frames dropped", RUN_MCAP,
+                     stats["errors"], stats["dropped"])
+
+
+def _export(args) -> int:
+    from uam_drake.recording.ros2 import ExportError, ExportRos2
+
+    if importlib.util.find_spec("rosbags") is None:
+        raise UsageError("export --ros2 needs the rosbags library, an "
+                         "optional extra: pip install 'uam-drake[ros2]'")
+    try:
+        report = ExportRos2(args.ros2, args.out)
+    except ExportError as e:
+        raise UsageError(f"export --ros2 {args.ros2}: {e}") from None
+    _log.info("wrote the ROS 2 bag %s/ (%d messages on %d topics)",
+              args.out, report["messages"], len(report["topics"]))
+    _print_result(report)
+    return EXIT_OK
 
 
 def _fig2(args) -> int:
@@ -554,6 +602,19 @@ def MakeParser() -> argparse.ArgumentParser:
     _AddBenchmarkArguments(p)
 
     p = verb(
+        "export", help="a run's recording as a ROS 2 bag",
+        description="Writes the run.mcap of RUN_DIR (simulate, "
+                    "free-camera) as a rosbag2 folder with MCAP storage "
+                    "(metadata.yaml and BAG_DIR.mcap) of standard ROS 2 "
+                    "messages — sensor_msgs/CompressedImage, "
+                    "sensor_msgs/CameraInfo, tf2_msgs/TFMessage, "
+                    "geometry_msgs/PoseStamped of the camera, "
+                    "std_msgs/Float64MultiArray of every log array — so "
+                    "`ros2 bag play` feeds a ROS 2 graph. Needs the "
+                    "rosbags library (pip install 'uam-drake[ros2]').")
+    _AddExportArguments(p)
+
+    p = verb(
         "deploy", help="fly the controller half on the hardware station",
         description="Runs the controller half (the same as in simulate) "
                     "against the hardware station of HARDWARE.yaml "
@@ -596,6 +657,7 @@ def _AddSimulateArguments(p):
                         "landed, or the servo timeout)")
     p.add_argument("--no-replay", action="store_true",
                    help="skip the Meshcat HTML replay")
+    _no_mcap(p)
     _meshcat(p)
     _no_progress(p)
     p.set_defaults(run=_simulate)
@@ -698,6 +760,7 @@ def _AddFreeCameraArguments(p):
                    help="override free_camera.duration [s]")
     p.add_argument("--no-replay", action="store_true",
                    help="skip the Meshcat HTML replay")
+    _no_mcap(p)
     p.set_defaults(run=_free_camera)
 
 
@@ -781,6 +844,23 @@ def _features(parser, default=None, help="override vision.feature_source"):
                         default=default,
                         metavar="{rendered,ground-truth,planar-marker}",
                         help=help + " (- or _ both work)")
+
+
+def _no_mcap(parser):
+    parser.add_argument("--no-mcap", action="store_true",
+                        help="skip run.mcap, the recording for Foxglove "
+                             "(camera frames, detections, transforms, "
+                             "scene, every log array; README 'Look at a "
+                             "run')")
+
+
+def _AddExportArguments(p):
+    p.add_argument("--ros2", required=True, metavar="RUN_DIR",
+                   help="a run's output folder (its run.mcap) to export as "
+                        "a ROS 2 bag")
+    p.add_argument("--out", required=True, metavar="BAG_DIR",
+                   help="the bag folder to write (must not exist)")
+    p.set_defaults(run=_export)
 
 
 def _meshcat(parser):

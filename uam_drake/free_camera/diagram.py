@@ -88,41 +88,33 @@ class FreeCameraResult:
             if np.any(np.isfinite(self.detection_error)) else None)
 
 
-def RunFreeCamera(scenario: Scenario) -> FreeCameraResult:
-    """Simulates the free-camera diagram for ``free_camera.duration``."""
-    built = MakeFreeCameraDiagram(scenario)
+def RunFreeCamera(scenario: Scenario, *, recording=None) -> FreeCameraResult:
+    """Simulates the free-camera diagram for ``free_camera.duration``.
+    With ``recording`` (a
+    :class:`uam_drake.free_camera.recording.FreeCameraRecording`) the run
+    is recorded as it goes: its frames tapped, the new samples handed to
+    it after every simulated second; the caller closes it."""
+    built = MakeFreeCameraDiagram(
+        scenario, frame_sink=None if recording is None else recording.OnFrame)
     simulator = Simulator(built.diagram)
     context = simulator.get_mutable_context()
     simulator.Initialize()
-    simulator.AdvanceTo(scenario.free_camera.duration)
+    duration = scenario.free_camera.duration
+    if recording is None:
+        simulator.AdvanceTo(duration)
+    else:
+        recording.Start(built)
+        t = 0.0
+        while t < duration - 1e-9:
+            t = min(t + 1.0, duration)
+            simulator.AdvanceTo(t)
+            recording.Advance(built, context)
     time, logs = built.log.Read(context)
-    poses = [vector_to_pose(x) for x in logs["pose"]]
+    rows = FreeCameraRows(logs, scenario, built.p_T)
     X_TCd = scenario.servo.desired_camera_pose.ToRigidTransform()
-    errors = np.array([pose_error(X, X_TCd) for X in poses])
     c_T = prepare_target(built.p_T).control_points_T
-    alpha_true = logs["focal_length_true"][:, 0]
-    zoom = logs["zoom"][:, 0] if "zoom" in logs else np.ones_like(
-        alpha_true)
-    # An image zoom scales the effective focal length and the true image
-    # about the principal point.
-    alpha_true = alpha_true * zoom
-    pp = np.asarray(scenario.camera.principal_point, dtype=float)
-    uv = logs["features"].reshape(len(time), -1, 2)
-    uv_true = pp + zoom[:, None, None] * (
-        logs["features_true"].reshape(len(time), -1, 2) - pp)
-    both = ((logs["visibility"] > 0.5)
-            & (logs["visibility_true"] > 0.5))
-    detection_error = np.full(len(time), np.nan)
-    for i in range(len(time)):
-        if both[i].any():
-            detection_error[i] = np.median(np.linalg.norm(
-                uv[i][both[i]] - uv_true[i][both[i]], axis=1))
-    pixels = np.full((len(poses), 4, 2), np.nan)
-    for i, X in enumerate(poses):
-        c_C = X.inverse().multiply(c_T.T).T
-        if np.all(c_C[:, 2] > 0):
-            pixels[i] = project(c_C, alpha_true[i],
-                                scenario.camera.principal_point)
+    errors = np.stack([rows["position_error"], rows["orientation_error"]],
+                      axis=1)
     tolerances = scenario.success
     inside = ((errors[:, 0] < tolerances.position_tolerance)
               & (errors[:, 1] < tolerances.orientation_tolerance))
@@ -133,14 +125,49 @@ def RunFreeCamera(scenario: Scenario) -> FreeCameraResult:
         first = outside[-1] + 1 if outside.size else 0
         time_to_target = float(time[first])
     return FreeCameraResult(
-        time=time, position_error=errors[:, 0],
-        orientation_error=errors[:, 1], twist=logs["twist"],
-        focal_length=logs["focal_length"][:, 0],
-        focal_length_true=alpha_true, status=logs["status"][:, 0],
-        control_point_pixels=pixels, pose=logs["pose"],
-        desired_pose=X_TCd,
+        time=time, **rows, desired_pose=X_TCd,
         desired_control_point_pixels=project(
             X_TCd.inverse().multiply(c_T.T).T, scenario.camera.focal_length,
             scenario.camera.principal_point),
-        p_T=built.p_T, detection_error=detection_error, success=success,
-        time_to_target=time_to_target)
+        p_T=built.p_T, success=success, time_to_target=time_to_target)
+
+
+def FreeCameraRows(logs: dict, scenario: Scenario, p_T) -> dict:
+    """The :class:`FreeCameraResult` time series of the free-camera
+    diagram's raw log samples ``logs`` ({port name: (n, size)}, any n ≥ 0):
+    the true camera error to the goal, the true α (zoom included), the
+    control points' true image, the detection error."""
+    n = len(logs["pose"])
+    poses = [vector_to_pose(x) for x in logs["pose"]]
+    X_TCd = scenario.servo.desired_camera_pose.ToRigidTransform()
+    errors = np.array([pose_error(X, X_TCd) for X in poses]).reshape(n, 2)
+    c_T = prepare_target(p_T).control_points_T
+    alpha_true = logs["focal_length_true"][:, 0]
+    zoom = logs["zoom"][:, 0] if "zoom" in logs else np.ones_like(
+        alpha_true)
+    # An image zoom scales the effective focal length and the true image
+    # about the principal point.
+    alpha_true = alpha_true * zoom
+    pp = np.asarray(scenario.camera.principal_point, dtype=float)
+    uv = logs["features"].reshape(n, -1, 2)
+    uv_true = pp + zoom[:, None, None] * (
+        logs["features_true"].reshape(n, -1, 2) - pp)
+    both = ((logs["visibility"] > 0.5)
+            & (logs["visibility_true"] > 0.5))
+    detection_error = np.full(n, np.nan)
+    for i in range(n):
+        if both[i].any():
+            detection_error[i] = np.median(np.linalg.norm(
+                uv[i][both[i]] - uv_true[i][both[i]], axis=1))
+    pixels = np.full((n, 4, 2), np.nan)
+    for i, X in enumerate(poses):
+        c_C = X.inverse().multiply(c_T.T).T
+        if np.all(c_C[:, 2] > 0):
+            pixels[i] = project(c_C, alpha_true[i],
+                                scenario.camera.principal_point)
+    return dict(
+        position_error=errors[:, 0], orientation_error=errors[:, 1],
+        twist=logs["twist"], focal_length=logs["focal_length"][:, 0],
+        focal_length_true=alpha_true, status=logs["status"][:, 0],
+        control_point_pixels=pixels, pose=logs["pose"],
+        detection_error=detection_error)

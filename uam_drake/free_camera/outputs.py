@@ -42,6 +42,12 @@ def RunLog(result: FreeCameraResult):
         control_point_pixels=result.control_point_pixels,
         desired_control_point_pixels=result.desired_control_point_pixels,
         pose=result.pose, detection_error=result.detection_error)
+    columns, axes = RunLogColumns()
+    return arrays, columns, axes
+
+
+def RunLogColumns():
+    """(columns, axes) of the free-camera ``log.npz`` arrays."""
     columns = dict(
         time=C.TIME,
         position_error=["true camera position error |p_TC - p_TCd| [m]"],
@@ -54,7 +60,7 @@ def RunLog(result: FreeCameraResult):
         detection_error=["median feature error against the true image, "
                          "over the points seen (NaN none) [px]"])
     axes = dict(control_point_pixels=C.CONTROL_POINT_PIXELS_AXES)
-    return arrays, columns, axes
+    return columns, axes
 
 
 def WriteLog(result: FreeCameraResult, path: Path):

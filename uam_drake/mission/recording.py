@@ -1,5 +1,5 @@
 """``run.mcap`` of a simulated mission (:class:`MissionRecording`), written
-as it flies through :class:`~uam_drake.recording.recorder.McapRecorder`.
+as it flies (:class:`~uam_drake.recording.run.RunRecording`).
 
 Channels (log time = simulated time; README "Look at a run"):
 
@@ -24,22 +24,25 @@ Channels (log time = simulated time; README "Look at a run"):
 """
 
 import numpy as np
+from pydrake.math import RigidTransform
 
 from uam_drake.recording import messages as M
-from uam_drake.recording.recorder import (
-    JsonSchema, McapRecorder, NanoSeconds)
+from uam_drake.recording.recorder import JsonText, NanoSeconds
+from uam_drake.recording.run import (
+    TARGET, WORLD, Deletion, RunRecording, SceneUpdate, ShapeEntity,
+    TargetEntity)
 from uam_drake.scenario import Scenario
 
 #: The log.npz arrays that are not per-sample series.
 NOT_SERIES = ("time", "desired_control_point_pixels")
 WIND_COLUMNS = [f"wind.{a} [m/s]" for a in "xyz"]
-WORLD = "world"
-TARGET = "target"
 CAMERA_FRAME = "camera_link"
+PHASE_TOPIC = "/mission/phase"
 
 
-def _series(scenario: Scenario) -> dict:
-    """{log name: Series} of a mission's recording."""
+def MissionSeries(scenario: Scenario) -> dict:
+    """{log name: Series} of a mission's recording: the per-sample arrays
+    of its log.npz and the wind."""
     from uam_drake import log_columns as C
     from uam_drake.mission.outputs import MissionLogColumns
     columns, _ = MissionLogColumns(scenario)
@@ -54,125 +57,70 @@ def _series(scenario: Scenario) -> dict:
     return series
 
 
-class MissionRecording:
+class MissionRecording(RunRecording):
     """The recording of one mission to ``path`` (see the module
     docstring); hand it to :func:`~uam_drake.mission.diagram.RunMission`
     as ``recording``, then :meth:`Close` it."""
 
-    def __init__(self, scenario: Scenario, path, *, flush_period=None,
-                 when_full: str = "wait"):
-        from foxglove.channels import (
-            CameraCalibrationChannel, CompressedImageChannel,
-            FrameTransformsChannel, ImageAnnotationsChannel,
-            SceneUpdateChannel)
-
+    def __init__(self, scenario: Scenario, path, *, kind="simulate",
+                 **options):
         from uam_drake.mission.outputs import ControlPointPixelsOf
         self.scenario = scenario
-        options = {} if flush_period is None else dict(
-            flush_period=flush_period)
-        self.recorder = rec = McapRecorder(
-            path, when_full=when_full, metadata=dict(run=dict(
-                kind="simulate", seed=scenario.seed,
-                feature_source=scenario.vision.feature_source)), **options)
-        self.series = _series(scenario)
-        self.image = rec.Channel("/camera/image", CompressedImageChannel)
-        self.calibration = rec.Channel("/camera/calibration",
-                                       CameraCalibrationChannel)
-        self.annotations = rec.Channel("/camera/annotations",
-                                       ImageAnnotationsChannel)
-        self.tf = rec.Channel("/tf", FrameTransformsChannel)
-        self.scene = rec.Channel("/scene", SceneUpdateChannel)
-        self.phase = rec.JsonChannel("/mission/phase", dict(
+        super().__init__(
+            path, MissionSeries(scenario), width=scenario.camera.width,
+            height=scenario.camera.height, camera_frame=CAMERA_FRAME,
+            kind=kind, metadata=dict(
+                seed=scenario.seed,
+                feature_source=scenario.vision.feature_source), **options)
+        self.phase = self.recorder.JsonChannel(PHASE_TOPIC, dict(
             title="uam_drake.mission.phase", type="object", properties=dict(
                 phase=dict(type="integer", description="phase code"),
                 name=dict(type="string", description="phase name"))))
-        self.json = {name: rec.JsonChannel(f"/log/{name}", JsonSchema(
-            f"uam_drake.log.{name}", s.schema_fields()))
-            for name, s in self.series.items()}
         self._desired = ControlPointPixelsOf(np.zeros((0, 7)), scenario)[1]
-        self._frames = []            # frame times [s], in order
-        self._rows = 0               # log samples recorded
-        self._plant = None
-
-    # --- the run's side (simulator thread) ---------------------------------
-
-    def OnFrame(self, t: float, rgba: np.ndarray):
-        """The FrameTap's sink: queues the frame's JPEG."""
-        self._frames.append(t)
-        channel = self.image
-        self.recorder.Submit(lambda: channel.log(
-            M.CompressedJpeg(t, CAMERA_FRAME, rgba),
-            log_time=NanoSeconds(t)), droppable=True)
+        self._scheduled = [i for i, o in enumerate(scenario.station.obstacles)
+                           if o.scheduled()]
 
     def Start(self, built):
-        """The plant context the transforms are computed in, and the
-        static scene."""
+        """The plant context the transforms are computed in (used on the
+        writer thread only), and the scene at t = 0."""
         parts = built.station.parts
-        self._plant = parts.plant
-        self._uam = parts.uam
+        self._plant, self._uam = parts.plant, parts.uam
         self._plant_context = parts.plant.CreateDefaultContext()
-        scenario = self.scenario
-        entities = SceneEntities(scenario, t=0.0)
-        self.recorder.Submit(lambda: self.scene.log(
-            M_SceneUpdate(entities), log_time=0))
+        self.SubmitScene(0.0, SceneEntities(self.scenario, 0.0))
 
     def Advance(self, built, context):
         """Queues the log samples logged since the last call."""
         from uam_drake.mission.diagram import MissionRows
         from uam_drake.mission.outputs import ControlPointPixelsOf
-        time, logs = built.log.Read(context)
-        new = slice(self._rows, len(time))
-        if new.start >= new.stop:
+        new = self.NewRows(built, context)
+        if new is None:
             return
-        self._rows = new.stop
-        rows = MissionRows({k: v[new] for k, v in logs.items()},
-                           self.scenario, built.station.parts)
+        t, logs = new
+        rows = MissionRows(logs, self.scenario, built.station.parts)
         rows["control_point_pixels"] = ControlPointPixelsOf(
             rows["camera_pose"], self.scenario)[0]
-        t = time[new].copy()
-        frames = np.asarray(self._frames)
-        self.recorder.Submit(lambda: self._Write(t, rows, frames))
+        camera_rows = dict(features=rows["features"],
+                           visibility=rows["visibility"],
+                           intrinsics=rows["intrinsics"],
+                           control_uv=rows["control_point_pixels"],
+                           desired_uv=self._desired)
+        X_WT = self.scenario.station.target_pose.ToRigidTransform()
 
-    def Close(self):
-        self.recorder.Close()
-        return self.recorder.stats()
+        def transforms(i):
+            return self._Transforms(rows["state"][i]) + [
+                (WORLD, TARGET, X_WT)]
 
-    # --- the writer thread ---------------------------------------------
-
-    def _Write(self, t, rows, frames):
-        scenario = self.scenario
-        camera = scenario.camera
-        X_WT = scenario.station.target_pose.ToRigidTransform()
-        scheduled = [o for o in scenario.station.obstacles if o.scheduled()]
-        for i, ti in enumerate(t):
+        def extra(i, ti):
             ns = NanoSeconds(ti)
-            for name, series in self.series.items():
-                self.json[name].log(M_Json(series.Message(rows[name][i])),
-                                    log_time=ns)
             phase = int(rows["phase"][i])
-            self.phase.log(M_Json(dict(phase=phase,
-                                       name=_PhaseName(phase))),
+            self.phase.log(JsonText(dict(phase=phase,
+                                         name=_PhaseName(phase))),
                            log_time=ns)
-            self.tf.log(M.FrameTransforms(
-                ti, self._Transforms(rows["state"][i]) + [
-                    (WORLD, TARGET, X_WT)]), log_time=ns)
-            # The features of sample i came from the newest frame up to it.
-            k = np.searchsorted(frames, ti, side="right") - 1
-            tf = float(frames[k]) if k >= 0 else float(ti)
-            uv = rows["features"][i].reshape(-1, 2)
-            seen = rows["visibility"][i] > 0.5
-            self.annotations.log(M.ImageAnnotations(
-                tf, uv[seen], rows["control_point_pixels"][i],
-                self._desired), log_time=NanoSeconds(tf))
-            calibration = M.CameraCalibration(
-                tf, CAMERA_FRAME, camera.width, camera.height,
-                rows["intrinsics"][i])
-            if calibration is not None:
-                self.calibration.log(calibration, log_time=NanoSeconds(tf))
-            if scheduled:
-                self.scene.log(M_SceneUpdate(
-                    ObstacleEntities(scenario, ti, scheduled_only=True)),
-                    log_time=ns)
+            if self._scheduled:
+                self.scene.log(SceneUpdate(ObstacleEntities(
+                    self.scenario, ti, scheduled_only=True)), log_time=ns)
+
+        self.SubmitRows(t, rows, camera_rows, transforms, extra)
 
     def _Transforms(self, state) -> list:
         """[(parent, child, X_PC)] of every joint of the UAM at ``state``
@@ -181,91 +129,20 @@ class MissionRecording:
         plant.SetPositions(context, self._uam,
                            np.asarray(state)[:plant.num_positions(self._uam)])
         out = []
+        world = plant.world_body().index()
         for index in plant.GetJointIndices(self._uam):
             joint = plant.get_joint(index)
             parent, child = joint.parent_body(), joint.child_body()
             X_PC = plant.CalcRelativeTransform(
                 context, parent.body_frame(), child.body_frame())
-            out.append((WORLD if parent.index() == plant.world_body().index()
-                        else parent.name(), child.name(), X_PC))
+            out.append((WORLD if parent.index() == world else parent.name(),
+                        child.name(), X_PC))
         return out
 
 
 def _PhaseName(phase: int) -> str:
     from uam_drake.control.supervisor import PHASE_NAMES
     return PHASE_NAMES[phase] if 0 <= phase < len(PHASE_NAMES) else "?"
-
-
-def M_Json(message: dict) -> bytes:
-    from uam_drake.recording.recorder import JsonText
-    return JsonText(message)
-
-
-def M_SceneUpdate(entities):
-    from foxglove.messages import SceneUpdate
-    return SceneUpdate(entities=[e for e in entities if e is not None
-                                 and not isinstance(e, _Deletion)],
-                       deletions=[e.message for e in entities
-                                  if isinstance(e, _Deletion)])
-
-
-class _Deletion:
-    def __init__(self, t, entity_id):
-        from foxglove.messages import SceneEntityDeletion
-        self.message = SceneEntityDeletion(timestamp=M.Timestamp(t),
-                                           id=entity_id)
-
-
-def TargetEntity(p_T, t: float = 0.0, frame: str = TARGET):
-    """The target's points as small spheres in ``frame``, and each
-    marker's outline when they are a rig's corners (four per marker)."""
-    from foxglove.messages import (
-        LinePrimitive, LinePrimitiveLineType, Point3, SceneEntity,
-        SpherePrimitive)
-    from pydrake.math import RigidTransform
-    p_T = np.asarray(p_T, dtype=float).reshape(-1, 3)
-    spheres = [SpherePrimitive(pose=M.Pose(RigidTransform(p)),
-                               size=M.Vector3([0.012] * 3),
-                               color=M.Color(0.9, 0.2, 0.1))
-               for p in p_T]
-    lines = []
-    if len(p_T) % 4 == 0:
-        from uam_drake import log_columns as C
-        names = C.TargetPointNames(p_T)
-        if names and names[0].startswith("m") and ".tl" in names[0]:
-            for m in range(len(p_T) // 4):
-                lines.append(LinePrimitive(
-                    type=LinePrimitiveLineType.LineLoop, thickness=0.004,
-                    points=[Point3(x=float(x), y=float(y), z=float(z))
-                            for x, y, z in p_T[4 * m:4 * m + 4]],
-                    color=M.Color(0.05, 0.05, 0.05)))
-    return SceneEntity(timestamp=M.Timestamp(t), frame_id=frame,
-                       id="target", spheres=spheres, lines=lines)
-
-
-def _ObstacleEntity(obstacle, index: int, t: float, p_W=None):
-    from foxglove.messages import (
-        CubePrimitive, CylinderPrimitive, SceneEntity, SpherePrimitive)
-    from pydrake.math import RigidTransform
-    X = obstacle.pose.ToRigidTransform()
-    if p_W is not None:
-        X = RigidTransform(X.rotation(), p_W)
-    color = M.Color(0.6, 0.6, 0.65, 0.8)
-    pose = M.Pose(X)
-    size = list(obstacle.size)
-    kwargs = {}
-    if obstacle.shape == "box":
-        kwargs["cubes"] = [CubePrimitive(pose=pose, size=M.Vector3(size),
-                                         color=color)]
-    elif obstacle.shape == "sphere":
-        kwargs["spheres"] = [SpherePrimitive(
-            pose=pose, size=M.Vector3([2 * size[0]] * 3), color=color)]
-    else:
-        kwargs["cylinders"] = [CylinderPrimitive(
-            pose=pose, size=M.Vector3([2 * size[0], 2 * size[0], size[1]]),
-            bottom_scale=1.0, top_scale=1.0, color=color)]
-    return SceneEntity(timestamp=M.Timestamp(t), frame_id=WORLD,
-                       id=f"obstacle_{index}", **kwargs)
 
 
 def ObstacleEntities(scenario: Scenario, t: float, *,
@@ -276,32 +153,35 @@ def ObstacleEntities(scenario: Scenario, t: float, *,
         obstacle_active, scheduled_translation)
     out = []
     for i, obstacle in enumerate(scenario.station.obstacles):
+        X = obstacle.pose.ToRigidTransform()
         if not obstacle.scheduled():
             if not scheduled_only:
-                out.append(_ObstacleEntity(obstacle, i, t))
+                out.append(ShapeEntity(f"obstacle_{i}", obstacle.shape,
+                                       obstacle.size, X, t))
         elif obstacle_active(obstacle, t):
-            out.append(_ObstacleEntity(
-                obstacle, i, t, scheduled_translation(obstacle, t)))
+            X = RigidTransform(X.rotation(),
+                               scheduled_translation(obstacle, t))
+            out.append(ShapeEntity(f"obstacle_{i}", obstacle.shape,
+                                   obstacle.size, X, t))
         else:
-            out.append(_Deletion(t, f"obstacle_{i}"))
+            out.append(Deletion(t, f"obstacle_{i}"))
     return out
 
 
 def SceneEntities(scenario: Scenario, t: float = 0.0) -> list:
     """The target, the obstacles and (with the safety task) the inflation
     sphere about B (frame-locked to base_link)."""
-    from foxglove.messages import SceneEntity, SpherePrimitive
-    from pydrake.math import RigidTransform
-
     from uam_drake.mission.outputs import TargetPoints
-    entities = [TargetEntity(TargetPoints(scenario), t)]
+    vision = scenario.vision
+    entities = [TargetEntity(
+        TargetPoints(scenario), t,
+        markers=(scenario.target.kind == "rig"
+                 and vision.feature_source != "planar_marker"))]
     entities += ObstacleEntities(scenario, t)
     if "I" in scenario.controller.tasks:
         r = scenario.controller.safety.inflation_radius
-        entities.append(SceneEntity(
-            timestamp=M.Timestamp(t), frame_id="base_link",
-            id="inflation_sphere", frame_locked=True,
-            spheres=[SpherePrimitive(pose=M.Pose(RigidTransform()),
-                                     size=M.Vector3([2 * r] * 3),
-                                     color=M.Color(1.0, 0.3, 0.2, 0.15))]))
+        entities.append(ShapeEntity(
+            "inflation_sphere", "sphere", [r], RigidTransform(), t,
+            frame="base_link", color=(1.0, 0.3, 0.2, 0.15),
+            frame_locked=True))
     return entities
