@@ -4,8 +4,12 @@ by a crash or a SIGKILL (no summary, no footer).
 The records are read in file order with mcap's streaming reader
 (``mcap.reader.NonSeekingReader``, mcap/reader.py), which needs neither
 the summary section nor the footer; a file that ends early ends its
-records with ``mcap.exceptions.EndOfFile`` (mcap/data_stream.py), after
-which every complete chunk before it has been read. Protobuf messages
+records with ``mcap.exceptions.EndOfFile`` (mcap/data_stream.py), or,
+when it was cut inside the chunk being written, with
+``RecordLengthLimitExceeded``: the Foxglove SDK's writer opens a chunk
+with an all-ones length and writes the true one when it ends the chunk (as
+the file reads back), so an unfinished chunk's length is 2^64 - 1. Either
+way every complete chunk before it has been read. Protobuf messages
 (the Foxglove well-known schemas) are decoded with mcap-protobuf-support's
 DecoderFactory, JSON ones with :func:`json.loads`.
 """
@@ -13,6 +17,11 @@ DecoderFactory, JSON ones with :func:`json.loads`.
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
+
+# How a file cut short ends (the module docstring).
+_CUT = (EndOfFile, RecordLengthLimitExceeded)
 
 
 @dataclass
@@ -37,7 +46,6 @@ def IterMcap(path, topics=None):
     """Yields (topic, schema name, log time [ns], decoded message) of the
     MCAP file ``path`` in file order (only ``topics`` when given), then
     returns whether the file was complete (the generator's value)."""
-    from mcap.exceptions import EndOfFile
     from mcap.reader import NonSeekingReader
     from mcap_protobuf.decoder import DecoderFactory
 
@@ -46,7 +54,10 @@ def IterMcap(path, topics=None):
     with open(path, "rb") as f:
         reader = NonSeekingReader(f, decoder_factories=[factory])
         try:
-            for schema, channel, message in reader.iter_messages():
+            # File order: sorting by log time would read the whole file
+            # first, and a cut file would give nothing.
+            for schema, channel, message in reader.iter_messages(
+                    log_time_order=False):
                 if topics is not None and channel.topic not in topics:
                     continue
                 decode = decoders.get(channel.id)
@@ -64,7 +75,7 @@ def IterMcap(path, topics=None):
                     decoders[channel.id] = decode
                 yield (channel.topic, schema.name if schema else "",
                        message.log_time, decode(message.data))
-        except EndOfFile:
+        except _CUT:
             return False
     return True
 
@@ -72,7 +83,6 @@ def IterMcap(path, topics=None):
 def ReadMcap(path, topics=None) -> McapContents:
     """The channels, messages and metadata of ``path`` (see
     :class:`McapContents`)."""
-    from mcap.exceptions import EndOfFile
     from mcap.reader import NonSeekingReader
     from mcap.records import Channel, Metadata, Schema
 
@@ -93,7 +103,7 @@ def ReadMcap(path, topics=None) -> McapContents:
                         metadata=dict(record.metadata))
                 elif isinstance(record, Metadata):
                     out.metadata[record.name] = dict(record.metadata)
-        except EndOfFile:
+        except _CUT:
             pass
     iterator = IterMcap(path, topics)
     while True:
