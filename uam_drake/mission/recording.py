@@ -1,0 +1,187 @@
+"""``run.mcap`` of a simulated mission (:class:`MissionRecording`), written
+as it flies (:class:`~uam_drake.recording.run.RunRecording`).
+
+Channels (log time = simulated time; README "Look at a run"):
+
+- ``/camera/image`` CompressedImage (JPEG) of every frame the feature
+  source reads, with a rendered source only;
+- ``/camera/calibration`` CameraCalibration of the estimator's intrinsics
+  (α̂, principal point, distortion) and ``/camera/annotations``
+  ImageAnnotations (the detected features, the UPnP control points c_j as
+  the true camera sees them and their desired image), one per log sample,
+  stamped with the frame the sample's features came from;
+- ``/tf`` FrameTransforms: world → the UAM's bodies along its joints
+  (base_link → arm links → camera_link, the optical frame C) and world →
+  target;
+- ``/scene`` SceneUpdate: the target's points (each marker's outline for
+  the rig), the obstacles (scheduled ones appear, move and go), the
+  safety task's inflation sphere about B;
+- ``/mission/phase`` the phase's code and name;
+- ``/log/NAME`` one JSON channel per per-sample array of ``log.npz`` (and
+  ``wind_velocity``), its columns as fields named with their units
+  (:func:`~uam_drake.recording.messages.FieldName`), one message per log
+  sample.
+"""
+
+import numpy as np
+from pydrake.math import RigidTransform
+
+from uam_drake.recording import messages as M
+from uam_drake.recording.recorder import JsonText, NanoSeconds
+from uam_drake.recording.run import (
+    TARGET, WORLD, Deletion, RunRecording, SceneUpdate, ShapeEntity,
+    TargetEntity)
+from uam_drake.scenario import Scenario
+
+#: The log.npz arrays that are not per-sample series.
+NOT_SERIES = ("time", "desired_control_point_pixels")
+WIND_COLUMNS = [f"wind.{a} [m/s]" for a in "xyz"]
+CAMERA_FRAME = "camera_link"
+PHASE_TOPIC = "/mission/phase"
+
+
+def MissionSeries(scenario: Scenario) -> dict:
+    """{log name: Series} of a mission's recording: the per-sample arrays
+    of its log.npz and the wind."""
+    from uam_drake import log_columns as C
+    from uam_drake.mission.outputs import MissionLogColumns
+    columns, _ = MissionLogColumns(scenario)
+    series = {}
+    for name, names in columns.items():
+        if name in NOT_SERIES:
+            continue
+        inner = dict(task_velocities=C.ACTUATOR_VELOCITIES,
+                     control_point_pixels=C.PIXEL_UV).get(name)
+        series[name] = M.Series(name, names, inner)
+    series["wind_velocity"] = M.Series("wind_velocity", WIND_COLUMNS)
+    return series
+
+
+class MissionRecording(RunRecording):
+    """The recording of one mission to ``path`` (see the module
+    docstring); hand it to :func:`~uam_drake.mission.diagram.RunMission`
+    as ``recording``, then :meth:`Close` it."""
+
+    def __init__(self, scenario: Scenario, path, *, kind="simulate",
+                 **options):
+        from uam_drake.mission.outputs import ControlPointPixelsOf
+        self.scenario = scenario
+        super().__init__(
+            path, MissionSeries(scenario), width=scenario.camera.width,
+            height=scenario.camera.height, camera_frame=CAMERA_FRAME,
+            kind=kind, metadata=dict(
+                seed=scenario.seed,
+                feature_source=scenario.vision.feature_source), **options)
+        self.phase = self.recorder.JsonChannel(PHASE_TOPIC, dict(
+            title="uam_drake.mission.phase", type="object", properties=dict(
+                phase=dict(type="integer", description="phase code"),
+                name=dict(type="string", description="phase name"))))
+        self._desired = ControlPointPixelsOf(np.zeros((0, 7)), scenario)[1]
+        self._scheduled = [i for i, o in enumerate(scenario.station.obstacles)
+                           if o.scheduled()]
+
+    def Start(self, built):
+        """The plant context the transforms are computed in (used on the
+        writer thread only), and the scene at t = 0."""
+        parts = built.station.parts
+        self._plant, self._uam = parts.plant, parts.uam
+        self._plant_context = parts.plant.CreateDefaultContext()
+        self.SubmitScene(0.0, SceneEntities(self.scenario, 0.0))
+
+    def Advance(self, built, context):
+        """Queues the log samples logged since the last call."""
+        from uam_drake.mission.diagram import MissionRows
+        from uam_drake.mission.outputs import ControlPointPixelsOf
+        new = self.NewRows(built, context)
+        if new is None:
+            return
+        t, logs = new
+        rows = MissionRows(logs, self.scenario, built.station.parts)
+        rows["control_point_pixels"] = ControlPointPixelsOf(
+            rows["camera_pose"], self.scenario)[0]
+        camera_rows = dict(features=rows["features"],
+                           visibility=rows["visibility"],
+                           intrinsics=rows["intrinsics"],
+                           control_uv=rows["control_point_pixels"],
+                           desired_uv=self._desired)
+        X_WT = self.scenario.station.target_pose.ToRigidTransform()
+
+        def transforms(i):
+            return self._Transforms(rows["state"][i]) + [
+                (WORLD, TARGET, X_WT)]
+
+        def extra(i, ti):
+            ns = NanoSeconds(ti)
+            phase = int(rows["phase"][i])
+            self.phase.log(JsonText(dict(phase=phase,
+                                         name=_PhaseName(phase))),
+                           log_time=ns)
+            if self._scheduled:
+                self.scene.log(SceneUpdate(ObstacleEntities(
+                    self.scenario, ti, scheduled_only=True)), log_time=ns)
+
+        self.SubmitRows(t, rows, camera_rows, transforms, extra)
+
+    def _Transforms(self, state) -> list:
+        """[(parent, child, X_PC)] of every joint of the UAM at ``state``
+        (the UAM instance's positions first)."""
+        plant, context = self._plant, self._plant_context
+        plant.SetPositions(context, self._uam,
+                           np.asarray(state)[:plant.num_positions(self._uam)])
+        out = []
+        world = plant.world_body().index()
+        for index in plant.GetJointIndices(self._uam):
+            joint = plant.get_joint(index)
+            parent, child = joint.parent_body(), joint.child_body()
+            X_PC = plant.CalcRelativeTransform(
+                context, parent.body_frame(), child.body_frame())
+            out.append((WORLD if parent.index() == world else parent.name(),
+                        child.name(), X_PC))
+        return out
+
+
+def _PhaseName(phase: int) -> str:
+    from uam_drake.control.supervisor import PHASE_NAMES
+    return PHASE_NAMES[phase] if 0 <= phase < len(PHASE_NAMES) else "?"
+
+
+def ObstacleEntities(scenario: Scenario, t: float, *,
+                     scheduled_only: bool = False) -> list:
+    """The obstacles at ``t``: an entity per present one, a deletion per
+    scheduled one that is absent."""
+    from uam_drake.plant.obstacle_schedule import (
+        obstacle_active, scheduled_translation)
+    out = []
+    for i, obstacle in enumerate(scenario.station.obstacles):
+        X = obstacle.pose.ToRigidTransform()
+        if not obstacle.scheduled():
+            if not scheduled_only:
+                out.append(ShapeEntity(f"obstacle_{i}", obstacle.shape,
+                                       obstacle.size, X, t))
+        elif obstacle_active(obstacle, t):
+            X = RigidTransform(X.rotation(),
+                               scheduled_translation(obstacle, t))
+            out.append(ShapeEntity(f"obstacle_{i}", obstacle.shape,
+                                   obstacle.size, X, t))
+        else:
+            out.append(Deletion(t, f"obstacle_{i}"))
+    return out
+
+
+def SceneEntities(scenario: Scenario, t: float = 0.0) -> list:
+    """The target, the obstacles and (with the safety task) the inflation
+    sphere about B (frame-locked to base_link)."""
+    from uam_drake.mission.outputs import TargetPoints
+    vision = scenario.vision
+    entities = [TargetEntity(
+        TargetPoints(scenario), t,
+        markers=(scenario.target.kind == "rig"
+                 and vision.feature_source != "planar_marker"))]
+    entities += ObstacleEntities(scenario, t)
+    if "I" in scenario.controller.tasks:
+        r = scenario.controller.safety.inflation_radius
+        entities.append(ShapeEntity(
+            "inflation_sphere", "sphere", [r], RigidTransform(), t,
+            frame="base_link", color=(1.0, 0.3, 0.2, 0.15),
+            frame_locked=True))
+    return entities
