@@ -13,7 +13,7 @@ B.
 
 from uam_drake.control.estimator import (
     STATUS_ESTIMATION_FAILED, STATUS_INVALID_FEATURES, STATUS_OK,
-    STATUS_SINGULAR)
+    STATUS_REPEATED_FRAME, STATUS_SINGULAR)
 from uam_drake.control.supervisor import PHASE_NAMES
 from uam_drake.control.task_priority import (
     GLOBAL_FIELDS, LAW_CODES, LEVEL_FIELDS, MAX_LEVELS, TASK_CODES,
@@ -34,7 +34,8 @@ PHASE = ["phase (" + _codes((n, i) for i, n in enumerate(PHASE_NAMES))
 ESTIMATOR_STATUS = ["estimator status (" + _codes((
     ("ok", STATUS_OK), ("invalid features", STATUS_INVALID_FEATURES),
     ("estimation failed", STATUS_ESTIMATION_FAILED),
-    ("singular", STATUS_SINGULAR))) + ")"]
+    ("singular", STATUS_SINGULAR),
+    ("repeated frame", STATUS_REPEATED_FRAME))) + ")"]
 FOCAL_LENGTH_ESTIMATE = ["alpha_hat, focal length estimate [px]"]
 FOCAL_LENGTH_TRUE = ["alpha, true focal length (zoom included) [px]"]
 #: The estimator's ``intrinsics`` output: α̂, the principal point and the
@@ -92,7 +93,9 @@ MISSION_STATE = [
     "last_z [m]", "still_time, descending without moving [s]",
     "hold_time, in the precision-hold phase [s]",
     "hold_start, mission time the precision hold began (-1 none) [s]",
-    "land_stage, 0 stow / 1 return / 2 descend", "stage_time [s]"]
+    "land_stage, 0 stow / 1 return / 2 descend", "stage_time [s]",
+    "blind_time, since the odometry last changed [s]",
+    "blind_landing, landing without odometry [0/1]"]
 
 CONTROLLER_FAULT = ["controller fault, command zeroed [0/1]"]
 OBSTACLE_DISTANCE = ["distance from B to the nearest obstacle [m]"]

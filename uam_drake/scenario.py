@@ -4,7 +4,7 @@ that read it:
 
 - ``uam_drake.vision.config``: CameraIntrinsics, TargetConfig,
   FocalFilterConfig, VisionConfig, ZoomConfig;
-- ``uam_drake.sensors.config``: NoiseConfig;
+- ``uam_drake.sensors.config``: NoiseConfig, FaultConfig;
 - ``uam_drake.control.config``: ServoConfig;
 - ``uam_drake.control.supervisor_config``: SuccessCriteria, MissionConfig;
 - ``uam_drake.control.task_priority_config``: TaskPriorityConfig;
@@ -49,7 +49,9 @@ from uam_drake.hardware.config import HardwareConfig, ValidateHardwareConfig
 from uam_drake.plant.config import (
     FreeCameraConfig, StationConfig, ValidateFreeCameraConfig,
     ValidateStationConfig)
-from uam_drake.sensors.config import NoiseConfig, ValidateNoiseConfig
+from uam_drake.sensors.config import (
+    FaultConfig, FaultOn, NoiseConfig, ValidateFaultConfig,
+    ValidateNoiseConfig)
 from uam_drake.vision.config import (
     CameraIntrinsics, TargetConfig, ValidateCameraIntrinsics,
     ValidateTargetConfig, ValidateVisionConfig, VisionConfig)
@@ -101,6 +103,8 @@ class Scenario:
     controller: TaskPriorityConfig = field(default_factory=TaskPriorityConfig)
     # The hardware station and deployment (unused in simulation).
     hardware: HardwareConfig = field(default_factory=HardwareConfig)
+    # Injected faults (simulation only; each off by default).
+    faults: FaultConfig = field(default_factory=FaultConfig)
 
     def MissionPeriod(self) -> float:
         """The period [s] of the mission's controller half (feature source,
@@ -192,9 +196,39 @@ def ValidateScenario(s: Scenario) -> Scenario:
                 f"the rig has no marker {s.vision.planar_marker_id} (its "
                 f"markers: {', '.join(map(str, ids))})")
     ValidateHardwareConfig(s.hardware)
+    ValidateFaultConfig(s.faults)
+    _ValidateMarkerFaults(s)
     ValidateMissionConfig(s.mission)
     ValidateTaskPriorityConfig(s.controller, "controller")
     return s
+
+
+def _ValidateMarkerFaults(s: Scenario):
+    """The faults that name rig markers need the rig's features, and
+    markers it has."""
+    faults = s.faults
+    named = []
+    if FaultOn(faults.hidden_markers):
+        named += [("faults.hidden_markers.ids", faults.hidden_markers.ids)]
+    if FaultOn(faults.false_detection):
+        named += [("faults.false_detection.marker_id",
+                   [faults.false_detection.marker_id])]
+    if not named:
+        return
+    key = named[0][0]
+    Require(s.target.kind == "rig", key,
+            f"names rig markers: needs target.kind: rig, got "
+            f"'{s.target.kind}'")
+    Require(s.vision.feature_source != "planar_marker", key,
+            "names rig markers; the planar_marker source sees one marker's "
+            "virtual points")
+    from uam_drake.vision.target import RigMarkerIds
+    ids = RigMarkerIds()
+    for key, markers in named:
+        for marker in markers:
+            Require(marker in ids, key,
+                    f"the rig has no marker {marker} (its markers: "
+                    f"{', '.join(map(str, ids))})")
 
 
 def ScenarioDirectory() -> Path:

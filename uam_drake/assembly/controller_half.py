@@ -1,5 +1,6 @@
 """The controller half (features → UIBVS estimator → task-priority
-controller → mission supervisor) of a scenario, wired to a station's
+controller → mission supervisor, on the attitude through the attitude
+gate) of a scenario, wired to a station's
 contract ports: :func:`AddControllerHalf`, the one builder of it for
 simulation and deployment alike.
 
@@ -14,11 +15,14 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from uam_drake.assembly.feature_sources import AddImageFeatureSource
 from uam_drake.contract import (
     CONTROLLER_OFFSET, DETECTOR_OFFSET, ESTIMATOR_OFFSET, SUPERVISOR_OFFSET)
+from uam_drake.control.attitude_gate import AttitudeGate
 from uam_drake.control.estimator import MakeServoEstimator
 from uam_drake.control.supervisor import MissionSupervisor
 from uam_drake.control.task_priority import TaskPriorityController
 from uam_drake.scenario import Scenario
 from uam_drake.sensors.ground_truth import GroundTruthFeatures
+from uam_drake.sensors.config import FeatureFaultsOn
+from uam_drake.sensors.faults import FeatureFaults
 from uam_drake.sensors.occlusion import FeatureOcclusion
 from uam_drake.vision.camera_knowledge import ControllerCamera
 from uam_drake.vision.marker_detector import ConnectLensToDetector
@@ -34,6 +38,7 @@ class ControllerHalf:
     controller: object
     supervisor: object
     p_T: np.ndarray
+    attitude_gate: object = None
 
 
 def CheckMissionPeriods(scenario: Scenario):
@@ -53,6 +58,38 @@ def CheckMissionPeriods(scenario: Scenario):
             f"'station.camera_latency': the frame must be delivered and "
             f"processed ({latency:g} + {SUPERVISOR_OFFSET:g} s) within the "
             f"camera period, {period:g} s")
+
+
+def _DetectionGroups(scenario: Scenario, n: int):
+    """(n,) the detection of each feature point: the rig's marker (four
+    corners each, :func:`uam_drake.vision.target.RigPoints`), else each
+    point its own."""
+    if scenario.target.kind == "rig" and (
+            scenario.vision.feature_source != "planar_marker"):
+        return np.arange(n) // 4
+    return np.arange(n)
+
+
+def _AddFeatureFaults(builder, scenario: Scenario, features, p_T, *,
+                      offset: float):
+    """The feature-path faults of ``scenario.faults`` after the system
+    ``features`` (its three feature outputs), updating at ``offset`` [s]
+    within the camera period; returns the FeatureFaults system."""
+    from uam_drake.vision.target import RigMarkerIds
+    marker_points = None
+    if scenario.target.kind == "rig" and (
+            scenario.vision.feature_source != "planar_marker"):
+        marker_points = {marker: [4 * i + k for k in range(4)]
+                         for i, marker in enumerate(RigMarkerIds())}
+    camera = scenario.camera
+    faults = builder.AddSystem(FeatureFaults(
+        p_T, scenario.faults, marker_points=marker_points,
+        width=camera.width, height=camera.height,
+        period=scenario.MissionPeriod(), offset=offset, seed=scenario.seed))
+    for name in ("features", "features_valid", "visibility"):
+        builder.Connect(features.GetOutputPort(name),
+                        faults.GetInputPort(name))
+    return faults
 
 
 def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
@@ -90,10 +127,15 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
             builder.Connect(features.GetOutputPort(name),
                             occlusion.GetInputPort(name))
         features = occlusion
+    if FeatureFaultsOn(scenario.faults):
+        features = _AddFeatureFaults(builder, scenario, features, p_T,
+                                     offset=latency + 0.5 * (
+                                         DETECTOR_OFFSET + ESTIMATOR_OFFSET))
     estimator = builder.AddSystem(MakeServoEstimator(
         p_T, ControllerCamera(scenario.camera, servo.intrinsics), servo,
         offset=latency + ESTIMATOR_OFFSET, period=period,
-        prediction_time=latency + SUPERVISOR_OFFSET))
+        prediction_time=latency + SUPERVISOR_OFFSET,
+        point_groups=_DetectionGroups(scenario, len(p_T))))
     for name in ("features", "features_valid", "visibility"):
         builder.Connect(features.GetOutputPort(name),
                         estimator.GetInputPort(name))
@@ -111,7 +153,18 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
                        ("servo_status", "status")):
         builder.Connect(estimator.GetOutputPort(port),
                         controller.GetInputPort(name))
-    for name in ("base_attitude", "base_angular_velocity", "arm_position",
+    # The attitude that controller and supervisor fly on: the station's,
+    # with the readings the gyro cannot explain replaced (docs/faults.md).
+    mission = scenario.mission
+    gate = builder.AddSystem(AttitudeGate(
+        tolerance=mission.attitude_tolerance,
+        resync_frames=mission.attitude_resync_frames, period=period,
+        offset=latency + ESTIMATOR_OFFSET))
+    for name in ("base_attitude", "base_angular_velocity"):
+        builder.Connect(station.GetOutputPort(name), gate.GetInputPort(name))
+    attitude = gate.GetOutputPort("base_attitude")
+    builder.Connect(attitude, controller.GetInputPort("base_attitude"))
+    for name in ("base_angular_velocity", "arm_position",
                  "obstacle_vectors"):
         builder.Connect(station.GetOutputPort(name),
                         controller.GetInputPort(name))
@@ -143,7 +196,7 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
                         supervisor.GetInputPort("obstacle_vectors"))
     for source, output, sink, input_name in (
             (station, "base_position", supervisor, "base_position"),
-            (station, "base_attitude", supervisor, "base_attitude"),
+            (gate, "base_attitude", supervisor, "base_attitude"),
             (estimator, "status", supervisor, "servo_status"),
             (estimator, "control_points_C", supervisor, "control_points_C"),
             (controller, "base_velocity_command", supervisor,
@@ -159,4 +212,4 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
                         sink.GetInputPort(input_name))
     return ControllerHalf(features=features, estimator=estimator,
                           controller=controller, supervisor=supervisor,
-                          p_T=p_T)
+                          p_T=p_T, attitude_gate=gate)

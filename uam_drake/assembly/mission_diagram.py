@@ -60,7 +60,8 @@ def MakeMissionDiagram(scenario: Scenario, *, meshcat=None) -> MissionDiagram:
         "diagnostics": half.controller.GetOutputPort("diagnostics"),
         "task_velocities": half.controller.GetOutputPort("task_velocities"),
         "fault": half.controller.GetOutputPort("fault"),
-        "collisions": station.GetOutputPort("ground_truth.collisions")}
+        "collisions": station.GetOutputPort("ground_truth.collisions"),
+        "attitude": half.attitude_gate.GetOutputPort("base_attitude")}
     if station.HasOutputPort(WIND_PORT):
         ports["wind"] = station.GetOutputPort(WIND_PORT)
     log = SignalLog(builder, ports, period)

@@ -27,6 +27,8 @@ from uam_drake.plant.plant_half import AddPlantHalf, BodyPose
 from uam_drake.plant.uam_plant import AddUamPlant, UamPlant
 from uam_drake.scenario import Scenario, ValidateScenario
 from uam_drake.sensors.camera import AddUamCamera
+from uam_drake.sensors.config import FaultOn
+from uam_drake.sensors.faults import AttitudeSpikes, OdometryGap
 from uam_drake.sensors.measurement_model import MeasurementModel
 from uam_drake.sensors.station_sensors import ObstacleSensor, StationSensors
 
@@ -98,9 +100,14 @@ class UamStation(Diagram):
                 initial_position=X_WB.translation(),
                 initial_rpy=RollPitchYaw(X_WB.rotation()).vector()))
             builder.Connect(state, measured.GetInputPort("uam_state"))
-        for name in ("base_attitude", "base_angular_velocity",
-                     "base_position"):
-            builder.ExportOutput(measured.GetOutputPort(name), name)
+        ports = {name: measured.GetOutputPort(name)
+                 for name in ("base_attitude", "base_angular_velocity",
+                              "base_position")}
+        if not continuous:
+            ports.update(_AddSensorFaults(builder, scenario, ports,
+                                          parts.X_WB_initial.translation()))
+        for name, port in ports.items():
+            builder.ExportOutput(port, name)
         builder.ExportOutput(sensors.GetOutputPort("arm_position"),
                              "arm_position")
 
@@ -167,6 +174,30 @@ class UamStation(Diagram):
     def contract_ports(self) -> dict:
         """{name: size or None (abstract)} of the contract ports exported."""
         return ContractPorts(self)
+
+
+def _AddSensorFaults(builder, scenario: Scenario, ports: dict,
+                     initial_position) -> dict:
+    """The station's measurement faults of ``scenario.faults`` (the
+    odometry gap, the attitude spikes) on ``ports`` ({name: output port});
+    returns the faulted ports by name (none when the faults are off)."""
+    faults = scenario.faults
+    period = 1.0 / scenario.station.camera_rate
+    faulted = {}
+    if FaultOn(faults.odometry_gap):
+        gap = builder.AddSystem(OdometryGap(
+            faults.odometry_gap.start, faults.odometry_gap.duration,
+            period=period, initial_position=initial_position))
+        builder.Connect(ports["base_position"],
+                        gap.GetInputPort("base_position"))
+        faulted["base_position"] = gap.GetOutputPort("base_position")
+    if FaultOn(faults.attitude_spikes):
+        spikes = builder.AddSystem(AttitudeSpikes(
+            faults.attitude_spikes, period=period, seed=scenario.seed))
+        builder.Connect(ports["base_attitude"],
+                        spikes.GetInputPort("base_attitude"))
+        faulted["base_attitude"] = spikes.GetOutputPort("base_attitude")
+    return faulted
 
 
 def MakeUamStation(scenario: Scenario, *, meshcat: Meshcat = None,

@@ -11,6 +11,7 @@ package and the configuration of perception.
 Frames: T target, C camera optical frame. Poses are written ``X_TC`` = pose
 of C in T."""
 
+import math
 from dataclasses import dataclass, field
 
 from uam_drake.control.supervisor_config import (  # noqa: F401 (deprecated)
@@ -101,6 +102,11 @@ class ServoConfig:
     # the time the command reaches the station with the last commanded
     # twist (false: use them as they are).
     latency_compensation: bool = False
+    # Outlier screening: after the fit, a seen point whose reprojection
+    # residual exceeds this many pixels (and 5 times the median residual,
+    # and half the largest) is left out and the frame fitted again without
+    # it (a false detection); 0 switches the screening off [px].
+    outlier_threshold: float = 10.0
 
 
 def ValidateServoConfig(v: ServoConfig, p: str = "servo"):
@@ -131,6 +137,9 @@ def ValidateServoConfig(v: ServoConfig, p: str = "servo"):
             "servo.intrinsics to 'centre' (the paper's raw UIBVS) or "
             "'known'")
     ValidateAdaptiveGainConfig(v.adaptive_gain, f"{p}.adaptive_gain")
+    Require(0 <= v.outlier_threshold < math.inf, f"{p}.outlier_threshold",
+            f"must be finite and ≥ 0 [px] (0: no screening), got "
+            f"{v.outlier_threshold}")
 
 
 def ValidateAdaptiveGainConfig(a: AdaptiveGainConfig,

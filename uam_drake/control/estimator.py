@@ -25,6 +25,7 @@ from uam_drake.vision.self_calibration import (
     INTRINSIC_SIZE, LENS_SIZE, LensState, is_new_view, lens_filter_init,
     lens_filter_predict, lens_filter_update, pinhole_pixels, prior_std,
     refine_with_lens)
+from uam_drake.vision.outliers import outlier_points, reprojection_residuals
 from uam_drake.vision.upnp import (
     FocalFilterState, UpnpTarget, focal_filter_init, focal_filter_update,
     prepare_target, refine_upnp, solve_upnp, subset_target)
@@ -34,6 +35,11 @@ STATUS_OK = 1.0
 STATUS_INVALID_FEATURES = 0.0
 STATUS_ESTIMATION_FAILED = -1.0
 STATUS_SINGULAR = -2.0
+# The frame is the previous one again (every pixel and flag the same):
+# no new measurement, so nothing to act on.
+STATUS_REPEATED_FRAME = -3.0
+# Fits after leaving out the points of a false detection.
+OUTLIER_PASSES = 2
 
 
 def ServoGain(config: ServoConfig):
@@ -80,6 +86,10 @@ class _ServoEstimatorBase(LeafSystem):
     STATUS_* values. When the features are invalid or the estimate fails,
     the twist and errors are zero, the last control points and α̂ are held,
     and ``status`` says why: nothing non-finite ever leaves the system.
+    A frame identical to the previous one in every pixel and flag (a
+    camera that repeats its buffer: no real sensor yields the same noisy
+    corners twice) is no measurement: it is held too, with
+    STATUS_REPEATED_FRAME.
     """
 
     def __init__(self, p_T, camera, config: ServoConfig,
@@ -123,6 +133,9 @@ class _ServoEstimatorBase(LeafSystem):
             initial[self._slices["intrinsics_std"]] = initial_std
         initial[self._slices["status"]] = STATUS_INVALID_FEATURES
         self._outputs_index = self.DeclareDiscreteState(initial)
+        # The previous frame's inputs: pixels (2N), visibility (N), valid.
+        self._previous_frame = self.DeclareDiscreteState(
+            np.full(3 * self._n + 1, np.nan))
         for name, size in sizes.items():
             self.DeclareVectorOutputPort(
                 name, size, self._make_output_calc(self._slices[name]),
@@ -147,6 +160,18 @@ class _ServoEstimatorBase(LeafSystem):
         return self._visibility
 
     # -- helpers ------------------------------------------------------------
+
+    def _repeated_frame(self, context, state) -> bool:
+        """Whether this frame's inputs are the previous frame's, bit for
+        bit (it remembers them for the next frame)."""
+        frame = np.concatenate((self._features.Eval(context),
+                                self._visibility.Eval(context)
+                                if self._visibility.HasValue(context)
+                                else np.ones(self._n),
+                                self._valid.Eval(context)))
+        previous = context.get_discrete_state(self._previous_frame).value()
+        state.get_mutable_vector(self._previous_frame).SetFromVector(frame)
+        return bool(np.array_equal(frame, previous))
 
     def _read_inputs(self, context):
         """Returns (uv (N,2), mask (N,)) or None when the features are
@@ -233,11 +258,19 @@ class UibvsEstimator(_ServoEstimatorBase):
             [s] from the features' exposure stamp to the moment the
             command reaches the station; the control points are carried
             over it with the last twist (:func:`predict_control_points`).
+        point_groups: (N,) the detection each point belongs to (the rig's
+            marker), the unit the outlier screening leaves out; None: each
+            point alone.
+
+    A false detection is screened out by its reprojection residual after
+    the fit (``servo.outlier_threshold``, :meth:`_screened_fit`): the frame
+    is fitted again without it, and the servo goes on with the rest.
     """
 
     def __init__(self, p_T, camera, config: ServoConfig,
                  desired_features=None, offset: float = 0.0, *,
-                 period: float, prediction_time: float = 0.0):
+                 period: float, prediction_time: float = 0.0,
+                 point_groups=None):
         self._prediction_time = (float(prediction_time)
                                  if config.latency_compensation else 0.0)
         if not isinstance(camera, CameraKnowledge):
@@ -254,6 +287,13 @@ class UibvsEstimator(_ServoEstimatorBase):
                          initial_focal_length=focal0,
                          offset=offset, period=period, initial_std=std)
         self.set_name("UibvsEstimator")
+        # The detection each point comes from (a false detection spoils
+        # all of its points): one group per point unless given.
+        self._groups = (np.arange(self._n) if point_groups is None
+                        else np.asarray(point_groups, dtype=int))
+        if self._groups.shape != (self._n,):
+            raise ValueError(f"point_groups needs {self._n} labels, got "
+                             f"{self._groups.shape}")
         if config.desired_features == "teach":
             if desired_features is None:
                 raise ValueError("teach-by-showing needs desired_features "
@@ -284,9 +324,9 @@ class UibvsEstimator(_ServoEstimatorBase):
 
     def _lens_fit(self, context, target, uv, all_uv, mask):
         """(control points c_C, α_m, its variance, the lens (7,), the lens
-        state to keep or None, whether the frame is a new keyframe) of one
-        frame through the lens model; raises ValueError when the frame
-        cannot be used."""
+        state to keep or None, whether the frame is a new keyframe, the
+        CalibratedFrame) of one frame through the lens model; raises
+        ValueError when the frame cannot be used."""
         config = self._config
         prior = LensState.from_vector(
             context.get_discrete_state(self._lens_index).value())
@@ -338,12 +378,84 @@ class UibvsEstimator(_ServoEstimatorBase):
             keyframe = taken
         lens = kept.mean if kept is not None else prior.mean
         return (frame.control_points_C, frame.focal_length,
-                frame.focal_variance, lens, kept, keyframe)
+                frame.focal_variance, lens, kept, keyframe, frame)
+
+    def _fit(self, context, target, uv, all_uv, mask):
+        """One frame's fit on the seen points: (control points c_C, α_m,
+        its variance, the lens (7,) or None, the lens state to keep or
+        None, whether it is a keyframe, the points' residuals [px]).
+        Raises ValueError when the frame cannot be used."""
+        if self._through_lens:
+            (control_points_C, measured, measured_variance, lens,
+             lens_state, keyframe, frame) = self._lens_fit(
+                 context, target, uv, all_uv, mask)
+            residuals = reprojection_residuals(
+                frame.points_C, uv, frame.focal_length, frame.lens[:2],
+                frame.lens[2:])
+            return (control_points_C, measured, measured_variance, lens,
+                    lens_state, keyframe, residuals)
+        solution = solve_upnp(target, uv, self._pp)
+        if self._config.refine:
+            solution = refine_upnp(target, uv, self._pp, solution)
+        residuals = reprojection_residuals(
+            solution.points_C, uv, solution.focal_length, self._pp)
+        return (solution.control_points_C, solution.focal_length,
+                solution.focal_variance, None, None, False, residuals)
+
+    def _clean_fit(self, context, all_uv, mask):
+        """:meth:`_fit` on the points of ``mask``, again without the
+        detections (point groups) holding a point the residuals condemn
+        (:func:`outlier_points`), at most OUTLIER_PASSES times: (the fit,
+        the mask kept). Raises ValueError when the points cannot be used
+        or outliers persist."""
+        threshold = self._config.outlier_threshold
+        for _ in range(OUTLIER_PASSES + 1):
+            target = self._visible_target(mask)
+            if target is None:
+                raise ValueError("too few points left after the outliers")
+            fit = self._fit(context, target, all_uv[mask], all_uv, mask)
+            drop = outlier_points(fit[-1], threshold)
+            if not drop.any():
+                return fit, mask
+            bad = self._groups[np.flatnonzero(mask)[drop]]
+            mask = mask & ~np.isin(self._groups, bad)
+        raise ValueError("outliers persist")
+
+    def _screened_fit(self, context, all_uv, mask):
+        """The frame's fit without its false detections: :meth:`_clean_fit`
+        on every seen point, or, when that fails (a detection wrong enough
+        to spoil the whole fit, e.g. points put behind the camera), on the
+        points of all detections but one, the one whose removal leaves the
+        smallest residual among those that keep the most points (with
+        ``servo.outlier_threshold`` > 0). Returns (the fit, the mask of
+        the points kept); raises ValueError."""
+        try:
+            return self._clean_fit(context, all_uv, mask)
+        except ValueError:
+            if self._config.outlier_threshold <= 0.0:
+                raise
+        best, best_key = None, (math.inf, math.inf)
+        for group in np.unique(self._groups[mask]):
+            try:
+                fit, kept = self._clean_fit(context, all_uv,
+                                            mask & (self._groups != group))
+            except ValueError:
+                continue
+            key = (-int(kept.sum()), float(np.sqrt(np.mean(fit[-1] ** 2))))
+            if key < best_key:
+                best, best_key = (fit, kept), key
+        if best is None:
+            raise ValueError("no detection's removal leaves a usable fit")
+        return best
 
     def _update(self, context, state):
+        repeated = self._repeated_frame(context, state)
         inputs = self._read_inputs(context)
         if inputs is None:
             self._hold(context, state, STATUS_INVALID_FEATURES)
+            return
+        if repeated:
+            self._hold(context, state, STATUS_REPEATED_FRAME)
             return
         uv, mask = inputs
         target = self._visible_target(mask)
@@ -351,21 +463,11 @@ class UibvsEstimator(_ServoEstimatorBase):
             self._hold(context, state, STATUS_INVALID_FEATURES)
             return
         config = self._config
-        all_uv, uv = uv, uv[mask]
-        lens_state, keyframe = None, False
+        all_uv = uv
         try:
-            if self._through_lens:
-                (control_points_C, measured, measured_variance, lens,
-                 lens_state, keyframe) = self._lens_fit(
-                     context, target, uv, all_uv, mask)
-            else:
-                solution = solve_upnp(target, uv, self._pp)
-                if config.refine:
-                    solution = refine_upnp(target, uv, self._pp, solution)
-                control_points_C = solution.control_points_C
-                measured = solution.focal_length
-                measured_variance = solution.focal_variance
-                lens = None
+            (control_points_C, measured, measured_variance, lens,
+             lens_state, keyframe, _), mask = self._screened_fit(
+                 context, all_uv, mask)
         except ValueError:
             self._hold(context, state, STATUS_ESTIMATION_FAILED)
             return
@@ -496,9 +598,13 @@ class ClassicalIbvs(_ServoEstimatorBase):
         return cv2.Rodrigues(rvec)[0], tvec.reshape(3)
 
     def _update(self, context, state):
+        repeated = self._repeated_frame(context, state)
         inputs = self._read_inputs(context)
         if inputs is None:
             self._hold(context, state, STATUS_INVALID_FEATURES)
+            return
+        if repeated:
+            self._hold(context, state, STATUS_REPEATED_FRAME)
             return
         uv, mask = inputs
         config = self._config
@@ -547,16 +653,18 @@ class ClassicalIbvs(_ServoEstimatorBase):
 
 def MakeServoEstimator(p_T, camera, config: ServoConfig,
                        desired_features=None, offset: float = 0.0, *,
-                       period: float, prediction_time: float = 0.0):
+                       period: float, prediction_time: float = 0.0,
+                       point_groups=None):
     """The estimator the scenario asks for (``config.method``), knowing
     ``camera`` (a :class:`CameraKnowledge`, or a bare principal point),
     periodic at ``period`` [s] (the camera period); ``offset`` [s] shifts its periodic
     update (to run just after its feature source within the same frame);
-    ``prediction_time``: see :class:`UibvsEstimator`."""
+    ``prediction_time``, ``point_groups``: see :class:`UibvsEstimator`."""
     if config.method == "uibvs":
         return UibvsEstimator(p_T, camera, config, desired_features,
                               offset, period=period,
-                              prediction_time=prediction_time)
+                              prediction_time=prediction_time,
+                              point_groups=point_groups)
     if config.method == "classical":
         return ClassicalIbvs(p_T, camera, config, desired_features,
                              offset, period=period)

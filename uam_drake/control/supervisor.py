@@ -38,6 +38,9 @@ TOUCHDOWN_TIME = 1.0
 # The stages of the landing phase: stow the arm in place, fly back over
 # the take-off point at the same altitude, descend.
 STOW, RETURN, DESCEND = range(3)
+# Height above the start [m] from which the take-off counts as airborne
+# (on the ground an unchanged odometry reading is no gap).
+LIFTOFF_HEIGHT = 0.05
 
 
 @dataclass(frozen=True)
@@ -69,12 +72,15 @@ class MissionState:
     #                           (after its settling; -1 not yet)
     land_stage: int = STOW    # STOW, RETURN or DESCEND while landing
     stage_time: float = 0.0   # [s] in the current landing stage
+    blind_time: float = 0.0   # [s] since the odometry reading last changed
+    blind_landing: int = 0    # 1: landing where it was, without odometry
 
     FIELDS = ("phase", "waypoint", "in_view", "converged", "lost_time",
               "servo_time", "hold_x", "hold_y", "hold_z", "hold_yaw",
               "start_x", "start_y", "start_z", "start_yaw", "success",
               "aborted", "time_to_target", "last_z", "still_time",
-              "hold_time", "hold_start", "land_stage", "stage_time")
+              "hold_time", "hold_start", "land_stage", "stage_time",
+              "blind_time", "blind_landing")
 
     def to_vector(self) -> np.ndarray:
         return np.array([float(getattr(self, f)) for f in self.FIELDS])
@@ -83,7 +89,7 @@ class MissionState:
     def from_vector(x) -> "MissionState":
         values = dict(zip(MissionState.FIELDS, x))
         for name in ("phase", "waypoint", "in_view", "converged", "success",
-                     "aborted", "land_stage"):
+                     "aborted", "land_stage", "blind_landing"):
             values[name] = int(round(values[name]))
         return MissionState(**values)
 
@@ -93,7 +99,7 @@ _FIELD_NAMES = frozenset(MissionState.FIELDS)
 
 def _replace(s: MissionState, **changes) -> MissionState:
     """``dataclasses.replace(s, **changes)`` for a MissionState without
-    running its frozen 23-field ``__init__`` again (a mission step makes
+    running its frozen ``__init__`` again (a mission step makes
     several copies): every field is an init field and there is no
     ``__post_init__``, so the copy is the same."""
     if not _FIELD_NAMES.issuperset(changes):
@@ -183,10 +189,60 @@ def _begin_landing(s: MissionState, p_WB, **changes) -> MissionState:
                     hold_z=float(p_WB[2]), **changes)
 
 
+def odometry_lost(state: MissionState, p_WB, config: MissionConfig) -> bool:
+    """Whether the supervisor flies without odometry: its reading
+    unchanged for ``config.odometry_timeout`` in flight. Not on the ground
+    (before lift-off, landed) nor in a landing's descent with odometry,
+    where an unchanged reading is the touchdown it waits for."""
+    s = state
+    if s.blind_time < config.odometry_timeout - 1e-9 or s.phase == LANDED:
+        return False
+    if s.phase == LAND and s.land_stage == DESCEND and not s.blind_landing:
+        return False
+    return not (s.phase == TAKEOFF and p_WB[2] < s.start_z + LIFTOFF_HEIGHT)
+
+
+def _blind_step(s: MissionState, p_WB, config: MissionConfig, dt: float,
+                arm_stowed: bool) -> MissionState:
+    """A step without odometry: the phase waits (the vehicle hovers,
+    :func:`blind_command`); after ``lost_timeout`` the mission lands where
+    it is (aborted unless it had converged): the arm stowed, then straight
+    down for the time the last known height takes at the landing speed,
+    plus TOUCHDOWN_TIME."""
+    if s.phase != LAND:
+        if s.blind_time > config.lost_timeout:
+            s = _begin_landing(s, p_WB, aborted=0 if s.success else 1,
+                               blind_landing=1)
+        return s
+    s = _replace(s, stage_time=s.stage_time + dt)
+    if s.land_stage == DESCEND:
+        height = max(s.last_z - s.start_z, 0.0)
+        if s.stage_time >= height / config.landing_speed + TOUCHDOWN_TIME:
+            s = _replace(s, phase=LANDED)
+    elif s.land_stage == RETURN or arm_stowed or (
+            s.stage_time > config.stow_timeout):
+        # No return without odometry: down from where it is.
+        s = _replace(s, land_stage=DESCEND, stage_time=0.0, blind_landing=1,
+                     hold_x=float(p_WB[0]), hold_y=float(p_WB[1]))
+    return s
+
+
+def blind_command(state: MissionState, rpy,
+                  config: MissionConfig) -> np.ndarray:
+    """The base command without odometry: hover (zero velocity; the
+    station's velocity loop holds it on its own inertial estimate), and in
+    a landing's descent straight down at the landing speed."""
+    command = np.zeros(4)
+    if state.phase == LAND and state.land_stage == DESCEND:
+        command[:3] = _R_WB(rpy).T @ np.array(
+            [0.0, 0.0, -config.landing_speed])
+    return command
+
+
 def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
                  camera_error, controller_ok: bool, config: MissionConfig,
                  criteria: SuccessCriteria, period: float,
-                 arm_stowed: bool = True):
+                 arm_stowed: bool = True, odometry_fresh: bool = True):
     """One supervisor step: the new state and whether the controller's
     commands pass through (servo and precision-hold phases).
     ``camera_error`` is the estimated (position, orientation) error or None
@@ -201,9 +257,16 @@ def mission_step(state: MissionState, *, t: float, p_WB, rpy, servo_ok: bool,
     ``landing_tolerance``, or ``return_timeout``: e.g. the safety task
     keeps it off a take-off point beside an obstacle), DESCEND (straight
     down there until touchdown). The take-off point is clear ground: the
-    vehicle stood there."""
+    vehicle stood there.
+
+    ``odometry_fresh``: the odometry reading changed since the last step;
+    while it has not for ``odometry_timeout`` in flight
+    (:func:`odometry_lost`) the step is :func:`_blind_step`'s."""
     dt = period
-    s = state
+    s = _replace(state, blind_time=(0.0 if odometry_fresh
+                                    else state.blind_time + dt))
+    if odometry_lost(s, p_WB, config):
+        return _blind_step(s, p_WB, config, dt, arm_stowed)
     if s.phase == TAKEOFF:
         if p_WB[2] >= s.start_z + config.takeoff_altitude - 0.05:
             s = _replace(s, phase=APPROACH)
@@ -297,6 +360,8 @@ def phase_target(state: MissionState, p_WB, config: MissionConfig):
         return np.array([state.hold_x, state.hold_y, state.hold_z])
     if state.phase == LAND and state.land_stage == RETURN:
         return np.array([state.start_x, state.start_y, state.hold_z])
+    if state.phase == LAND and state.blind_landing:
+        return np.array([state.hold_x, state.hold_y, p_WB[2]])
     if state.phase == LAND:
         return np.array([state.start_x, state.start_y, p_WB[2]])
     return None
@@ -482,6 +547,8 @@ class MissionSupervisor(LeafSystem):
                                hold_y=p[1], hold_z=p[2],
                                hold_yaw=initial_yaw)
         self._state = self.DeclareDiscreteState(initial.to_vector())
+        # The previous step's odometry reading (none yet).
+        self._last_position = self.DeclareDiscreteState(np.full(3, np.nan))
         self._commands = self.DeclareDiscreteState(10)
         self._error = self.DeclareDiscreteState(np.full(2, -1.0))
         self.DeclareVectorOutputPort(
@@ -530,20 +597,29 @@ class MissionSupervisor(LeafSystem):
         stowed = (state.phase != LAND or q_a is None
                   or float(np.max(np.abs(q_a - self._stow)))
                   < self._config.stow_tolerance)
+        fresh = not np.array_equal(
+            p_WB, context.get_discrete_state(self._last_position).value())
+        discrete_state.get_mutable_vector(self._last_position).SetFromVector(
+            p_WB)
         state = mission_step(state, t=context.get_time(), p_WB=p_WB, rpy=rpy,
                              servo_ok=servo_ok, camera_error=error,
                              controller_ok=controller_ok,
                              config=self._config, criteria=self._criteria,
-                             period=self._period, arm_stowed=stowed)
-        if servo_commands(state):
+                             period=self._period, arm_stowed=stowed,
+                             odometry_fresh=fresh)
+        blind = odometry_lost(state, p_WB, self._config)
+        if servo_commands(state) and not blind:
             base = self._base.Eval(context)
             arm = self._arm.Eval(context)
             command = np.concatenate((base, arm))
             if not np.isfinite(command).all():
                 command = np.zeros(10)
         else:
-            target = phase_target(state, p_WB, self._config)
-            base = phase_command(state, p_WB, rpy, self._config, target)
+            target = (None if blind
+                      else phase_target(state, p_WB, self._config))
+            base = (blind_command(state, rpy, self._config) if blind
+                    else phase_command(state, p_WB, rpy, self._config,
+                                       target))
             if self._safety is not None and state.phase != LANDED:
                 x = context.get_discrete_state(self._safety_state).value()
                 vectors = self._obstacles.Eval(context)

@@ -79,6 +79,19 @@ class MissionConfig:
     # ... or, if the safety task keeps it from getting there, descends
     # where it is after return_timeout [s] of the return.
     return_timeout: float = 20.0
+    # The odometry counts as lost once its reading has not changed for this
+    # long [s] in flight (a moving or hovering vehicle's reading always
+    # changes, noise or none): the supervisor then hovers, and once the
+    # reading has not changed for lost_timeout it lands where it is
+    # (docs/faults.md).
+    odometry_timeout: float = 0.25
+    # An attitude reading further than this from the gyro's prediction
+    # since the last accepted one is an outlier, replaced by the
+    # prediction [rad] (uam_drake.control.attitude_gate).
+    attitude_tolerance: float = 0.05
+    # ... unless this many consecutive readings disagree: the reading is
+    # then taken again (the prediction would drift) [frames].
+    attitude_resync_frames: int = 10
 
 
 def ValidateSuccessCriteria(s: SuccessCriteria, p: str = "success"):
@@ -100,9 +113,12 @@ def ValidateMissionConfig(m: MissionConfig, p: str = "mission"):
     for name in ("cruise_speed", "position_gain", "yaw_gain",
                  "waypoint_tolerance", "lost_timeout", "servo_timeout",
                  "landing_speed", "stow_gain", "stow_speed", "stow_tolerance",
-                 "stow_timeout", "landing_tolerance", "return_timeout"):
+                 "stow_timeout", "landing_tolerance", "return_timeout",
+                 "odometry_timeout", "attitude_tolerance"):
         Require(getattr(m, name) > 0, f"{p}.{name}", "must be positive")
     Require(m.in_view_frames >= 1, f"{p}.in_view_frames", "must be ≥ 1")
+    Require(m.attitude_resync_frames >= 1, f"{p}.attitude_resync_frames",
+            "must be ≥ 1")
     Require(0 < m.convergence_margin <= 1, f"{p}.convergence_margin",
             "must be in (0, 1]")
     Require(m.converged_frames >= 1, f"{p}.converged_frames",

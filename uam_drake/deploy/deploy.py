@@ -110,6 +110,7 @@ import numpy as np
 from uam_drake.errors import ScenarioError
 from uam_drake.logfile import CHUNK_DIR, JsonText
 from uam_drake.scenario import Scenario
+from uam_drake.sensors.config import FAULT_NAMES, FaultOn
 
 # The files of one run in its output folder.
 LOG_FILE = "log.npz"
@@ -159,7 +160,7 @@ def DeployIntent(mavlink, takeoff_altitude: float) -> str:
 
 def CheckDeployScenario(scenario: Scenario):
     """The deployable scenario: image-based features (no ground truth, no
-    simulated occlusion), static obstacles only. Raises ScenarioError
+    simulated occlusion, no injected fault), static obstacles only. Raises ScenarioError
     naming the key."""
     vision = scenario.vision
     if vision.feature_source == "ground_truth":
@@ -171,6 +172,11 @@ def CheckDeployScenario(scenario: Scenario):
         raise ScenarioError(
             "'vision.occlusion_start': the occlusion is a simulation fault "
             "injection; set it to -1 (or occlusion_duration to 0) to deploy")
+    for name in FAULT_NAMES:
+        if FaultOn(getattr(scenario.faults, name)):
+            raise ScenarioError(
+                f"'faults.{name}.start': an injected fault is a simulation "
+                "scenario; set it to -1 (off) to deploy")
     for i, obstacle in enumerate(scenario.station.obstacles):
         if obstacle.scheduled():
             raise ScenarioError(

@@ -88,6 +88,9 @@ class MissionResult:
     # The true camera's principal point [px] and distortion.
     principal_point_true: tuple = None
     distortion_true: tuple = None
+    # (T, 3) the roll, pitch, yaw the controller half flew on (the
+    # station's reading through the attitude gate) [rad].
+    attitude: np.ndarray = None
 
     def summary(self) -> dict:
         from uam_drake.control.supervisor import (
@@ -267,4 +270,5 @@ def RunMission(scenario: Scenario, *, duration: float = None,
         wind_velocity=logs.get("wind", np.zeros((len(time), 3))),
         intrinsics=logs["intrinsics"], intrinsics_std=logs["intrinsics_std"],
         principal_point_true=tuple(scenario.camera.principal_point),
-        distortion_true=tuple(scenario.camera.distortion))
+        distortion_true=tuple(scenario.camera.distortion),
+        attitude=logs["attitude"])

@@ -410,7 +410,12 @@ def FailureReasons(result: MissionResult, scenario: Scenario,
     mission = scenario.mission
     reasons = []
     if summary["aborted"]:
-        if summary["servo_start_time"] is None:
+        if final.blind_landing:
+            reasons.append(
+                f"aborted: the odometry reading stopped changing for more "
+                f"than mission.lost_timeout = {mission.lost_timeout:g} s; "
+                "it landed where it was")
+        elif summary["servo_start_time"] is None:
             reasons.append(
                 f"aborted: the target never came into view on the approach "
                 f"(given up {mission.lost_timeout:g} s after the last of "

@@ -8,7 +8,7 @@ the package and the configuration of perception.
 perception's, in :mod:`uam_drake.vision.config`; deprecated here, they are
 re-exported for the old import path."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from uam_drake.errors import Require
 from uam_drake.vision.config import (  # noqa: F401 (deprecated re-export)
@@ -93,3 +93,168 @@ def ValidateNoiseConfig(n: NoiseConfig, p: str = "noise"):
             "must be in [0, 0.5)")
     Require(n.focal_step_factor > 0, f"{p}.focal_step_factor",
             "must be positive")
+
+
+# ----------------------------------------------------------------------------
+# Fault injection (simulation only): the ``faults`` section. Every fault is
+# off while its ``start`` is negative; on, it acts in [start, start +
+# duration) of simulated time, with its random draws seeded from the
+# scenario seed. docs/faults.md gives each one's safe response.
+
+@dataclass
+class FrameDropFault:
+    """Camera frames lost at random: a lost frame never reaches the
+    detector, so the feature path delivers the previous frame again."""
+
+    # Start of the window of drops [s]; negative: off.
+    start: float = -1.0
+    # Length of the window [s].
+    duration: float = 0.0
+    # Probability that a frame of the window is lost, each frame drawn on
+    # its own [-].
+    rate: float = 0.0
+
+
+@dataclass
+class FrameFreezeFault:
+    """The camera repeats one frame for a while (a stuck driver buffer):
+    the feature path delivers the frame before ``start`` throughout."""
+
+    # Start of the freeze [s]; negative: off.
+    start: float = -1.0
+    # Length of the freeze [s].
+    duration: float = 0.0
+
+
+@dataclass
+class HiddenMarkersFault:
+    """Some of the rig's markers are not seen for a while (covered, in
+    glare)."""
+
+    # Start [s]; negative: off.
+    start: float = -1.0
+    # Length [s].
+    duration: float = 0.0
+    # Ids of the hidden rig markers.
+    ids: list[int] = field(default_factory=list)
+
+
+@dataclass
+class FalseDetectionFault:
+    """A wrong detection of one rig marker for a while: "shift" moves its
+    corners off their true image (a mis-fitted quad), "phantom" reports
+    the marker where it is not (a look-alike elsewhere in the image)."""
+
+    # Start [s]; negative: off.
+    start: float = -1.0
+    # Length [s].
+    duration: float = 0.0
+    # Id of the rig marker detected wrongly.
+    marker_id: int = 0
+    # "shift" or "phantom".
+    kind: str = "shift"
+    # shift: how far every corner moves, along one seeded direction [px];
+    # phantom: the side of the phantom square, placed at a seeded spot of
+    # the image [px].
+    pixels: float = 20.0
+
+
+@dataclass
+class OdometryGapFault:
+    """The position odometry stops updating for a while (its last sample
+    is held, as a driver does when its source goes quiet)."""
+
+    # Start [s]; negative: off.
+    start: float = -1.0
+    # Length [s].
+    duration: float = 0.0
+
+
+@dataclass
+class AttitudeSpikeFault:
+    """Outliers in the attitude measurement: in a camera frame drawn with
+    probability ``rate`` the roll-pitch-yaw reading is off by
+    ``magnitude`` about a seeded axis for that frame."""
+
+    # Start of the window of spikes [s]; negative: off.
+    start: float = -1.0
+    # Length of the window [s].
+    duration: float = 0.0
+    # Probability that a camera frame of the window carries a spike [-].
+    rate: float = 0.0
+    # Size of a spike, the norm of the roll-pitch-yaw error [rad].
+    magnitude: float = 0.3
+
+
+@dataclass
+class FaultConfig:
+    """The injected faults of a simulated run, each off by default."""
+
+    # Camera frames lost at random.
+    frame_drops: FrameDropFault = field(default_factory=FrameDropFault)
+    # One camera frame repeated for a while.
+    frame_freeze: FrameFreezeFault = field(default_factory=FrameFreezeFault)
+    # A subset of the rig's markers unseen for a while.
+    hidden_markers: HiddenMarkersFault = field(
+        default_factory=HiddenMarkersFault)
+    # A wrong detection of one marker for a while.
+    false_detection: FalseDetectionFault = field(
+        default_factory=FalseDetectionFault)
+    # The position odometry silent for a while.
+    odometry_gap: OdometryGapFault = field(default_factory=OdometryGapFault)
+    # Outliers in the attitude measurement.
+    attitude_spikes: AttitudeSpikeFault = field(
+        default_factory=AttitudeSpikeFault)
+
+
+FEATURE_FAULTS = ("frame_drops", "frame_freeze", "hidden_markers",
+                  "false_detection")
+FAULT_NAMES = FEATURE_FAULTS + ("odometry_gap", "attitude_spikes")
+
+
+def FaultOn(fault) -> bool:
+    """Whether a fault of the ``faults`` section is switched on."""
+    return fault.start >= 0.0
+
+
+def FaultActive(fault, t: float) -> bool:
+    """Whether a fault acts at time ``t`` [s]: on, and t in its window."""
+    return fault.start >= 0.0 and fault.start <= t < (fault.start
+                                                      + fault.duration)
+
+
+def FeatureFaultsOn(c: FaultConfig) -> bool:
+    """Whether any fault of the feature path is on."""
+    return any(FaultOn(getattr(c, name)) for name in FEATURE_FAULTS)
+
+
+def ValidateFaultConfig(c: FaultConfig, p: str = "faults"):
+    """Ranges of the ``faults`` section; the marker ids are checked against
+    the target by the scenario (they need the rig)."""
+    for name in FAULT_NAMES:
+        fault = getattr(c, name)
+        if not FaultOn(fault):
+            continue
+        Require(fault.duration > 0, f"{p}.{name}.duration",
+                f"must be positive when the fault is on (start ≥ 0), got "
+                f"{fault.duration}")
+    for name in ("frame_drops", "attitude_spikes"):
+        fault = getattr(c, name)
+        if FaultOn(fault):
+            Require(0 < fault.rate <= 1, f"{p}.{name}.rate",
+                    f"must be in (0, 1] when the fault is on, got "
+                    f"{fault.rate}")
+    spikes = c.attitude_spikes
+    Require(0 < spikes.magnitude <= 3.14159, f"{p}.attitude_spikes.magnitude",
+            f"must be in (0, π] rad, got {spikes.magnitude}")
+    hidden = c.hidden_markers
+    if FaultOn(hidden):
+        Require(len(hidden.ids) > 0, f"{p}.hidden_markers.ids",
+                "must name at least one marker when the fault is on")
+        Require(len(set(hidden.ids)) == len(hidden.ids),
+                f"{p}.hidden_markers.ids", f"repeats an id: {hidden.ids}")
+    false = c.false_detection
+    Require(false.kind in ("shift", "phantom"), f"{p}.false_detection.kind",
+            f"must be 'shift' or 'phantom', got '{false.kind}'")
+    Require(0 < false.pixels <= 10000, f"{p}.false_detection.pixels",
+            f"must be in (0, 10000] px, got {false.pixels}")
