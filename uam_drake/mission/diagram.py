@@ -88,6 +88,9 @@ class MissionResult:
     # The true camera's principal point [px] and distortion.
     principal_point_true: tuple = None
     distortion_true: tuple = None
+    # (T, 3) the roll, pitch, yaw the controller half flew on (the
+    # station's reading through the attitude gate) [rad].
+    attitude: np.ndarray = None
 
     def summary(self) -> dict:
         from uam_drake.control.supervisor import (
@@ -290,4 +293,5 @@ def MissionRows(logs: dict, scenario: Scenario, parts) -> dict:
         fault=logs["fault"][:, 0], collisions=logs["collisions"][:, 0],
         obstacle_vectors=obstacles,
         wind_velocity=logs.get("wind", np.zeros((n, 3))),
-        intrinsics=logs["intrinsics"], intrinsics_std=logs["intrinsics_std"])
+        intrinsics=logs["intrinsics"], intrinsics_std=logs["intrinsics_std"],
+        attitude=logs["attitude"])
