@@ -240,7 +240,10 @@ def test_a_rendered_frame_decodes_to_what_the_detector_saw(
         again = detection.uv[detection.visible]
         assert len(points) == len(again) >= 8
         error = np.linalg.norm(points - again, axis=1)
-        assert np.median(error) < 0.1 and error.max() < 1.0, error
+        # JPEG's blocks move a corner of a steeply seen face by up to a
+        # pixel; the wrong frame (one camera period off) moves them all.
+        assert np.median(error) < 0.1, error
+        assert np.percentile(error, 90) < 0.5, error
         checked += 1
     assert checked == 3
     _check_times(contents)
