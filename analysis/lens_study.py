@@ -15,6 +15,8 @@ hold α within 0.5 %, (u0, v0) within 2 px, k1 within 0.02): writes
     python analysis/lens_study.py [--out analysis/results/lens]
         [--jobs 2] [--sources ground_truth rendered] [--quick]
     python analysis/lens_study.py --cameras [--out analysis/results/lens]
+    python analysis/lens_study.py --estimator-step [--out ...]
+    python analysis/lens_study.py --sweep-targets SWEEP_DIR
 
 About 4 min of ground truth and 12 min rendered on 2 cores; the cameras
 about 5 min.
@@ -268,6 +270,21 @@ def SweepTargets(folder: Path) -> dict:
     return out
 
 
+def EstimatorStep(path: Path, repeats: int = 700, rounds: int = 7) -> dict:
+    """One estimator step's cost, ``servo.intrinsics`` estimate against
+    centre, timed in alternating rounds of one run
+    (uam_drake.analysis.benchmark.LensSteps), with the machine's speed
+    reference before and after; written to ``path``."""
+    from uam_drake.analysis.benchmark import LensSteps
+    machine = MachineInfo()
+    out = dict(machine=None, units="microseconds",
+               command="python analysis/lens_study.py --estimator-step",
+               lens=LensSteps(repeats, rounds))
+    out["machine"] = Remeasure(machine)
+    path.write_text(JsonText(out))
+    return out
+
+
 def RedrawFigure(folder: Path):
     """lens_study.png again from the folder's results.json."""
     import json
@@ -286,11 +303,23 @@ def main(argv=None):
                         help="one grid point per source (a smoke run)")
     parser.add_argument("--cameras", action="store_true",
                         help="the shipped real cameras instead of the grid")
+    parser.add_argument("--estimator-step", action="store_true",
+                        help="time one estimator step, estimate against "
+                        "centre (estimator_step.json)")
+    parser.add_argument("--sweep-targets", metavar="SWEEP_DIR",
+                        help="the targets over a `uam-drake sweep --lens "
+                        "random` folder (its targets.json)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.cameras:
         RunCameras(out, args.jobs)
+        return
+    if args.estimator_step:
+        EstimatorStep(out / "estimator_step.json")
+        return
+    if args.sweep_targets:
+        print(JsonText(SweepTargets(Path(args.sweep_targets))))
         return
     machine = MachineInfo()
     start = time.perf_counter()
