@@ -74,6 +74,17 @@ def test_gl_without_display_names_the_key_and_the_fix(caplog, monkeypatch):
     assert ResolveRenderer("vtk", "station.renderer", environ={}) == "vtk"
 
 
+def test_the_summary_names_the_engine_that_drew_the_frames(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    # Features not rendered: no engine, whatever the key asks.
+    assert renderer.RendererUsed("ground_truth", "gl", "station.renderer") \
+        is None
+    assert renderer.RendererUsed("rendered", "auto",
+                                 "station.renderer") == "vtk"
+    with pytest.raises(ScenarioError, match="free_camera.renderer"):
+        renderer.RendererUsed("rendered", "gl", "free_camera.renderer")
+
+
 def test_gl_with_a_display_that_does_not_open():
     display = f":{_free_display_number()}"
     reason = GlUnavailable(environ={"DISPLAY": display})

@@ -16,6 +16,7 @@ from uam_drake.free_camera.diagram import FreeCameraResult  # noqa: E402
 from uam_drake.logfile import JsonText, SaveLog  # noqa: E402
 from uam_drake.plot_style import GOAL_STYLE, START_STYLE  # noqa: E402
 from uam_drake.scenario import Scenario  # noqa: E402
+from uam_drake.sensors.renderer import RendererUsed  # noqa: E402
 
 
 def WriteSummary(result: FreeCameraResult, scenario: Scenario, path: Path):
@@ -25,6 +26,9 @@ def WriteSummary(result: FreeCameraResult, scenario: Scenario, path: Path):
         focal_filter=scenario.servo.focal_filter,
         assumed_focal_length=scenario.servo.assumed_focal_length,
         pixel_noise_std=scenario.noise.pixel_std,
+        renderer=RendererUsed(scenario.vision.feature_source,
+                              scenario.free_camera.renderer,
+                              "free_camera.renderer"),
         position_tolerance=scenario.success.position_tolerance,
         orientation_tolerance=scenario.success.orientation_tolerance,
         duration=scenario.free_camera.duration, seed=scenario.seed)

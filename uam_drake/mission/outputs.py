@@ -15,6 +15,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 from uam_drake import log_columns as C  # noqa: E402
 from uam_drake.control.estimator import STATUS_OK  # noqa: E402
 from uam_drake.control.supervisor import HOLD, PHASE_NAMES, SERVO  # noqa: E402
+from uam_drake.sensors.renderer import RendererUsed  # noqa: E402
 from uam_drake.mission.diagram import MissionResult  # noqa: E402
 from uam_drake.logfile import JsonText, SaveLog  # noqa: E402
 from uam_drake.plot_style import GOAL_STYLE, START_STYLE  # noqa: E402
@@ -486,6 +487,9 @@ def WriteMissionOutputs(result: MissionResult, scenario: Scenario,
     folder.mkdir(parents=True, exist_ok=True)
     summary = result.summary()
     summary.update(feature_source=scenario.vision.feature_source,
+                   renderer=RendererUsed(scenario.vision.feature_source,
+                                         scenario.station.renderer,
+                                         "station.renderer"),
                    tasks=list(scenario.controller.tasks),
                    law=scenario.controller.law, seed=scenario.seed,
                    position_tolerance=scenario.success.position_tolerance,

@@ -35,7 +35,8 @@ from pydrake.geometry import (
 from uam_drake.errors import ScenarioError
 from uam_drake.sensors.config import RENDERERS, ValidateRenderer
 
-__all__ = ["GlUnavailable", "MakeRenderEngine", "ResolveRenderer",
+__all__ = ["GlUnavailable", "MakeRenderEngine", "RendererUsed",
+           "ResolveRenderer",
            "RENDERERS"]
 
 _log = logging.getLogger(__name__)
@@ -131,6 +132,15 @@ def ResolveRenderer(name: str, key: str, environ=None) -> str:
         _logged.add(message)
         _log.info("%s", message)
     return choice
+
+
+def RendererUsed(feature_source: str, renderer: str, key: str):
+    """The render engine that drew the detector's frames ("vtk" or "gl",
+    "auto" resolved as the run resolved it), or None when the features
+    were not rendered."""
+    if feature_source != "rendered":
+        return None
+    return ResolveRenderer(renderer, key)
 
 
 def MakeRenderEngine(name: str, key: str):
