@@ -279,6 +279,24 @@ def test_mjpeg_stream_reads_in_cv2():
 # ----------------------------------------------------------------------------
 # The MAVLink endpoint over a kinematic stand-in of the station.
 
+# A kinematic stand-in's thrust (fractions of the maximum): the station's
+# hover and its velocity loop's floor (tests/test_sitl_landing.py flies the
+# real station).
+HOVER_THRUST, THRUST_FLOOR = 0.434, 0.0357
+
+
+def kinematic_thrust(resting: bool) -> float:
+    """Resting on something (commanded down or idle): the floor; else the
+    hover thrust."""
+    return THRUST_FLOOR if resting else HOVER_THRUST
+
+
+def thrust_fields(thrust: float) -> dict:
+    """VehicleState's thrust keywords."""
+    return dict(thrust=thrust, thrust_floor=THRUST_FLOOR,
+                hover_thrust=HOVER_THRUST)
+
+
 class KinematicPlant:
     """Integrates the commander's desired NED velocity and yaw rate at
     200 Hz (ground at z = 0): the station's closed velocity loop, ideal."""
@@ -301,8 +319,10 @@ class KinematicPlant:
             if self.p[2] >= 0.0:       # on the ground: stopped
                 self.p[2] = 0.0
                 v = np.array([0.0, 0.0, min(v[2], 0.0)])
+            resting = self.p[2] >= 0.0 and v[2] >= 0.0
             state = VehicleState(now, self.p.copy(), v.copy(),
-                                 np.array([0.0, 0.0, self.yaw]), np.zeros(3))
+                                 np.array([0.0, 0.0, self.yaw]), np.zeros(3),
+                                 **thrust_fields(kinematic_thrust(resting)))
             self.commander.update(state, now)
             desired, rate = self.commander.desired
             armed = self.commander.armed

@@ -11,6 +11,9 @@ from pymavlink import mavutil
 from uam_drake.hardware import frames
 from uam_drake.sitl import ardupilot as ap
 from uam_drake.sitl.ardupilot import ArduCopterCommander, VehicleState
+from uam_drake.sitl.land_detector import AP_ACCEL_CUTOFF, AP_TRIGGER
+
+from test_sitl import kinematic_thrust, thrust_fields
 
 CUSTOM = ap.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 VEL_YAWRATE = 1479        # vx, vy, vz and yaw rate (what deploy sends)
@@ -34,8 +37,12 @@ class Plant:
         self.update()
 
     def state(self):
+        # Resting on the ground (not climbing): the velocity loop's floor
+        # thrust, else hover (the land detector reads the thrust).
+        resting = self.p[2] >= 0.0 and self.v[2] >= 0.0
         return VehicleState(self.t, self.p.copy(), self.v.copy(),
-                            np.array([0.0, 0.0, self.yaw]), np.zeros(3))
+                            np.array([0.0, 0.0, self.yaw]), np.zeros(3),
+                            **thrust_fields(kinematic_thrust(resting)))
 
     def update(self):
         return self.c.update(self.state(), self.t)
@@ -446,8 +453,17 @@ def test_land_detector_timing():
         if not c.armed and "disarmed" not in state:
             state["disarmed"] = p.t
     plant.run(8.0, each=watch)
+    # The kinematic touchdown stops 0.5 m/s in one 10 ms step: 50 m/s² for
+    # a step through the 1 Hz filter (alpha = 0.01 / (0.01 + 1/2π) =
+    # 0.0592) is 2.96 m/s², under LAND_DETECTOR_ACCEL_MAX (1 m/s²) after
+    # ln(1/2.96) / ln(1 − 0.0592) = 17.8 → 18 steps; then
+    # LAND_DETECTOR_TRIGGER_SEC (1 s).
+    alpha = 0.01 / (0.01 + 1.0 / (2.0 * math.pi * AP_ACCEL_CUTOFF))
+    settle = 0.01 * math.ceil(math.log(1.0 / (50.0 * alpha))
+                              / math.log(1.0 - alpha))
+    assert settle == pytest.approx(0.18)
     assert state["disarmed"] - state["ground"] == pytest.approx(
-        ap.LAND_DETECTOR_TRIGGER, abs=0.05)
+        settle + AP_TRIGGER, abs=0.025)
 
 
 def test_disarm_delay_on_the_ground():
@@ -624,9 +640,11 @@ class RealTimePlant:
             if self.p[2] >= 0.0:
                 self.p[2] = 0.0
                 v[2] = min(v[2], 0.0)
+            resting = self.p[2] >= 0.0 and v[2] >= 0.0
             self.c.update(VehicleState(now, self.p.copy(), v.copy(),
                                        np.array([0.0, 0.0, self.yaw]),
-                                       np.zeros(3)), now)
+                                       np.zeros(3), **thrust_fields(
+                                           kinematic_thrust(resting))), now)
             desired, rate = self.c.desired
             flying = self.c.armed and not self.c._ground_idle
             v = desired.copy() if flying else np.zeros(3)

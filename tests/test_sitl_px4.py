@@ -16,7 +16,8 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from test_sitl import Client, KinematicPlant, free_udp_port
+from test_sitl import (Client, KinematicPlant, free_udp_port,
+                       kinematic_thrust, thrust_fields)
 from uam_drake.hardware import frames
 from uam_drake.sitl import px4
 from uam_drake.sitl.cli import AddSitlArguments, SitlLinks
@@ -33,10 +34,16 @@ API = (255, 191)     # an onboard computer
 T1 = px4.MAV_RESULT_TEMPORARILY_REJECTED
 
 
-def _state(t, z=0.0, vz=0.0, yaw=0.0, **valid):
+def _state(t, z=0.0, vz=0.0, yaw=0.0, thrust=None, **valid):
+    """A state at ``t``; the thrust (default) of a kinematic vehicle:
+    resting within 2 cm of the ground, the velocity loop's floor, else
+    hover (the land detector reads the thrust, not the height)."""
+    if thrust is None:
+        thrust = kinematic_thrust(z > -0.02 and abs(vz) < 0.05)
     return VehicleState(time=t, position=np.array([0.0, 0.0, z]),
                         velocity=np.array([0.0, 0.0, vz]),
-                        attitude=np.array([0.0, 0.0, yaw]), **valid)
+                        attitude=np.array([0.0, 0.0, yaw]), **valid,
+                        **thrust_fields(thrust))
 
 
 def _sp(c, t, v=(0.0, 0.0, 0.0), frame=px4.MAV_FRAME_LOCAL_NED, mask=VEL,
@@ -330,26 +337,33 @@ def test_rule_land_detector_stages_and_disarm_when_maybe_landed():
     assert "Takeoff detected\t" not in _texts(c0)
     c = Px4Commander({"LNDMC_TRIG_TIME": 0.9})
     _airborne_offboard(c, 0.0)
+    # A descent commanded (ground contact needs one: the set-point's vz
+    # at least 0.9 MPC_LAND_SPEED), the vehicle resting at the velocity
+    # loop's floor thrust.
+    down = (0.0, 0.0, 0.7)
+    _sp(c, 0.2, v=down)
+    c.update(_state(0.2, z=-1.0, vz=0.7), 0.2)
     t0 = 0.5
     for k, (ground, maybe, landed) in enumerate(
             [(False, False, False), (True, False, False),
              (True, True, False), (True, True, True)]):
         t = t0 + 0.3 * k
-        _sp(c, t)
+        _sp(c, t, v=down)
         c.update(_state(t, z=-0.01), t)
         assert (c._ground_contact, c.maybe_landed, c.landed) == (
             ground, maybe, landed), k
     # Landed (and 2 s after): vertical movement is over LNDMC_Z_VEL_MAX ×
     # 2.5; moving faster leaves at once.
-    c.update(_state(1.5, z=-0.01, vz=-0.6), 1.5)
+    floor = kinematic_thrust(True)
+    c.update(_state(1.5, z=-0.01, vz=-0.6, thrust=floor), 1.5)
     assert c.landed
-    c.update(_state(1.6, z=-0.01, vz=-0.7), 1.6)
+    c.update(_state(1.6, z=-0.01, vz=-0.7, thrust=floor), 1.6)
     assert not (c._ground_contact or c.maybe_landed or c.landed)
     assert "Takeoff detected\t" in _texts(c)
     c2 = Px4Commander()
     _airborne_offboard(c2, 0.0)
-    for t in (0.1, 0.45, 0.8):
-        _sp(c2, t)
+    for t in (0.05, 0.1, 0.45, 0.8):
+        _sp(c2, t, v=down)
         c2.update(_state(t, z=-0.01), t)
     assert c2.maybe_landed and not c2.landed
     assert c2.arm(0.8, False) == 0                    # maybe landed: OK

@@ -48,9 +48,11 @@ function of each rule in ``docs/sitl_ardupilot.md``):
   a yaw rate stops; no mode change, no message.
 - LAND (``ModeLand``, ``Mode::land_run_vertical_control``): descends at up
   to WPNAV_SPEED_DN above LAND_ALT_LOW, LAND_SPEED below, holding the
-  position; disarms on touchdown. The land detector
-  (``Copter::update_land_detector``): the motors at their lower limit, the
-  descent under 1 m/s, for 1 s. Armed on the ground with the throttle at
+  position; disarms on touchdown. The land detector is ArduCopter's
+  (``Copter::update_land_detector``, :mod:`uam_drake.sitl.land_detector`):
+  the station's collective thrust at its floor with a descent demanded,
+  the vehicle still (vertical speed under 1 m/s, filtered acceleration
+  under 1 m/s², tilt under 30°), for 1 s; never the height. Armed on the ground with the throttle at
   zero (any mode), DISARM_DELAY s later: disarm (``auto_disarm_check``).
 - RC: there is no RC link to this SITL, so it does what ArduPilot's SITL
   does — the simulated receiver (``SIM_RC_FAIL`` 0) sends sticks centred,
@@ -91,6 +93,7 @@ from uam_drake.hardware.frames import heading_ned_to_body_command  # noqa: F401
 from uam_drake.sitl.ardupilot_laws import (  # noqa: F401
     ArduCopterFlightLaws, _PositionController, sqrt_controller)
 from uam_drake.sitl.ardupilot_modes import ArduCopterModeMachine
+from uam_drake.sitl.land_detector import ArduCopterLandDetector
 from uam_drake.sitl.ardupilot_tables import *  # noqa: F401,F403 (re-exported)
 from uam_drake.sitl.ardupilot_tables import _INT_RANGES  # noqa: F401
 from uam_drake.sitl.ardupilot_tables import (
@@ -190,7 +193,7 @@ class ArduCopterCommander(ArduCopterModeMachine, ArduCopterFlightLaws,
         self._last_update = None
         self._pos = _PositionController()
         self._armed_time = None
-        self._lower_limit_since = None
+        self._detector = ArduCopterLandDetector()
         self._disarm_timer = None
         self._rc_seen = self.params["SIM_RC_FAIL"] != 1
         self._rc_lost_since = None

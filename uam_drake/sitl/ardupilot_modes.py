@@ -10,10 +10,8 @@ import math
 import numpy as np
 
 from uam_drake.sitl.ardupilot_tables import (
-    ARMABLE, FORCE_ARM_ONLY_MAGIC, FS_RADIO_TIMEOUT, GUIDED, LAND,
-    LAND_DETECTOR_TRIGGER, LAND_DETECTOR_VEL_Z_MAX, LOITER, LOWER_LIMIT_DEMAND,
-    LOWER_LIMIT_FRACTION, MAV_FRAME_GLOBAL_RELATIVE_ALT, MODES, RTL,
-    SUB_TAKEOFF)
+    ARMABLE, FORCE_ARM_ONLY_MAGIC, FS_RADIO_TIMEOUT, GUIDED, LAND, LOITER,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT, MODES, RTL, SUB_TAKEOFF)
 from uam_drake.sitl.px4_tables import (
     FORCE_ARM_MAGIC, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED, MAV_RESULT_FAILED, MAV_RESULT_UNSUPPORTED,
@@ -235,27 +233,15 @@ class ArduCopterModeMachine:
         self._change_mode(now, LAND if action in (3, 5, 7) else RTL)
 
     def _land_detector(self, s: VehicleState, now: float):
-        """``Copter::update_land_detector``: landed after the motors have
-        been at their lower limit (commanded down, not following) with the
-        descent under LAND_DETECTOR_VEL_Z_MAX for 1 s. Cleared by a
-        take-off."""
-        if self.landed:
-            self._lower_limit_since = None
-            return
-        demand = self._command_down
-        vz = float(s.velocity[2])
-        lower = (demand > LOWER_LIMIT_DEMAND
-                 and vz < LOWER_LIMIT_FRACTION * demand
-                 and abs(vz) < LAND_DETECTOR_VEL_Z_MAX)
-        if not lower:
-            self._lower_limit_since = None
-            return
-        if self._lower_limit_since is None:
-            self._lower_limit_since = now
-        if now - self._lower_limit_since >= LAND_DETECTOR_TRIGGER:
-            self.landed = True
-            self._lower_limit_since = None
+        """``Copter::update_land_detector``
+        (:class:`uam_drake.sitl.land_detector.ArduCopterLandDetector`) with
+        the descent demanded this cycle. The flight modes set ``landed``
+        (the take-off, the disarm): the detector starts from it."""
+        detector = self._detector
+        detector.set_landed(self.landed)
+        if detector.update(now, self.armed, s, self._command_down > 0.0):
             self._pos.reset(s, keep_velocity=False)
+        self.landed = detector.landed
 
     def _auto_disarm(self, now: float):
         """LAND (``ModeLand::gps_run``) and RTL's landing

@@ -47,8 +47,6 @@ SUB_TAKEOFF, SUB_POS, SUB_POSVELACCEL = "TakeOff", "Pos", "PosVelAccel"
 SUB_VELACCEL, SUB_ACCEL = "VelAccel", "Accel"
 
 ARMING_DELAY = 2.0            # ARMING_DELAY_SEC (config.h) [s]
-LAND_DETECTOR_TRIGGER = 1.0   # LAND_DETECTOR_TRIGGER_SEC [s]
-LAND_DETECTOR_VEL_Z_MAX = 1.0  # [m/s]
 FS_RADIO_TIMEOUT = 0.5        # FS_RADIO_TIMEOUT_MS [s]
 BRAKE_MODE_DECEL = 7.5        # BRAKE_MODE_DECEL_RATE 750 cm/s² [m/s²]
 YAW_SLEW = math.radians(60.0)  # ATC_SLEW_YAW 6000 cd/s [rad/s]
@@ -57,10 +55,6 @@ YAW_P = 1.0                   # heading correction gain [1/s]
 POS_ERROR_MAX = 2.0           # position-error limit of the simplified
 #                               controller [m]
 STABILIZE_ZERO_THROTTLE_DESCENT = 3.0  # [m/s] (see the module docstring)
-# "Motors at their lower limit": commanded down faster than this [m/s]
-# while descending slower than LOWER_LIMIT_FRACTION of it.
-LOWER_LIMIT_DEMAND = 0.1
-LOWER_LIMIT_FRACTION = 0.25
 # ArduPilot SITL's default home (CMAC, Canberra).
 HOME = (-35.363262, 149.165237, 584.0)
 # 4.5.7 official (FIRMWARE_VERSION_TYPE_OFFICIAL 255).

@@ -25,9 +25,14 @@ NO_ACK = object()
 class VehicleState:
     """The autopilot's estimate: local NED position [m] and velocity
     [m/s], ATTITUDE roll, pitch, yaw [rad] (NED) and body rates [rad/s]
-    (FRD), sampled at ``time`` (the commander's clock) [s], and the
+    (FRD), sampled at ``time`` (the commander's clock) [s], the
     validity flags of the estimator (estimatorCheck.cpp's
-    local_position/velocity/global_position/local_altitude valid)."""
+    local_position/velocity/global_position/local_altitude valid), and
+    the thrust the land detectors read (:mod:`uam_drake.sitl.land_detector`),
+    each a fraction of the rotors' maximum collective thrust: ``thrust``
+    delivered, ``thrust_floor`` the least the velocity loop asks for,
+    ``hover_thrust`` the hover thrust estimate (NaN: not known; an unknown
+    thrust is never low, so no landing is detected)."""
 
     time: float = 0.0
     position: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -38,6 +43,9 @@ class VehicleState:
     local_velocity_valid: bool = True
     global_position_valid: bool = True
     altitude_valid: bool = True
+    thrust: float = float("nan")
+    thrust_floor: float = float("nan")
+    hover_thrust: float = float("nan")
 
 
 @runtime_checkable

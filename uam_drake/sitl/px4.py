@@ -23,12 +23,13 @@ Departures (the station is a velocity-controlled vehicle; there is no RC,
 no mission, no attitude interface): ALTCTL, STABILIZED, MANUAL and ACRO
 fly as with centred sticks (altitude hold, no horizontal velocity);
 POSCTL and Hold hold position; FOLLOW_TARGET, PRECLAND and ORBIT never
-run; acceleration set-points count as offboard signal but are not flown;
-the land detector's "low thrust" is "resting on the ground" (see
-:meth:`Px4Commander._land_detector`). While disarmed the rotors idle: the
-station is commanded a 1 m/s descent, which the velocity loop meets with
-its minimum thrust; armed on the ground, anything but a climb is replaced
-by a gentle 0.3 m/s push-down.
+run; acceleration set-points count as offboard signal but are not flown.
+The land detector is PX4's (:mod:`uam_drake.sitl.land_detector`), on the
+station's delivered thrust, its velocity and body rates. While disarmed
+the rotors idle: the station is commanded a descent its velocity loop
+meets with its least thrust; armed, landed or in ground contact after a
+take-off, anything but a climb is replaced by the armed idle (PX4's
+mc_pos_control: no thrust before the take-off and in ground contact).
 
 Frames: the station's command is ``base_velocity_command`` = (ν_x, ν_y,
 ν_z) in B (FLU) and ω_z; a desired NED velocity and yaw rate are turned
@@ -51,6 +52,7 @@ import numpy as np
 # The parts, re-exported: this module is the personality's public face.
 from uam_drake.sitl.commander import (  # noqa: F401
     NO_ACK, ParameterStore, StatusTextQueue, VehicleState)
+from uam_drake.sitl.land_detector import Px4LandDetector
 from uam_drake.sitl.px4_laws import (  # noqa: F401
     Px4FlightLaws, _clip_norm, _finite, _rz, _Setpoint, _wrap)
 from uam_drake.sitl.px4_modes import Px4ModeMachine
@@ -131,8 +133,7 @@ class Px4Commander(Px4ModeMachine, Px4FlightLaws, ParameterStore,
         self.landed = True
         self.maybe_landed = True
         self._ground_contact = True
-        self._stage_since = [None, None, None]
-        self._last_landed = now
+        self._detector = Px4LandDetector()
         self.state = VehicleState(time=now)
         self.desired = (np.zeros(3), 0.0)
         self._messages = []

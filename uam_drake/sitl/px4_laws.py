@@ -151,7 +151,11 @@ class Px4FlightLaws:
             limit = math.radians(self.params["MC_YAWRATE_MAX"])
             yaw_rate = min(max(yaw_rate, -limit), limit)
             self.desired = (v, yaw_rate)
-            if self.landed and v[2] > -0.1:
+            # MulticopterPositionControl.cpp: not taken off, or flying but
+            # in ground contact → "High downwards acceleration to make sure
+            # there's no thrust" (a climb takes off).
+            ground = self.landed or (self._took_off and self._ground_contact)
+            if ground and v[2] > -0.1:
                 return GROUND_COMMAND.copy()
             heading = float(state.attitude[2])
             v_H = _rz(heading).T @ v

@@ -11,7 +11,7 @@ import numpy as np
 
 from uam_drake.sitl.px4_tables import (
     ALTITUDE_HOLD_MODES, FORCE_ARM_MAGIC, HEARTBEAT_TIMEOUT, HOLD_BRAKE_ACCEL,
-    HOLD_MODES, HOME_ALT_M, LAND_DETECT_HEIGHT, LAND_PHASE_TIME, MAIN_ACRO,
+    HOLD_MODES, HOME_ALT_M, MAIN_ACRO,
     MAIN_ALTCTL, MAIN_AUTO, MAIN_MANUAL, MAIN_OFFBOARD, MAIN_POSCTL,
     MAIN_STABILIZED, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
     MAV_CMD_REQUEST_PROTOCOL_VERSION, MAV_COMP_ID_MISSIONPLANNER,
@@ -359,48 +359,20 @@ class Px4ModeMachine:
             self._takeoff_target = None
 
     def _land_detector(self, s: VehicleState, now: float):
-        """MulticopterLandDetector: ground contact → maybe landed → landed,
-        each stage's condition held for LNDMC_TRIG_TIME / 3 after the one
-        before (hysteresis on the way in, out at once). Conditions: no
-        vertical movement (|vz| ≤ min(0.5·0.9·MPC_LAND_SPEED,
-        LNDMC_Z_VEL_MAX)); within LAND_DETECTOR_LAND_PHASE_TIME (2 s) of
-        being landed LNDMC_Z_VEL_MAX × 2.5, "so that motor spool-up and
-        other effects do not trigger false negatives"), no horizontal
-        movement (≤ LNDMC_XY_VEL_MAX), and "low thrust", here: within
-        LAND_DETECT_HEIGHT of the ground. Disarmed: landed."""
+        """The land detector (:class:`uam_drake.sitl.land_detector.
+        Px4LandDetector`, after PX4's MulticopterLandDetector.cpp) on the
+        last trajectory set-point's vz, with the commander's reactions
+        (Commander.cpp: "Takeoff detected" / "Landing detected", the
+        take-off since arming that auto-disarm needs)."""
         was_landed = self.landed
+        detector = self._detector
         if not self.armed:
-            self._ground_contact = self.maybe_landed = self.landed = True
-            # (every stage held: arming does not restart the hysteresis)
-            self._stage_since = [-math.inf] * 3
-            self._last_landed = now
-            return
-        vz_max = min(0.5 * 0.9 * self.params["MPC_LAND_SPEED"],
-                     self.params["LNDMC_Z_VEL_MAX"])
-        if now - self._last_landed < LAND_PHASE_TIME:
-            vz_max = 2.5 * self.params["LNDMC_Z_VEL_MAX"]
-        height = -float(s.position[2])
-        condition = (abs(float(s.velocity[2])) <= vz_max
-                     and float(np.linalg.norm(s.velocity[:2]))
-                     <= self.params["LNDMC_XY_VEL_MAX"]
-                     and height < LAND_DETECT_HEIGHT)
-        trig = self.params["LNDMC_TRIG_TIME"] / 3.0
-        stages = []
-        previous = True
-        for k in range(3):
-            held = condition and previous
-            if not held:
-                self._stage_since[k] = None
-                state = False
-            else:
-                if self._stage_since[k] is None:
-                    self._stage_since[k] = now
-                state = now - self._stage_since[k] >= trig - 1e-9
-            stages.append(state)
-            previous = state
-        self._ground_contact, self.maybe_landed, self.landed = stages
-        if self.landed:
-            self._last_landed = now
+            self._took_off = False
+        detector.update(now, self.params, self.armed, s,
+                        float(self.desired[0][2]))
+        self._ground_contact = detector.ground_contact
+        self.maybe_landed = detector.maybe_landed
+        self.landed = detector.landed
         if was_landed and not self.landed:
             self._took_off = True
             self._say(MAV_SEVERITY_INFO, "Takeoff detected\t")

@@ -117,8 +117,7 @@ HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 47.397742, 8.545594, 488.0
 # type 255 = FIRMWARE_VERSION_TYPE_OFFICIAL; src/lib/version/version.c).
 FIRMWARE_VERSION = (1, 16, 0, 255)
 
-# Land detector proxies and automatic-mode laws (simplifications).
-LAND_DETECT_HEIGHT = 0.05   # "low thrust": within this of the ground [m]
+# Automatic-mode laws (simplifications).
 HOLD_POSITION_GAIN = 1.0    # [1/s]
 HOLD_YAW_GAIN = 1.0         # [1/s]
 HOLD_BRAKE_ACCEL = 3.0      # braking of a hold entered moving [m/s²]
@@ -127,12 +126,14 @@ RTL_SPEED = 1.0             # [m/s]
 RTL_ARRIVED = 0.3           # [m]
 TAKEOFF_ARRIVED = 0.1       # [m]
 HEARTBEAT_TIMEOUT = 2.5     # TelemetryStatus HEARTBEAT_TIMEOUT_US [s]
-LAND_PHASE_TIME = 2.0       # LAND_DETECTOR_LAND_PHASE_TIME_US [s]
 
-# The station commands (ν_B, ω_z) of the two ground states (see the module
-# docstring).
-DISARMED_COMMAND = np.array([0.0, 0.0, -1.0, 0.0])
-GROUND_COMMAND = np.array([0.0, 0.0, -0.3, 0.0])
+# The station commands (ν_B, ω_z) of the two ground states: descents the
+# station's velocity loop meets with its least thrust (the rotors idle;
+# any z gain over 2.5/s does so with the integral at its bound), the armed
+# one (PX4's "no thrust" of a vehicle not taken off or in ground contact,
+# ArduCopter's ground idle) told apart from the disarmed one.
+DISARMED_COMMAND = np.array([0.0, 0.0, -5.0, 0.0])
+GROUND_COMMAND = np.array([0.0, 0.0, -4.0, 0.0])
 
 INT, FLOAT = MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
 # Every parameter a rule here reads: name → (type, PX4 default). Sources:
@@ -157,6 +158,10 @@ PARAM_DEFINITIONS = {
     "LNDMC_TRIG_TIME": (FLOAT, 1.0),    # land detector trigger time [s]
     "LNDMC_Z_VEL_MAX": (FLOAT, 0.25),   # land detector vertical speed [m/s]
     "LNDMC_XY_VEL_MAX": (FLOAT, 1.5),   # land detector horizontal [m/s]
+    "LNDMC_ROT_MAX": (FLOAT, 20.0),     # land detector roll/pitch [deg/s]
+    "MPC_THR_MIN": (FLOAT, 0.12),       # minimum collective thrust [0-1]
+    "MPC_THR_HOVER": (FLOAT, 0.5),      # hover thrust [0-1]
+    "MPC_USE_HTE": (INT, 1),            # use the hover thrust estimate
     "MAV_TYPE": (INT, MAV_TYPE_QUADROTOR),  # HEARTBEAT.type
     "MAV_FWDEXTSP": (INT, 1),           # accept external set-points
 }

@@ -33,6 +33,7 @@ north = W's x, y west = W's y; NED y east = −W y).
 """
 
 import copy
+import logging
 import os
 import threading
 import time
@@ -43,6 +44,9 @@ from uam_drake.hardware import dynamixel_table as dt
 from uam_drake.hardware import frames
 from uam_drake.hardware.mavlink_clock import CheckSpeedup, SimClock
 from uam_drake.hardware.mavlink_transport import ParseConnection
+from uam_drake.geometry import quaternion_to_rotation
+from uam_drake.plant.attitude_loop_math import (
+    GRAVITY, attitude_law, attitude_loop_gains)
 from uam_drake.sitl import px4
 # The endpoint's names, re-exported (they lived here).
 from uam_drake.sitl.mavlink_endpoint import (  # noqa: F401
@@ -54,6 +58,12 @@ from uam_drake.sitl.mavlink_endpoint import (  # noqa: F401
     _quaternion_ned)
 from uam_drake.sitl.commander import NO_ACK, Commander  # noqa: F401
 from uam_drake.sitl.px4 import Px4Commander, VehicleState
+
+_log = logging.getLogger(__name__)
+
+# A mixer inverse that gives each rotor a quarter of the collective thrust
+# and none of the torques (SitlVehicle.thrust).
+COLLECTIVE_ONLY_MIXER = [[0.25, 0.0, 0.0, 0.0]] * 4
 
 
 def MakeCommander(autopilot: str = "px4", params: dict = None,
@@ -146,6 +156,17 @@ class SitlVehicle:
         self._ports = {name: self.station.GetOutputPort(name) for name in (
             "base_position", "base_attitude", "base_angular_velocity",
             "arm_position", "camera.rgb_image", "ground_truth.uam_state")}
+        # The collective thrust command, for the land detectors: as a
+        # fraction of the maximum collective thrust, with the velocity
+        # loop's floor and the hover thrust (the estimate a converged hover
+        # thrust estimator reports).
+        loop = self.scenario.station.attitude_loop
+        self._attitude = self.station.half.attitude
+        self._gains = attitude_loop_gains(loop)
+        self._max_thrust = 4.0 * loop.max_rotor_thrust
+        self._thrust_floor = loop.min_thrust / self._max_thrust
+        self._hover_thrust = (self.station.half.mass * GRAVITY
+                              / self._max_thrust)
         self._base_command = self.station.GetInputPort("base_velocity_command")
         self._arm_command = self.station.GetInputPort("arm_velocity_command")
         self._camera_period = 1.0 / self.scenario.station.camera_rate
@@ -175,9 +196,15 @@ class SitlVehicle:
             if self.camera is not None:
                 self.camera.stop()
             raise
+        self.landings = []
+        self._ports_collisions = (
+            self.station.GetOutputPort("ground_truth.collisions")
+            if self.station.contact_monitor is not None else None)
         self.stats = dict(sim_time=0.0, wall_time=0.0, realtime_factor=0.0,
-                          frames=0, steps=0)
+                          frames=0, steps=0, landings=[],
+                          landed_on_object=False)
         self._started = False
+        self._initialized = False
         self._wall_start = None
 
     # -- lifecycle ------------------------------------------------------------
@@ -185,6 +212,21 @@ class SitlVehicle:
         """Initializes the simulation, publishes the first state and starts
         the three servers."""
         if self._started:
+            return self
+        self.initialize()
+        self.arm_bus.start()
+        self.camera.start()
+        self.mavlink.start()
+        self._started = True
+        self._wall_start = time.monotonic()
+        self.simulator.ResetStatistics()
+        return self
+
+    def initialize(self):
+        """Initializes the simulation and hands the first state to the
+        commander, without starting the servers (a flight driven through
+        :meth:`advance` and the commander alone, in simulated time)."""
+        if self._initialized:
             return self
         self._base_command.FixValue(self._context, px4.DISARMED_COMMAND)
         self._arm_command.FixValue(self._context, np.zeros(self._m))
@@ -194,12 +236,7 @@ class SitlVehicle:
         self.clock.advance_to(self._root.get_time())
         # (no frame yet: the camera's first sample is taken in the first step)
         self._exchange(frame=False)
-        self.arm_bus.start()
-        self.camera.start()
-        self.mavlink.start()
-        self._started = True
-        self._wall_start = time.monotonic()
-        self.simulator.ResetStatistics()
+        self._initialized = True
         return self
 
     def stop(self):
@@ -283,9 +320,15 @@ class SitlVehicle:
                                                   self.X_WL),
             attitude=frames.world_to_ned_attitude(rpy, self.X_WL),
             rates=frames.flu_to_frd(
-                self._ports["base_angular_velocity"].Eval(ctx)))
+                self._ports["base_angular_velocity"].Eval(ctx)),
+            thrust=self.thrust(),
+            thrust_floor=self._thrust_floor,
+            hover_thrust=self._hover_thrust)
+        was_landed = self.commander.landed
         command = self.commander.update(state, now)
         self._base_command.FixValue(ctx, command)
+        if self.commander.landed and not was_landed:
+            self._note_landing(now, x)
         q = self._ports["arm_position"].Eval(ctx)
         qdot = x[nq + 6:nq + 6 + m]
         self.arm_bus.set_present(q, qdot)
@@ -304,6 +347,61 @@ class SitlVehicle:
                           realtime_factor=(
                               self.simulator.get_actual_realtime_rate()
                               if self._wall_start is not None else 0.0))
+
+    def _note_landing(self, now: float, x):
+        """A landing the personality detected: on the ground, or on
+        something (the rig, an obstacle: any contact of the UAM but its
+        feet on the ground, from the station's contact monitor) — which
+        the project counts as a failed mission; logged and kept in
+        ``landings`` (and ``stats``)."""
+        monitor = self.station.contact_monitor
+        touching = 0
+        names = []
+        if monitor is not None:
+            touching = int(self._ports_collisions.Eval(self._context)[1])
+            names = sorted({f"{a}/{b}" for _, a, b, _ in monitor.Events(
+                monitor.GetMyContextFromRoot(self._root))})
+        height = float(x[6] - self.X_WL.translation()[2])   # p_WB z
+        landing = dict(time=float(now), on_object=touching > 0,
+                       height=height, contacts=names)
+        self.landings.append(landing)
+        self.stats["landings"] = list(self.landings)
+        self.stats["landed_on_object"] = any(
+            entry["on_object"] for entry in self.landings)
+        if touching:
+            _log.warning(
+                "sitl: landing detected at %.2f s with the UAM touching "
+                "something other than the ground (%s), %.3f m above its "
+                "take-off height: landing on something fails the mission",
+                now, ", ".join(names) or "?", height)
+        else:
+            _log.info("sitl: landing detected at %.2f s on the ground "
+                      "(%.3f m above the take-off height)", now, height)
+
+    def thrust(self) -> float:
+        """The attitude loop's collective thrust command now (the thrust
+        set-point the autopilots' land detectors read), a fraction of the
+        maximum.
+
+        Not the rotors' sum: the station's mixer clips each rotor at zero,
+        so with the airframe tilted by a support (an arm on the rig) the
+        rotors the attitude loop holds up raise the sum far above the
+        command, where PX4's allocator without airmode would cut the
+        torque instead. The command is the station's own law
+        (:func:`~uam_drake.plant.attitude_loop_math.attitude_law`) on the
+        state, the held command and the loop's integrals, through a mixer
+        that spreads the collective alone."""
+        x = self._ports["ground_truth.uam_state"].Eval(self._context)
+        # (the AttitudeLoop's first state group: ∫e_v (3), ∫e_R (2), …)
+        integrals = self._attitude.GetMyContextFromRoot(
+            self._root).get_discrete_state(0).value()[:5]
+        nq = self._nq
+        f, _, _ = attitude_law(
+            quaternion_to_rotation(x[:4]).tolist(), x[nq:nq + 3],
+            x[nq + 3:nq + 6], self._base_command.Eval(self._context),
+            integrals.tolist(), self.station.half.mass, np.eye(3).tolist(),
+            COLLECTIVE_ONLY_MIXER, self._gains)
+        return float(np.sum(f)) / self._max_thrust
 
     def _arm_velocity(self, q) -> np.ndarray:
         """``arm_velocity_command`` of the servos' goals: the goal velocity
