@@ -6,6 +6,8 @@
                    [--mavlink udpout:HOST:PORT] [--camera-port 0]
                    [--write-hardware FILE] [--duration 0] [--no-render]
                    [--signing-key FILE] [--speedup N]
+                   [--link-loss P] [--link-delay MS] [--link-jitter MS]
+                   [--link-duplicate P] [--link-reorder P] [--link-seed N]
 
 Links, as PX4 SITL (px4-rc.mavlink): the offboard/API link sends from
 local port 14580 to 127.0.0.1:14540 and the ground-station link from 18570
@@ -29,6 +31,11 @@ the scenario with a ``hardware:`` section pointing at this SITL — MAVLink
 camera stream's URL, the local frame X_WL — for ``uam-drake deploy FILE``.
 SIGINT and SIGTERM stop it cleanly.
 
+``--link-loss``, ``--link-delay``, ``--link-jitter``, ``--link-duplicate``
+and ``--link-reorder`` put a seeded fault shim
+(:mod:`uam_drake.hardware.mavlink_faults`, ``--link-seed``) on every link,
+both directions: a lossy, slow radio on the wall clock.
+
 ``--speedup N`` runs the simulated clock at N × the wall clock, as
 ArduPilot SITL's ``--speedup`` and PX4's ``PX4_SIM_SPEED_FACTOR`` do: every
 MAVLink timestamp, stream rate, timeout and failsafe timer of the
@@ -48,6 +55,7 @@ few more). The written hardware file then names the same key file.
 
 import argparse
 import logging
+import math
 import os
 import signal
 import sys
@@ -93,6 +101,42 @@ def _speedup(text):
         return CheckSpeedup(text)
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _probability(text):
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (0.0 <= value < 1.0):
+        raise argparse.ArgumentTypeError(
+            f"expected a probability in [0, 1), got '{text}'")
+    return value
+
+
+def _milliseconds(text):
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (0.0 <= value <= 60000.0):
+        raise argparse.ArgumentTypeError(
+            f"expected milliseconds in [0, 60000], got '{text}'")
+    return value
+
+
+def SitlLinkFaults(args):
+    """The :class:`~uam_drake.hardware.mavlink_faults.LinkFaults` of the
+    ``--link-*`` flags (None: none asked)."""
+    from uam_drake.hardware.mavlink_faults import LinkFaults
+    faults = LinkFaults(
+        loss=getattr(args, "link_loss", 0.0),
+        delay=getattr(args, "link_delay", 0.0) / 1000.0,
+        jitter=getattr(args, "link_jitter", 0.0) / 1000.0,
+        duplicate=getattr(args, "link_duplicate", 0.0),
+        reorder=getattr(args, "link_reorder", 0.0),
+        seed=getattr(args, "link_seed", 0))
+    return faults if faults.active() else None
 
 
 def AddSitlArguments(parser: argparse.ArgumentParser):
@@ -155,6 +199,23 @@ def AddSitlArguments(parser: argparse.ArgumentParser):
                              "on it, at N × real time (ArduPilot SITL's "
                              "--speedup); fly it with `uam-drake deploy "
                              "--speedup N` (default: %(default)s)")
+    faults = parser.add_argument_group(
+        "link faults (seeded; every link, both directions; "
+        "uam_drake/hardware/mavlink_faults.py)")
+    faults.add_argument("--link-loss", type=_probability, default=0.0,
+                        metavar="P", help="datagrams lost (probability)")
+    faults.add_argument("--link-delay", type=_milliseconds, default=0.0,
+                        metavar="MS", help="one-way delay [ms]")
+    faults.add_argument("--link-jitter", type=_milliseconds, default=0.0,
+                        metavar="MS", help="uniform delay jitter, ± [ms]")
+    faults.add_argument("--link-duplicate", type=_probability, default=0.0,
+                        metavar="P", help="datagrams sent twice "
+                        "(probability)")
+    faults.add_argument("--link-reorder", type=_probability, default=0.0,
+                        metavar="P", help="datagrams held back behind "
+                        "the next (probability)")
+    faults.add_argument("--link-seed", type=int, default=0, metavar="N",
+                        help="seed of the fault draws")
     parser.add_argument("--step", type=float, default=0.005,
                         help="simulation step between command and state "
                              "exchanges [s] (default: %(default)s)")
@@ -244,7 +305,8 @@ def RunSitl(args) -> int:
                               gcs_bind_port=links["gcs_bind_port"],
                               autopilot=args.autopilot,
                               signing_key_file=args.signing_key,
-                              speedup=getattr(args, "speedup", 1.0))
+                              speedup=getattr(args, "speedup", 1.0),
+                              link_faults=SitlLinkFaults(args))
     except OSError as e:
         # A port in use or not ours to bind: the user's to change.
         raise UsageError(f"sitl: cannot open its endpoints: "

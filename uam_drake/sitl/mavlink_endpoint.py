@@ -66,6 +66,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from uam_drake.hardware.mavlink_clock import SPEEDUP_PARAM, WallSeconds
+from uam_drake.hardware.mavlink_faults import FaultShim, LinkFaults
 from uam_drake.hardware.mavlink_signing import CheckMessage, Signing
 from uam_drake.hardware.mavlink_transport import UDP_MAX, ParseConnection
 from uam_drake.sitl import px4
@@ -185,7 +186,8 @@ class MavlinkVehicle:
                  gcs_connection: str = None, system_id: int = 1,
                  component_id: int = 1, bind_port: int = 0,
                  gcs_bind_port: int = 0, clock=time.monotonic,
-                 signing: Signing = None, speedup: float = None):
+                 signing: Signing = None, speedup: float = None,
+                 link_faults: LinkFaults = None):
         self.commander = commander
         self.speedup = None if speedup is None else float(speedup)
         self.signing = signing
@@ -209,6 +211,17 @@ class MavlinkVehicle:
             for link in self.links.values():
                 link.sock.close()
             raise
+        # The link faults (on the wall clock: a network's delays are not
+        # simulated time), one seeded shim per link and direction.
+        self.link_faults = (link_faults if link_faults is not None
+                            and link_faults.active() else None)
+        self._faults_lock = threading.Lock()
+        for i, link in enumerate(self.links.values()):
+            link.faults_out = link.faults_in = None
+            if self.link_faults is not None:
+                link.faults_out = FaultShim(self.link_faults, stream=2 * i)
+                link.faults_in = FaultShim(self.link_faults,
+                                           stream=2 * i + 1)
         if signing is not None:
             link_ids = getattr(commander, "signing_link_ids", {})
             for i, (name, link) in enumerate(self.links.items()):
@@ -290,18 +303,30 @@ class MavlinkVehicle:
             due = min((e[3] for link in links for e in link.streams.values()
                        if e[2] is not None), default=now + 0.05)
         timeout = WallSeconds(self._clock, min(max(due - now, 0.0), 0.02))
+        if self.link_faults is not None:
+            timeout = min(timeout, self._faults_wait(links))
         ready, _, _ = select.select([l.sock for l in links], [], [], timeout)
         for link in links:
-            if link.sock not in ready:
-                continue
-            for _ in range(256):
-                try:
-                    data, sender = link.sock.recvfrom(UDP_MAX)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:  # e.g. an ICMP error queued on the socket
-                    break
-                self._datagram(link, data, sender)
+            if link.sock in ready:
+                for _ in range(256):
+                    try:
+                        data, sender = link.sock.recvfrom(UDP_MAX)
+                    except (BlockingIOError, InterruptedError):
+                        break
+                    except OSError:  # e.g. an ICMP error queued on it
+                        break
+                    if link.faults_in is not None:
+                        with self._faults_lock:
+                            link.faults_in.push((data, sender))
+                    else:
+                        self._datagram(link, data, sender)
+            if link.faults_in is not None:
+                with self._faults_lock:
+                    arrived = link.faults_in.due()
+                for data, sender in arrived:
+                    self._datagram(link, data, sender)
+            if link.faults_out is not None:
+                self._send_due(link)
         c = self.commander
         key = (c.base_mode, c.custom_mode, c.system_status)
         if key != self._heartbeat_key:
@@ -323,6 +348,27 @@ class MavlinkVehicle:
                     send_now.append(message_id)
             for message_id in send_now:
                 self._send_stream(link, message_id)
+
+    def _faults_wait(self, links) -> float:
+        """Wall seconds until a delayed datagram is due (at most 20 ms)."""
+        now = time.monotonic()
+        wait = 0.02
+        with self._faults_lock:
+            dues = [shim.next_due() for link in links
+                    for shim in (link.faults_in, link.faults_out)]
+        for due in dues:
+            if due is not None:
+                wait = min(wait, max(due - now, 0.0))
+        return wait
+
+    def _send_due(self, link):
+        with self._faults_lock:
+            items = link.faults_out.due()
+        for data, peer in items:
+            try:
+                link.sock.sendto(data, peer)
+            except OSError:
+                pass
 
     def _statustexts(self, links):
         c = self.commander
@@ -624,7 +670,11 @@ class MavlinkVehicle:
                 self.signing.stamp(link.encoder)
             data = message.pack(link.encoder)
             link.encoder.seq = (link.encoder.seq + 1) % 256
-            link.sock.sendto(data, peer)
+            if link.faults_out is not None:
+                with self._faults_lock:
+                    link.faults_out.push((data, peer))
+            else:
+                link.sock.sendto(data, peer)
         except OSError:
             return
         sent = self.stats["sent"]

@@ -104,6 +104,8 @@ class SitlVehicle:
         params: parameter overrides for the commander.
         mavlink_bind_port, gcs_bind_port: the links' local ports (0: free).
         autopilot: the personality, "px4" (default) or "ardupilot".
+        link_faults: a :class:`~uam_drake.hardware.mavlink_faults.
+            LinkFaults` for every link, both ways (None: a clean link).
         signing_key_file: a MAVLink 2 signing key file (the rules of
             :func:`uam_drake.hardware.mavlink_signing.LoadSigningKey`):
             the links then sign and require signed messages (None: off).
@@ -120,7 +122,7 @@ class SitlVehicle:
                  params: dict = None, mavlink_bind_port: int = 0,
                  gcs: str = None, gcs_bind_port: int = 0,
                  autopilot: str = "px4", signing_key_file: str = None,
-                 speedup: float = 1.0):
+                 speedup: float = 1.0, link_faults=None):
         from pydrake.math import RigidTransform
 
         from uam_drake.hardware.mavlink_signing import LoadSigningKey
@@ -188,7 +190,8 @@ class SitlVehicle:
                 self.commander, mavlink, gcs_connection=gcs,
                 system_id=m.target_system, component_id=m.target_component,
                 bind_port=mavlink_bind_port, gcs_bind_port=gcs_bind_port,
-                signing=signing, clock=self.clock, speedup=self.speedup)
+                signing=signing, clock=self.clock, speedup=self.speedup,
+                link_faults=link_faults)
         except BaseException:
             # A port in use, say: close what is open (the bus's
             # pseudo-terminal, the camera's socket) before passing it on.
