@@ -34,6 +34,10 @@ def _vehicle(autopilot, box=None):
         scenario.station.obstacles = [obstacle]
     vehicle = SitlVehicle(scenario, "udpout:127.0.0.1:9",
                           autopilot=autopilot, realtime_rate=0.0)
+    # The simulated clock alone: between steps SimClock moves on with the
+    # wall clock (for the endpoint's threads); frozen here, every time the
+    # commander sees is the simulator's, and the flight is repeatable.
+    vehicle.clock._wall = lambda: 0.0
     return vehicle.initialize()
 
 
