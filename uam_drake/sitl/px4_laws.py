@@ -16,7 +16,8 @@ from uam_drake.sitl.px4_tables import (
     IGNORE_VX, IGNORE_VY, IGNORE_VZ, IGNORE_X, IGNORE_Y, IGNORE_YAW,
     IGNORE_YAW_RATE, IGNORE_Z, MAV_FRAME_BODY_NED, MAV_FRAME_LOCAL_NED,
     MAV_SEVERITY_CRITICAL, MAX_YAW_RATE, NAV_AUTO_LAND, NAV_AUTO_RTL,
-    NAV_AUTO_TAKEOFF, NAV_DESCEND, NAV_OFFBOARD, NAV_TERMINATION, RTL_SPEED)
+    NAV_AUTO_TAKEOFF, NAV_DESCEND, NAV_OFFBOARD, NAV_TERMINATION, RTL_ARRIVED,
+    RTL_SPEED)
 from uam_drake.sitl.commander import VehicleState
 
 
@@ -200,6 +201,10 @@ class Px4FlightLaws:
                 s, [0.0, 0.0, min(float(s.position[2]), hold_p[2])],
                 hold_yaw)
             v[:2] = _clip_norm(v[:2], RTL_SPEED)
+            if np.linalg.norm(s.position[:2]) < RTL_ARRIVED:
+                # Return ends in a landing over home (navigator/
+                # rtl_direct.cpp, its land stage), a failsafe's Return too.
+                v[2] = self.params["MPC_LAND_SPEED"]
             return v, yaw_rate
         if nav in ALTITUDE_HOLD_MODES:
             v, yaw_rate = self._hold_law(s, hold_p, None)
