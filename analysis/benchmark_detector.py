@@ -3,6 +3,7 @@ rendered views of the rig, for the default edge refinement and OpenCV's
 cornerSubPix alone, with the corner accuracy of each. Writes JSON.
 
     python analysis/benchmark_detector.py [--out out/benchmark_detector.json]
+        [--frames 40] [--repeats 5]
 """
 
 import argparse
@@ -84,8 +85,12 @@ def Benchmark(frames: int = 40, repeats: int = 5) -> dict:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/benchmark_detector.json")
+    parser.add_argument("--frames", type=int, default=40,
+                        help="rendered views per image size")
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="timed detections per view")
     args = parser.parse_args()
-    results = Benchmark()
+    results = Benchmark(args.frames, args.repeats)
     Remeasure(results["machine"])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,10 @@ warm up) and then ``--repeats`` times; the factors are of the fastest run
 (the least disturbed by other load), the median run's beside them.
 
     python analysis/benchmark_mission.py [--out out/benchmark_mission.json]
+        [--duration S]
+
+``--duration S`` ends each mission after S simulated seconds (a toy run
+for analysis/reproduce.py --smoke; the factors then are of that part).
 """
 
 import argparse
@@ -36,16 +40,19 @@ def main():
                         help="scenario file (default: the shipped default)")
     parser.add_argument("--repeats", type=int, default=3,
                         help="timed runs per mission after one warm-up")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="simulated seconds per mission (default: "
+                             "until it lands)")
     args = parser.parse_args()
     results = dict(machine=MachineInfo())
     for features in ("ground_truth", "rendered"):
         scenario = _scenario(features, args.scenario)
-        RunMission(scenario)                      # warm-up
+        RunMission(scenario, duration=args.duration)          # warm-up
         walls, cpus = [], []
         for _ in range(max(args.repeats, 1)):
             start = time.perf_counter()
             cpu = time.process_time()
-            result = RunMission(scenario)
+            result = RunMission(scenario, duration=args.duration)
             walls.append(time.perf_counter() - start)
             cpus.append(time.process_time() - cpu)
         wall, cpu = min(walls), min(cpus)

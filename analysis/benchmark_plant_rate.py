@@ -9,7 +9,7 @@ reference (``uam_drake.analysis.machine``); ratios, not absolute speeds,
 are what compare across runs.
 
     python analysis/benchmark_plant_rate.py [--out out/plant_rate.json]
-        [--compare DIR] [--rounds 3]
+        [--compare DIR] [--rounds 3] [--duration S]
 """
 
 import argparse
@@ -195,7 +195,7 @@ def ExtraStepCost(rounds: int, start=2.0, end=5.0) -> dict:
         us_per_step_of_the_mission=min(cpu[False]) / steps[False] * 1e6)
 
 
-def ServoOnGrid(rounds: int) -> dict:
+def ServoOnGrid(rounds: int, duration: float = None) -> dict:
     """The arm servo at 4 ms (every update on the 2 ms plant grid) against
     its default 5 ms: step times, the ground-truth mission's CPU real-time
     factor (fastest of ``rounds``, alternately) and the summary keys whose
@@ -209,7 +209,7 @@ def ServoOnGrid(rounds: int) -> dict:
         for name, period in periods.items():
             scenario = _scenario(period)
             start = time.process_time()
-            result = RunMission(scenario)
+            result = RunMission(scenario, duration=duration)
             cpu[name].append(time.process_time() - start)
             summaries[name] = result.summary()
             out.setdefault(name, {})["simulated_seconds"] = float(
@@ -217,7 +217,7 @@ def ServoOnGrid(rounds: int) -> dict:
     for name in periods:
         out[name]["cpu_real_time_factor"] = \
             out[name]["simulated_seconds"] / min(cpu[name])
-        out[name]["steps"] = StepTimes(_scenario(periods[name]))
+        out[name]["steps"] = StepTimes(_scenario(periods[name]), duration)
     out["real_time_factor_ratio"] = (out["servo_4ms"]["cpu_real_time_factor"]
                                      / out["default"]["cpu_real_time_factor"])
     a, b = summaries["default"], summaries["servo_4ms"]
@@ -289,10 +289,14 @@ def main():
                         help="another checkout of the package to time "
                         "against this one")
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--duration", type=float, default=None,
+                        help="simulated seconds per mission (a toy run for "
+                             "analysis/reproduce.py --smoke; default: the "
+                             "whole mission)")
     args = parser.parse_args()
     this = Path(__file__).resolve().parents[1]
     results = dict(machine=MachineInfo(), commit=_commit(this))
-    results["step_times"] = StepTimes(_scenario())
+    results["step_times"] = StepTimes(_scenario(), args.duration)
     print(f"steps per simulated second: "
           f"{results['step_times']['steps_per_second']:.1f} "
           f"{results['step_times']['per_second']}")
@@ -300,7 +304,7 @@ def main():
     print(f"one more step: {results['extra_step']['us_per_extra_step']:.2f}"
           f" µs CPU (a mission step: "
           f"{results['extra_step']['us_per_step_of_the_mission']:.1f} µs)")
-    results["servo_on_grid"] = ServoOnGrid(args.rounds)
+    results["servo_on_grid"] = ServoOnGrid(args.rounds, args.duration)
     print(f"servo on the grid: real-time factor ×"
           f"{results['servo_on_grid']['real_time_factor_ratio']:.3f}")
     if args.compare:

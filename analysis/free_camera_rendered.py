@@ -5,6 +5,9 @@ an unaccounted zoom (step and sine), the paper's planar-marker mode, and
 classical IBVS. Writes results.json, report.md and plots.
 
     python analysis/free_camera_rendered.py [--out analysis/results/free_camera_rendered]
+        [--smoke]
+
+``--smoke`` (analysis/reproduce.py --smoke): every case for 1 s.
 """
 
 import argparse
@@ -43,11 +46,15 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out",
                         default="analysis/results/free_camera_rendered")
+    parser.add_argument("--smoke", action="store_true",
+                        help="every case for 1 s (a toy run)")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     base = LoadScenario("free_camera_rendered.yaml")
     rows, results = {}, {}
+    if args.smoke:
+        base.free_camera.duration = 1.0
     for name, patch in CASES.items():
         scenario = ApplyPatch(base, patch)
         start = time.perf_counter()

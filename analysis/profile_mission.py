@@ -77,19 +77,19 @@ def _callbacks(stats: pstats.Stats) -> tuple:
 CPP = "Drake C++ (plant, contact, geometry, rendering, loggers)"
 
 
-def ProfileMission(features: str) -> dict:
+def ProfileMission(features: str, duration: float = None) -> dict:
     scenario = WithFeatureSource(LoadScenario(), features)
-    RunMission(scenario)                       # warm-up (VTK, imports)
+    RunMission(scenario, duration=duration)    # warm-up (VTK, imports)
     start = time.perf_counter()
     MakeMissionDiagram(scenario)
     build = time.perf_counter() - start
     start = time.perf_counter()
-    result = RunMission(scenario)
+    result = RunMission(scenario, duration=duration)
     total = time.perf_counter() - start
     simulated = float(result.time[-1])
     profiler = cProfile.Profile()
     profiler.enable()
-    RunMission(scenario)
+    RunMission(scenario, duration=duration)
     profiler.disable()
     stats = pstats.Stats(profiler)
     advance = [f for f in stats.stats if "AdvanceTo" in f[2]]
@@ -309,12 +309,17 @@ def _markdown(results: dict) -> str:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="analysis/results/profile")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="simulated seconds per mission (a toy run for "
+                             "analysis/reproduce.py --smoke; default: "
+                             "until it lands)")
     args = parser.parse_args()
     results = dict(
         machine=MachineInfo(),
-        missions=[ProfileMission("ground_truth"),
-                  ProfileMission("rendered")],
-        plant_step=PlantStep(), render=RenderFrame())
+        missions=[ProfileMission("ground_truth", args.duration),
+                  ProfileMission("rendered", args.duration)],
+        plant_step=PlantStep(),
+        render=RenderFrame(10 if args.duration else 300))
     results["floors"] = Floors(results)
     Remeasure(results["machine"])
     out = Path(args.out)
