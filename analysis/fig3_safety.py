@@ -15,6 +15,10 @@ target, the minimum distance from B and the collisions; plots Fig. 3a
 (the servo task's velocities). Writes results.json, report.md and PNGs.
 
     python analysis/fig3_safety.py [--jobs 2] [--out analysis/results/fig3]
+        [--smoke]
+
+``--smoke`` (analysis/reproduce.py --smoke): the paper case with the
+default reading only.
 """
 
 import argparse
@@ -155,6 +159,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", default="analysis/results/fig3")
+    parser.add_argument("--smoke", action="store_true",
+                        help="the paper case, default reading (a toy run)")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -166,12 +172,16 @@ def main():
     t_mid, p_mid, yaw_mid = MiddleOfPath(baseline, path)
     paper = PaperObstacle(t_mid, p_mid, yaw_mid, PAPER_HEIGHT)
     head_on = HeadOnObstacle(path)
+    geometries = (("paper", paper), ("head_on", head_on))
     cases = [(case, reading, obstacle)
-             for case, obstacle in (("paper", paper), ("head_on", head_on))
-             for reading in READINGS]
-    with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-        runs = pool.map(_run, cases)
-    for case in ("paper", "head_on"):
+             for case, obstacle in geometries[:1 if args.smoke else 2]
+             for reading in READINGS[:1 if args.smoke else 2]]
+    if args.jobs == 1:
+        runs = [_run(c) for c in cases]
+    else:
+        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+            runs = pool.map(_run, cases)
+    for case in sorted({r["case"] for r in runs}):
         _figures(runs, case, out)
     base_summary = baseline.summary()
     results = dict(

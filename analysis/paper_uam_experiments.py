@@ -15,7 +15,10 @@ source) unless --features rendered. Writes results.json, report.md and
 PNGs.
 
     python analysis/paper_uam_experiments.py [--runs 20] [--jobs 2]
-        [--out analysis/results/paper_uam]
+        [--out analysis/results/paper_uam] [--smoke]
+
+``--smoke`` (analysis/reproduce.py --smoke) ends every mission after 3
+simulated seconds: the figures and the report come out, of nothing.
 """
 
 import argparse
@@ -46,7 +49,7 @@ def _base(features):
 
 def _run(args):
     """One mission → summary + curves resampled on the servo-time grid."""
-    features, seed, patch, random = args
+    features, seed, patch, random, duration = args
     from uam_drake.control.tasks import (
         UamKinematics, cog_horizontal_offset)
     from uam_drake.mission.diagram import RunMission
@@ -56,7 +59,7 @@ def _run(args):
     scenario = ApplyPatch(RandomMission(base, seed) if random else base,
                           patch)
     try:
-        result = RunMission(scenario)
+        result = RunMission(scenario, duration=duration)
     except Exception as e:
         return dict(seed=seed, status=f"crashed: {e}", success=False)
     summary = result.summary()
@@ -105,7 +108,10 @@ def _run(args):
         time=result.time[::4].tolist())
 
 
-def _batch(cases, jobs, desc):
+def _batch(cases, jobs, desc, duration=None):
+    cases = [(*c, duration) for c in cases]
+    if jobs == 1:
+        return [_run(c) for c in tqdm(cases, desc=desc)]
     with multiprocessing.get_context("spawn").Pool(jobs) as pool:
         return list(tqdm(pool.imap(_run, cases), total=len(cases),
                          desc=desc))
@@ -191,7 +197,10 @@ def main():
     parser.add_argument("--features", default="ground_truth",
                         choices=["ground_truth", "rendered"])
     parser.add_argument("--out", default="analysis/results/paper_uam")
+    parser.add_argument("--smoke", action="store_true",
+                        help="missions of 3 s (a toy run)")
     args = parser.parse_args()
+    duration = 3.0 if args.smoke else None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -200,13 +209,13 @@ def main():
     rows = {}
     for name, tasks in stacks.items():
         rows[name] = _batch([(args.features, s, {"controller": {
-            "tasks": tasks}}, True) for s in seeds], args.jobs, name)
+            "tasks": tasks}}, True) for s in seeds], args.jobs, name, duration)
     for law in ("weighted_sum", "hierarchical"):
         rows[law] = _batch([(args.features, s, {"controller": {
             "tasks": ["S", "G", "L"], "law": law}}, True) for s in seeds],
-            args.jobs, law)
+            args.jobs, law, duration)
     fig3_cases, obstacle = Fig3Cases(args.features)
-    fig3 = _batch(fig3_cases, args.jobs, "fig3")
+    fig3 = _batch(fig3_cases, args.jobs, "fig3", duration)
 
     results = {name: _stats(r) for name, r in rows.items()}
     results["fig3"] = dict(
@@ -306,7 +315,8 @@ def main():
         """The curve's mean over 8–9 s of servo (all runs still servoing)."""
         window = (GRID >= 8.0) & (GRID <= 9.0)
         return float(np.nanmean(_curve(rows[name], key)[window]))
-    times = {n: results[n]["time_mean"] for n in
+    times = {n: (results[n]["time_mean"] if results[n]["time_mean"]
+                 is not None else float("nan")) for n in
              ("S", "S+G", "S+G+L", "weighted_sum", "hierarchical")}
     lines += ["", "## Findings", "",
               f"- Every stack converged in all runs, in "
@@ -344,20 +354,9 @@ def main():
               f"{_fmt(f3['servo_sigma_min_safety_off'])} with the task "
               "off. Eq. 24's level term N_I J_S^# then does not realize "
               "the servo's twist (the safety task is not orthogonal to it, "
-              "docs/equations.md §6): at a logged configuration a "
-              "commanded 0.2 m/s "
-              "lateral camera translation comes out as (0.087, 0.097, "
-              "0.005) m/s. The camera motion departs from the IBVS one, "
-              "the rig drifts out of view, the supervisor holds and "
-              "aborts after the lost-marker timeout. Plain pseudo-inverse, "
-              "no damping, no command bounds, the stack I+S alone, or the "
-              "obstacle 0.3 or 0.4 m from the path fail the same way; a "
-              "projected-inverse law N_I (J_S N_I)^# realizes the twist "
-              "exactly (with ~1 rad/s of arm per 0.2 m/s) but did not "
-              "rescue the mission in two trials (on every level, or on the "
-              "servo level only, where B then came to 0.42 m of the "
-              "obstacle: the fast arm motion drags the base in), so it "
-              "was not kept. "
+              "docs/equations.md §6), the camera motion departs from the "
+              "IBVS one, the rig drifts out of view, and the supervisor "
+              "holds and aborts after the lost-marker timeout. "
               "Take-off, approach and hold pass the same safety task (the "
               "supervisor's safety filter)."
               if not f3["success"] else

@@ -7,6 +7,10 @@ estimate's share, the supervisor's estimate against the truth). Writes
 
     python analysis/precision_hold.py [--out out/precision_hold]
         [--features rendered|ground_truth ...] [--scenario realistic.yaml]
+        [--smoke]
+
+``--smoke`` (analysis/reproduce.py --smoke): the first case only, its
+mission ended after 3 simulated seconds.
 
 About 5 min on 2 cores for the rendered cases alone.
 """
@@ -96,12 +100,15 @@ def main():
                         help="override noise.pixel_std (ground truth)")
     parser.add_argument("--tasks", default=None,
                         help="override controller.tasks, e.g. I+S")
+    parser.add_argument("--smoke", action="store_true",
+                        help="one case, 3 s (a toy run)")
     args = parser.parse_args()
+    cases = dict(list(CASES.items())[:1]) if args.smoke else CASES
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results = {}
     for features in args.features:
-        for name, (adaptive, patch) in CASES.items():
+        for name, (adaptive, patch) in cases.items():
             scenario = WithFeatureSource(LoadScenario(args.scenario),
                                          features)
             scenario.servo.adaptive_gain.enabled = adaptive
@@ -112,7 +119,8 @@ def main():
             for key, value in patch.items():
                 setattr(scenario.mission, key, value)
             start = time.perf_counter()
-            result = RunMission(scenario)
+            result = RunMission(scenario,
+                                duration=3.0 if args.smoke else None)
             wall = time.perf_counter() - start
             summary = result.summary()
             row = {k: summary[k] for k in KEYS}

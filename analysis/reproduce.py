@@ -86,7 +86,7 @@ class Step:
         out = results / self.out
         args += [self.out_flag, str(out)]
         if self.jobs:
-            args += ["--jobs", str(jobs)]
+            args += ["--jobs", str(1 if smoke else jobs)]
         if self.dask and dask:
             args += ["--dask", dask]
         argv = [sys.executable if a == PY else a for a in head] + args
@@ -192,7 +192,8 @@ STEPS = [
          ["--seeds", "1", "--accuracy-scenes", "1", "--smoke"],
          "Fig. 2 plots, focal accuracy, Monte Carlo (results.json, "
          "monte_carlo.csv, report.md)", "8 min", jobs=True),
-    Step("fig3", "fig3", _script("analysis/fig3_safety.py"), ["--smoke"],
+    Step("fig3", "fig3", _script("analysis/fig3_safety.py"),
+         ["--smoke"],
          "Fig. 3 in the paper's and the head-on geometry, both readings",
          "5 min", jobs=True),
     Step("paper_uam", "paper_uam",
@@ -297,7 +298,7 @@ STEPS = [
          jobs=True, dask=True),
     Step("realistic", "realistic",
          _script("analysis/realistic_flight.py"),
-         ["--features", "ground_truth", "--cases", "calm", "--jobs", "1"],
+         ["--features", "ground_truth", "--cases", "calm"],
          "realistic.yaml and what each of its parts costs (seed 0)",
          "8 min", jobs=True),
     # --- the lens (docs/lens.md)
