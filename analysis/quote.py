@@ -1,0 +1,210 @@
+"""The numbers README.md and docs/*.md quote from the results, generated
+from the results files.
+
+A quoted figure sits between markers::
+
+    <!-- results:NAME -->9.7–9.9 s<!-- /results -->
+
+(invisible in rendered Markdown); ``QUOTES[NAME]`` makes the text between
+them from the files under ``analysis/results/``. ``python analysis/quote.py``
+(or ``python analysis/reproduce.py --text``) rewrites every block;
+``--check`` only lists the blocks whose text differs from their files and
+exits 1 if any does. tests/test_quoted_numbers.py runs the check, so a
+result changed without its text, or a text changed without its result,
+fails.
+
+Each quote is a function of ``read``, a reader of a results file (path
+relative to ``analysis/results/`` → parsed JSON), so a test can hand it
+changed results.
+"""
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "analysis" / "results"
+DOCS = [ROOT / "README.md"] + sorted((ROOT / "docs").glob("*.md"))
+BLOCK = re.compile(r"<!-- results:([A-Za-z0-9_.\-]+) -->(.*?)<!-- /results -->",
+                   re.S)
+
+
+def ReadResult(relative: str):
+    """The parsed JSON file ``analysis/results/<relative>``."""
+    return json.loads((RESULTS / relative).read_text())
+
+
+def _pm(stat, scale=1.0, digits=1):
+    """'mean ± std' of a summary statistic."""
+    return (f"{stat['mean'] * scale:.{digits}f} ± "
+            f"{stat['std'] * scale:.{digits}f}")
+
+
+def _sweep(read, folder):
+    return read(f"{folder}/summary.json")["default"]
+
+
+def _successes(s):
+    return round(s["success_rate"] * s["runs"])
+
+
+def _stability_timing(read):
+    d = read("stability/stability.json")
+    t = d["timing"]
+    return (f"About {t['total_s']:.0f} s on 2 cores (the rendered mission "
+            f"{t['mission_s']:.1f} s, the linearization "
+            f"{t['linearization_s']:.1f} s, of which the SDP "
+            f"{d['linearization']['seconds']['sdp_s']:.1f} s; `timing` in "
+            "stability.json)")
+
+
+def _paper_uam_times(read):
+    d = read("paper_uam/results.json")
+    times = [d[k]["time_mean"] for k in
+             ("S", "S+G", "S+G+L", "weighted_sum", "hierarchical")]
+    return f"{min(times):.1f}–{max(times):.1f} s"
+
+
+def _paper_uam_all_converged(read):
+    d = read("paper_uam/results.json")
+    rates = [d[k]["success_rate"] for k in
+             ("S", "S+G", "S+G+L", "weighted_sum", "hierarchical")]
+    return "in all runs" if min(rates) == 1.0 else \
+        f"in {min(rates):.0%}–{max(rates):.0%} of the runs"
+
+
+def _approach(read):
+    s = _sweep(read, "sweep_obstacle_approach")
+    return (f"{_successes(s)} of {s['runs']} runs succeed, time to target "
+            f"{_pm(s['time_to_target'])} s, final error "
+            f"{_pm(s['final_position_error'], 1000)} mm / "
+            f"{_pm(s['final_orientation_error'], 1000)} mrad, B never "
+            f"closer than {s['min_obstacle_distance']['min']:.2f} m to the "
+            "pole in any phase")
+
+
+def _servo(read):
+    s = _sweep(read, "sweep_obstacle_servo")
+    return (f"{_successes(s)} of {s['runs']} runs succeed "
+            f"({s['skipped']} more seeds skipped), time to target "
+            f"{_pm(s['time_to_target'])} s, final error "
+            f"{_pm(s['final_position_error'], 1000)} mm / "
+            f"{_pm(s['final_orientation_error'], 1000)} mrad, closest "
+            f"{s['min_obstacle_distance']['min']:.3f} m")
+
+
+def _no_obstacle_time(read):
+    return _pm(_sweep(read, "sweep_no_obstacle/after")["time_to_target"])
+
+
+def _hold(read):
+    c = _sweep(read, "precision_hold/sweep_default")
+    a = _sweep(read, "precision_hold/sweep_adaptive_gain")
+    collided = a["runs_with_collisions"]
+    tail = (", every run successful" if a["success_rate"] == 1.0 else
+            f", {_successes(a)} of {a['runs']} runs successful")
+    if collided:
+        tail += (f" (and {collided} of {a['runs']} with a contact: the "
+                 "sweep ran before the safe landing, see "
+                 "docs/precision_hold.md §4)")
+    return (f"leaves the camera {_pm(c['final_position_error'], 1000, 0)} mm "
+            f"from the goal (ground truth, {c['runs']} random missions); in "
+            "the 5 s precision hold that follows settling the camera is held "
+            f"at {_pm(c['hold_rms_position_error'], 1000)} mm RMS and "
+            f"{c['hold_rms_orientation_error']['mean'] * 1000:.2f} mrad RMS "
+            "with the paper-style constant gain, and at "
+            f"{_pm(a['hold_rms_position_error'], 1000)} mm with the "
+            "ViSP-style adaptive gain of `adaptive_gain.yaml`, which also "
+            f"reaches the target in {_pm(a['time_to_target'])} s instead of "
+            f"{_pm(c['time_to_target'])} s{tail}")
+
+
+def _realistic_sweep(read):
+    s = _sweep(read, "sweep_realistic")
+    return (f"succeeds in {_successes(s)} of {s['runs']} runs")
+
+
+def _realistic_sweep_numbers(read):
+    s = _sweep(read, "sweep_realistic")
+    return (f"time to target {_pm(s['time_to_target'])} s, precision hold "
+            f"at {_pm(s['hold_rms_position_error'], 1000)} mm and "
+            f"{_pm(s['hold_rms_orientation_error'], 1000)} mrad RMS")
+
+
+def _fine_step(read):
+    """The 1 ms / 1 kHz station against the default 2 ms / 500 Hz."""
+    f = read("station_characterization.json")["fine_step"]
+    rel = f["relative_difference"]
+    attitude = ("hover_attitude_max_rad", "arm_still_attitude_max_rad")
+    steps = max(v for k, v in rel.items() if k not in attitude)
+    still = max(rel[k] for k in attitude)
+    return (f"a 1 ms step with a 1 kHz attitude loop changes the step and "
+            f"disturbance responses by at most {100 * steps:.1f} % and the "
+            f"sub-milliradian hover attitude excursions by up to "
+            f"{100 * still:.0f} %")
+
+
+QUOTES = {
+    "stability.timing": _stability_timing,
+    "paper_uam.times": _paper_uam_times,
+    "paper_uam.converged": _paper_uam_all_converged,
+    "sweep_obstacle_approach": _approach,
+    "sweep_obstacle_servo": _servo,
+    "sweep_no_obstacle.time": _no_obstacle_time,
+    "precision_hold.sweeps": _hold,
+    "sweep_realistic.success": _realistic_sweep,
+    "sweep_realistic.numbers": _realistic_sweep_numbers,
+    "station.fine_step": _fine_step,
+}
+
+
+def Render(text: str, read=ReadResult) -> str:
+    """``text`` with every block's content regenerated; an unknown NAME
+    is a KeyError naming it."""
+    def one(match):
+        name = match.group(1)
+        if name not in QUOTES:
+            raise KeyError(f"no quote named {name!r} (analysis/quote.py "
+                           "QUOTES)")
+        return (f"<!-- results:{name} -->{QUOTES[name](read)}"
+                "<!-- /results -->")
+    return BLOCK.sub(one, text)
+
+
+def Differences(read=ReadResult, docs=DOCS) -> list:
+    """[(file, NAME, quoted, generated)] for every block that differs."""
+    out = []
+    for path in docs:
+        text = path.read_text()
+        for match in BLOCK.finditer(text):
+            name, quoted = match.group(1), match.group(2)
+            generated = QUOTES[name](read) if name in QUOTES else None
+            if quoted != generated:
+                out.append((path, name, quoted, generated))
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--check", action="store_true",
+                        help="list the blocks that differ; change nothing")
+    args = parser.parse_args(argv)
+    if args.check:
+        diffs = Differences()
+        for path, name, quoted, generated in diffs:
+            print(f"{path.relative_to(ROOT)}: {name}: quoted {quoted!r}, "
+                  f"the results give {generated!r}")
+        return 1 if diffs else 0
+    for path in DOCS:
+        text = path.read_text()
+        new = Render(text)
+        if new != text:
+            path.write_text(new)
+            print(f"rewrote {path.relative_to(ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
