@@ -324,20 +324,26 @@ STEPS = [
          post="_lens_estimator_step"),
 ]
 
-#: Folders and files that record older code or a session's snapshot: kept
-#: as committed, written by no step (each with why).
+#: Folders and files that record older code or a session's snapshot (paths
+#: from the checkout): kept as committed, written by no step (each with why).
 ARCHIVES = {
-    "profile/before": "profile of the code before the throughput work",
-    "profile/session_start": "profile at the start of a throughput session",
-    "profile/README.md": "hand-written notes on the profiles",
-    "throughput/before": "benchmarks before issue 17",
-    "throughput/session_start": "benchmarks at a session's start",
-    "throughput/2026-12-22": "one day's benchmark series and its notes",
-    "throughput/plant_rate/README.md": "notes on plant_rate.json's --compare "
-                                       "run against another branch",
-    "sweep_no_obstacle/before": "the no-obstacle sweep before the escape",
-    "sweep_obstacle": "the approach-obstacle sweep before the escape "
-                      "(8 runs); superseded by sweep_obstacle_approach",
+    "analysis/results/profile/before":
+        "profile of the code before the throughput work",
+    "analysis/results/profile/session_start":
+        "profile at the start of a throughput session",
+    "analysis/results/profile/README.md": "hand-written notes on profiles",
+    "analysis/results/throughput/before": "benchmarks before issue 17",
+    "analysis/results/throughput/session_start":
+        "benchmarks at a session's start",
+    "analysis/results/throughput/2026-12-22":
+        "one day's benchmark series and its notes",
+    "analysis/results/throughput/plant_rate/README.md":
+        "notes on plant_rate.json's --compare run against another branch",
+    "analysis/results/sweep_no_obstacle/before":
+        "the no-obstacle sweep before the escape",
+    "analysis/results/sweep_obstacle":
+        "the approach-obstacle sweep before the escape (8 runs); "
+        "superseded by sweep_obstacle_approach",
 }
 
 

@@ -42,7 +42,8 @@
     (Read as standard DH, joints 1 and 2 would be coaxial and the arm
     Jacobian rank 5 everywhere; the modified reading has rank 6.)
 
-  JOINT LIMITS of the real arm, on the paper's q (= URDF angle), degrees:
+  JOINT LIMITS, this project's choice (the paper names none and no
+  datasheet is behind them), on the paper's q (= URDF angle), degrees:
         q1 +-67.5, q2 0..135, q3 0..115, q4 +-85, q5 +-30, q6 +-110.
     Against the DH offsets: q = 0 is the fully stretched arm, and it lies ON
     the lower limits of joints 2 and 3 (theta_2 in [-90, 45] deg,

@@ -17,7 +17,9 @@ import reproduce  # noqa: E402
 def _covered(relative: str) -> bool:
     """Is ``relative`` (a path under analysis/results) a step's output, an
     archive, a manifest, or inside one of those?"""
-    owners = [s.out for s in reproduce.STEPS] + list(reproduce.ARCHIVES)
+    owners = [s.out for s in reproduce.STEPS] + [
+        str(Path(a).relative_to("analysis/results"))
+        for a in reproduce.ARCHIVES]
     path = Path(relative)
     if path.name == "manifest.json":
         return True
