@@ -66,10 +66,10 @@ class AttitudeLoopConfig:
     """The quadrotor's cascaded loop: body velocity ν_B and yaw rate → thrust
     and attitude set-points → rotor thrusts (uam_drake.plant.attitude_loop)."""
 
-    # Update period [s] (500 Hz; at 1 kHz the station's responses —
-    # hover drift, velocity and yaw-rate steps, arm disturbance — agree to
-    # 3 digits, see analysis/results/station_characterization.json, at
-    # 1.5× the cost).
+    # Update period [s] (500 Hz; at 1 kHz the velocity and yaw-rate step
+    # responses and the moving arm's disturbance agree within 0.6 %, the
+    # sub-milliradian hover attitude excursions within 27 %:
+    # analysis/results/station_characterization.json, "fine_step").
     period: float = 0.002
     # Velocity-loop proportional gain per world axis x, y, z [1/s].
     velocity_kp: list[float] = field(default_factory=lambda: [2.5, 2.5, 4.0])
@@ -189,8 +189,8 @@ class StationConfig:
     uam_model: str = "package://uam_drake/uam.urdf"
     # The target rig model.
     target_model: str = "package://uam_drake/target_rig.sdf"
-    # MultibodyPlant discrete step [s] (2 ms: the same responses as 1 ms
-    # to 3 digits, 1.5× faster).
+    # MultibodyPlant discrete step [s] (2 ms: against 1 ms, the responses
+    # of the attitude loop's comment above).
     time_step: float = 0.002
     # "landed": on its feet on the ground; "hovering": at
     # `initial_base_position` with hover thrust.
