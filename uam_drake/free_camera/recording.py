@@ -4,11 +4,9 @@ at a run"); the world frame is the target frame T here, so ``/tf`` holds
 world → camera (X_TC) and world → target (identity), and ``/log/NAME``
 the per-sample arrays of the run's log.npz."""
 
-from pydrake.math import RigidTransform
-
 from uam_drake.recording import messages as M
 from uam_drake.recording.run import (
-    TARGET, WORLD, RunRecording, TargetEntity)
+    TARGET, WORLD, Block, RunRecording, TargetEntity)
 from uam_drake.scenario import Scenario
 
 CAMERA_FRAME = "camera"
@@ -56,21 +54,29 @@ class FreeCameraRecording(RunRecording):
 
     def Advance(self, built, context):
         """Queues the log samples logged since the last call."""
+        new = self.NewRows(built, context)
+        if new is not None:
+            self.SubmitSamples(*new)
+
+    def MakeBlock(self, t, logs) -> Block:
+        """The block of the raw log samples ``logs`` (writer thread)."""
+        import numpy as np
+
         from uam_drake.free_camera.diagram import FreeCameraRows
         from uam_drake.geometry import vector_to_pose
-        new = self.NewRows(built, context)
-        if new is None:
-            return
-        t, logs = new
         rows = FreeCameraRows(logs, self.scenario, self.p_T)
-        camera_rows = dict(features=logs["features"],
-                           visibility=logs["visibility"],
-                           intrinsics=logs["intrinsics"],
-                           control_uv=rows["control_point_pixels"],
-                           desired_uv=self._desired)
-
-        def transforms(i):
-            return [(WORLD, CAMERA_FRAME, vector_to_pose(rows["pose"][i])),
-                    (WORLD, TARGET, RigidTransform())]
-
-        self.SubmitRows(t, rows, camera_rows, transforms)
+        n = len(t)
+        poses = [vector_to_pose(x) for x in rows["pose"]]
+        p = np.zeros((n, 2, 3))
+        q = np.zeros((n, 2, 4))
+        q[:, 1, 3] = 1.0                      # world → target: identity
+        for i, X in enumerate(poses):
+            p[i, 0] = X.translation()
+            q[i, 0] = M.QuaternionXyzw(X)
+        return Block(t=t, rows=rows, features=logs["features"],
+                     visibility=logs["visibility"],
+                     intrinsics=logs["intrinsics"],
+                     control_uv=rows["control_point_pixels"],
+                     desired_uv=self._desired,
+                     frames=[(WORLD, CAMERA_FRAME), (WORLD, TARGET)], p=p,
+                     q=q)

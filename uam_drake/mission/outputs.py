@@ -99,12 +99,15 @@ def ControlPointPixels(result: MissionResult, scenario: Scenario):
     return ControlPointPixelsOf(result.camera_pose, scenario)
 
 
-def ControlPointPixelsOf(camera_pose: np.ndarray, scenario: Scenario):
+def ControlPointPixelsOf(camera_pose: np.ndarray, scenario: Scenario,
+                         control_points_T=None):
     """:func:`ControlPointPixels` of the camera pose rows ``camera_pose``
-    (T, 7) X_WC [p, quaternion wxyz]."""
+    (T, 7) X_WC [p, quaternion wxyz]; ``control_points_T``: the target's
+    c_j (4, 3) when the caller keeps them (a recording, block by block)."""
     from uam_drake.geometry import vector_to_pose
     from uam_drake.vision.upnp import prepare_target
-    c_T = prepare_target(TargetPoints(scenario)).control_points_T
+    c_T = (prepare_target(TargetPoints(scenario)).control_points_T
+           if control_points_T is None else control_points_T)
     X_WT = scenario.station.target_pose.ToRigidTransform()
     X_TCd = scenario.servo.desired_camera_pose.ToRigidTransform()
     camera = scenario.camera

@@ -24,12 +24,12 @@ Channels (log time = simulated time; README "Look at a run"):
 """
 
 import numpy as np
+import orjson
 from pydrake.math import RigidTransform
 
 from uam_drake.recording import messages as M
-from uam_drake.recording.recorder import JsonText, NanoSeconds
 from uam_drake.recording.run import (
-    TARGET, WORLD, Deletion, RunRecording, SceneUpdate, ShapeEntity,
+    TARGET, WORLD, Block, Deletion, RunRecording, SceneUpdate, ShapeEntity,
     TargetEntity)
 from uam_drake.scenario import Scenario
 
@@ -76,7 +76,11 @@ class MissionRecording(RunRecording):
             title="uam_drake.mission.phase", type="object", properties=dict(
                 phase=dict(type="integer", description="phase code"),
                 name=dict(type="string", description="phase name"))))
-        self._desired = ControlPointPixelsOf(np.zeros((0, 7)), scenario)[1]
+        from uam_drake.mission.outputs import TargetPoints
+        from uam_drake.vision.upnp import prepare_target
+        self._c_T = prepare_target(TargetPoints(scenario)).control_points_T
+        self._desired = ControlPointPixelsOf(np.zeros((0, 7)), scenario,
+                                             self._c_T)[1]
         self._scheduled = [i for i, o in enumerate(scenario.station.obstacles)
                            if o.scheduled()]
 
@@ -84,60 +88,86 @@ class MissionRecording(RunRecording):
         """The plant context the transforms are computed in (used on the
         writer thread only), and the scene at t = 0."""
         parts = built.station.parts
-        self._plant, self._uam = parts.plant, parts.uam
-        self._plant_context = parts.plant.CreateDefaultContext()
+        self._parts = parts
+        self._kinematics = UamKinematics(parts.plant, parts.uam)
         self.SubmitScene(0.0, SceneEntities(self.scenario, 0.0))
 
     def Advance(self, built, context):
         """Queues the log samples logged since the last call."""
+        new = self.NewRows(built, context)
+        if new is not None:
+            self.SubmitSamples(*new)
+
+    def MakeBlock(self, t, logs) -> Block:
+        """The block of the raw log samples ``logs`` (writer thread)."""
         from uam_drake.mission.diagram import MissionRows
         from uam_drake.mission.outputs import ControlPointPixelsOf
-        new = self.NewRows(built, context)
-        if new is None:
-            return
-        t, logs = new
-        rows = MissionRows(logs, self.scenario, built.station.parts)
+        rows = MissionRows(logs, self.scenario, self._parts)
         rows["control_point_pixels"] = ControlPointPixelsOf(
-            rows["camera_pose"], self.scenario)[0]
-        camera_rows = dict(features=rows["features"],
-                           visibility=rows["visibility"],
-                           intrinsics=rows["intrinsics"],
-                           control_uv=rows["control_point_pixels"],
-                           desired_uv=self._desired)
+            rows["camera_pose"], self.scenario, self._c_T)[0]
         X_WT = self.scenario.station.target_pose.ToRigidTransform()
+        frames, p, q = self._kinematics.Transforms(rows["state"])
+        n = len(t)
+        frames = frames + [(WORLD, TARGET)]
+        p = np.concatenate([p, np.broadcast_to(
+            X_WT.translation(), (n, 1, 3))], axis=1)
+        q = np.concatenate([q, np.broadcast_to(
+            M.QuaternionXyzw(X_WT), (n, 1, 4))], axis=1)
+        phases = [orjson.dumps(dict(phase=phase, name=_PhaseName(phase)))
+                  for phase in rows["phase"].tolist()]
+        extra = [(self.phase, phases)]
+        if self._scheduled:
+            extra.append((self.scene, [SceneUpdate(ObstacleEntities(
+                self.scenario, ti, scheduled_only=True))
+                for ti in np.asarray(t).tolist()]))
+        return Block(t=t, rows=rows, features=rows["features"],
+                     visibility=rows["visibility"],
+                     intrinsics=rows["intrinsics"],
+                     control_uv=rows["control_point_pixels"],
+                     desired_uv=self._desired, frames=frames, p=p, q=q,
+                     extra=extra)
 
-        def transforms(i):
-            return self._Transforms(rows["state"][i]) + [
-                (WORLD, TARGET, X_WT)]
 
-        def extra(i, ti):
-            ns = NanoSeconds(ti)
-            phase = int(rows["phase"][i])
-            self.phase.log(JsonText(dict(phase=phase,
-                                         name=_PhaseName(phase))),
-                           log_time=ns)
-            if self._scheduled:
-                self.scene.log(SceneUpdate(ObstacleEntities(
-                    self.scenario, ti, scheduled_only=True)), log_time=ns)
+class UamKinematics:
+    """The transforms along the UAM's joints (parent body → child body)
+    at its logged states, for ``/tf``; a context of its own (the writer
+    thread's), the welded joints' transforms computed once."""
 
-        self.SubmitRows(t, rows, camera_rows, transforms, extra)
-
-    def _Transforms(self, state) -> list:
-        """[(parent, child, X_PC)] of every joint of the UAM at ``state``
-        (the UAM instance's positions first)."""
-        plant, context = self._plant, self._plant_context
-        plant.SetPositions(context, self._uam,
-                           np.asarray(state)[:plant.num_positions(self._uam)])
-        out = []
+    def __init__(self, plant, uam):
+        self.plant, self.uam = plant, uam
+        self.context = plant.CreateDefaultContext()
+        self.nq = plant.num_positions(uam)
         world = plant.world_body().index()
-        for index in plant.GetJointIndices(self._uam):
+        self.frames, self.moving, self.fixed = [], [], {}
+        for j, index in enumerate(plant.GetJointIndices(uam)):
             joint = plant.get_joint(index)
             parent, child = joint.parent_body(), joint.child_body()
-            X_PC = plant.CalcRelativeTransform(
-                context, parent.body_frame(), child.body_frame())
-            out.append((WORLD if parent.index() == world else parent.name(),
-                        child.name(), X_PC))
-        return out
+            self.frames.append(
+                (WORLD if parent.index() == world else parent.name(),
+                 child.name()))
+            pair = (parent.body_frame(), child.body_frame())
+            if joint.num_positions() == 0:
+                X = plant.CalcRelativeTransform(self.context, *pair)
+                self.fixed[j] = (X.translation(), M.QuaternionXyzw(X))
+            else:
+                self.moving.append((j, pair))
+
+    def Transforms(self, states) -> tuple:
+        """(frames [(parent, child)], p (n, J, 3) [m], q (n, J, 4) (x, y,
+        z, w)) at the states (n, ≥ nq) (the UAM's positions first)."""
+        plant, context = self.plant, self.context
+        states = np.asarray(states, dtype=float)
+        n, J = len(states), len(self.frames)
+        p, q = np.empty((n, J, 3)), np.empty((n, J, 4))
+        for j, (pj, qj) in self.fixed.items():
+            p[:, j], q[:, j] = pj, qj
+        for i, x in enumerate(states):
+            plant.SetPositions(context, self.uam, x[:self.nq])
+            for j, pair in self.moving:
+                X = plant.CalcRelativeTransform(context, *pair)
+                p[i, j] = X.translation()
+                q[i, j] = M.QuaternionXyzw(X)
+        return list(self.frames), p, q
 
 
 def _PhaseName(phase: int) -> str:

@@ -68,17 +68,28 @@ class Series:
                 for f in self.fields}
 
     def Message(self, row) -> dict:
-        from uam_drake.recording.recorder import JsonNumber
-        row = np.asarray(row, dtype=float).reshape(-1)
-        if row.size != self.size:
-            raise ValueError(f"series {self.name}: a row of {row.size} "
+        """One row as the object its JSON text holds (None for NaN)."""
+        import json
+        return json.loads(self.Messages(np.reshape(row, (1, -1)))[0])
+
+    def Messages(self, rows) -> list:
+        """The JSON text (bytes) of each row of ``rows`` (n, …), made in
+        bulk: one ``tolist`` and one ``orjson.dumps`` a row, which writes
+        a float's shortest round-trip digits and NaN and infinities as
+        null (strict JSON, as Foxglove parses it)."""
+        import orjson
+        rows = np.asarray(rows, dtype=float)
+        rows = rows.reshape(len(rows), -1)
+        if rows.shape[1] != self.size:
+            raise ValueError(f"series {self.name}: a row of {rows.shape[1]} "
                              f"values for {self.size} fields")
-        values = [JsonNumber(v) for v in row]
+        dumps, fields = orjson.dumps, self.fields
         if self.inner is None:
-            return dict(zip(self.fields, values))
-        n = len(self.inner_fields)
-        return {f: dict(zip(self.inner_fields, values[i * n:(i + 1) * n]))
-                for i, f in enumerate(self.fields)}
+            return [dumps(dict(zip(fields, row))) for row in rows.tolist()]
+        inner, n = self.inner_fields, len(self.inner_fields)
+        spans = [(f, i * n, (i + 1) * n) for i, f in enumerate(fields)]
+        return [dumps({f: dict(zip(inner, row[a:b])) for f, a, b in spans})
+                for row in rows.tolist()]
 
 
 def Timestamp(t: float):
@@ -120,6 +131,35 @@ def FrameTransforms(t: float, transforms) -> object:
                          in transforms])
 
 
+def QuaternionXyzw(X) -> list:
+    """The rotation of the RigidTransform ``X`` as Foxglove's (x, y, z,
+    w)."""
+    w, x, y, z = X.rotation().ToQuaternion().wxyz().tolist()
+    return [x, y, z, w]
+
+
+def FrameTransformsBlock(t, frames, p, q_xyzw) -> list:
+    """One FrameTransforms a time of ``t`` (n,): the transforms from
+    parent to child of ``frames`` [(parent, child)] (J of them) with the
+    child's origin ``p`` (n, J, 3) [m] and axes ``q_xyzw`` (n, J, 4) in
+    the parent."""
+    from foxglove.messages import FrameTransform as F
+    from foxglove.messages import FrameTransforms as Fs
+    from foxglove.messages import Quaternion as Q
+    from foxglove.messages import Vector3 as V
+    out = []
+    for ti, pi, qi in zip(np.asarray(t, float).tolist(),
+                          np.asarray(p, float).tolist(),
+                          np.asarray(q_xyzw, float).tolist()):
+        stamp = Timestamp(ti)
+        out.append(Fs(transforms=[
+            F(timestamp=stamp, parent_frame_id=a, child_frame_id=b,
+              translation=V(x=x, y=y, z=z),
+              rotation=Q(x=qx, y=qy, z=qz, w=qw))
+            for (a, b), (x, y, z), (qx, qy, qz, qw) in zip(frames, pi, qi)]))
+    return out
+
+
 def CameraCalibration(t: float, frame: str, width: int, height: int,
                       intrinsics):
     """The pinhole and OpenCV distortion (k1, k2, p1, p2, k3: ROS's
@@ -149,9 +189,9 @@ DESIRED = (0.2, 0.6, 1.0)        # control points' desired image: blue
 
 
 def PointsAnnotation(t: float, uv, color, *, kind="points",
-                     thickness: float = 6.0):
+                     thickness: float = 6.0, stamp=None):
     """A PointsAnnotation of the finite rows of ``uv`` (k, 2) [px];
-    None when none is."""
+    None when none is. ``stamp``: ``Timestamp(t)`` when already made."""
     from foxglove.messages import (
         Point2, PointsAnnotation as P, PointsAnnotationType)
     uv = np.asarray(uv, dtype=float).reshape(-1, 2)
@@ -160,9 +200,10 @@ def PointsAnnotation(t: float, uv, color, *, kind="points",
         return None
     kind = dict(points=PointsAnnotationType.Points,
                 loop=PointsAnnotationType.LineLoop)[kind]
-    return P(timestamp=Timestamp(t), type=kind,
-             points=[Point2(x=float(u), y=float(v)) for u, v in uv],
-             outline_color=Color(*color), fill_color=Color(*color),
+    color = Color(*color)
+    return P(timestamp=Timestamp(t) if stamp is None else stamp, type=kind,
+             points=[Point2(x=u, y=v) for u, v in uv.tolist()],
+             outline_color=color, fill_color=color,
              thickness=float(thickness))
 
 
@@ -172,15 +213,15 @@ def ImageAnnotations(t: float, detected_uv, control_uv=None,
     seen (orange quadrilateral) and their desired image (blue
     quadrilateral), at ``t``."""
     from foxglove.messages import ImageAnnotations as A
-    points = [PointsAnnotation(t, detected_uv, DETECTED),
+    stamp = Timestamp(t)
+    points = [PointsAnnotation(t, detected_uv, DETECTED, stamp=stamp),
               PointsAnnotation(t, control_uv, CONTROL, kind="loop",
-                               thickness=2.0)
+                               thickness=2.0, stamp=stamp)
               if control_uv is not None else None,
               PointsAnnotation(t, desired_uv, DESIRED, kind="loop",
-                               thickness=2.0)
+                               thickness=2.0, stamp=stamp)
               if desired_uv is not None else None]
-    return A(timestamp=Timestamp(t),
-             points=[p for p in points if p is not None])
+    return A(timestamp=stamp, points=[p for p in points if p is not None])
 
 
 def CompressedJpeg(t: float, frame: str, rgba: np.ndarray,

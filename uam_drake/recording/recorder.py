@@ -44,13 +44,6 @@ def NanoSeconds(t: float) -> int:
     return int(round(float(t) * 1e9))
 
 
-def JsonNumber(value):
-    """A float for JSON: None for NaN or infinity (strict JSON has
-    neither, and Foxglove parses JSON messages strictly)."""
-    value = float(value)
-    return value if math.isfinite(value) else None
-
-
 class McapRecorder:
     """An MCAP file at ``path`` written by a background thread.
 

@@ -2,13 +2,26 @@
 the camera's image, calibration and annotations, the transforms, the
 scene and one JSON channel per log array. The applications
 (:mod:`uam_drake.mission.recording`, :mod:`uam_drake.free_camera.
-recording`) say what goes into them."""
+recording`, :mod:`uam_drake.deploy.recording`) say what goes into them
+(:meth:`RunRecording.MakeBlock`).
+
+The run's thread only hands raw samples over (a copy of the new rows of
+a simulation's log, or one real-time sample a period, queued in blocks of
+``batch_period``); everything else, from the rows the channels show to
+their JSON text and protobuf messages, is made on the recorder's writer
+thread, a block at a time: the JSON rows of a series in bulk
+(:meth:`~uam_drake.recording.messages.Series.Messages`), the transforms
+of a block's samples as arrays first.
+"""
+
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from uam_drake.recording import messages as M
 from uam_drake.recording.recorder import (
-    JsonSchema, JsonText, McapRecorder, NanoSeconds)
+    JsonSchema, McapRecorder, NanoSeconds)
 
 WORLD = "world"
 TARGET = "target"
@@ -18,6 +31,49 @@ ANNOTATIONS = "/camera/annotations"
 TF = "/tf"
 SCENE = "/scene"
 LOG_PREFIX = "/log/"
+BATCH_PERIOD = 0.2     # [s of the run] of real-time samples a block holds
+# Samples the writer logs before it lets the run's thread take the GIL
+# (sleep(0)): a block never holds the run up for long.
+YIELD_EVERY = 8
+
+
+@dataclass
+class Block:
+    """A block of samples as the channels show them (made by
+    :meth:`RunRecording.MakeBlock` on the writer thread).
+
+    Attributes:
+        t: (n,) sample times [s].
+        rows: {series name: (n, …)} for the JSON channels.
+        features: (n, 2N) image points [px]; visibility (n, N) 0/1;
+            intrinsics (n, 8) the estimate [α, u0, v0, k1, k2, p1, p2,
+            k3] (None: no camera channels).
+        control_uv: (n, 4, 2) the control points as seen [px] or None;
+            desired_uv: (4, 2) their desired image [px] or None.
+        frames: [(parent, child)] of the transforms; p (n, J, 3) [m] and
+            q (n, J, 4) (x, y, z, w) of each child in its parent.
+        extra: [(channel, [message or None a sample])] logged with them.
+    """
+
+    t: np.ndarray
+    rows: dict
+    features: np.ndarray = None
+    visibility: np.ndarray = None
+    intrinsics: np.ndarray = None
+    control_uv: np.ndarray = None
+    desired_uv: np.ndarray = None
+    frames: list = field(default_factory=list)
+    p: np.ndarray = None
+    q: np.ndarray = None
+    extra: list = field(default_factory=list)
+
+
+def StackSamples(samples) -> tuple:
+    """(t (n,), {name: (n, …)}) of [(t, {name: array})]."""
+    t = np.array([s[0] for s in samples], dtype=float)
+    names = samples[0][1].keys()
+    return t, {name: np.stack([np.asarray(s[1][name], dtype=float)
+                               for s in samples]) for name in names}
 
 
 class RunRecording:
@@ -32,11 +88,14 @@ class RunRecording:
         kind: the MCAP metadata's run kind (e.g. "simulate").
         metadata: more {key: value} for the "run" metadata record.
         when_full, flush_period: of the McapRecorder.
+        batch_period: [s of the run] of samples :meth:`AddSample` gathers
+            into one block.
     """
 
     def __init__(self, path, series: dict, *, width: int, height: int,
                  camera_frame: str, kind: str, metadata: dict = None,
-                 when_full: str = "wait", flush_period: float = None):
+                 when_full: str = "wait", flush_period: float = None,
+                 batch_period: float = BATCH_PERIOD):
         from foxglove.channels import (
             CameraCalibrationChannel, CompressedImageChannel,
             FrameTransformsChannel, ImageAnnotationsChannel,
@@ -50,6 +109,7 @@ class RunRecording:
         self.series = series
         self.size = (int(width), int(height))
         self.camera_frame = camera_frame
+        self.batch_period = float(batch_period)
         self.image = rec.Channel(IMAGE, CompressedImageChannel)
         self.calibration = rec.Channel(CALIBRATION, CameraCalibrationChannel)
         self.annotations = rec.Channel(ANNOTATIONS, ImageAnnotationsChannel)
@@ -60,11 +120,18 @@ class RunRecording:
             for name, s in series.items()}
         self._frames = []            # frame times [s], in order
         self._rows = 0               # log samples handed over
+        self._pending = []           # real-time samples not queued yet
 
-    # --- the run's side (simulator thread) ---------------------------------
+    @property
+    def context(self):
+        """The Foxglove SDK context the channels log to (a live server
+        started on it serves them too)."""
+        return self.recorder.context
+
+    # --- the run's side -----------------------------------------------
 
     def OnFrame(self, t: float, rgba: np.ndarray):
-        """The FrameTap's sink: queues the frame's JPEG."""
+        """The FrameTap's sink: queues the frame's JPEG (droppable)."""
         self._frames.append(t)
         channel, frame = self.image, self.camera_frame
         self.recorder.Submit(lambda: channel.log(
@@ -73,65 +140,104 @@ class RunRecording:
 
     def NewRows(self, built, context):
         """(times, {name: rows}) of the raw log samples of ``built.log``
-        not handed over yet (None when there are none)."""
+        not handed over yet, copied (the log's arrays are views of a
+        buffer the simulation grows); None when there are none."""
         time, logs = built.log.Read(context)
         new = slice(self._rows, len(time))
         if new.start >= new.stop:
             return None
         self._rows = new.stop
-        return time[new].copy(), {k: v[new] for k, v in logs.items()}
+        return (np.array(time[new]),
+                {k: np.array(v[new]) for k, v in logs.items()})
+
+    def SubmitSamples(self, t, raw: dict):
+        """Queues the samples at times ``t`` (n,) of the raw arrays
+        ``raw`` ({name: (n, …)}, owned by the recording from now on):
+        :meth:`MakeBlock` and the logging run on the writer thread."""
+        frames = len(self._frames)
+        self.recorder.Submit(lambda: self._Write(self.MakeBlock(t, raw),
+                                                 frames))
+
+    def AddSample(self, t: float, values: dict):
+        """One sample of a real-time run ({name: array}, copied by the
+        caller or not reused): gathered, and queued as one block once
+        ``batch_period`` of ``t`` has passed since the block's first."""
+        self._pending.append((float(t), values))
+        if float(t) - self._pending[0][0] >= self.batch_period:
+            self.SubmitPending()
+
+    def SubmitPending(self):
+        """Queues the samples :meth:`AddSample` gathered."""
+        pending, self._pending = self._pending, []
+        if pending:
+            frames = len(self._frames)
+            self.recorder.Submit(lambda: self._Write(
+                self.MakeBlock(*StackSamples(pending)), frames))
+
+    def MakeBlock(self, t, raw: dict) -> Block:
+        """The :class:`Block` of the raw samples (writer thread)."""
+        raise NotImplementedError
 
     def SubmitScene(self, t: float, entities):
         channel = self.scene
         self.recorder.Submit(lambda: channel.log(
             SceneUpdate(entities), log_time=NanoSeconds(t)))
 
-    def SubmitRows(self, t, rows: dict, camera_rows: dict, transforms,
-                   extra=None):
-        """Queues the samples at times ``t`` (n,): ``rows`` {log name: (n,
-        …)} for the JSON channels; ``camera_rows`` with ``features`` (n,
-        2N), ``visibility`` (n, N), ``intrinsics`` (n, 8), and optionally
-        ``control_uv`` (n, 4, 2) and ``desired_uv`` (4, 2);
-        ``transforms(i)`` → [(parent, child, X_PC)] of sample i (called on
-        the writer thread); ``extra(i, t_i)`` more logging per sample."""
-        frames = np.asarray(self._frames)
-        self.recorder.Submit(lambda: self._Write(
-            t, rows, camera_rows, transforms, extra, frames))
-
     def Close(self) -> dict:
+        self.SubmitPending()
         self.recorder.Close()
         return self.recorder.stats()
 
     # --- the writer thread ---------------------------------------------
 
-    def _Write(self, t, rows, camera_rows, transforms, extra, frames):
-        width, height = self.size
-        desired = camera_rows.get("desired_uv")
-        control = camera_rows.get("control_uv")
-        for i, ti in enumerate(t):
-            ns = NanoSeconds(ti)
-            for name, series in self.series.items():
-                self.json[name].log(JsonText(series.Message(rows[name][i])),
-                                    log_time=ns)
-            self.tf.log(M.FrameTransforms(ti, transforms(i)), log_time=ns)
+    def _Write(self, block: Block, frames: int):
+        """Logs ``block``, sample by sample (every channel's message of a
+        sample before the next sample's: the file in time order);
+        ``frames``: the frames tapped when it was queued."""
+        t = np.asarray(block.t, dtype=float)
+        n = len(t)
+        if n == 0:
+            return
+        ns = np.round(t * 1e9).astype(np.int64).tolist()
+        json = [(self.json[name].base, series.Messages(block.rows[name]))
+                for name, series in self.series.items()]
+        tfs = (M.FrameTransformsBlock(t, block.frames, block.p, block.q)
+               if block.frames else None)
+        camera = block.features is not None
+        if camera:
             # Sample i's features came from the newest frame before it:
             # Drake's Simulator publishes (the log) at the end of the step
             # that reaches t, and handles the discrete updates of t (the
             # detector's, the tap's) at the start of the next one.
-            k = np.searchsorted(frames, ti, side="left") - 1
-            tf = float(frames[k]) if k >= 0 else float(ti)
-            uv = camera_rows["features"][i].reshape(-1, 2)
-            seen = camera_rows["visibility"][i] > 0.5
-            self.annotations.log(M.ImageAnnotations(
-                tf, uv[seen], None if control is None else control[i],
-                desired), log_time=NanoSeconds(tf))
-            calibration = M.CameraCalibration(
-                tf, self.camera_frame, width, height,
-                camera_rows["intrinsics"][i])
-            if calibration is not None:
-                self.calibration.log(calibration, log_time=NanoSeconds(tf))
-            if extra is not None:
-                extra(i, ti)
+            shot = np.asarray(self._frames[:frames], dtype=float)
+            k = np.searchsorted(shot, t, side="left") - 1
+            stamps = (np.where(k >= 0, shot[np.maximum(k, 0)], t)
+                      if len(shot) else t).tolist()
+            uv = np.asarray(block.features, float).reshape(n, -1, 2)
+            seen = np.asarray(block.visibility) > 0.5
+            intrinsics = np.asarray(block.intrinsics, float).tolist()
+            width, height = self.size
+        for i in range(n):
+            for base, messages in json:
+                base.log(messages[i], ns[i])
+            if tfs is not None:
+                self.tf.log(tfs[i], log_time=ns[i])
+            if camera:
+                ts = stamps[i]
+                self.annotations.log(M.ImageAnnotations(
+                    ts, uv[i][seen[i]], None if block.control_uv is None
+                    else block.control_uv[i], block.desired_uv),
+                    log_time=NanoSeconds(ts))
+                calibration = M.CameraCalibration(
+                    ts, self.camera_frame, width, height, intrinsics[i])
+                if calibration is not None:
+                    self.calibration.log(calibration,
+                                         log_time=NanoSeconds(ts))
+            for channel, messages in block.extra:
+                if messages[i] is not None:
+                    channel.log(messages[i], log_time=ns[i])
+            if i % YIELD_EVERY == YIELD_EVERY - 1:
+                time.sleep(0)
 
 
 class Deletion:
