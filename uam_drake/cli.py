@@ -160,9 +160,11 @@ def _simulate(args) -> int:
     out = _out_dir(args.out, (["replay.html"] if args.no_replay else [])
                    + ([RUN_MCAP] if args.no_mcap else []))
     recording = None
-    if not args.no_mcap:
+    if not args.no_mcap or _live(args):
         from uam_drake.mission.recording import MissionRecording
-        recording = MissionRecording(scenario, out / RUN_MCAP)
+        recording = MissionRecording(
+            scenario, None if args.no_mcap else out / RUN_MCAP,
+            live=_live(args))
     try:
         result = RunMission(scenario, duration=args.duration,
                             progress=not args.no_progress,
@@ -335,9 +337,11 @@ def _free_camera(args) -> int:
     out = _out_dir(args.out, (["replay.html"] if args.no_replay else [])
                    + ([RUN_MCAP] if args.no_mcap else []))
     recording = None
-    if not args.no_mcap:
+    if not args.no_mcap or _live(args):
         from uam_drake.free_camera.recording import FreeCameraRecording
-        recording = FreeCameraRecording(scenario, out / RUN_MCAP)
+        recording = FreeCameraRecording(
+            scenario, None if args.no_mcap else out / RUN_MCAP,
+            live=_live(args))
     try:
         result = RunFreeCamera(scenario, recording=recording)
     finally:
@@ -450,12 +454,14 @@ def _deploy(args) -> int:
                         status=None if args.quiet else status, out=out,
                         failsafe_exit=args.exit_after_failsafe,
                         status_period=0.5 if tty else 1.0, wait=args.wait,
-                        speedup=args.speedup)
+                        speedup=args.speedup, mcap=not args.no_mcap,
+                        live=_live(args))
     if tty and not args.quiet:
         sys.stderr.write("\n")
     if summary.get("start_error"):
         _log.error("deploy: the start failed: %s", summary["start_error"])
-    _log.info("wrote %s/: summary.json, log.npz, flight.tlog", out)
+    _log.info("wrote %s/: summary.json, log.npz, flight.tlog%s", out,
+              "" if args.no_mcap else f", {RUN_MCAP}")
     _print_result(summary)
     return summary["exit_code"]
 
@@ -677,6 +683,7 @@ def _AddSimulateArguments(p):
     p.add_argument("--no-replay", action="store_true",
                    help="skip the Meshcat HTML replay")
     _no_mcap(p)
+    _foxglove(p)
     _meshcat(p)
     _no_progress(p)
     p.set_defaults(run=_simulate)
@@ -780,6 +787,7 @@ def _AddFreeCameraArguments(p):
     p.add_argument("--no-replay", action="store_true",
                    help="skip the Meshcat HTML replay")
     _no_mcap(p)
+    _foxglove(p)
     p.set_defaults(run=_free_camera)
 
 
@@ -849,12 +857,19 @@ def _AddDeployArguments(p):
                         "camera_estimate.yaml): the controller uses it "
                         "(servo.intrinsics known) instead of estimating "
                         "the lens")
+    _no_mcap(p)
+    _foxglove(p)
     p.set_defaults(run=_deploy)
 
 
 def _AddSitlArguments(p):
     from uam_drake.sitl.cli import AddSitlArguments
     AddSitlArguments(p)
+    p.add_argument("--out", default="out/sitl",
+                   help="output folder of run.mcap, the vehicle's true "
+                        "state (default: %(default)s)")
+    _no_mcap(p)
+    _foxglove(p)
     p.set_defaults(run=_sitl)
 
 
@@ -871,6 +886,32 @@ def _no_mcap(parser):
                              "(camera frames, detections, transforms, "
                              "scene, every log array; README 'Look at a "
                              "run')")
+
+
+def _foxglove(parser):
+    parser.add_argument("--foxglove", type=_port, nargs="?", const=8765,
+                        default=None, metavar="PORT",
+                        help="serve the run's channels live to Foxglove "
+                             "(Open connection, Foxglove WebSocket) on "
+                             "PORT (default 8765; 0: a free one, logged) "
+                             "of --foxglove-host")
+    parser.add_argument("--foxglove-host", default="127.0.0.1",
+                        metavar="HOST",
+                        help="the address the live server listens on "
+                             "(default: %(default)s, this machine only; "
+                             "0.0.0.0 lets other machines watch)")
+
+
+def _port(text):
+    return _number(text, int, lambda v: 0 <= v <= 65535,
+                   "a port number 0-65535")
+
+
+def _live(args):
+    """The live server's (host, port) of ``--foxglove`` (None: off)."""
+    if getattr(args, "foxglove", None) is None:
+        return None
+    return (args.foxglove_host, args.foxglove)
 
 
 def _AddExportArguments(p):

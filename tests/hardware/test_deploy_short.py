@@ -419,3 +419,67 @@ def test_deploy_intent_without_engage_names_what_the_pilot_does(
     assert text.startswith("deploy: NOT engaging (")
     assert pilot in text and "UNSIGNED" in text
     assert "takes off)" not in text
+
+
+def test_a_deploy_writes_run_mcap_with_its_log_and_frames(tmp_path):
+    """run.mcap of a short deploy (not engaged), read back with mcap: each
+    per-period log array a /log channel with log.npz's values, sample by
+    sample; /tf's world → base_link the odometry the log holds; the
+    health events' texts; every image one of the replayed video's frames
+    (uniform grey levels 0, 10, …, 90) after JPEG."""
+    from pydrake.math import RollPitchYaw
+
+    from uam_drake.logfile import LoadLog
+    from uam_drake.recording.read import DecodeJpeg, ReadMcap
+    rig = DeployRig(tmp_path, engage=False)
+    summary = rig.run(duration=2.0, status=None, out=tmp_path / "out")
+    out = tmp_path / "out"
+    arrays, _ = LoadLog(out / "log.npz")
+    contents = ReadMcap(out / "run.mcap")
+    assert contents.complete and summary["recording"]["errors"] == 0
+    n = len(arrays["time"])
+    assert n >= 10
+    for name, value in arrays.items():
+        if name in ("time", "event_time", "event_text"):
+            continue
+        messages = contents.messages[f"/log/{name}"]
+        assert len(messages) == n, name
+        np.testing.assert_allclose(
+            np.array([t for t, _ in messages]) / 1e9, arrays["time"],
+            atol=1e-9)
+        got = np.array([_flat(m) for _, m in messages], dtype=float)
+        np.testing.assert_allclose(got, value.reshape(n, -1), rtol=1e-12,
+                                   equal_nan=True, err_msg=name)
+    tf = contents.messages["/tf"]
+    assert len(tf) == n
+    for k in (0, n - 1):
+        base = {t.child_frame_id: t for t in tf[k][1].transforms}[
+            "base_link"]
+        assert base.parent_frame_id == "world"
+        p = [base.translation.x, base.translation.y, base.translation.z]
+        np.testing.assert_allclose(p, arrays["base_position"][k],
+                                   atol=1e-12)
+        r = base.rotation
+        R = RollPitchYaw(arrays["base_attitude"][k]).ToRotationMatrix()
+        w, x, y, z = R.ToQuaternion().wxyz()
+        assert abs(np.dot([r.w, r.x, r.y, r.z], [w, x, y, z])) == \
+            pytest.approx(1.0, abs=1e-9)
+    texts = sorted(m["text"] for _, m in contents.messages["/deploy/events"])
+    assert texts == sorted(text for _, text in summary["health_events"])
+    images = contents.messages["/camera/image"]
+    assert n // 2 <= len(images) <= n + 1
+    for _, image in images[::5]:
+        grey = DecodeJpeg(image.data).astype(float)
+        assert grey.shape == (480, 640, 3)
+        level = np.median(grey)
+        assert np.abs(grey - level).max() <= 3.0
+        assert abs(level - 10 * round(level / 10)) <= 2.0
+    assert len(contents.messages["/camera/annotations"]) == n
+
+
+def _flat(message) -> list:
+    out = []
+    for value in message.values():
+        out += _flat(value) if isinstance(value, dict) else [
+            np.nan if value is None else value]
+    return out

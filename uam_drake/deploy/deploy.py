@@ -117,8 +117,9 @@ LOG_FILE = "log.npz"
 TLOG_FILE = "flight.tlog"
 SUMMARY_FILE = "summary.json"
 CAMERA_ESTIMATE_FILE = "camera_estimate.yaml"
+RUN_MCAP = "run.mcap"     # uam_drake.deploy.recording
 RUN_FILES = (SUMMARY_FILE, LOG_FILE, CHUNK_DIR, TLOG_FILE,
-             CAMERA_ESTIMATE_FILE)
+             CAMERA_ESTIMATE_FILE, RUN_MCAP)
 
 LANDED_GRACE = 1.0        # [s] of loop after the mission landed
 STATUS_PERIOD = 0.5       # [s] between console status lines
@@ -486,7 +487,8 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
               stop_event: threading.Event = None,
               status_period: float = STATUS_PERIOD,
               log_flush_period: float = None, wait: float = None,
-              speedup: float = None, speedup_probe=None) -> dict:
+              speedup: float = None, speedup_probe=None,
+              mcap: bool = True, live=None) -> dict:
     """Deploys the controller half on the hardware station and returns the
     summary (also written to ``out``/summary.json, with log.npz and
     flight.tlog written as it flies: see the module docstring).
@@ -514,6 +516,10 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
             (default :func:`QuerySpeedup`), asked when the speed-up or
             ``hardware.speedup`` is not 1; a mismatch raises UsageError
             before anything is built or opened.
+        mcap: with ``out``, write ``out``/run.mcap as it flies
+            (:mod:`uam_drake.deploy.recording`).
+        live: (host, port) of a Foxglove WebSocket server serving the
+            recording's channels live (None: none).
     """
     stop_event = stop_event or threading.Event()
     signals = dict(name=None, stopping=False)
@@ -524,7 +530,8 @@ def RunDeploy(scenario: Scenario, *, duration: float = None, status=print,
                           status_period=status_period,
                           log_flush_period=log_flush_period, signals=signals,
                           wait=wait, speedup=speedup,
-                          speedup_probe=speedup_probe).Run()
+                          speedup_probe=speedup_probe, mcap=mcap,
+                          live=live).Run()
 
 
 class StopOnSignals:
@@ -575,7 +582,7 @@ class _RunDeploy:
     def __init__(self, scenario: Scenario, *, duration, status, out,
                  station, failsafe_exit, stop_event, status_period,
                  log_flush_period, signals, wait, speedup=None,
-                 speedup_probe=None):
+                 speedup_probe=None, mcap=True, live=None):
         self.scenario = scenario
         self.duration = duration
         self.status = status
@@ -589,7 +596,9 @@ class _RunDeploy:
         self.wait = wait
         self.speedup = speedup
         self.speedup_probe = speedup_probe
-        self.writer = self.tlog = None
+        self.mcap = bool(mcap) and out is not None
+        self.live = live
+        self.writer = self.tlog = self.recording = None
 
     def Run(self) -> dict:
         """Flies the run; returns the summary (written to ``out``)."""
@@ -609,7 +618,8 @@ class _RunDeploy:
             summary = self.summary
             summary["start_error"] = f"{type(e).__name__}: {e}"
             summary["exit_code"] = ExitCode(summary)
-            _close_logs(summary, self.writer, self.tlog, self.out)
+            _close_logs(summary, self.writer, self.tlog, self.out,
+                        self.recording)
             _write(summary, self.out)
             return summary
         self._ConnectPorts()
@@ -651,6 +661,9 @@ class _RunDeploy:
         self.station = station = builder.AddSystem(
             station or HardwareStation(scenario))
         self.half = AddControllerHalf(builder, scenario, station)
+        if self.mcap or self.live:
+            from uam_drake.assembly.feature_sources import AddFrameTap
+            AddFrameTap(builder, self.half.image_source, self._OnFrame)
         self.diagram = builder.Build()
         self.diagram.set_name("uam_deploy")
         self.period = station.period
@@ -680,6 +693,7 @@ class _RunDeploy:
 
         self.previous = None
         if self.out is None:
+            self._OpenRecording()
             return
         out = self.out = Path(self.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -695,6 +709,27 @@ class _RunDeploy:
                               chunks_path=str(out / CHUNK_DIR))
         if self.tlog is not None:
             summary["tlog"] = dict(path=str(out / TLOG_FILE))
+        self._OpenRecording()
+
+    def _OpenRecording(self):
+        """run.mcap in ``out`` and/or the live server."""
+        if not (self.mcap or self.live):
+            return
+        from uam_drake.deploy.recording import DeployRecording
+        path = self.out / RUN_MCAP if self.mcap else None
+        columns, _ = DeployLogColumns(self.scenario, self.half.p_T)
+        self.recording = DeployRecording(self.scenario, path, columns,
+                                         live=self.live)
+        self.summary["recording"] = dict(
+            path=None if path is None else str(path),
+            live_port=None if self.recording.live is None
+            else self.recording.live.port)
+
+    def _OnFrame(self, t, rgba):
+        """The frame tap's sink (the recording opens after the diagram is
+        built)."""
+        if self.recording is not None:
+            self.recording.OnFrame(t, rgba)
 
     def _Event(self, text, t=None):
         """A health event at time ``t`` of the flight's clock (default
@@ -706,6 +741,10 @@ class _RunDeploy:
                 event_time=[t - self.wall0,
                             self.unix0 + (t - self.wall0) / self.speedup],
                 event_text=text)
+        if self.recording is not None:
+            context = getattr(self, "context", None)
+            self.recording.AddEvent(
+                context.get_time() if context is not None else 0.0, text)
 
     def _AnnounceIntent(self):
         """The first events: the previous run set aside, what the run
@@ -794,7 +833,7 @@ class _RunDeploy:
             state["camera_estimate"] = (v["intrinsics"].copy(),
                                         v["intrinsics_std"].copy())
         snap = self.station.link.latest()
-        if self.writer is not None:
+        if self.writer is not None or self.recording is not None:
             self._LogRow(t, wall, unix, phase, v, snap)
         self._HealthEvents(phase, st, p_WB, wall)
         link_phase = int(st[STATUS["link_phase"]])
@@ -817,7 +856,7 @@ class _RunDeploy:
         nearest = (float(np.linalg.norm(obstacles, axis=1).min())
                    if len(obstacles) else math.inf)
         tc = self.tlog.counts() if self.tlog is not None else {}
-        self.writer.append(
+        row = dict(
             time=t, wall=wall, unix_time=unix, phase=phase,
             obstacle_distance=nearest,
             task_velocities=np.asarray(v.pop("task_velocities")).reshape(
@@ -840,6 +879,10 @@ class _RunDeploy:
             tlog=[tc.get(name, 0) for name in (
                 "sent", "received", "flushed_bytes", "flushed_sent",
                 "flushed_received")])
+        if self.writer is not None:
+            self.writer.append(**row)
+        if self.recording is not None:
+            self.recording.AddSample(t, row)
 
     def _HealthEvents(self, phase, st, p_WB, wall):
         """The period's events: a new mission phase, the devices' events,
@@ -947,7 +990,8 @@ class _RunDeploy:
         summary["exit_code"] = ExitCode(summary)
         WriteCameraEstimate(state["camera_estimate"], self.scenario,
                             self.out, summary)
-        _close_logs(summary, self.writer, self.tlog, self.out)
+        _close_logs(summary, self.writer, self.tlog, self.out,
+                    self.recording)
         self.events.sort(key=lambda e: e[0])
         _write(summary, self.out)
         return summary
@@ -1072,10 +1116,15 @@ def WriteCameraEstimate(estimate, scenario: Scenario, out, summary: dict):
     summary["camera_estimate_file"] = path.name
 
 
-def _close_logs(summary: dict, writer, tlog, out):
+def _close_logs(summary: dict, writer, tlog, out, recording=None):
     """Closes the telemetry log (after the link stopped: its last zero is
-    in it) and the log (consolidated into log.npz), with their counts in
-    the summary."""
+    in it), the log (consolidated into log.npz) and the recording, with
+    their counts in the summary."""
+    if recording is not None:
+        try:
+            summary["recording"].update(recording.Close())
+        except Exception as e:      # the flushed chunks stay readable
+            summary["recording"]["error"] = f"{type(e).__name__}: {e}"
     if tlog is not None:
         tlog.close()
         c = tlog.counts()

@@ -28,6 +28,7 @@ import orjson
 from pydrake.math import RigidTransform
 
 from uam_drake.recording import messages as M
+from uam_drake.recording.kinematics import UamKinematics
 from uam_drake.recording.run import (
     TARGET, WORLD, Block, Deletion, RunRecording, SceneUpdate, ShapeEntity,
     TargetEntity)
@@ -113,7 +114,7 @@ class MissionRecording(RunRecording):
             X_WT.translation(), (n, 1, 3))], axis=1)
         q = np.concatenate([q, np.broadcast_to(
             M.QuaternionXyzw(X_WT), (n, 1, 4))], axis=1)
-        phases = [orjson.dumps(dict(phase=phase, name=_PhaseName(phase)))
+        phases = [orjson.dumps(dict(phase=phase, name=PhaseName(phase)))
                   for phase in rows["phase"].tolist()]
         extra = [(self.phase, phases)]
         if self._scheduled:
@@ -128,49 +129,7 @@ class MissionRecording(RunRecording):
                      extra=extra)
 
 
-class UamKinematics:
-    """The transforms along the UAM's joints (parent body → child body)
-    at its logged states, for ``/tf``; a context of its own (the writer
-    thread's), the welded joints' transforms computed once."""
-
-    def __init__(self, plant, uam):
-        self.plant, self.uam = plant, uam
-        self.context = plant.CreateDefaultContext()
-        self.nq = plant.num_positions(uam)
-        world = plant.world_body().index()
-        self.frames, self.moving, self.fixed = [], [], {}
-        for j, index in enumerate(plant.GetJointIndices(uam)):
-            joint = plant.get_joint(index)
-            parent, child = joint.parent_body(), joint.child_body()
-            self.frames.append(
-                (WORLD if parent.index() == world else parent.name(),
-                 child.name()))
-            pair = (parent.body_frame(), child.body_frame())
-            if joint.num_positions() == 0:
-                X = plant.CalcRelativeTransform(self.context, *pair)
-                self.fixed[j] = (X.translation(), M.QuaternionXyzw(X))
-            else:
-                self.moving.append((j, pair))
-
-    def Transforms(self, states) -> tuple:
-        """(frames [(parent, child)], p (n, J, 3) [m], q (n, J, 4) (x, y,
-        z, w)) at the states (n, ≥ nq) (the UAM's positions first)."""
-        plant, context = self.plant, self.context
-        states = np.asarray(states, dtype=float)
-        n, J = len(states), len(self.frames)
-        p, q = np.empty((n, J, 3)), np.empty((n, J, 4))
-        for j, (pj, qj) in self.fixed.items():
-            p[:, j], q[:, j] = pj, qj
-        for i, x in enumerate(states):
-            plant.SetPositions(context, self.uam, x[:self.nq])
-            for j, pair in self.moving:
-                X = plant.CalcRelativeTransform(context, *pair)
-                p[i, j] = X.translation()
-                q[i, j] = M.QuaternionXyzw(X)
-        return list(self.frames), p, q
-
-
-def _PhaseName(phase: int) -> str:
+def PhaseName(phase: int) -> str:
     from uam_drake.control.supervisor import PHASE_NAMES
     return PHASE_NAMES[phase] if 0 <= phase < len(PHASE_NAMES) else "?"
 

@@ -48,7 +48,8 @@ class McapRecorder:
     """An MCAP file at ``path`` written by a background thread.
 
     Args:
-        path: the file (replaced if it exists).
+        path: the file (replaced if it exists); None: no file (the
+            context's other sinks only, e.g. a live server).
         flush_period: [s] of ``clock`` between flushes at most.
         max_pending: droppable items waiting at most.
         when_full: "drop" or "wait" (see the module docstring).
@@ -69,16 +70,18 @@ class McapRecorder:
         if not (flush_period > 0 and math.isfinite(flush_period)):
             raise ValueError(f"flush_period must be positive, got "
                              f"{flush_period!r}")
-        self.path = Path(path)
+        self.path = None if path is None else Path(path)
         self.context = foxglove.Context()
-        self._writer = foxglove.open_mcap(
-            self.path, allow_overwrite=True, context=self.context,
-            writer_options=MCAPWriteOptions(
-                compression=MCAPCompression.Zstd, chunk_size=CHUNK_SIZE,
-                profile="", compression_threads=0))
-        for name, values in (metadata or {}).items():
-            self._writer.write_metadata(name, {str(k): str(v)
-                                               for k, v in values.items()})
+        self._writer = None
+        if self.path is not None:
+            self._writer = foxglove.open_mcap(
+                self.path, allow_overwrite=True, context=self.context,
+                writer_options=MCAPWriteOptions(
+                    compression=MCAPCompression.Zstd, chunk_size=CHUNK_SIZE,
+                    profile="", compression_threads=0))
+            for name, values in (metadata or {}).items():
+                self._writer.write_metadata(name, {
+                    str(k): str(v) for k, v in values.items()})
         self.flush_period = float(flush_period)
         self.max_pending = int(max_pending)
         self.when_full = when_full
@@ -161,7 +164,8 @@ class McapRecorder:
             self._room.notify_all()
         self._thread.join()
         self._closed = True
-        self._writer.close()
+        if self._writer is not None:
+            self._writer.close()
 
     def stats(self) -> dict:
         with self._lock:
@@ -175,7 +179,7 @@ class McapRecorder:
         with self._lock:
             dirty, self._dirty = self._dirty, False
             self._last_flush = self._clock()
-        if dirty:
+        if dirty and self._writer is not None:
             self._writer.flush()
             with self._lock:
                 self.flushes += 1
@@ -201,7 +205,7 @@ class McapRecorder:
                         self.errors.append(repr(e))
                     if len(self.errors) == 1:
                         _log.warning("recording: %s failed: %r",
-                                     self.path.name, e)
+                                     getattr(self.path, "name", "live"), e)
                 with self._lock:
                     self._busy = False
                     self.items += 1

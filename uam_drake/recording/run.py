@@ -90,12 +90,15 @@ class RunRecording:
         when_full, flush_period: of the McapRecorder.
         batch_period: [s of the run] of samples :meth:`AddSample` gathers
             into one block.
+        live: (host, port) of a Foxglove WebSocket server serving the
+            same channels as they are logged (:class:`LiveServer`); None:
+            none. ``path`` None: the live server only.
     """
 
     def __init__(self, path, series: dict, *, width: int, height: int,
                  camera_frame: str, kind: str, metadata: dict = None,
                  when_full: str = "wait", flush_period: float = None,
-                 batch_period: float = BATCH_PERIOD):
+                 batch_period: float = BATCH_PERIOD, live=None):
         from foxglove.channels import (
             CameraCalibrationChannel, CompressedImageChannel,
             FrameTransformsChannel, ImageAnnotationsChannel,
@@ -121,6 +124,8 @@ class RunRecording:
         self._frames = []            # frame times [s], in order
         self._rows = 0               # log samples handed over
         self._pending = []           # real-time samples not queued yet
+        self.live = None if live is None else LiveServer(
+            rec.context, *live, name=f"uam-drake {kind}")
 
     @property
     def context(self):
@@ -186,6 +191,8 @@ class RunRecording:
     def Close(self) -> dict:
         self.SubmitPending()
         self.recorder.Close()
+        if self.live is not None:
+            self.live.Stop()
         return self.recorder.stats()
 
     # --- the writer thread ---------------------------------------------
@@ -238,6 +245,43 @@ class RunRecording:
                     channel.log(messages[i], log_time=ns[i])
             if i % YIELD_EVERY == YIELD_EVERY - 1:
                 time.sleep(0)
+
+
+LOOPBACK = "127.0.0.1"
+# Outgoing messages a live client may have waiting at most: the server
+# drops a slow client's oldest data rather than queueing more (about 4 s
+# of a mission's channels).
+LIVE_BACKLOG = 256
+
+
+class LiveServer:
+    """The Foxglove SDK's WebSocket server (``foxglove.start_server``) on
+    the recording's context: every message the writer thread logs goes to
+    the connected clients as well, never from the run's thread. A client
+    too slow for the stream loses its oldest messages (the server's
+    ``message_backlog_size``, :data:`LIVE_BACKLOG`), so nothing queues
+    up behind it. The server speaks the subprotocol "foxglove.sdk.v1"
+    (the SDK's rust/foxglove/src/websocket/handshake.rs, SUBPROTOCOL).
+
+    ``host``: the address to listen on (loopback unless asked otherwise);
+    ``port``: 0 for a free one (:attr:`port` says which)."""
+
+    def __init__(self, context, host: str = LOOPBACK, port: int = 8765, *,
+                 name: str = "uam-drake"):
+        import logging
+
+        import foxglove
+        self.server = foxglove.start_server(
+            name=name, host=host, port=int(port), context=context,
+            message_backlog_size=LIVE_BACKLOG)
+        self.host = host
+        self.port = int(self.server.port)
+        logging.getLogger(__name__).info(
+            "foxglove: serving the run live at ws://%s:%d (Foxglove: Open "
+            "connection, Foxglove WebSocket)", host, self.port)
+
+    def Stop(self):
+        self.server.stop()
 
 
 class Deletion:
