@@ -557,7 +557,8 @@ def test_sitl_process_flight(tmp_path):
         [sys.executable, "-m", "uam_drake.cli", "sitl", str(scenario),
          "--offboard-port", str(port), "--offboard-local-port", "0",
          "--gcs-port", str(gcs_port), "--gcs-local-port", "0",
-         "--write-hardware", str(hardware), "--duration", "90"],
+         "--write-hardware", str(hardware), "--duration", "90",
+         "--out", str(tmp_path / "sitl")],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     client = Client(port, source_component=191)
     gcs = Client(gcs_port)

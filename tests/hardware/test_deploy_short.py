@@ -474,7 +474,15 @@ def test_a_deploy_writes_run_mcap_with_its_log_and_frames(tmp_path):
         level = np.median(grey)
         assert np.abs(grey - level).max() <= 3.0
         assert abs(level - 10 * round(level / 10)) <= 2.0
-    assert len(contents.messages["/camera/annotations"]) == n
+    annotations = contents.messages["/camera/annotations"]
+    assert len(annotations) == n
+    # The desired quadrilateral: the control points' image at the desired
+    # pose, as simulate's plots draw it.
+    from uam_drake.mission.outputs import ControlPointPixelsOf
+    goal = ControlPointPixelsOf(np.zeros((0, 7)), rig.scenario)[1]
+    desired = annotations[-1][1].points[-1].points
+    np.testing.assert_allclose([[p.x, p.y] for p in desired], goal,
+                               atol=1e-9)
 
 
 def _flat(message) -> list:

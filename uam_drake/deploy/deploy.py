@@ -719,7 +719,7 @@ class _RunDeploy:
         path = self.out / RUN_MCAP if self.mcap else None
         columns, _ = DeployLogColumns(self.scenario, self.half.p_T)
         self.recording = DeployRecording(self.scenario, path, columns,
-                                         live=self.live)
+                                         self.half.p_T, live=self.live)
         self.summary["recording"] = dict(
             path=None if path is None else str(path),
             live_port=None if self.recording.live is None

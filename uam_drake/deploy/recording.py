@@ -44,15 +44,28 @@ def DeploySeries(columns: dict) -> dict:
             for name, names in columns.items() if name not in NOT_SERIES}
 
 
+def DesiredControlPixels(scenario: Scenario, p_T) -> np.ndarray:
+    """(4, 2) [px] the UPnP control points of ``p_T`` imaged from the
+    desired camera pose by the scenario's nominal camera."""
+    from uam_drake.vision.image_jacobian import project
+    from uam_drake.vision.upnp import prepare_target
+    c_T = prepare_target(p_T).control_points_T
+    X_CdT = scenario.servo.desired_camera_pose.ToRigidTransform().inverse()
+    camera = scenario.camera
+    return project(X_CdT.multiply(c_T.T).T, camera.focal_length,
+                   camera.principal_point)
+
+
 class DeployRecording(RunRecording):
     """The recording of one deploy to ``path``: :meth:`AddSample` every
-    period with the log row (``columns``: the log's), :meth:`OnFrame` as
+    period with the log row (``columns``: the log's; ``p_T`` the
+    controller half's target points), :meth:`OnFrame` as
     the frame tap's sink, :meth:`AddEvent` with each health event, then
     :meth:`Close`. ``options``: of RunRecording (a real-time run drops
     frames)."""
 
-    def __init__(self, scenario: Scenario, path, columns: dict, **options):
-        from uam_drake.mission.outputs import ControlPointPixelsOf
+    def __init__(self, scenario: Scenario, path, columns: dict, p_T,
+                 **options):
         from uam_drake.mission.recording import SceneEntities
         from uam_drake.model import ARM_JOINTS
         options.setdefault("when_full", "drop")
@@ -71,10 +84,10 @@ class DeployRecording(RunRecording):
                 text=dict(type="string", description="health event"))))
         self._kinematics = UamKinematics.FromModel(
             scenario.station.uam_model, ARM_JOINTS)
-        self._desired = ControlPointPixelsOf(np.zeros((0, 7)), scenario)[1]
+        self._desired = DesiredControlPixels(scenario, p_T)
         X_WT = scenario.station.target_pose.ToRigidTransform()
         self._target = (X_WT.translation(), M.QuaternionXyzw(X_WT))
-        self.SubmitScene(0.0, SceneEntities(scenario, 0.0))
+        self.SubmitScene(0.0, SceneEntities(scenario, 0.0, p_T))
 
     def AddEvent(self, t: float, text: str):
         """A health event at ``t`` [s of the loop's simulator]."""

@@ -157,13 +157,16 @@ def ObstacleEntities(scenario: Scenario, t: float, *,
     return out
 
 
-def SceneEntities(scenario: Scenario, t: float = 0.0) -> list:
-    """The target, the obstacles and (with the safety task) the inflation
+def SceneEntities(scenario: Scenario, t: float = 0.0, p_T=None) -> list:
+    """The target (its points ``p_T``, default the mission's feature
+    points), the obstacles and (with the safety task) the inflation
     sphere about B (frame-locked to base_link)."""
-    from uam_drake.mission.outputs import TargetPoints
+    if p_T is None:
+        from uam_drake.mission.outputs import TargetPoints
+        p_T = TargetPoints(scenario)
     vision = scenario.vision
     entities = [TargetEntity(
-        TargetPoints(scenario), t,
+        p_T, t,
         markers=(scenario.target.kind == "rig"
                  and vision.feature_source != "planar_marker"))]
     entities += ObstacleEntities(scenario, t)

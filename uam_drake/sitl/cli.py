@@ -286,6 +286,28 @@ def SitlLinks(args) -> dict:
                 gcs=gcs, gcs_bind_port=gcs_local)
 
 
+def _Recording(args, vehicle):
+    """The vehicle's run.mcap in ``args.out`` and/or live server
+    (:mod:`uam_drake.sitl.recording`); None when the arguments ask for
+    neither (``--no-mcap`` without ``--foxglove``, or arguments without
+    these options)."""
+    mcap = not getattr(args, "no_mcap", True)
+    port = getattr(args, "foxglove", None)
+    if not mcap and port is None:
+        return None
+    from uam_drake.sitl.recording import SitlRecording
+    path = None
+    if mcap:
+        out = Path(args.out)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise UsageError(f"--out {args.out}: {e.strerror or e}") from None
+        path = out / "run.mcap"
+    return SitlRecording(vehicle, path, live=None if port is None else (
+        args.foxglove_host, port))
+
+
 def RunSitl(args) -> int:
     """Runs the SITL vehicle of ``args`` (see :func:`AddSitlArguments`);
     returns the exit code."""
@@ -320,7 +342,9 @@ def RunSitl(args) -> int:
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, _stop)
+    recording = None
     try:
+        recording = _Recording(args, vehicle)
         vehicle.start()
         endpoints = vehicle.endpoints()
         if args.write_hardware:
@@ -341,9 +365,13 @@ def RunSitl(args) -> int:
             "" if sitl_scenario.station.render_camera else " (blank)",
             p[0], p[1], p[2],
             f" | wrote {args.write_hardware}" if args.write_hardware else "")
-        stats = vehicle.run(duration=args.duration, stop_event=stop)
+        stats = vehicle.run(duration=args.duration, stop_event=stop,
+                            on_step=None if recording is None
+                            else recording.OnStep)
     finally:
         vehicle.stop()
+        if recording is not None:
+            recording.Close()
     _log.info("sitl: stopped after %.1f s, simulated %.1f s (real-time "
               "factor %.2f), %s frames, mode %s, %s", stats["wall_time"],
               stats["sim_time"], stats["realtime_factor"], stats["frames"],
