@@ -249,9 +249,10 @@ class RunRecording:
 
 LOOPBACK = "127.0.0.1"
 # Outgoing messages a live client may have waiting at most: the server
-# drops a slow client's oldest data rather than queueing more (about 4 s
-# of a mission's channels).
-LIVE_BACKLOG = 256
+# drops a slow client's oldest data rather than queueing more. A
+# simulation hands over a second of samples at once (about 560 messages
+# at 20 Hz), so this holds about 4 of them.
+LIVE_BACKLOG = 2048
 
 
 class LiveServer:
