@@ -934,21 +934,24 @@ def test_sigkilled_deploy_leaves_its_log_within_1_s_and_a_whole_tlog(
     assert 0.0 <= t_kill - whole["last_stamp"] <= 1.0, context(
         lost=t_kill - whole["last_stamp"], tlog=whole)
     # run.mcap, cut by the kill: no footer, its flushed chunks read (mcap's
-    # streaming reader); its samples the log's first ones, the last no
-    # more than 1 s before the kill.
+    # streaming reader); its samples the log's (either may hold a few more:
+    # they flush apart), the last no more than 1 s before the kill (or a
+    # few ms after t_kill: the signal lands after it was read).
     from uam_drake.recording.read import ReadMcap
     contents = ReadMcap(out / "run.mcap")
     assert not contents.complete
     stamps = np.array([t for t, _ in contents.messages["/log/unix_time"]])
     unix = np.array([m["wall_clock_time_unix_s"]
                      for _, m in contents.messages["/log/unix_time"]])
-    m = len(unix)
-    assert m > 20 and len(contents.messages["/log/phase"]) == m
-    np.testing.assert_allclose(stamps / 1e9, arrays["time"][:m], atol=1e-9)
-    np.testing.assert_allclose(unix, arrays["unix_time"][:m], rtol=1e-15)
-    print(f"run.mcap: {m} samples, the last {t_kill - unix[-1]:.3f} s "
-          "before the kill")
-    assert 0.0 <= t_kill - unix[-1] <= 1.0, context(lost=t_kill - unix[-1])
+    m = min(len(unix), len(arrays["time"]))
+    assert m > 20 and len(contents.messages["/log/phase"]) == len(unix)
+    np.testing.assert_allclose(stamps[:m] / 1e9, arrays["time"][:m],
+                               atol=1e-9)
+    np.testing.assert_allclose(unix[:m], arrays["unix_time"][:m],
+                               rtol=1e-15)
+    print(f"run.mcap: {len(unix)} samples, the last "
+          f"{t_kill - unix[-1]:.3f} s before the kill")
+    assert -0.1 <= t_kill - unix[-1] <= 1.0, context(lost=t_kill - unix[-1])
 
 
 def test_sigterm_ends_the_flight_safely_and_closes_the_logs(sitl_factory,
