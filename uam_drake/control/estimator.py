@@ -26,9 +26,10 @@ from uam_drake.vision.self_calibration import (
     lens_filter_predict, lens_filter_update, pinhole_pixels, prior_std,
     refine_with_lens)
 from uam_drake.vision.outliers import outlier_points, reprojection_residuals
+from uam_drake.vision.planar_pose import fit_planar, fit_planar_with_lens
 from uam_drake.vision.upnp import (
     FocalFilterState, UpnpTarget, focal_filter_init, focal_filter_update,
-    prepare_target, refine_upnp, solve_upnp, subset_target)
+    point_set_shape, prepare_target, refine_upnp, solve_upnp, subset_target)
 
 # Values of the `status` output.
 STATUS_OK = 1.0
@@ -191,12 +192,14 @@ class _ServoEstimatorBase(LeafSystem):
         return uv, mask
 
     def _visible_target(self, mask) -> UpnpTarget:
-        """The prepared target of the visible points (cached per mask), or
-        None when they cannot be used (too few, planar)."""
+        """The prepared target of the visible points (cached per mask;
+        marked ``planar`` when they are coplanar), or None when they
+        cannot be used (too few, collinear)."""
         key = mask.tobytes()
         if key not in self._subsets:
             try:
-                self._subsets[key] = subset_target(self._target, mask)
+                self._subsets[key] = subset_target(self._target, mask,
+                                                   planar=True)
             except ValueError:
                 self._subsets[key] = None
         return self._subsets[key]
@@ -265,6 +268,12 @@ class UibvsEstimator(_ServoEstimatorBase):
     A false detection is screened out by its reprojection residual after
     the fit (``servo.outlier_threshold``, :meth:`_screened_fit`): the frame
     is fitted again without it, and the servo goes on with the rest.
+
+    Coplanar visible points (one face of the rig) are fitted as a plane
+    (:mod:`uam_drake.vision.planar_pose`): the pose and α from the
+    homography, α's variance from the fit, the lens held at the filter's
+    mean. A face seen face-on does not measure α: the pose is computed
+    with α̂ and the focal filter only predicts (α̂ carried).
     """
 
     def __init__(self, p_T, camera, config: ServoConfig,
@@ -342,18 +351,24 @@ class UibvsEstimator(_ServoEstimatorBase):
             estimate = keyframe
         if estimate:
             prior = lens_filter_predict(prior, self._period, config.lens)
-        if config.focal_filter:
-            focal = float(context.get_discrete_state(
-                self._filter_index).value()[0])
-        else:
-            focal = float(context.get_discrete_state(
-                self._outputs_index).value()[self._slices["focal_length"]][0])
+        focal = self._carried_focal(context)
         uv_pinhole = pinhole_pixels(uv, focal, prior.mean)
         finite = np.isfinite(uv_pinhole).all(axis=1)
         if not finite.all():
             # Corners the current lens cannot undo (beyond its fold).
-            target = subset_target(target, finite)
+            target = subset_target(target, finite, planar=True)
             uv, uv_pinhole = uv[finite], uv_pinhole[finite]
+        if target.planar:
+            # One plane cannot tell the lens from the pose and α: the lens
+            # holds at the filter's mean, the frame is no keyframe.
+            held = LensState.from_vector(
+                context.get_discrete_state(self._lens_index).value())
+            frame = fit_planar_with_lens(target, uv, uv_pinhole, focal,
+                                         held, config.lens)
+            return (frame.control_points_C, frame.focal_length,
+                    frame.focal_variance, held.mean,
+                    held if self._camera.estimates_lens else None, False,
+                    frame)
         solution = solve_upnp(target, uv_pinhole, prior.mean[:2])
         frame = refine_with_lens(target, uv, solution, prior, config.lens,
                                  estimate=estimate)
@@ -380,6 +395,15 @@ class UibvsEstimator(_ServoEstimatorBase):
         return (frame.control_points_C, frame.focal_length,
                 frame.focal_variance, lens, kept, keyframe, frame)
 
+    def _carried_focal(self, context) -> float:
+        """α̂ [px] before this frame: the focal filter's estimate, or the
+        last α output when there is no filter."""
+        if self._config.focal_filter:
+            return float(context.get_discrete_state(
+                self._filter_index).value()[0])
+        return float(context.get_discrete_state(
+            self._outputs_index).value()[self._slices["focal_length"]][0])
+
     def _fit(self, context, target, uv, all_uv, mask):
         """One frame's fit on the seen points: (control points c_C, α_m,
         its variance, the lens (7,) or None, the lens state to keep or
@@ -394,9 +418,15 @@ class UibvsEstimator(_ServoEstimatorBase):
                 frame.lens[2:])
             return (control_points_C, measured, measured_variance, lens,
                     lens_state, keyframe, residuals)
-        solution = solve_upnp(target, uv, self._pp)
-        if self._config.refine:
-            solution = refine_upnp(target, uv, self._pp, solution)
+        if target.planar:
+            # Always refined: its covariance is what says how well the
+            # face's tilt measures α (inf: seen face-on, α carried).
+            solution = fit_planar(target, uv, self._pp,
+                                  self._carried_focal(context))
+        else:
+            solution = solve_upnp(target, uv, self._pp)
+            if self._config.refine:
+                solution = refine_upnp(target, uv, self._pp, solution)
         residuals = reprojection_residuals(
             solution.points_C, uv, solution.focal_length, self._pp)
         return (solution.control_points_C, solution.focal_length,
@@ -584,10 +614,13 @@ class ClassicalIbvs(_ServoEstimatorBase):
         return self._depths
 
     def _pnp(self, p_T, uv):
-        """Calibrated PnP with the assumed α0: (R_CT, p_CT) or None."""
+        """Calibrated PnP with the assumed α0: (R_CT, p_CT) or None.
+        Coplanar points (one face of the rig) start from IPPE: OpenCV's
+        EPnP assumes its four control points span space."""
+        planar = point_set_shape(p_T) == "planar"
         ok, rvec, tvec = cv2.solvePnP(
             p_T.astype(np.float64), uv.astype(np.float64), self._K, None,
-            flags=cv2.SOLVEPNP_EPNP)
+            flags=cv2.SOLVEPNP_IPPE if planar else cv2.SOLVEPNP_EPNP)
         if not ok:
             return None
         ok, rvec, tvec = cv2.solvePnP(

@@ -94,7 +94,7 @@ class FeatureFaults(LeafSystem):
     the previous output, the same frame delivered again; otherwise the
     input is taken, the hidden markers' points made unseen and the false
     detection applied, and the validity is the input's and the test of a
-    usable point set (at least 6 seen, not coplanar) on what is left.
+    usable point set (at least 6 seen, not collinear) on what is left.
 
     Args:
         p_T: (N, 3) the points of the features in T [m].

@@ -11,7 +11,7 @@ from uam_drake.leaf_system import LeafSystem
 from uam_drake.sensors.config import NoiseConfig
 from uam_drake.vision import lens
 from uam_drake.vision.config import CameraIntrinsics
-from uam_drake.vision.upnp import UsableSubsets, spans_space
+from uam_drake.vision.upnp import UsableSubsets, supports_pose
 
 # Points nearer than this to the camera plane count as not visible [m].
 MIN_DEPTH = 1e-3
@@ -43,7 +43,8 @@ def observe_points(p_CP: np.ndarray, focal_length: float, intrinsics:
     below the lens's fold radius (beyond it the polynomial folds back: no
     real lens images that direction there) and its noisy pixel lies in the
     image; unseen points get uv = 0. ``valid`` is true when at least 6
-    visible points are non-coplanar: ``usable(visible)`` when given (a
+    visible points are not collinear (coplanar ones count:
+    :func:`supports_pose`): ``usable(visible)`` when given (a
     function of the visibility mask, e.g. :class:`UsableSubsets` of the
     target points, the same test in another frame), else tested on
     ``p_CP[visible]``."""
@@ -75,7 +76,7 @@ def observe_points(p_CP: np.ndarray, focal_length: float, intrinsics:
     uv[visible] = noisy[visible]
     if usable is not None:
         return uv, visible, bool(usable(visible))
-    return uv, visible, spans_space(p_CP, visible)
+    return uv, visible, supports_pose(p_CP, visible)
 
 
 class GroundTruthFeatures(LeafSystem):
@@ -97,7 +98,7 @@ class GroundTruthFeatures(LeafSystem):
     Input ``camera_pose``: X_WC (RigidTransform), the camera optical frame in
     the world. Outputs: ``features`` (2N) noisy pixels, 0 for unseen points;
     ``visibility`` (N) 1 for a seen point; ``features_valid`` (1) 1 when at
-    least 6 non-coplanar points are seen; ``focal_length_true`` (1) the
+    least 6 points, not collinear, are seen; ``focal_length_true`` (1) the
     disturbed true α [px] of this frame; ``depths`` (N) true z of each point
     in C [m] (for classical IBVS with true depth).
 

@@ -16,7 +16,7 @@ from pydrake.systems.sensors import ImageRgba8U
 from uam_drake.leaf_system import LeafSystem
 from uam_drake.vision.lens import distort, pixels_to_pinhole
 from uam_drake.vision.target import ArucoDictionary, RigMarkerIds, RigPoints
-from uam_drake.vision.upnp import UsableSubsets, spans_space
+from uam_drake.vision.upnp import UsableSubsets, supports_pose
 
 # Markers with a corner closer than this to the image border are dropped [px].
 BORDER_MARGIN = 2.0
@@ -29,7 +29,7 @@ class FeatureDetection:
     Attributes:
         uv: (N, 2) pixel coordinates of every rig corner (0 where unseen).
         visible: (N,) bool, the corner was detected.
-        valid: at least 6 visible corners, not coplanar.
+        valid: at least 6 visible corners, not collinear.
         ids: the rig marker ids detected, ascending.
     """
 
@@ -256,8 +256,9 @@ def detect_features(image, *, detector=None, marker_ids=None,
     Only ids of the rig count; an id seen twice in one image (a reflection,
     a second rig) is dropped as ambiguous, so a wrong id never reaches the
     estimator; a marker touching the image border is dropped (its corners
-    there are the border's). ``valid`` needs ≥ 6 detected corners that are not coplanar
-    in T (one marker face alone is planar and not enough). With ``refine``
+    there are the border's). ``valid`` needs ≥ 6 detected corners, not
+    collinear in T (one face of the rig alone is enough: the estimator
+    fits it as a plane). With ``refine``
     the corners go through :func:`refine_corners`. For the rig's own
     points the test is cached per visibility mask (:class:`UsableSubsets`).
     ``lens``: the lens the refinement straightens the sides through
@@ -297,7 +298,7 @@ def detect_features(image, *, detector=None, marker_ids=None,
     if p_T is default_p_T:
         valid = _rig_usable()(visible)
     else:
-        valid = spans_space(np.asarray(p_T, dtype=float), visible)
+        valid = supports_pose(np.asarray(p_T, dtype=float), visible)
     return FeatureDetection(uv=uv, visible=visible, valid=valid,
                             ids=tuple(sorted(found)))
 
@@ -375,7 +376,7 @@ class MarkerDetector(ImageFeatureSystem):
     markers' sides (unconnected, or no distortion: the pinhole). Outputs, the
     same as GroundTruthFeatures: ``features`` (2N) pixels of every rig
     corner in RigPoints order (0 for unseen ones), ``visibility`` (N),
-    ``features_valid`` (1; at least 6 non-coplanar corners seen). A zero-
+    ``features_valid`` (1; at least 6 corners seen, not collinear). A zero-
     order hold of the discrete state, updated every ``period`` at
     ``offset`` [s] (just after the camera's tick). An image of the wrong
     size or type raises ValueError on the first frame.

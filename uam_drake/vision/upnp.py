@@ -41,8 +41,14 @@ class UpnpSolution:
         reprojection_rms: RMS pixel residual of ``points_C`` projected with
             ``focal_length`` against the measured pixels.
         focal_variance: variance of α [px²] from the refinement's
-            Gauss–Newton covariance (NaN for the raw linear solution).
+            Gauss–Newton covariance (NaN for the raw linear solution; inf
+            when the view does not measure α).
         refined: whether :func:`refine_upnp` produced it.
+        focal_observable: false when the view does not measure α (a
+            planar target seen face-on, :mod:`uam_drake.vision.planar_pose`):
+            ``focal_length`` is then the α the pose was computed with.
+        plane_tilt: for a planar target, the angle between its normal and
+            the optical axis [rad] (0: face-on); NaN otherwise.
     """
 
     focal_length: float
@@ -56,6 +62,8 @@ class UpnpSolution:
     reprojection_rms: float
     focal_variance: float = float("nan")
     refined: bool = False
+    focal_observable: bool = True
+    plane_tilt: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -67,7 +75,9 @@ class UpnpTarget:
     Build it with :func:`prepare_target`; pass it to :func:`solve_upnp` in
     place of ``p_T`` to skip that work in a loop. ``m_fixed`` and
     ``barycentric_rows`` are the pixel-independent parts of M (Eq. 2), from
-    :func:`m_fixed_part`."""
+    :func:`m_fixed_part`. ``planar``: the points are coplanar (a subset
+    from :func:`subset_target` with ``planar=True``): UPnP cannot use
+    them, the plane-based fit of :mod:`uam_drake.vision.planar_pose` can."""
 
     p_T: np.ndarray
     control_points_T: np.ndarray
@@ -75,6 +85,7 @@ class UpnpTarget:
     pair_distances_squared: np.ndarray
     m_fixed: np.ndarray
     barycentric_rows: np.ndarray
+    planar: bool = False
 
 
 def prepare_target(p_T) -> UpnpTarget:
@@ -97,7 +108,7 @@ def prepare_target(p_T) -> UpnpTarget:
     return _make_target(p_T, c_T, a, d)
 
 
-def _make_target(p_T, c_T, a, d) -> UpnpTarget:
+def _make_target(p_T, c_T, a, d, planar=False) -> UpnpTarget:
     """The UpnpTarget of these arrays, with M's fixed parts, all
     read-only."""
     m_fixed, rows = m_fixed_part(a)
@@ -105,14 +116,18 @@ def _make_target(p_T, c_T, a, d) -> UpnpTarget:
         array.setflags(write=False)
     return UpnpTarget(p_T=p_T, control_points_T=c_T, barycentric=a,
                       pair_distances_squared=d, m_fixed=m_fixed,
-                      barycentric_rows=rows)
+                      barycentric_rows=rows, planar=planar)
 
 
-def subset_target(target: UpnpTarget, mask) -> UpnpTarget:
+def subset_target(target: UpnpTarget, mask, *, planar: bool = False
+                  ) -> UpnpTarget:
     """The visible subset of a prepared target, keeping the full set's
     control points (so features stay continuous when points drop out).
 
-    Raises ValueError if fewer than 6 points remain or they are planar."""
+    Raises ValueError if fewer than 6 points remain, they are collinear,
+    or they are coplanar and ``planar`` is false; with ``planar`` a
+    coplanar subset is returned marked ``planar`` (for the plane-based
+    fit)."""
     mask = np.asarray(mask, dtype=bool).reshape(-1)
     if mask.size != target.p_T.shape[0]:
         raise ValueError(f"mismatched shapes: mask of {mask.size} for "
@@ -125,14 +140,23 @@ def subset_target(target: UpnpTarget, mask) -> UpnpTarget:
             f"too few points: uncalibrated PnP needs at least {MIN_POINTS} "
             f"non-coplanar points, got {count} visible")
     p_T = target.p_T[mask]
-    control_points(p_T)  # raises for planar or collinear subsets
+    shape = point_set_shape(p_T)
+    if shape != "spatial" and not (planar and shape == "planar"):
+        control_points(p_T)  # raises, saying which
     return _make_target(p_T, target.control_points_T,
                         target.barycentric[mask],
-                        target.pair_distances_squared)
+                        target.pair_distances_squared,
+                        planar=shape == "planar")
 
 
 def _validate(p_T, uv, principal_point):
     target = prepare_target(p_T)
+    return (target,) + validate_pixels(target, uv, principal_point)
+
+
+def validate_pixels(target: UpnpTarget, uv, principal_point):
+    """(uv (N, 2), principal point (2,)) checked against the target's N
+    points; raises ValueError naming what is wrong."""
     n = target.p_T.shape[0]
     uv = np.asarray(uv, dtype=float)
     pp = np.asarray(principal_point, dtype=float)
@@ -151,19 +175,39 @@ def _validate(p_T, uv, principal_point):
         raise ValueError("uv contains NaN or inf")
     if not math.isfinite(pp.sum()):
         raise ValueError("principal_point contains NaN or inf")
-    return target, uv, pp.reshape(2)
+    return uv, pp.reshape(2)
+
+
+def principal_axes(p_T: np.ndarray):
+    """(centroid (3,), axes (3, 3) with the principal directions as
+    columns, largest spread first, spread (3,) their standard deviations
+    [m])."""
+    centroid = p_T.mean(axis=0)
+    centered = p_T - centroid
+    eigenvalues, eigenvectors = np.linalg.eigh(centered.T @ centered)
+    spread = np.sqrt(np.maximum(eigenvalues[::-1], 0.0) / p_T.shape[0])
+    return centroid, eigenvectors[:, ::-1], spread
+
+
+def point_set_shape(p_T: np.ndarray) -> str:
+    """"coincident", "collinear", "planar" or "spatial": the shape of a
+    point set by the ratios of its principal spreads (the test of
+    :func:`control_points`)."""
+    spread = principal_axes(p_T)[2]
+    if spread[0] <= 0.0:
+        return "coincident"
+    if spread[1] <= _FLAT_TOLERANCE * spread[0]:
+        return "collinear"
+    if spread[2] <= _FLAT_TOLERANCE * spread[0]:
+        return "planar"
+    return "spatial"
 
 
 def control_points(p_T: np.ndarray) -> np.ndarray:
     """EPnP control points: the centroid plus the principal axes scaled by
     their standard deviations (docs/equations.md §1.1). Raises ValueError
     for planar or collinear sets."""
-    centroid = p_T.mean(axis=0)
-    centered = p_T - centroid
-    eigenvalues, eigenvectors = np.linalg.eigh(centered.T @ centered)
-    eigenvalues = eigenvalues[::-1]
-    eigenvectors = eigenvectors[:, ::-1]
-    spread = np.sqrt(np.maximum(eigenvalues, 0.0) / p_T.shape[0])
+    centroid, eigenvectors, spread = principal_axes(p_T)
     if spread[0] <= 0.0:
         raise ValueError("degenerate points: all target points coincide")
     if spread[1] <= _FLAT_TOLERANCE * spread[0]:
@@ -182,19 +226,24 @@ def spans_space(p_T: np.ndarray, visible: np.ndarray) -> bool:
     """Whether the visible points of ``p_T`` (N, 3) are enough for the
     uncalibrated PnP: at least MIN_POINTS of them, neither coincident,
     collinear nor coplanar (the test of :func:`control_points`)."""
-    if np.count_nonzero(visible) < MIN_POINTS:
-        return False
-    try:
-        control_points(p_T[visible])
-    except ValueError:
-        return False
-    return True
+    return (np.count_nonzero(visible) >= MIN_POINTS
+            and point_set_shape(p_T[visible]) == "spatial")
+
+
+def supports_pose(p_T: np.ndarray, visible: np.ndarray) -> bool:
+    """Whether the visible points of ``p_T`` (N, 3) are enough for the
+    servo's estimator: at least MIN_POINTS of them, neither coincident
+    nor collinear. Coplanar points count: one face of the rig still gives
+    the pose, and α unless it is seen face-on
+    (:mod:`uam_drake.vision.planar_pose`)."""
+    return (np.count_nonzero(visible) >= MIN_POINTS
+            and point_set_shape(p_T[visible]) in ("planar", "spatial"))
 
 
 class UsableSubsets:
-    """``usable(visible)``: :func:`spans_space` of one fixed point set p_T,
-    cached per visibility mask (a camera sees few distinct masks). The
-    test is invariant under rigid motions, so p_T serves for the same
+    """``usable(visible)``: :func:`supports_pose` of one fixed point set
+    p_T, cached per visibility mask (a camera sees few distinct masks).
+    The test is invariant under rigid motions, so p_T serves for the same
     points in any frame."""
 
     def __init__(self, p_T: np.ndarray):
@@ -204,8 +253,8 @@ class UsableSubsets:
     def __call__(self, visible: np.ndarray) -> bool:
         key = np.asarray(visible, dtype=bool).tobytes()
         if key not in self._cache:
-            self._cache[key] = spans_space(self._p_T,
-                                           np.frombuffer(key, dtype=bool))
+            self._cache[key] = supports_pose(
+                self._p_T, np.frombuffer(key, dtype=bool))
         return self._cache[key]
 
 
@@ -279,6 +328,10 @@ def solve_upnp(p_T, uv, principal_point) -> UpnpSolution:
             points on or behind the camera plane. The message says which.
     """
     target, uv, pp = _validate(p_T, uv, principal_point)
+    if target.planar:
+        raise ValueError("planar points: the target points are coplanar; "
+                         "uncalibrated PnP needs a non-planar set (fit a "
+                         "plane with uam_drake.vision.planar_pose)")
     c_T, a = target.control_points_T, target.barycentric
     M = _fill_m(target.m_fixed, target.barycentric_rows, uv, pp)
     v, singular_values = _null_vector(M)
@@ -456,7 +509,8 @@ def refine_upnp(p_T, uv, principal_point, solution: UpnpSolution = None, *,
         points_C=p_C, barycentric=solution.barycentric,
         null_vector=solution.null_vector,
         singular_values=solution.singular_values, reprojection_rms=rms,
-        focal_variance=focal_variance, refined=True)
+        focal_variance=focal_variance, refined=True,
+        plane_tilt=solution.plane_tilt)
 
 
 @dataclass(frozen=True)
@@ -510,13 +564,16 @@ def focal_filter_update(state: FocalFilterState, measurement: float,
     when missing, (``measurement_std_fraction``·α_m)². An innovation beyond
     ``gate_sigma`` standard deviations is rejected; after ``reset_after``
     consecutive rejections the filter re-initializes on the newest
-    measurement. A non-finite or non-positive measurement only predicts.
+    measurement. A non-finite or non-positive measurement only predicts,
+    and so does one of infinite variance (a view that does not measure α:
+    a planar face seen face-on).
     """
     floor = (config.process_std_fraction * state.estimate) ** 2
     q = max(floor, state.process_variance)
     prior = state.variance
     variance = prior + q * dt
-    if not (np.isfinite(measurement) and measurement > 0.0):
+    if not (np.isfinite(measurement) and measurement > 0.0) or (
+            measurement_variance == math.inf):
         return FocalFilterState(state.estimate, variance, state.rejections,
                                 state.process_variance)
     if measurement_variance is None or not (
