@@ -203,9 +203,13 @@ def test_hidden_markers_and_false_detections_change_only_their_points():
     out, seen, valid = _tick(system, context, 0.5, uv, visible)
     assert not seen[:12].any() and seen[12:].all() and valid == 1.0
     assert np.array_equal(out[12:], uv[12:]) and not out[:12].any()
-    # Markers 0-5 (two coplanar faces of the rig... two faces) hidden
-    # leaves only the top face: coplanar, not a usable set.
+    # Markers 0-5 (the two front faces) hidden leaves the top face: one
+    # plane, still a usable set; hiding two of its markers too leaves
+    # four corners, too few.
     config.hidden_markers.ids = [0, 1, 2, 3, 4, 5]
+    system, context = _feature_faults(config)
+    assert _tick(system, context, 0.5, uv, visible)[2] == 1.0
+    config.hidden_markers.ids = [0, 1, 2, 3, 4, 5, 7, 8]
     system, context = _feature_faults(config)
     assert _tick(system, context, 0.5, uv, visible)[2] == 0.0
     points = np.arange(8, 12)

@@ -154,9 +154,9 @@ servo: {method: classical, assumed_focal_length: 960.0,
 
 
 def test_observe_points_usable_subsets_match_the_test_in_c():
-    """observe_points with UsableSubsets (the planarity test on the target
-    points, cached per visibility mask) gives what the test on the points
-    in C gives, including a coplanar visible subset."""
+    """observe_points with UsableSubsets (the test of the target points,
+    cached per visibility mask) gives what the test on the points in C
+    gives, including a coplanar visible subset."""
     from uam_drake.sensors.ground_truth import UsableSubsets, observe_points
     rng = np.random.default_rng(3)
     intrinsics = CameraIntrinsics(focal_length=500.0, width=640, height=480)
@@ -171,7 +171,9 @@ def test_observe_points_usable_subsets_match_the_test_in_c():
                               [rng.uniform(-0.2, 0.2), 0.0, 0.6])
         p_C = X_CT.multiply(p_T.T).T
         if k % 3 == 0:
-            p_C[6:, 2] = -1.0  # the two off-plane points behind the camera
+            # The two off-plane points and one of the plane behind the
+            # camera: five coplanar points left, too few.
+            p_C[5:, 2] = -1.0
         a = observe_points(p_C, 500.0, intrinsics, 0.5,
                            np.random.default_rng(k))
         b = observe_points(p_C, 500.0, intrinsics, 0.5,

@@ -14,7 +14,7 @@ from uam_drake.vision.config import ZoomConfig
 from uam_drake.vision.config import CameraIntrinsics
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.marker_detector import (
-    MarkerDetector, detect_features, make_detector, spans_space, to_gray)
+    MarkerDetector, detect_features, make_detector, supports_pose, to_gray)
 from uam_drake.vision.planar_marker import (
     planar_marker_features, virtual_points_T)
 from uam_drake.sensors.rig_camera import RigRenderer
@@ -84,30 +84,32 @@ def test_accuracy_over_random_poses(renderer):
         seen.append(len(detection.ids))
         valid.append(detection.valid)
         if not detection.valid:
-            # Only the top face seen: coplanar corners, correctly refused.
-            faces = {i // 3 for i in detection.ids}
-            assert len(faces) <= 1
+            # Fewer than six corners: one marker or none.
+            assert len(detection.ids) <= 1
     assert np.median(errors) <= 0.3
     assert np.mean(seen) >= 5 and np.mean(valid) >= 0.8
 
 
-def test_spans_space_needs_six_corners_off_one_plane():
+def test_supports_pose_needs_six_corners_not_on_a_line():
     # Rig ids 0-2 on the front-left face, 3-5 front-right, 6-8 on top.
     def mask(*marker_ids):
         visible = np.zeros(len(P_T), dtype=bool)
         for marker_id in marker_ids:
             visible[4 * marker_id:4 * marker_id + 4] = True
         return visible
-    assert not spans_space(P_T, mask())
-    assert not spans_space(P_T, mask(0, 1, 2))      # one face: coplanar
-    assert not spans_space(P_T, mask(6, 7))
-    assert spans_space(P_T, mask(0, 3))             # two faces
-    assert spans_space(P_T, mask(2, 8))
+    assert not supports_pose(P_T, mask())
+    assert not supports_pose(P_T, mask(6))          # one marker: 4 corners
+    assert supports_pose(P_T, mask(0, 1, 2))        # one face: a plane
+    assert supports_pose(P_T, mask(6, 7))
+    assert supports_pose(P_T, mask(0, 3))           # two faces
     five = mask(0, 3)
     five[[1, 2, 13]] = False                        # 5 corners on 2 faces
-    assert not spans_space(P_T, five)
+    assert not supports_pose(P_T, five)
     five[13] = True                                 # 6: enough again
-    assert spans_space(P_T, five)
+    assert supports_pose(P_T, five)
+    # Points on a line give no pose, however many.
+    line = np.outer(np.linspace(0.0, 1.0, len(P_T)), [0.1, 0.2, 0.3])
+    assert not supports_pose(line, np.ones(len(P_T), dtype=bool))
 
 
 def test_edge_refinement_beats_opencv_subpix(renderer):
