@@ -225,3 +225,32 @@ def test_stop_success_at_the_target_is_the_true_error_there():
                                  criteria)
     assert not sweep.StopSuccess(dict(summary, aborted=True), "target",
                                  criteria)
+
+
+def test_goals_are_drawn_where_the_detector_sees_the_rig(monkeypatch):
+    """Every drawn goal shows the detector at least two whole markers (a
+    pose, one face at least) on a render of the rig from it; a seed whose
+    first goal showed one marker only (154046) is drawn again, its start
+    and waypoint unchanged."""
+    from uam_drake.sensors.rig_camera import RigRenderer
+    from uam_drake.vision.config import CameraIntrinsics
+    from uam_drake.vision.marker_detector import detect_features
+    camera = base().camera
+    renderer = RigRenderer(CameraIntrinsics(
+        focal_length=camera.focal_length, width=camera.width,
+        height=camera.height))
+
+    def markers_seen(scenario):
+        X_TC = scenario.servo.desired_camera_pose.ToRigidTransform()
+        return detect_features(renderer.Render(X_TC)).ids
+
+    for seed in range(154040, 154060):
+        assert len(markers_seen(sweep.RandomMission(base(), seed))) >= 2
+    drawn = sweep.RandomMission(base(), 154046)
+    monkeypatch.setattr(sweep, "GoalIsSeen", lambda *args: True)
+    first = sweep.RandomMission(base(), 154046)
+    assert len(markers_seen(first)) < 2
+    assert first.servo.desired_camera_pose != drawn.servo.desired_camera_pose
+    assert first.mission.waypoints == drawn.mission.waypoints
+    assert (first.station.initial_base_position
+            == drawn.station.initial_base_position)

@@ -190,7 +190,10 @@ def RandomMission(base: Scenario, seed: int, obstacle="none"
     ±0.3 m and ±15° of heading, the approach waypoint by ±0.15 m, and a
     desired camera pose 0.5–0.7 m from the rig along the optical axis of a
     level hover with the arm at mid-range, shifted by up to ±0.05 m and
-    yawed by up to ±10° about the vertical through the aim point.
+    yawed by up to ±10° about the vertical through the aim point; a goal
+    from which the estimator could not see the target (:func:`GoalIsSeen`:
+    fewer than two of the rig's markers whole in the image and turned
+    toward the camera) is drawn again from a stream of its own.
 
     ``obstacle`` (OBSTACLE_KINDS; True means "approach"):
 
@@ -226,9 +229,22 @@ def RandomMission(base: Scenario, seed: int, obstacle="none"
         X_WB = RigidTransform(R, p_WC - R.matrix() @ X_BC.translation())
         return X_WB, X_WB.multiply(X_BC)
 
-    X_WB_goal, X_WCd = looking(rng.uniform(0.5, 0.7),
-                               np.deg2rad(rng.uniform(-10, 10)),
-                               rng.uniform(-0.05, 0.05, 3))
+    def goal(r):
+        return looking(r.uniform(0.5, 0.7), np.deg2rad(r.uniform(-10, 10)),
+                       r.uniform(-0.05, 0.05, 3))
+
+    X_WB_goal, X_WCd = goal(rng)
+    # A goal no estimator can see from is drawn again, from a stream of
+    # its own (the other draws keep theirs).
+    redraw = np.random.default_rng([int(seed), _GOAL_STREAM])
+    for _ in range(GOAL_TRIES):
+        if GoalIsSeen(base, X_WT.inverse().multiply(X_WCd)):
+            break
+        X_WB_goal, X_WCd = goal(redraw)
+    else:
+        raise ScenarioError(f"servo.desired_camera_pose: no goal of "
+                            f"{GOAL_TRIES} draws (seed {seed}) sees the "
+                            f"target")
     X_TCd = X_WT.inverse().multiply(X_WCd)
     scenario.servo.desired_camera_pose = Pose(
         translation=list(map(float, X_TCd.translation())),
@@ -262,6 +278,61 @@ def RandomMission(base: Scenario, seed: int, obstacle="none"
         scenario.station.obstacles = list(base.station.obstacles) + [
             _pole(p_obstacle)]
     return scenario
+
+
+# Seed of the stream that draws a goal again (GoalIsSeen).
+_GOAL_STREAM = 0x60A1
+# Goals tried before RandomMission gives up.
+GOAL_TRIES = 100
+# A marker counts as seen from a goal when its four corners lie at least
+# this far inside the image [px] (the detector drops markers within 2 px
+# of the border, marker_detector.BORDER_MARGIN) ...
+GOAL_VIEW_MARGIN = 3.0
+# ... and its face is turned less than this from the camera [deg]: on
+# renders of the rig from 200 sweep goals the detector found every marker
+# turned up to 82° and missed a fifth of those at 82–85°.
+GOAL_VIEW_MAX_ANGLE = 80.0
+
+
+def GoalView(scenario: Scenario, X_TC: RigidTransform) -> np.ndarray:
+    """(N,) bool: the target points (TargetPoints order) a camera at X_TC
+    would see whole, through the scenario's true camera: in front, inside
+    the image by GOAL_VIEW_MARGIN; for the rig, by whole markers whose face
+    is turned less than GOAL_VIEW_MAX_ANGLE from the ray to them (the
+    cube is convex: a face turned toward the camera is not hidden by the
+    others)."""
+    from uam_drake.mission.outputs import TargetPoints
+    from uam_drake.vision import lens
+    from uam_drake.vision.target import RigMarkers
+    camera = scenario.camera
+    p_C = X_TC.inverse().multiply(TargetPoints(scenario).T).T
+    seen = p_C[:, 2] > 0.0
+    uv = lens.project(np.where(seen[:, None], p_C, 1.0),
+                      camera.focal_length, camera.principal_point,
+                      camera.distortion)
+    m = GOAL_VIEW_MARGIN
+    seen &= ((uv >= m) & (uv <= np.array([camera.width - 1 - m,
+                                          camera.height - 1 - m]))).all(1)
+    if (scenario.target.kind == "rig"
+            and scenario.vision.feature_source != "planar_marker"):
+        R_CT = X_TC.rotation().inverse().matrix()
+        for k, marker in enumerate(RigMarkers()):
+            corners = slice(4 * k, 4 * k + 4)
+            ray = p_C[corners].mean(axis=0)
+            cosine = -(R_CT @ marker.normal_T) @ ray / np.linalg.norm(ray)
+            facing = cosine > np.cos(np.deg2rad(GOAL_VIEW_MAX_ANGLE))
+            seen[corners] = seen[corners].all() and facing
+    return seen
+
+
+def GoalIsSeen(scenario: Scenario, X_TC: RigidTransform) -> bool:
+    """Whether the servo's estimator can see the target from a camera at
+    X_TC: the points GoalView finds support a pose (at least 6, not
+    collinear; one face of the rig is enough,
+    uam_drake.vision.upnp.supports_pose)."""
+    from uam_drake.mission.outputs import TargetPoints
+    from uam_drake.vision.upnp import supports_pose
+    return supports_pose(TargetPoints(scenario), GoalView(scenario, X_TC))
 
 
 # Seed of the wind draws' own stream (the mission draws keep theirs).
