@@ -246,10 +246,15 @@ def _estimator_outputs(camera, intrinsics, uv, p_T, steps=1):
                          desired_camera_pose=ServoConfig().desired_camera_pose)
     system = UibvsEstimator(p_T, camera, config, period=0.05)
     context = system.CreateDefaultContext()
-    system.get_features_input_port().FixValue(context, uv.reshape(-1))
     system.get_features_valid_input_port().FixValue(context, [1.0])
     values = system.AllocateDiscreteVariables()
+    # Each frame with its own hundredth of a pixel of noise (the same for
+    # every call): a frame repeated bit for bit is a frozen camera, which
+    # the estimator holds on.
+    rng = np.random.default_rng(0)
     for _ in range(steps):
+        system.get_features_input_port().FixValue(
+            context, uv.reshape(-1) + rng.normal(0.0, 0.01, uv.size))
         system.CalcForcedDiscreteVariableUpdate(context, values)
         context.SetDiscreteState(values)
     return {name: system.GetOutputPort(name).Eval(context).copy()
