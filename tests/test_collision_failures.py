@@ -16,6 +16,9 @@ def test_flying_through_the_rig_counts_a_collision_and_fails():
     scenario.mission.lost_timeout = 0.5
     scenario.mission.waypoints = [[2.2, 0.0, 0.35]]
     scenario.mission.waypoint_yaw_deg = [0.0]
+    # Both points lie outside the rig, under the default lowest height of
+    # B (the route between them is what strikes the rig).
+    scenario.mission.flight_volume.min_height = 0.3
     summary = RunMission(scenario, duration=15.0).summary()
     assert summary["collisions"] >= 1
     assert any("target_rig" in e["a"] + e["b"]

@@ -33,6 +33,11 @@ def test_head_on_pole_on_the_servo_path_is_passed_and_the_servo_converges():
     a, b = sweep.servo_segment(scenario)
     assert np.linalg.norm(b - a) > 1.1          # room for the pole
     r_I = scenario.controller.safety.inflation_radius
+    # The drawn waypoint lies past the servo's start, near the pole: the
+    # approach is sent to where the servo starts instead (the same route
+    # there), so no point the mission is sent to is inside r_I.
+    scenario.mission.waypoints = [[*map(float, a),
+                                   scenario.mission.waypoints[0][2]]]
     scenario.station.obstacles = [sweep._pole(0.5 * (a + b))]
     result = RunMission(scenario)
     summary = result.summary()
@@ -44,6 +49,7 @@ def test_head_on_pole_on_the_servo_path_is_passed_and_the_servo_converges():
     assert summary["min_obstacle_distance"] < r_I + 0.15
     # Without the escape (and the approach brake), the same mission fails.
     stalled = sweep.RandomMission(base(), 3)
+    stalled.mission.waypoints = scenario.mission.waypoints
     stalled.station.obstacles = list(scenario.station.obstacles)
     stalled.controller.safety.escape_gain = 0.0
     assert not RunMission(stalled).summary()["success"]

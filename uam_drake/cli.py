@@ -1,7 +1,7 @@
 """The ``uam-drake`` command line.
 
     uam-drake simulate [SCENARIO.yaml] [--out DIR] [--features SOURCE] [--meshcat]
-    uam-drake sweep [SCENARIO.yaml] [--runs N] [--jobs J] [--obstacle approach|servo] [--lens random] [--stop target|hold|landed] [--dask ADDRESS] [--resume DIR]
+    uam-drake sweep [SCENARIO.yaml] [--runs N] [--jobs J] [--obstacle approach|servo] [--lens random] [--stop target|hold|landed] [--campaign] [--dask ADDRESS] [--resume DIR]
     uam-drake analyze [SCENARIO.yaml] [--out DIR] [--skip-linearization]
     uam-drake free-camera [SCENARIO.yaml] [--out DIR] [--no-replay]
     uam-drake fig2 [--out DIR] [--seeds N] [--jobs J]
@@ -206,6 +206,11 @@ def _sweep(args) -> int:
             ReadSweepRecord(args.resume)
         except SweepFolderError as e:
             raise UsageError(f"--resume: {e}") from None
+    if args.campaign and (args.obstacle != "none" or args.lens != "scenario"
+                          or args.wind_speed):
+        raise UsageError("--campaign draws the obstacle, the lens and the "
+                         "wind itself: leave out --obstacle, --lens and "
+                         "--wind-speed")
     scenario = _load(args.scenario, args.features)
     if args.wind_speed and not any(scenario.station.wind.mean_velocity[:2]):
         _log.warning("sweep: --wind-speed does nothing here: the base "
@@ -223,11 +228,19 @@ def _sweep(args) -> int:
         variants = {f"{name}, {law}": dict(patch, controller=dict(
             patch.get("controller", {}), law=law))
             for name, patch in variants.items() for law in args.law}
-    cases = [SweepCase(seed, name, patch, obstacle=args.obstacle,
-                       wind_speed=args.wind_speed, lens=args.lens,
-                       stop=args.stop)
-             for name, patch in variants.items()
-             for seed in range(args.first_seed, args.first_seed + args.runs)]
+    if args.campaign:
+        from uam_drake.analysis.campaign import CampaignCase
+        cases = [CampaignCase(seed, name, patch, stop=args.stop)
+                 for name, patch in variants.items()
+                 for seed in range(args.first_seed,
+                                   args.first_seed + args.runs)]
+    else:
+        cases = [SweepCase(seed, name, patch, obstacle=args.obstacle,
+                           wind_speed=args.wind_speed, lens=args.lens,
+                           stop=args.stop)
+                 for name, patch in variants.items()
+                 for seed in range(args.first_seed,
+                                   args.first_seed + args.runs)]
     try:
         CheckCases(scenario, cases)
     except ScenarioError as e:
@@ -239,7 +252,8 @@ def _sweep(args) -> int:
                      runs=args.runs, first_seed=args.first_seed,
                      tasks=args.tasks, law=args.law, obstacle=args.obstacle,
                      wind_speed=args.wind_speed, lens=args.lens,
-                     stop=args.stop)
+                     stop=args.stop,
+                     **({"campaign": True} if args.campaign else {}))
     out = _out_dir(args.resume or args.out or "out/sweep")
     if args.resume is None and (out / SWEEP_JSON).exists():
         _log.info("sweep: %s held an earlier sweep; starting afresh (sweep "
@@ -751,6 +765,17 @@ def _AddSweepArguments(p):
                         "landing are not flown), 'hold' at the landing "
                         "after the precision hold, 'landed' the whole "
                         "mission (default: %(default)s); in results.csv")
+    p.add_argument("--campaign", action="store_true",
+                   help="a mixed campaign: every run draws the start, "
+                        "waypoint and desired pose, the wind (speed, "
+                        "direction, gusts), the sensor errors, the lens, "
+                        "an obstacle (none, approach or servo) and one or "
+                        "two faults at random times "
+                        "(uam_drake/analysis/campaign.py); results.csv "
+                        "records every draw and a failure's reasons, "
+                        "table.md groups the failures by reason (not with "
+                        "--obstacle, --lens or --wind-speed, which it "
+                        "draws)")
     _no_progress(p)
     p.set_defaults(run=_sweep)
 

@@ -6,7 +6,8 @@ that read it:
   FocalFilterConfig, VisionConfig, ZoomConfig;
 - ``uam_drake.sensors.config``: NoiseConfig, FaultConfig;
 - ``uam_drake.control.config``: ServoConfig;
-- ``uam_drake.control.supervisor_config``: SuccessCriteria, MissionConfig;
+- ``uam_drake.control.supervisor_config``: SuccessCriteria, MissionConfig
+  (with FlightVolumeConfig);
 - ``uam_drake.control.task_priority_config``: TaskPriorityConfig;
 - ``uam_drake.plant.config``: StationConfig, ObstacleConfig,
   AttitudeLoopConfig, ArmServoConfig, FreeCameraConfig;
@@ -22,6 +23,11 @@ out of range fail with a message that names the key (for example
 name no key, a second look on that error path finds it. A key given twice
 in one mapping (which ``yaml_load_typed`` resolves by dropping the first)
 fails too, found by a PyYAML pass that names both lines.
+
+Every point the mission is sent to (take-off, waypoints, the servo's
+goal, the return over the start) is checked against the ground, the
+flight volume (``mission.flight_volume``), the rig and the static
+obstacles before flight (:mod:`uam_drake.flight_bounds`).
 
 One camera period: every system of a mission's controller half runs at
 1/``station.camera_rate`` (the free camera at 1/``free_camera.camera_rate``);
@@ -45,6 +51,7 @@ from uam_drake.control.supervisor_config import (
 from uam_drake.control.task_priority_config import (
     TaskPriorityConfig, ValidateTaskPriorityConfig)
 from uam_drake.errors import CheckFinite, Require, ScenarioError
+from uam_drake.flight_bounds import CheckFlightBounds
 from uam_drake.hardware.config import HardwareConfig, ValidateHardwareConfig
 from uam_drake.plant.config import (
     FreeCameraConfig, StationConfig, ValidateFreeCameraConfig,
@@ -200,6 +207,8 @@ def ValidateScenario(s: Scenario) -> Scenario:
     _ValidateMarkerFaults(s)
     ValidateMissionConfig(s.mission)
     ValidateTaskPriorityConfig(s.controller, "controller")
+    # Last: the points the mission is sent to, from the sections above.
+    CheckFlightBounds(s)
     return s
 
 

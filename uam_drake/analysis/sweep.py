@@ -90,6 +90,24 @@ class SweepCase:
     # convergence: the paper's stop rule).
     stop: str = "landed"
 
+    # What a kind of case draws and records (uam_drake.analysis.campaign's
+    # CampaignCase draws more).
+    def Draw(self, base: Scenario) -> Scenario:
+        """The scenario this case flies (DrawScenario)."""
+        return DrawScenario(base, self)
+
+    def DrawColumns(self, base: Scenario, scenario: Scenario) -> dict:
+        """Row entries that record the case's draws (none here)."""
+        return {}
+
+    def OutcomeColumns(self, result, scenario, summary, success) -> dict:
+        """Row entries from the flown mission (none here)."""
+        return {}
+
+    def Columns(self) -> tuple:
+        """The columns of DrawColumns and OutcomeColumns."""
+        return ()
+
 
 def ApplyPatch(scenario: Scenario, patch: dict) -> Scenario:
     """A copy of ``scenario`` with nested attributes set from
@@ -206,7 +224,8 @@ def RandomMission(base: Scenario, seed: int, obstacle="none"
       servo path (B where the servo starts and where it ends), and the
       pole goes on or near that straight line (:func:`pole_near_segment`:
       its axis 0–0.3 m beside it, head-on included), its surface at least
-      r_I + 0.05 m from B at the servo's start and end. A path too short
+      r_I + 0.05 m from B at the servo's start and end and r_I from the
+      start, the waypoint and the goal's base position. A path too short
       for that (under about 0.9 m: the servo started late) raises NoRoomForPole
       (the sweep records the seed as skipped). Drawing it costs one
       mission run."""
@@ -272,9 +291,14 @@ def RandomMission(base: Scenario, seed: int, obstacle="none"
             _pole(p_obstacle)]
     elif kind == "servo":
         a, b = servo_segment(scenario)
+        # The places the mission is sent stay outside r_I
+        # (uam_drake.flight_bounds refuses them otherwise).
         p_obstacle = pole_near_segment(
             rng, a, b, SERVO_POLE_OFFSET,
-            safety.inflation_radius + SERVO_POLE_CLEARANCE + POLE_RADIUS)
+            safety.inflation_radius + SERVO_POLE_CLEARANCE + POLE_RADIUS,
+            keep_clear=[(q, safety.inflation_radius + POLE_RADIUS)
+                        for q in (start[:2], waypoint[:2],
+                                  X_WB_goal.translation()[:2])])
         scenario.station.obstacles = list(base.station.obstacles) + [
             _pole(p_obstacle)]
     return scenario
@@ -461,24 +485,29 @@ def _run_servo_segment(scenario: Scenario):
 
 
 def pole_near_segment(rng, a, b, max_offset, clear_a, clear_b=None,
-                      tries=1000):
+                      tries=1000, keep_clear=()):
     """A point whose distance from the line a→b is 0–``max_offset``
     (uniform, either side, 0 = head-on), at 10–90 % of the segment, and at
     least ``clear_a`` from a and ``clear_b`` (default ``clear_a``) from b
-    (rejection sampling). Raises ValueError when the segment is too short
-    for any such point."""
+    and c from each point q of ``keep_clear`` [(q, c)] (rejection
+    sampling). Raises NoRoomForPole when the segment is too short for any
+    such point."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     clear_b = clear_a if clear_b is None else clear_b
     length = np.linalg.norm(b - a)
     if not length > 0.0:
         raise NoRoomForPole("the servo path has no length")
     p, found = _draw_beside(rng, a, b, (0.1, 0.9), (0.0, max_offset),
-                            [(a, clear_a), (b, clear_b)], tries)
+                            [(a, clear_a), (b, clear_b)]
+                            + [(np.asarray(q, float)[:2], c)
+                               for q, c in keep_clear], tries)
     if found:
         return p
     raise NoRoomForPole(f"servo path {length:.2f} m: no pole within "
                         f"{max_offset:.2f} m of it, {clear_a:.2f} m from "
-                        f"its start and {clear_b:.2f} m from its end")
+                        f"its start and {clear_b:.2f} m from its end"
+                        + (" and clear of the start, the waypoint and the "
+                           "goal" if keep_clear else ""))
 
 
 def _obstacle_beside(rng, a, b, keep_clear, clear, tries=1000):
@@ -603,7 +632,8 @@ def RunCase(base: Scenario, case: SweepCase) -> dict:
     start = time.perf_counter()
     lens = getattr(case, "lens", "scenario") == "random"
     try:
-        scenario = DrawScenario(base, case)
+        scenario = case.Draw(base)
+        row.update(case.DrawColumns(base, scenario))
         wind = scenario.station.wind.mean_velocity
         if any(v != 0.0 for v in wind):
             row.update(wind_speed=float(np.hypot(*wind[:2])),
@@ -612,8 +642,8 @@ def RunCase(base: Scenario, case: SweepCase) -> dict:
         if lens:
             row.update(LensColumns(scenario, None))
         stop = getattr(case, "stop", "landed")
-        summary = RunMission(scenario,
-                             stop_phase=StopPhase(stop)).summary()
+        result = RunMission(scenario, stop_phase=StopPhase(stop))
+        summary = result.summary()
         row.update(status="ok", **{k: summary[k] for k in (
             "success", "aborted", *METRICS, "focal_length_estimate")})
         row.update(success=StopSuccess(summary, stop, scenario.success),
@@ -621,6 +651,8 @@ def RunCase(base: Scenario, case: SweepCase) -> dict:
         row["collisions"] = int(row["collisions"])
         if lens:
             row.update(LensColumns(scenario, summary))
+        row.update(case.OutcomeColumns(result, scenario, summary,
+                                       row["success"]))
     except NoRoomForPole as e:   # recorded, not a run of the controller
         row = dict(seed=case.seed, variant=case.variant,
                    status=f"{NO_ROOM}: {e}", success=False)
@@ -784,7 +816,9 @@ def RunSweep(base: Scenario, cases, *, jobs: int = 2, dask_address=None,
     lens = any(getattr(c, "lens", "scenario") == "random" for c in cases)
     journal, rows = None, []
     if folder is not None:
-        journal = SweepJournal(folder, ResultColumns(lens),
+        columns = sorted(set(ResultColumns(lens)).union(
+            *(c.Columns() for c in cases)))
+        journal = SweepJournal(folder, columns,
                                Digest(base, cases, plan.max_draws),
                                arguments)
         rows = journal.Open(resume=resume)
@@ -883,6 +917,13 @@ def Summarize(rows) -> dict:
                      success_rate=len(good) / len(mine) if mine else 0.0,
                      runs_with_collisions=sum(
                          1 for r in ok if (r.get("collisions") or 0) > 0))
+        if any("failure_reasons" in r for r in mine):
+            entry.update(
+                failures_by_reason={k: len(v) for k, v in
+                                    FailureGroups(rows, variant).items()},
+                runs_inside_r_I=sum(1 for r in ok if r.get("inside_r_I")),
+                runs_with_nonfinite_commands=sum(
+                    1 for r in ok if (r.get("nonfinite_commands") or 0) > 0))
         for metric in metrics:
             pool = good if metric == "time_to_target" else ok
             values = [r[metric] for r in pool
@@ -894,6 +935,42 @@ def Summarize(rows) -> dict:
                 min=float(np.min(values)) if values else None)
         out[variant] = entry
     return out
+
+
+def FailureGroups(rows, variant) -> dict:
+    """{reason: [seed, ...]} of the failed runs of ``variant`` (a run with
+    several reasons under each, ``failure_reasons`` split at "; "; a crash
+    under "crashed", a failure without a recorded reason under
+    "unknown"), most frequent first."""
+    groups = {}
+    for r in rows:
+        if r["variant"] != variant or not is_run(r):
+            continue
+        if r["status"] != "ok":
+            reasons = ["crashed"]
+        elif r.get("success"):
+            continue
+        else:
+            reasons = str(r.get("failure_reasons") or "unknown").split("; ")
+        for reason in reasons:
+            groups.setdefault(reason, []).append(r["seed"])
+    return dict(sorted(((k, sorted(v)) for k, v in groups.items()),
+                       key=lambda kv: (-len(kv[1]), kv[0])))
+
+
+def FailureTable(rows) -> list[str]:
+    """Markdown lines: per variant, the failed runs grouped by reason
+    (a run with several reasons counted under each; crashes under
+    "crashed"), with their seeds."""
+    lines = ["| variant | reason | runs | seeds |", "|---|---|---|---|"]
+    for variant in dict.fromkeys(r["variant"] for r in rows):
+        groups = FailureGroups(rows, variant)
+        if not groups:
+            lines.append(f"| {variant} | (no failures) | 0 | |")
+        for reason, seeds in groups.items():
+            lines.append(f"| {variant} | {reason} | {len(seeds)} | "
+                         f"{' '.join(map(str, seeds))} |")
+    return lines
 
 
 def WriteSweep(rows, folder) -> dict:
@@ -955,5 +1032,17 @@ def WriteSweep(rows, folder) -> dict:
                      f"{fmt(s['k1_error'], 1.0, 4)} | "
                      f"{fmt(s['focal_length_error_fraction'], 100, 2)} |")
         lines.append(line)
+    if any("failure_reasons" in r for r in rows):
+        lines += ["", "Failures by reason (a run with several reasons "
+                  "counts under each):", ""] + FailureTable(rows)
+        lines += ["", "| variant | runs inside r_I | runs with non-finite "
+                  "commands | least obstacle distance [m] |",
+                  "|---|---|---|---|"]
+        for variant, s in summary.items():
+            least = s["min_obstacle_distance"]["min"]
+            lines.append(f"| {variant} | {s['runs_inside_r_I']} | "
+                         f"{s['runs_with_nonfinite_commands']} | "
+                         + ("—" if least is None else f"{least:.3f}")
+                         + " |")
     (folder / "table.md").write_text("\n".join(lines) + "\n")
     return summary

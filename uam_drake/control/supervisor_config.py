@@ -22,6 +22,36 @@ class SuccessCriteria:
 
 
 @dataclass
+class FlightVolumeConfig:
+    """Where the mission may send the vehicle. Every point it is sent to
+    (the take-off point, the waypoints, the landing's return over the
+    start, the servo's goal: the desired camera pose and the base pose the
+    arm reaches it from at its initial configuration) is checked before
+    flight against the ground, this box, the target rig and the static
+    obstacles (r_I: controller.safety.inflation_radius), and refused with
+    a ScenarioError naming the key (uam_drake.flight_bounds)."""
+
+    # Lower and upper corners [x, y, z] of the box in W every such point
+    # of B and of the camera (the start included) must lie in [m]; both
+    # empty: the box around the rig (the next two fields).
+    lower: list[float] = field(default_factory=list)
+    upper: list[float] = field(default_factory=list)
+    # That box: the rig's origin ± this along x and y [m] ...
+    half_width: float = 5.0
+    # ... from the ground up to this height [m].
+    ceiling: float = 3.0
+    # Lowest height of B above the ground (z = 0) at those points [m] (the
+    # feet hang 0.21 m under B; a landed start is exempt).
+    min_height: float = 0.4
+    # Least distance of B at those points from the rig's surface [m] (the
+    # rotor discs reach 0.34 m from B, the feet 0.30 m).
+    rig_clearance: float = 0.35
+    # Least distance of the camera's goal from the ground, the rig's
+    # surface and the static obstacles' [m].
+    camera_clearance: float = 0.1
+
+
+@dataclass
 class MissionConfig:
     """The mission supervisor (uam_drake.control.supervisor): take-off →
     approach along waypoints until the target is in view → servo until the
@@ -35,6 +65,9 @@ class MissionConfig:
     waypoints: list[list[float]] = field(default_factory=list)
     # Heading at the waypoints [deg]; empty: keep the start heading.
     waypoint_yaw_deg: list[float] = field(default_factory=list)
+    # Where the mission may send the vehicle (checked before flight).
+    flight_volume: FlightVolumeConfig = field(
+        default_factory=FlightVolumeConfig)
     # Largest speed of the take-off, approach and hold phases [m/s].
     cruise_speed: float = 0.4
     # Position gain of those phases [1/s].
@@ -127,7 +160,34 @@ def ValidateMissionConfig(m: MissionConfig, p: str = "mission"):
             f"must be finite and ≥ 0 (0: no hold), got {m.hold_duration}")
     Require(0 < m.hold_settle_fraction <= 1, f"{p}.hold_settle_fraction",
             "must be in (0, 1]")
+    ValidateFlightVolumeConfig(m.flight_volume, f"{p}.flight_volume")
     Require(0 <= m.hold_settle_timeout < math.inf,
             f"{p}.hold_settle_timeout",
             f"must be finite and ≥ 0 (0: no settling), got "
             f"{m.hold_settle_timeout}")
+
+
+def ValidateFlightVolumeConfig(v: FlightVolumeConfig,
+                               p: str = "mission.flight_volume"):
+    """Ranges of the flight volume; the points the mission is sent to are
+    checked against it by the scenario (uam_drake.flight_bounds)."""
+    Require(len(v.lower) == len(v.upper), f"{p}.upper",
+            "give both corners (lower and upper) or neither")
+    if v.lower:
+        Require(len(v.lower) == 3, f"{p}.lower",
+                f"needs 3 entries [m], got {len(v.lower)}")
+        Require(len(v.upper) == 3, f"{p}.upper",
+                f"needs 3 entries [m], got {len(v.upper)}")
+        Require(all(a < b for a, b in zip(v.lower, v.upper)), f"{p}.upper",
+                f"must exceed lower on every axis, got lower {v.lower}, "
+                f"upper {v.upper}")
+    Require(0 < v.half_width < math.inf, f"{p}.half_width",
+            f"must be finite and positive [m], got {v.half_width}")
+    Require(0 < v.ceiling < math.inf, f"{p}.ceiling",
+            f"must be finite and positive [m], got {v.ceiling}")
+    Require(0 <= v.min_height < v.ceiling, f"{p}.min_height",
+            f"must be in [0, ceiling = {v.ceiling}) m, got {v.min_height}")
+    for name in ("rig_clearance", "camera_clearance"):
+        value = getattr(v, name)
+        Require(0 <= value < math.inf, f"{p}.{name}",
+                f"must be finite and ≥ 0 m, got {value}")

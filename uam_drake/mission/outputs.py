@@ -412,12 +412,27 @@ def MissionLogColumns(scenario: Scenario):
     return columns, axes
 
 
+# The codes of FailureCauses, each one kind of failure.
+FAILURE_CODES = ("odometry_lost", "never_in_view", "servo_timeout",
+                 "target_lost", "time_limit_servo", "time_limit_hold",
+                 "error_at_convergence", "error_while_settling",
+                 "error_in_hold", "contact")
+
+
 def FailureReasons(result: MissionResult, scenario: Scenario,
                    summary: dict) -> list[str]:
     """Why the mission of ``summary`` (``result.summary()``) failed, one
     sentence per reason, from the supervisor's last state and the summary's
     criteria; empty when it succeeded. For the user's stderr: the summary's
     fields stay the record."""
+    return [sentence for _, sentence in
+            FailureCauses(result, scenario, summary)]
+
+
+def FailureCauses(result: MissionResult, scenario: Scenario,
+                  summary: dict) -> list[tuple[str, str]]:
+    """:func:`FailureReasons` as (code, sentence) pairs, the code one of
+    :data:`FAILURE_CODES` (what a sweep groups failures by)."""
     from uam_drake.control.supervisor import PRECISION, MissionState
 
     if summary["success"]:
@@ -427,60 +442,77 @@ def FailureReasons(result: MissionResult, scenario: Scenario,
     reasons = []
     if summary["aborted"]:
         if final.blind_landing:
-            reasons.append(
+            reasons.append(("odometry_lost",
                 f"aborted: the odometry reading stopped changing for more "
                 f"than mission.lost_timeout = {mission.lost_timeout:g} s; "
-                "it landed where it was")
+                "it landed where it was"))
         elif summary["servo_start_time"] is None:
-            reasons.append(
+            reasons.append(("never_in_view",
                 f"aborted: the target never came into view on the approach "
                 f"(given up {mission.lost_timeout:g} s after the last of "
                 f"{len(mission.waypoints)} waypoint(s), "
-                "mission.lost_timeout)")
+                "mission.lost_timeout)"))
         elif final.servo_time > mission.servo_timeout:
-            reasons.append(f"aborted: the servo did not converge within "
-                           f"mission.servo_timeout = "
-                           f"{mission.servo_timeout:g} s")
+            reasons.append(("servo_timeout",
+                            f"aborted: the servo did not converge within "
+                            f"mission.servo_timeout = "
+                            f"{mission.servo_timeout:g} s"))
         else:
-            reasons.append(f"aborted: the target was out of view (or the "
-                           f"controller faulted) for more than "
-                           f"mission.lost_timeout = {mission.lost_timeout:g} "
-                           "s during the servo")
+            reasons.append(("target_lost",
+                            f"aborted: the target was out of view (or the "
+                            f"controller faulted) for more than "
+                            f"mission.lost_timeout = "
+                            f"{mission.lost_timeout:g} s during the servo"))
     elif not summary["supervisor_success"]:
-        reasons.append(f"the run ended at {summary['mission_time']:g} s "
-                       "(--duration or the time limit) before the servo "
-                       "converged")
+        reasons.append(("time_limit_servo",
+                        f"the run ended at {summary['mission_time']:g} s "
+                        "(--duration or the time limit) before the servo "
+                        "converged"))
     elif final.phase == PRECISION:
-        reasons.append(f"the run ended at {summary['mission_time']:g} s "
-                       "(--duration or the time limit) during the precision "
-                       "hold, so the hold was not shown")
+        reasons.append(("time_limit_hold",
+                        f"the run ended at {summary['mission_time']:g} s "
+                        "(--duration or the time limit) during the "
+                        "precision hold, so the hold was not shown"))
     criteria = scenario.success
     if summary["supervisor_success"]:
         if summary["final_position_error"] >= criteria.position_tolerance or (
                 summary["final_orientation_error"]
                 >= criteria.orientation_tolerance):
-            reasons.append(
+            reasons.append(("error_at_convergence",
                 f"the true camera error at convergence, "
                 f"{1e3 * summary['final_position_error']:.1f} mm / "
                 f"{1e3 * summary['final_orientation_error']:.1f} mrad, is "
                 f"not under success.position_tolerance / "
                 f"orientation_tolerance "
                 f"({1e3 * criteria.position_tolerance:g} mm / "
-                f"{1e3 * criteria.orientation_tolerance:g} mrad)")
+                f"{1e3 * criteria.orientation_tolerance:g} mrad)"))
         held = [summary["hold_max_position_error"],
                 summary["hold_max_orientation_error"]]
+        # The success rule's precision phase includes the settling before
+        # the hold proper (summary()'s "kept").
+        precision = result.phase == PRECISION
+        settled = [float(result.position_error[precision].max()),
+                   float(result.orientation_error[precision].max())
+                   ] if precision.any() else [0.0, 0.0]
         if held[0] >= criteria.position_tolerance or (
                 held[1] >= criteria.orientation_tolerance):
-            reasons.append(
+            reasons.append(("error_in_hold",
                 f"the true camera error left the tolerances during the "
                 f"precision hold (max {1e3 * held[0]:.1f} mm / "
-                f"{1e3 * held[1]:.1f} mrad)")
+                f"{1e3 * held[1]:.1f} mrad)"))
+        elif settled[0] >= criteria.position_tolerance or (
+                settled[1] >= criteria.orientation_tolerance):
+            reasons.append(("error_while_settling",
+                f"the true camera error left the tolerances while settling "
+                f"into the precision hold (max {1e3 * settled[0]:.1f} mm / "
+                f"{1e3 * settled[1]:.1f} mrad)"))
     if summary["collisions"]:
         first = summary["collision_events"][0]
-        reasons.append(f"{summary['collisions']} contact event(s) with "
-                       f"something other than the ground under its feet "
-                       f"(first at {first['time']:.2f} s: {first['a']} – "
-                       f"{first['b']})")
+        reasons.append(("contact",
+                        f"{summary['collisions']} contact event(s) with "
+                        f"something other than the ground under its feet "
+                        f"(first at {first['time']:.2f} s: {first['a']} – "
+                        f"{first['b']})"))
     return reasons
 
 

@@ -158,6 +158,10 @@ class DragConfig:
     arm_link_drag_area: float = 0.0
 
 
+# The strongest mean wind a scenario may give [m/s] (a gale, Beaufort 8).
+MAX_WIND_SPEED = 20.0
+
+
 @dataclass
 class WindConfig:
     """The wind at the vehicle: a mean vector plus Dryden turbulence
@@ -327,6 +331,11 @@ def ValidateStationConfig(st: StationConfig, p: str = "station"):
                 "must be positive")
     Require(a.attitude_ki >= 0, f"{p}.attitude_loop.attitude_ki",
             "must be ≥ 0")
+    # (Four rotors: the total thrust cannot exceed 4 max_rotor_thrust.)
+    Require(a.min_thrust < 4 * a.max_rotor_thrust,
+            f"{p}.attitude_loop.min_thrust",
+            f"must be under the four rotors' 4 × max_rotor_thrust = "
+            f"{4 * a.max_rotor_thrust:g} N, got {a.min_thrust}")
     Require(0 < a.max_tilt_deg < 80, f"{p}.attitude_loop.max_tilt_deg",
             "must be in (0, 80) deg")
     s = st.arm_servo
@@ -361,6 +370,10 @@ def ValidateDragConfig(d: DragConfig, p: str = "station.drag"):
 def ValidateWindConfig(w: WindConfig, p: str = "station.wind"):
     Require(len(w.mean_velocity) == 3, f"{p}.mean_velocity",
             "needs 3 entries [m/s]")
+    Require(math.hypot(*w.mean_velocity) <= MAX_WIND_SPEED,
+            f"{p}.mean_velocity",
+            f"must be at most {MAX_WIND_SPEED:g} m/s (no small multirotor "
+            f"flies in more), got {math.hypot(*w.mean_velocity):.3g} m/s")
     Require(w.turbulence in ("none", "dryden"), f"{p}.turbulence",
             f"must be 'none' or 'dryden', got '{w.turbulence}'")
     if w.turbulence == "dryden":
