@@ -15,6 +15,7 @@ hold α within 0.5 %, (u0, v0) within 2 px, k1 within 0.02): writes
     python analysis/lens_study.py [--out analysis/results/lens]
         [--jobs 2] [--sources ground_truth rendered] [--quick]
     python analysis/lens_study.py --cameras [--out analysis/results/lens]
+        [--sources rendered ground_truth]
     python analysis/lens_study.py --estimator-step [--out ...]
     python analysis/lens_study.py --sweep-targets SWEEP_DIR
 
@@ -78,9 +79,9 @@ def _case(args) -> dict:
 
 
 def _camera_case(args) -> dict:
-    name, mode = args
-    scenario = WithFeatureSource(LoadScenario(name), "rendered")
-    row = _fly(scenario, mode, dict(camera=name, mode=mode))
+    name, mode, source = args
+    scenario = WithFeatureSource(LoadScenario(name), source)
+    row = _fly(scenario, mode, dict(camera=name, mode=mode, source=source))
     row["targets_met"] = {
         key: bool(abs(row[key]) <= bound) if math.isfinite(row[key])
         else False for key, bound in TARGETS.items()}
@@ -232,16 +233,21 @@ def CamerasTable(rows) -> str:
     return "\n".join(lines) + "\n"
 
 
-def RunCameras(out: Path, jobs: int):
+def RunCameras(out: Path, jobs: int, source: str = "rendered"):
+    """The shipped cameras, each mode, on ``source`` features: rendered
+    (the targets' case) into cameras.md / cameras.json, ground truth (the
+    same flights with white corner noise and no detector) into
+    cameras_ground_truth.md / .json."""
     machine = MachineInfo()
     start = time.perf_counter()
-    cases = [(name, mode) for name in CAMERAS for mode in MODES]
+    cases = [(name, mode, source) for name in CAMERAS for mode in MODES]
     with multiprocessing.get_context("spawn").Pool(jobs) as pool:
         rows = pool.map(_camera_case, cases, chunksize=1)
-    (out / "cameras.md").write_text(CamerasTable(rows))
-    (out / "cameras.json").write_text(JsonText(dict(
+    stem = "cameras" if source == "rendered" else f"cameras_{source}"
+    (out / f"{stem}.md").write_text(CamerasTable(rows))
+    (out / f"{stem}.json").write_text(JsonText(dict(
         machine=Remeasure(machine), wall_time_s=time.perf_counter() - start,
-        targets=TARGETS, rows=rows)))
+        source=source, targets=TARGETS, rows=rows)))
     print(CamerasTable(rows))
 
 
@@ -296,11 +302,13 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="analysis/results/lens")
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--sources", nargs="+",
-                        default=["ground_truth", "rendered"],
-                        choices=["ground_truth", "rendered"])
+    parser.add_argument("--sources", nargs="+", default=None,
+                        choices=["ground_truth", "rendered"],
+                        help="the grid's sources (default both); with "
+                        "--cameras (default rendered)")
     parser.add_argument("--quick", action="store_true",
-                        help="one grid point per source (a smoke run)")
+                        help="one grid point per source, or a short timing "
+                        "(a smoke run)")
     parser.add_argument("--cameras", action="store_true",
                         help="the shipped real cameras instead of the grid")
     parser.add_argument("--estimator-step", action="store_true",
@@ -313,17 +321,19 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.cameras:
-        RunCameras(out, args.jobs)
+        for source in args.sources or ["rendered"]:
+            RunCameras(out, args.jobs, source)
         return
     if args.estimator_step:
-        EstimatorStep(out / "estimator_step.json")
+        EstimatorStep(out / "estimator_step.json",
+                      *((20, 2) if args.quick else ()))
         return
     if args.sweep_targets:
         print(JsonText(SweepTargets(Path(args.sweep_targets))))
         return
     machine = MachineInfo()
     start = time.perf_counter()
-    cases = Cases(args.sources, args.quick)
+    cases = Cases(args.sources or ["ground_truth", "rendered"], args.quick)
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         rows = pool.map(_case, cases, chunksize=1)
     with open(out / "results.csv", "w", newline="") as f:

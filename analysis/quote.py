@@ -146,6 +146,61 @@ def _fine_step(read):
             f"{100 * still:.0f} %")
 
 
+def _lens_step(read):
+    """One estimator step, estimate against centre (lens_study.py
+    --estimator-step)."""
+    d = read("lens/estimator_step.json")["lens"]
+    return (f"{d['ratio_estimate_to_centre']:.2f}× the `centre` step "
+            f"({d['estimator_step_estimate']['median_us']:.0f} against "
+            f"{d['estimator_step_centre']['median_us']:.0f} µs")
+
+
+def _lens_sweep(read):
+    """`sweep --lens random` against the real-lens targets."""
+    d = read("lens/sweep_random/targets.json")
+    w = d["within"]
+    return (f"{d['runs']} ground-truth seeds: success "
+            f"{100 * d['success_rate']:.1f} %, {d['collisions']} "
+            f"collisions; at the end of the hold the principal point within "
+            f"2 px in {100 * w['principal_point']:.1f} %, k1 within 0.02 in "
+            f"{100 * w['k1']:.1f} %, α within 0.5 % in "
+            f"{100 * w['alpha']:.1f} %, all three in "
+            f"{100 * d['within_all']:.1f} % (worst "
+            f"{d['worst']['principal_point_px']:.2f} px, "
+            f"{d['worst']['k1']:.3f}, "
+            f"{100 * d['worst']['alpha_fraction']:.2f} %)")
+
+
+def _lens_cameras(read):
+    """The shipped real cameras with `estimate` (lens_study.py
+    --cameras)."""
+    rows = [r for r in read("lens/cameras.json")["rows"]
+            if r["mode"] == "estimate"]
+    parts = []
+    for r in rows:
+        missed = [k for k, ok in r["targets_met"].items() if not ok]
+        verdict = ("every target met" if r["all_targets_met"] else
+                   "misses " + ", ".join(missed))
+        parts.append(
+            f"{r['camera'].removesuffix('.yaml')}: "
+            f"{'success' if r['success'] else 'failure'}, hold "
+            f"{1000 * r['hold_rms_position_error']:.1f} mm / "
+            f"{1000 * r['hold_rms_orientation_error']:.2f} mrad, α "
+            f"{100 * r['alpha_error_fraction']:+.2f} %, (u0, v0) "
+            f"{r['principal_point_error_px']:.2f} px, k1 "
+            f"{r['k1_error']:+.3f}, {verdict}")
+    return "; ".join(parts)
+
+
+def _lens_tum_ground_truth(read):
+    """The TUM Kinect's k1 with `estimate` on ground-truth corners."""
+    row = next(r for r in read("lens/cameras_ground_truth.json")["rows"]
+               if r["mode"] == "estimate"
+               and r["camera"].startswith("tum_freiburg1_kinect"))
+    return (f"k1 {row['k1_error']:+.3f} off and the principal point "
+            f"{row['principal_point_error_px']:.2f} px")
+
+
 QUOTES = {
     "stability.timing": _stability_timing,
     "paper_uam.times": _paper_uam_times,
@@ -157,6 +212,10 @@ QUOTES = {
     "sweep_realistic.success": _realistic_sweep,
     "sweep_realistic.numbers": _realistic_sweep_numbers,
     "station.fine_step": _fine_step,
+    "lens.estimator_step": _lens_step,
+    "lens.sweep": _lens_sweep,
+    "lens.cameras": _lens_cameras,
+    "lens.tum_ground_truth": _lens_tum_ground_truth,
 }
 
 

@@ -178,6 +178,11 @@ STEPS = [
          _script("analysis/benchmark_recording.py"),
          ["--duration", "1", "--repeats", "1"],
          "run.mcap's cost per control period and size per minute", "4 min"),
+    Step("live_view", "recording/live_view.json",
+         _script("analysis/benchmark_live_view.py"),
+         ["--duration", "1", "--repeats", "1"],
+         "the control period with run.mcap, the live server and a client",
+         "3 min"),
     Step("renderer", "renderer/benchmark_renderer.json",
          _script("analysis/benchmark_renderer.py", "--mission"),
          ["--views", "1", "--rounds", "1"],
@@ -301,6 +306,14 @@ STEPS = [
          ["--features", "ground_truth", "--cases", "calm"],
          "realistic.yaml and what each of its parts costs (seed 0)",
          "8 min", jobs=True),
+    # --- mixed campaigns (issue 30)
+    Step("campaign", "campaign",
+         _cli("sweep", "--campaign", "--runs", "150", "--first-seed",
+              "300000"),
+         ["--campaign", *SWEEP_SMOKE],
+         "a mixed campaign: random start, goal, wind, sensor errors, lens, "
+         "obstacle and one or two faults per run", "30 min", jobs=True,
+         dask=True),
     # --- the lens (docs/lens.md)
     Step("lens", "lens", _script("analysis/lens_study.py"),
          ["--quick", "--sources", "ground_truth"],
@@ -311,17 +324,24 @@ STEPS = [
          "the shipped real-camera scenarios against the real-lens targets "
          "(cameras.json, cameras.md)", "5 min", jobs=True,
          smoke_skip="lens_study.py --cameras has no toy size"),
+    Step("lens_cameras_ground_truth", "lens",
+         _script("analysis/lens_study.py", "--cameras", "--sources",
+                 "ground_truth"), [],
+         "the same cameras' flights on ground-truth corners "
+         "(cameras_ground_truth.json, .md)", "1 min", jobs=True,
+         smoke_skip="lens_study.py --cameras has no toy size"),
     Step("lens_sweep_random", "lens/sweep_random",
-         _cli("sweep", "--lens", "random", "--runs", "200"),
-         ["--lens", "random", *SWEEP_SMOKE],
+         _cli("sweep", "--features", "ground-truth", "--lens", "random",
+              "--runs", "200"),
+         ["--features", "ground-truth", "--lens", "random", *SWEEP_SMOKE],
          "200 seeds, each behind a random true lens; targets.json "
          "(lens_study.SweepTargets)", "25 min", jobs=True, dask=True,
          post="_lens_targets"),
-    Step("lens_estimator_step", "lens/estimator_step.json",
-         _cli("benchmark"), ["--repeats", "5"],
+    Step("lens_estimator_step", "lens",
+         _script("analysis/lens_study.py", "--estimator-step"),
+         ["--estimator-step", "--quick"],
          "the estimator step through a real lens, centre vs estimate "
-         "(uam-drake benchmark's results.lens)", "1 min",
-         post="_lens_estimator_step"),
+         "(estimator_step.json)", "1 min"),
 ]
 
 #: Folders and files that record older code or a session's snapshot (paths
@@ -341,6 +361,8 @@ ARCHIVES = {
         "notes on plant_rate.json's --compare run against another branch",
     "analysis/results/sweep_no_obstacle/before":
         "the no-obstacle sweep before the escape",
+    "analysis/results/campaign/README.md":
+        "hand-written notes on how the committed campaign was run",
     "analysis/results/sweep_obstacle":
         "the approach-obstacle sweep before the escape (8 runs); "
         "superseded by sweep_obstacle_approach",
@@ -351,14 +373,6 @@ def _lens_targets(out: Path, smoke: bool):
     sys.path.insert(0, str(ROOT / "analysis"))
     from lens_study import SweepTargets
     SweepTargets(out)
-
-
-def _lens_estimator_step(out: Path, smoke: bool):
-    """Keeps the benchmark's ``results.lens`` as estimator_step.json."""
-    data = json.loads(out.read_text())
-    out.write_text(_json(dict(machine=data["machine"], units=data["units"],
-                              command="uam-drake benchmark (results.lens)",
-                              lens=data["results"]["lens"])))
 
 
 def _json(value) -> str:
