@@ -20,6 +20,8 @@ def read_notebook():
 
 
 def test_committed_notebook_has_no_outputs():
+    # (Strip a notebook run in Jupyter with
+    # `jupyter nbconvert --clear-output --inplace notebooks/tutorial.ipynb`.)
     cells = [c for c in read_notebook().cells if c.cell_type == "code"]
     assert cells
     for cell in cells:
