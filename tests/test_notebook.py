@@ -37,7 +37,6 @@ def tagged(notebook, tag):
                    if o.output_type == "stream")
 
 
-@pytest.mark.xdist_group("notebook")
 def test_tutorial_notebook_executes(tmp_path):
     from nbclient import NotebookClient
 
