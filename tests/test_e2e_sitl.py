@@ -104,7 +104,7 @@ class Sitl:
     def __init__(self, folder: Path, port: int, *, render: bool,
                  duration: float, autopilot: str = "px4",
                  signing_key: Path = None, scenario: str = None,
-                 speedup: float = 1.0):
+                 speedup: float = 1.0, extra: tuple = ()):
         self.hardware_file = folder / "hardware.yaml"
         self.log_path = folder / "sitl.log"
         self.log = open(self.log_path, "w")
@@ -119,6 +119,7 @@ class Sitl:
             args += ["--signing-key", signing_key]
         if not render:
             args.append("--no-render")
+        args += list(extra)
         self.process = subprocess.Popen(cli(*args), stdout=self.log,
                                         stderr=subprocess.STDOUT)
         deadline = time.monotonic() + SITL_START_TIMEOUT
@@ -144,10 +145,10 @@ def sitl_factory(tmp_path):
     started = []
 
     def make(port, render=True, duration=120.0, autopilot="px4",
-             signing_key=None, scenario=None, speedup=1.0):
+             signing_key=None, scenario=None, speedup=1.0, extra=()):
         sitl = Sitl(tmp_path, port, render=render, duration=duration,
                     autopilot=autopilot, signing_key=signing_key,
-                    scenario=scenario, speedup=speedup)
+                    scenario=scenario, speedup=speedup, extra=extra)
         started.append(sitl)
         return sitl
     yield make
@@ -414,6 +415,90 @@ def test_sitl_and_deploy_through_a_mavproxy_router(sitl_factory, tmp_path,
         stop(router)
         router_log.close()
     assert_servo_completed(summary)
+
+
+def tlog_sequence_loss(tlog: Path, sender=(1, 1)) -> tuple:
+    """(distinct messages, missing ones, repeats) of ``sender``'s messages
+    in a flight.tlog, from MAVLink's 8-bit sequence number unwrapped to the
+    nearest count after the newest (a message late by fewer than 128 is
+    placed back where it was sent): missing = the span of the counts less
+    the distinct ones."""
+    from pymavlink import mavutil
+    log = mavutil.mavlink_connection(str(tlog))
+    counts, top, total = set(), None, 0
+    try:
+        while True:
+            m = log.recv_match()
+            if m is None:
+                break
+            if (m.get_srcSystem(), m.get_srcComponent()) != sender:
+                continue
+            total += 1
+            seq = m.get_seq()
+            if top is None:
+                top = seq
+            step = (seq - top) % 256
+            k = top + step if step < 128 else top + step - 256
+            counts.add(k)
+            top = max(top, k)
+    finally:
+        log.close()
+    span = max(counts) - min(counts) + 1
+    return len(counts), span - len(counts), total - len(counts)
+
+
+def test_deploy_flies_the_mission_through_a_lossy_delayed_link(
+        sitl_factory, tmp_path):
+    """`uam-drake sitl --link-loss 0.2 --link-delay 50 --link-jitter 30
+    --link-duplicate 0.05 --link-reorder 0.05` (both directions): deploy
+    still flies the mission (without its precision hold) to the landing;
+    its telemetry log shows the loss it flew through and holds each of the
+    vehicle's messages once (the duplicates dropped, counted), and its log
+    one row per control period and each health event once."""
+    from uam_drake.logfile import ReadLog
+    port = free_udp_port()
+    sitl = sitl_factory(port, scenario=no_hold_scenario(tmp_path),
+                        extra=("--link-loss", 0.2, "--link-delay", 50,
+                               "--link-jitter", 30, "--link-duplicate", 0.05,
+                               "--link-reorder", 0.05, "--link-seed", 3))
+    # The autopilot's heartbeat comes at 1 Hz: at 20 % loss the default
+    # 3 s timeout (3 in a row lost: 0.2³ · 0.8 a second) fails the link
+    # every 160 s of flight on average (it did at 17 s in one try); 6 s
+    # (0.2⁶ · 0.8) every 5 h.
+    import yaml
+    data = yaml.safe_load(sitl.hardware_file.read_text())
+    data["hardware"]["mavlink"]["heartbeat_timeout"] = 6.0
+    hardware_file = tmp_path / "lossy.yaml"
+    hardware_file.write_text(yaml.safe_dump(data))
+    out = tmp_path / "deploy"
+    summary = run_deploy(hardware_file, out, MISSION_DURATION,
+                         timeout=MISSION_TIMEOUT)
+    count, missing, repeated = tlog_sequence_loss(out / "flight.tlog")
+    n = count + missing
+    loss = missing / n
+    link = summary["link"]
+    print(f"through the shim: {summary['exit_reason']}, phases "
+          f"{summary['phases_visited']}, {count} vehicle messages in the "
+          f"tlog, sequence loss {loss:.3f} of {n}, {repeated} repeated, "
+          f"{link['duplicates']} duplicates dropped, wall "
+          f"{summary['wall_time']:.1f} s, sim {summary['sim_time']:.1f} s, "
+          f"retransmissions {link['retransmissions']}")
+    assert_servo_completed(summary)
+    assert summary["phase_reached"] == "landed"
+    # The vehicle's messages reached deploy at 1 − 0.2 (binomial, 5 σ)…
+    assert abs(loss - 0.2) < 5 * math.sqrt(0.2 * 0.8 / n), (loss, n)
+    # …each once in the tlog, the kept ones' duplicates (5 %) dropped.
+    assert repeated == 0
+    assert abs(link["duplicates"] - 0.05 * count) < 5 * math.sqrt(
+        0.05 * 0.95 * count) + 1, (link["duplicates"], count)
+    # The log: one row per period, in order, and each event once.
+    arrays, _ = ReadLog(out)
+    t = arrays["time"].reshape(-1)
+    assert len(t) == summary["periods"] == summary["log"]["samples"]
+    assert np.allclose(np.diff(t), summary["period"])
+    events = [(float(a), b) for a, b in zip(arrays["event_time"][:, 0],
+                                             arrays["event_text"])]
+    assert len(events) == len(set(events)) == len(summary["health_events"])
 
 
 # ----------------------------------------------------------------------------

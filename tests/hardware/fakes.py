@@ -124,7 +124,9 @@ class FakeAutopilot:
         self.socket.close()
 
     def send(self, message):
+        # (pack() leaves the sequence number; an autopilot advances it)
         self.socket.sendto(bytes(message.pack(self.mav)), self.link)
+        self.mav.seq = (self.mav.seq + 1) % 256
 
     def heartbeat(self):
         self.send(self.mav.heartbeat_encode(

@@ -90,7 +90,7 @@ is the first health event); ``wait`` ends a run not engaged by then
 (exit reason "not engaged"; a failure only if the link was unhealthy).
 
 Exit codes (:func:`ExitCode`): 0 — ended without a health failure; 1 —
-the link failed, or the arm bus was lost for more than
+the link failed, the autopilot rebooted (the link disengages at once), or the arm bus was lost for more than
 ``ARM_OUTAGE_FAILURE`` (shorter outages are counted in ``arm_outages``:
 the arm joints read NaN meanwhile, so the controller faults and the
 supervisor holds); 2 — the start failed (a device or the configuration).
@@ -1048,11 +1048,18 @@ class _RunDeploy:
             statustexts=getattr(final_link, "statustexts", 0),
             refusal=getattr(final_link, "refusal", ""),
             retransmissions=getattr(final_link, "retransmissions", 0),
+            # Duplicate messages dropped (none in the tlog) and reboots of
+            # the autopilot seen (each disengages the link).
+            duplicates=getattr(final_link, "duplicates", 0),
+            reboots=getattr(final_link, "reboots", 0),
             # MAVLink 2 signing: on or off, and what the incoming check
             # counted (signed, bad_signature, replayed, stale, streams_full,
             # unsigned_rejected, unsigned_accepted).
             signing=bool(getattr(final_link, "signing", False)),
             signing_counts=dict(getattr(final_link, "signing_counts", {})))
+        if self.summary["link"]["reboots"]:
+            # The autopilot rebooted under the flight: a failed run.
+            self.summary["failed"] = True
         self.summary["autopilot_clock"] = dict(
             time_boot_ms=getattr(final_link, "time_boot_ms", math.nan),
             boot_unix_time=getattr(final_link, "boot_unix_time", math.nan))

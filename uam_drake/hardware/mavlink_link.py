@@ -38,6 +38,10 @@ observation; the threads only feed it):
   mode away, or the vehicle disarmed. Terminal: zero set-points keep
   streaming (harmless outside offboard/GUIDED; a hover if the pilot
   switches back), no mode or arm command is ever sent again.
+- a reboot of the autopilot (its ``time_boot_ms`` back by more than
+  :data:`REBOOT_BACKSTEP_MS` on :data:`REBOOT_CONFIRM` consecutive
+  messages) once the link is up disengages it (``disengaged``, above):
+  whatever the autopilot now does, it is not the flight we engaged.
 - ``failed``: the autopilot heartbeat is older than ``heartbeat_timeout``
   or ``ATTITUDE`` older than ``attitude_timeout`` after the link was up.
   Terminal (no automatic re-engage): zero set-points, ``healthy`` false.
@@ -69,6 +73,10 @@ timestamp), and one that fails is dropped before anything else looks at
 it — never used, never pinning the UDP peer — and counted
 (:attr:`LinkSnapshot.signing_counts`; an event on the first drop of each
 kind). RADIO_STATUS passes unsigned (:data:`LINK_UNSIGNED_IDS`).
+
+Duplicates (a message byte for byte equal to one of the last
+:data:`DUPLICATE_WINDOW` received) are dropped first: never used, never in
+the telemetry log, counted (:attr:`LinkSnapshot.duplicates`).
 
 Only messages from ``target_system``/``target_component`` are used; UDP
 replies go to the address of the last such message
@@ -110,7 +118,7 @@ from uam_drake.hardware.mavlink_modes import (  # noqa: F401
     TYPE_MASK_VELOCITY_YAW_RATE, ZERO_SETPOINT, choose_setpoint, decode_mode,
     health_reason, in_control_mode, is_armed, set_mode_params, setpoint)
 from uam_drake.hardware.mavlink_receive import (  # noqa: F401
-    REBOOT_BACKSTEP_MS, LinkReceiver, log)
+    DUPLICATE_WINDOW, REBOOT_BACKSTEP_MS, REBOOT_CONFIRM, LinkReceiver, log)
 from uam_drake.hardware.mavlink_clock import WallSeconds
 
 HEARTBEAT_PERIOD = 1.0      # [s]
@@ -185,6 +193,13 @@ class AutopilotLink(LinkReceiver):
         self._attitude_boot = math.nan
         self._position_boot = math.nan
         self._boot_unix = math.nan
+        # (back?, count) of consecutive time_boot_ms far from the newest.
+        self._clock_jumps = (None, 0)
+        self._previous_boot_ms = None   # newest time_boot_ms before a reboot
+        self._reboots = 0               # autopilot reboots seen
+        self._reboot_text = ""
+        self._recent_frames = collections.deque(maxlen=DUPLICATE_WINDOW)
+        self._duplicates = 0            # duplicate messages dropped
         self._takeoff_altitude = float(takeoff_altitude)
         self._transport = transport
         self._clock = clock
@@ -324,6 +339,7 @@ class AutopilotLink(LinkReceiver):
                 zero_reason=self._zero_reason,
                 statustexts=len(self.statustexts), refusal=self._refusal,
                 retransmissions=self._retransmissions,
+                duplicates=self._duplicates, reboots=self._reboots,
                 signing=self._signing is not None,
                 signing_counts=(self._signing.snapshot()
                                 if self._signing is not None else {}),
@@ -482,7 +498,8 @@ class AutopilotLink(LinkReceiver):
             climbed=climbed,
             pending=self._tracker.pending() | frozenset(
                 command for _, command, _ in self._denials),
-            refusals=dict(self._refusals))
+            refusals=dict(self._refusals), reboots=self._reboots,
+            reboot=self._reboot_text)
 
     def _act(self, action: str):
         config = self.config

@@ -58,6 +58,10 @@ class LinkObservation:
     pending: frozenset = frozenset()
     # The newest refusal reason per MAV_CMD id ("arming refused: …").
     refusals: dict = field(default_factory=dict)
+    # Autopilot reboots seen so far (its time_boot_ms went back) and the
+    # newest one in words.
+    reboots: int = 0
+    reboot: str = ""
 
 
 @dataclass(frozen=True)
@@ -78,6 +82,8 @@ class LinkState:
     # afterwards is the pilot's doing: disengage, never re-request).
     mode_seen: bool = False
     armed_seen: bool = False
+    # Reboots already acted on (LinkObservation.reboots).
+    reboots_seen: int = 0
 
     @property
     def streaming(self) -> bool:
@@ -108,6 +114,13 @@ def link_step(state: LinkState, obs: LinkObservation, config: MavlinkConfig,
     reason = health_reason(now, obs.heartbeat_time, obs.attitude_time, config)
     if s.established and reason:
         return _to(s, FAILED, now, reason), actions
+    if obs.reboots > s.reboots_seen:
+        s = replace(s, reboots_seen=obs.reboots)
+        if s.established and s.phase != DISENGAGED:
+            # The autopilot we engaged is gone (disarmed, modes reset,
+            # estimator restarted): never re-engage what booted.
+            return _to(s, DISENGAGED, now, obs.reboot
+                       or "autopilot rebooted"), actions
     if (obs.heartbeat_time is not None and not obs.streams_ok
             and ACTION_COMMAND[REQUEST_INTERVALS] not in obs.pending
             and s.interval_requests < MAX_INTERVAL_REQUESTS
@@ -252,6 +265,8 @@ class LinkSnapshot:
     # refused: Arming denied: … (TEMPORARILY_REJECTED)"); "" if none.
     refusal: str = ""
     retransmissions: int = 0        # COMMAND_LONGs sent again
+    duplicates: int = 0             # duplicate messages dropped
+    reboots: int = 0                # autopilot reboots seen
     # MAVLink 2 signing: on or off, and its counters
     # (uam_drake.hardware.mavlink_signing.COUNTS: signed, bad_signature,
     # replayed, stale, streams_full, unsigned_rejected, unsigned_accepted;

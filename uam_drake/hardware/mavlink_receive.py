@@ -19,6 +19,18 @@ log = logging.getLogger("uam_drake.hardware.mavlink_link")
 # time_boot_ms this far back [ms] is a reboot of the autopilot (messages
 # of different streams may arrive slightly out of order).
 REBOOT_BACKSTEP_MS = 1000
+# Consecutive messages that far back make a reboot (that far ahead, a jump
+# after a gap): one alone is a stale
+# message (a late duplicate, a router's buffer) and is ignored, as MAVROS's
+# time synchroniser resets only after consecutive samples far off its
+# estimate (mavros sys_time plugin, add_timesync_observation).
+REBOOT_CONFIRM = 2
+# A message of the autopilot's byte for byte equal to one of its last this
+# many is a duplicate (a radio or router sending a frame twice): dropped before
+# anything, the telemetry log included, sees it. No true message can be
+# one: the same sender's sequence number wraps after 256 of its messages,
+# more than the window holds.
+DUPLICATE_WINDOW = 128
 
 
 class LinkReceiver:
@@ -61,6 +73,9 @@ class LinkReceiver:
                 self._rejected += 1
             return
         messages, bad = self._parse(data, transport.datagrams)
+        messages = self._drop_duplicates(messages)
+        if not messages and not bad:
+            return
         self._record_received(messages)
         used = dropped = 0
         signing = self._signing
@@ -97,6 +112,26 @@ class LinkReceiver:
                         f"({why}); further drops are counted in "
                         f"hardware.status")
 
+    def _drop_duplicates(self, messages) -> list:
+        """``messages`` without the autopilot's byte-identical repeats of
+        its last DUPLICATE_WINDOW (counted in ``_duplicates``; another
+        sender's are rejected anyway)."""
+        kept = []
+        recent = self._recent_frames
+        ids = (self.config.target_system, self.config.target_component)
+        for m in messages:
+            if (m.get_srcSystem(), m.get_srcComponent()) != ids:
+                kept.append(m)
+                continue
+            frame = bytes(m.get_msgbuf())
+            if frame in recent:
+                with self._lock:
+                    self._duplicates += 1
+                continue
+            recent.append(frame)
+            kept.append(m)
+        return kept
+
     def _record_received(self, messages):
         """Counts (and records in the telemetry log) every valid message
         received, whoever sent it."""
@@ -111,7 +146,10 @@ class LinkReceiver:
 
     def _note_boot_time(self, m):
         """The autopilot's clock from a message of the autopilot's that
-        has ``time_boot_ms``."""
+        has ``time_boot_ms``; REBOOT_CONFIRM consecutive messages more
+        than REBOOT_BACKSTEP_MS behind the newest are a reboot (counted in
+        ``_reboots``: the link disengages, :func:`link_step`), as many
+        ahead a jump of the clock (a gap in the link)."""
         boot = getattr(m, "time_boot_ms", None)
         if boot is None:
             return
@@ -120,10 +158,32 @@ class LinkReceiver:
         kind = m.get_type()
         rebooted = None
         with self._lock:
-            if (self._time_boot is not None
-                    and boot < self._time_boot[0] - REBOOT_BACKSTEP_MS):
-                rebooted = int(self._time_boot[0])
-                self._boot_unix = math.nan
+            newest = None if self._time_boot is None else self._time_boot[0]
+            previous = self._previous_boot_ms
+            if (previous is not None and newest is not None
+                    and newest + REBOOT_BACKSTEP_MS < boot
+                    <= previous + REBOOT_BACKSTEP_MS):
+                return      # sent before the reboot, arriving late
+            if newest is not None and abs(boot - newest) > REBOOT_BACKSTEP_MS:
+                # Far from the newest: back (a reboot) or ahead (after a
+                # gap) only when the next messages agree; alone it is a
+                # stale or stray message and leaves the clock as it was.
+                back = boot < newest
+                way, count = self._clock_jumps
+                count = count + 1 if way == back else 1
+                self._clock_jumps = (back, count)
+                if count < REBOOT_CONFIRM:
+                    return
+                if back:
+                    rebooted = int(newest)
+                    self._previous_boot_ms = newest
+                    self._reboots += 1
+                    self._reboot_text = (
+                        f"autopilot rebooted: time_boot_ms went back from "
+                        f"{rebooted} to {boot} ms")
+                    self._boot_unix = math.nan
+                    self._attitude_boot = self._position_boot = math.nan
+            self._clock_jumps = (None, 0)
             self._time_boot = (float(boot), arrival)
             # The autopilot's clock runs at the link clock's speed-up (a
             # SITL at --speedup N): its boot on the epoch clock is
@@ -137,8 +197,8 @@ class LinkReceiver:
             elif kind == "LOCAL_POSITION_NED":
                 self._position_boot = float(boot)
         if rebooted is not None:
-            self._event(f"autopilot time_boot_ms went back from {rebooted} "
-                        f"to {boot} ms (rebooted?)")
+            log.warning("%s", self._reboot_text)
+            self._event(self._reboot_text)
 
     def _handle(self, m, now: float):
         kind = m.get_type()
