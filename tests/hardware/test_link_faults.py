@@ -154,8 +154,9 @@ def _restart_at(t_boot):
 def test_a_rebooted_autopilot_disengages_the_link_a_stale_message_not():
     link, transport, _, phases, _ = fly(
         LinkFaults(**LOSSY, reorder=0.1, duplicate=0.1),
-        end=6.0, boot_ms=_restart_at(4.0), stale=[2.0, 2.5])
-    # The reorders, duplicates and the two stale messages (5 s back, alone)
+        end=6.0, boot_ms=_restart_at(4.0),
+        stale=[1.5, 2.0, 2.5, 3.0, 3.5])
+    # The reorders, duplicates and the stale messages (5 s back, alone)
     # change nothing before the restart.
     assert all(p == ml.ENGAGED for t, p in phases if 0.2 <= t < 4.0)
     assert link.latest().reboots == 1
