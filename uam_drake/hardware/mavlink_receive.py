@@ -73,9 +73,10 @@ class LinkReceiver:
                 self._rejected += 1
             return
         messages, bad = self._parse(data, transport.datagrams)
+        parsed = len(messages)
         messages = self._drop_duplicates(messages)
-        if not messages and not bad:
-            return
+        if parsed and not messages and not bad:
+            return      # only duplicates: dropped, not rejected
         self._record_received(messages)
         used = dropped = 0
         signing = self._signing
