@@ -86,8 +86,10 @@ def no_room_for(monkeypatch):
     seeds = set()
 
     def segment(scenario):
+        # 3 m to the side of the start, the waypoint and the goal, which
+        # the pole must keep r_I from: only the length decides.
         length = 0.5 if scenario.seed in seeds else 1.2
-        return np.array([0.0, 0.0]), np.array([length, 0.0])
+        return np.array([0.0, 3.0]), np.array([length, 3.0])
     monkeypatch.setattr(sweep, "servo_segment", segment)
     monkeypatch.setattr("uam_drake.mission.diagram.RunMission",
                         lambda scenario, **kw: _FakeResult(
