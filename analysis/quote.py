@@ -201,6 +201,52 @@ def _lens_tum_ground_truth(read):
             f"{row['principal_point_error_px']:.2f} px")
 
 
+def _lens_grid(read):
+    """The lens grid summarized per source and mode (lens_study.py)."""
+    rows = read("lens/results.json")["rows"]
+    lines = ["", "| features | mode | success | hold RMS, worst [mm / mrad] "
+             "| principal point error, worst [px] | k1 error, worst | "
+             "α error, worst |", "|---|---|---|---|---|---|---|"]
+    given = {"centre": "assumed", "known": "given"}
+    for source in ("ground_truth", "rendered"):
+        for mode in ("centre", "estimate", "known"):
+            mine = [r for r in rows
+                    if r["source"] == source and r["mode"] == mode]
+            if not mine:
+                continue
+            worst = lambda k: max(abs(r[k]) for r in mine)  # noqa: E731
+            pp, k1 = worst("principal_point_error_px"), worst("k1_error")
+            if mode in given:
+                pp_text = f"{pp:.0f} ({given[mode]})"
+                k1_text = f"{k1:.1f} ({given[mode]})" if mode == "centre" \
+                    else f"{k1:.0f} ({given[mode]})"
+            else:
+                pp_text, k1_text = f"{pp:.2f}", f"{k1:.3f}"
+            lines.append(
+                f"| {source.replace('_', ' ')} | `{mode}` | "
+                f"{sum(r['success'] for r in mine)} of {len(mine)} | "
+                f"{1000 * worst('hold_rms_position_error'):.1f} / "
+                f"{1000 * worst('hold_rms_orientation_error'):.2f} | "
+                f"{pp_text} | {k1_text} | "
+                f"{100 * worst('alpha_error_fraction'):.2f} % |")
+    return "\n".join(lines) + "\n"
+
+
+def _lens_ideal(read):
+    """The ideal lens on rendered pixels: estimate against centre."""
+    rows = read("lens/results.json")["rows"]
+    pick = {r["mode"]: r for r in rows if r["source"] == "rendered"
+            and r["offset_px"] == 0 and r["k1"] == 0}
+    e, c = pick["estimate"], pick["centre"]
+    return (f"the hold is {1000 * e['hold_rms_position_error']:.1f} mm / "
+            f"{1000 * e['hold_rms_orientation_error']:.2f} mrad against "
+            f"`centre`'s {1000 * c['hold_rms_position_error']:.1f} mm / "
+            f"{1000 * c['hold_rms_orientation_error']:.2f} mrad, and the "
+            f"time to target {e['time_to_target']:.2f} s against "
+            f"{c['time_to_target']:.2f} s "
+            f"({100 * (e['time_to_target'] / c['time_to_target'] - 1):+.1f} %)")
+
+
 QUOTES = {
     "stability.timing": _stability_timing,
     "paper_uam.times": _paper_uam_times,
@@ -216,6 +262,8 @@ QUOTES = {
     "lens.sweep": _lens_sweep,
     "lens.cameras": _lens_cameras,
     "lens.tum_ground_truth": _lens_tum_ground_truth,
+    "lens.grid": _lens_grid,
+    "lens.ideal": _lens_ideal,
 }
 
 
