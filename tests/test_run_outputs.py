@@ -272,8 +272,11 @@ def test_failure_reasons_name_what_failed(fields, servo_time, expected):
     scenario = LoadScenario()
     assert (scenario.mission.lost_timeout, scenario.mission.servo_timeout,
             len(scenario.mission.waypoints)) == (5.0, 120.0, 1)
+    # No precision-hold samples: the settling check has nothing to read.
     result = SimpleNamespace(mission_state=np.array([
-        MissionState(servo_time=servo_time).to_vector()]))
+        MissionState(servo_time=servo_time).to_vector()]),
+        phase=np.array([0]), position_error=np.array([0.0]),
+        orientation_error=np.array([0.0]))
     reasons = mo.FailureReasons(result, scenario, _summary(**fields))
     text = " | ".join(reasons)
     assert len(reasons) == (1 if expected else 0), reasons

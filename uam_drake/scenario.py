@@ -178,9 +178,12 @@ def _CheckValue(kind, value, where):
                                 f"got {value!r}")
 
 
-def ValidateScenario(s: Scenario) -> Scenario:
+def ValidateScenario(s: Scenario, *, flight: bool = True) -> Scenario:
     """Checks ranges and choices of every section, and the choices that
-    span sections; raises ScenarioError naming the key. Returns ``s``."""
+    span sections; raises ScenarioError naming the key. With ``flight``
+    (false only for the free camera, which flies no UAM) also the points
+    the mission is sent to (:mod:`uam_drake.flight_bounds`). Returns
+    ``s``."""
     Require(isinstance(s.seed, int) and not isinstance(s.seed, bool)
             and s.seed >= 0, "seed", f"must be an integer ≥ 0, got "
             f"{s.seed!r}")
@@ -208,7 +211,8 @@ def ValidateScenario(s: Scenario) -> Scenario:
     ValidateMissionConfig(s.mission)
     ValidateTaskPriorityConfig(s.controller, "controller")
     # Last: the points the mission is sent to, from the sections above.
-    CheckFlightBounds(s)
+    if flight:
+        CheckFlightBounds(s)
     return s
 
 

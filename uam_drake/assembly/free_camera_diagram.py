@@ -65,7 +65,9 @@ def MakeFreeCameraDiagram(scenario: Scenario, *,
     ``features_true``), so detection errors can be measured in the loop.
     With ``frame_sink`` and a rendered source, a FrameTap hands it every
     frame the detector reads."""
-    ValidateScenario(scenario)     # a scenario changed in Python, too
+    # A scenario changed in Python, too; the free camera flies no UAM, so
+    # the mission's flight bounds do not apply.
+    ValidateScenario(scenario, flight=False)
     servo = scenario.servo
     period = scenario.FreeCameraPeriod()
     builder = DiagramBuilder()
