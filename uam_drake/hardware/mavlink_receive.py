@@ -74,7 +74,11 @@ class LinkReceiver:
             return
         messages, bad = self._parse(data, transport.datagrams)
         parsed = len(messages)
-        messages = self._drop_duplicates(messages)
+        if self._signing is None:
+            # A signed link needs no such filter: a repeated frame repeats
+            # its signature's timestamp, and the check below drops it as
+            # replayed (counted there).
+            messages = self._drop_duplicates(messages)
         if parsed and not messages and not bad:
             return      # only duplicates: dropped, not rejected
         self._record_received(messages)
