@@ -22,8 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from uam_drake.analysis.machine import MachineInfo, Remeasure
-from uam_drake.logfile import JsonText
+from uam_drake.analysis.machine import MachineInfo, WriteMeasured
 
 # The client, in its own process: subscribes to every advertised channel,
 # then counts messages and bytes until the server closes.
@@ -145,11 +144,7 @@ def main():
         print(f"{name:24s} p50 {entry['wall_ms_per_period_p50']:.2f} ms, "
               f"p95 {entry['wall_ms_per_period_p95']:.2f} ms, cpu "
               f"{entry['cpu_ms_per_period_best']:.2f} ms")
-    results["machine"] = Remeasure(results["machine"])
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(JsonText(results))
-    print(f"wrote {out}")
+    WriteMeasured(results, args.out)
 
 
 if __name__ == "__main__":

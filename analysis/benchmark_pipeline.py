@@ -19,15 +19,13 @@ Target (issue 17): ≤ 2 ms.
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from uam_drake.analysis.machine import MachineInfo, Remeasure
+from uam_drake.analysis.machine import MachineInfo, WriteMeasured
 from uam_drake.assembly.mission_diagram import MakeMissionDiagram
 from uam_drake.scenario import LoadScenario, WithFeatureSource
-from uam_drake.logfile import JsonText
 
 TARGET_US = 2000.0
 STAGES = ("features", "estimator", "controller")
@@ -92,11 +90,7 @@ def main():
               f"p95 {s['p95_us']:7.0f} µs")
     print(f"pixels → command {results['pixels_to_command_median_us']:.0f} µs"
           f" (target {TARGET_US:.0f} µs)")
-    Remeasure(results["machine"])
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(JsonText(results))
-    print(f"wrote {out}")
+    WriteMeasured(results, args.out)
 
 
 if __name__ == "__main__":

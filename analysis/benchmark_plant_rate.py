@@ -22,8 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from uam_drake.analysis.machine import MachineInfo, Remeasure
-from uam_drake.logfile import JsonText
+from uam_drake.analysis.machine import MachineInfo, WriteMeasured
 
 # Two step times closer than this [s] are one instant split by rounding
 # (Drake computes each event time as offset + k·period in floating point).
@@ -315,11 +314,7 @@ def main():
               f"{c['attitude_loop_cost_ratio_other_over_this']:.2f}, "
               f"mission real-time factor ×"
               f"{c['real_time_factor_ratio_other_over_this']:.3f}")
-    Remeasure(results["machine"])
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(JsonText(results))
-    print(f"wrote {out}")
+    WriteMeasured(results, args.out)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from uam_drake.analysis.machine import MachineInfo, Remeasure
+from uam_drake.analysis.machine import MachineInfo, WriteMeasured
 from uam_drake.logfile import JsonText
 from uam_drake.mission.diagram import RunMission
 from uam_drake.mission.recording import MissionRecording
@@ -85,11 +85,7 @@ def main():
             print(f"{features:12s} {entry['file_mb_per_minute']:.2f} MB/min, "
                   f"{entry['wall_ms_per_period_mcap_off']:.2f} → "
                   f"{entry['wall_ms_per_period_mcap_on']:.2f} ms per period")
-    results["machine"] = Remeasure(results["machine"])
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(JsonText(results))
-    print(f"wrote {out}")
+    WriteMeasured(results, args.out)
 
 
 if __name__ == "__main__":

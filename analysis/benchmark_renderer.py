@@ -23,13 +23,11 @@ import argparse
 import multiprocessing
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
-from uam_drake.analysis.machine import MachineInfo, Remeasure
-from uam_drake.logfile import JsonText
+from uam_drake.analysis.machine import MachineInfo, WriteMeasured
 from uam_drake.sensors.renderer import GlUnavailable
 from uam_drake.sensors.rig_camera import RigRenderer
 from uam_drake.vision.config import CameraIntrinsics
@@ -304,11 +302,7 @@ def main():
     finally:
         for e in engines.values():
             e.close()
-    Remeasure(results["machine"])
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(JsonText(results))
-    print(f"wrote {out}")
+    WriteMeasured(results, args.out)
 
 
 if __name__ == "__main__":

@@ -30,6 +30,7 @@ import math
 import os
 import platform
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -149,3 +150,17 @@ def Remeasure(info: dict) -> dict:
     info["reference_us_after"] = ReferenceTimes()
     info["load_average_after"] = _load_average()
     return info
+
+
+def WriteMeasured(results: dict, path) -> Path:
+    """Writes a benchmark's ``results`` (with its :func:`MachineInfo` under
+    "machine", remeasured now: :func:`Remeasure`) to ``path`` as strict
+    JSON, making the folder; says where on stdout. Returns the path."""
+    from uam_drake.logfile import JsonText
+    Remeasure(results["machine"])
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(JsonText(results))
+    print(f"wrote {out}")
+    return out
+
