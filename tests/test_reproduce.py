@@ -73,17 +73,23 @@ def test_smoke_refuses_the_committed_results():
     assert "never writes over the committed results" in run.stderr
 
 
-@pytest.mark.xdist_group("heavy")
-def test_smoke_runs_every_step_and_writes_its_manifest(tmp_path):
+# The smoke run in this many parts (every step in one of them), so the
+# suite's workers share it.
+SMOKE_PARTS = 3
+
+
+@pytest.mark.parametrize("part", range(SMOKE_PARTS))
+def test_smoke_runs_every_step_and_writes_its_manifest(tmp_path, part):
+    steps = reproduce.STEPS[part::SMOKE_PARTS]
     results = tmp_path / "results"
     run = subprocess.run(
         [sys.executable, "analysis/reproduce.py", "--smoke", "--no-progress",
-         "--results", str(results)], cwd=ROOT, capture_output=True,
-        text=True, timeout=900)
+         "--results", str(results), "--only", *(s.name for s in steps)],
+        cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT,
                           capture_output=True, text=True).stdout.strip()
-    for step in reproduce.STEPS:
+    for step in steps:
         if step.smoke_skip:
             assert f"{step.name}: skipped" in run.stdout
             continue
