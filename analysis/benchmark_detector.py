@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import ImageRgba8U
 
 from uam_drake.analysis.machine import MachineInfo, Remeasure
@@ -19,18 +18,8 @@ from uam_drake.vision.config import CameraIntrinsics
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.marker_detector import detect_features, make_detector
 from uam_drake.sensors.rig_camera import RigRenderer
-from uam_drake.vision.target import RigPoints
+from uam_drake.vision.target import CameraLookingAt, RigPoints
 from uam_drake.logfile import JsonText
-
-
-def _look_at(p, aim, roll):
-    z = aim - p
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    R = np.column_stack((x, np.cross(z, x), z)) @ \
-        RotationMatrix.MakeZRotation(roll).matrix()
-    return RigidTransform(RotationMatrix(R), p)
 
 
 def Benchmark(frames: int = 40, repeats: int = 5) -> dict:
@@ -50,7 +39,7 @@ def Benchmark(frames: int = 40, repeats: int = 5) -> dict:
             d = rng.uniform(0.5, 1.2)
             p = np.array([d * np.cos(el) * np.cos(az),
                           d * np.cos(el) * np.sin(az), 0.15 + d * np.sin(el)])
-            X_TC = _look_at(p, np.array([0.0, 0.0, 0.15]),
+            X_TC = CameraLookingAt(p, np.array([0.0, 0.0, 0.15]),
                             np.deg2rad(rng.uniform(-20, 20)))
             rgb = renderer.Render(X_TC)
             image = ImageRgba8U(intrinsics.width, intrinsics.height)

@@ -25,7 +25,7 @@ import sys
 import time
 
 import numpy as np
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform
 
 from uam_drake.analysis.machine import MachineInfo, WriteMeasured
 from uam_drake.sensors.renderer import GlUnavailable
@@ -33,31 +33,13 @@ from uam_drake.sensors.rig_camera import RigRenderer
 from uam_drake.vision.config import CameraIntrinsics
 from uam_drake.vision.image_jacobian import project
 from uam_drake.vision.marker_detector import detect_features, make_detector
-from uam_drake.vision.target import RigPoints
+from uam_drake.vision.target import RandomRigView, RigPoints
 
 ENGINES = ("vtk", "gl")
 # The summary keys compared between the engines' missions.
 MISSION_KEYS = ("success", "time_to_target", "mission_time",
                 "final_position_error", "final_orientation_error",
                 "focal_length_estimate", "min_obstacle_distance")
-
-
-def RandomView(rng) -> RigidTransform:
-    """A camera 0.5–1.2 m from the rig, 15–60° above it, aimed near its
-    centre and rolled by up to 20° (the detector tests' views)."""
-    azimuth = np.deg2rad(rng.uniform(-40, 40))
-    elevation = np.deg2rad(rng.uniform(15, 60))
-    d = rng.uniform(0.5, 1.2)
-    p = np.array([d * np.cos(elevation) * np.cos(azimuth),
-                  d * np.cos(elevation) * np.sin(azimuth),
-                  0.15 + d * np.sin(elevation)])
-    aim = np.array([0.0, 0.0, 0.15]) + rng.uniform(-0.05, 0.05, 3)
-    z = (aim - p) / np.linalg.norm(aim - p)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    R = np.column_stack((x, np.cross(z, x), z)) @ RotationMatrix.MakeZRotation(
-        np.deg2rad(rng.uniform(-20, 20))).matrix()
-    return RigidTransform(RotationMatrix(R), p)
 
 
 class EngineProcess:
@@ -111,7 +93,7 @@ def _Serve(engine: str, pipe):
             if request[0] == "ready":
                 start = time.perf_counter()
                 renderer = RigRenderer(CameraIntrinsics(), renderer=engine)
-                renderer.Render(RandomView(np.random.default_rng(0)))
+                renderer.Render(RandomRigView(np.random.default_rng(0)))
                 answer = (time.perf_counter() - start) * 1e3
             elif request[0] == "times":
                 answer = []
@@ -252,7 +234,7 @@ def main():
     results = dict(machine=MachineInfo())
     intrinsics = CameraIntrinsics()
     rng = np.random.default_rng(20261213)
-    views = [RandomView(rng) for _ in range(args.views)]
+    views = [RandomRigView(rng) for _ in range(args.views)]
     engines = {name: EngineProcess(name) for name in ENGINES}
     try:
         results["first_frame_ms"] = {

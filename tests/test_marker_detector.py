@@ -5,7 +5,6 @@ and the rendered free-camera loop."""
 import cv2
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import ImageRgba8U
 
 from uam_drake.free_camera.diagram import RunFreeCamera
@@ -18,7 +17,8 @@ from uam_drake.vision.marker_detector import (
 from uam_drake.vision.planar_marker import (
     planar_marker_features, virtual_points_T)
 from uam_drake.sensors.rig_camera import RigRenderer
-from uam_drake.vision.target import RigMarkerIds, RigPoints
+from uam_drake.vision.target import (
+    CameraLookingAt, RandomRigView, RigMarkerIds, RigPoints)
 from uam_drake.vision.upnp import solve_upnp
 from uam_drake.sensors.zoom_lens import ZoomLens, zoom_factor, zoom_image
 
@@ -26,26 +26,9 @@ INTRINSICS = CameraIntrinsics()
 P_T = RigPoints()
 
 
-def look_at(p_TC, aim=(0.0, 0.0, 0.15), roll=0.0) -> RigidTransform:
-    """Camera at p_TC looking at ``aim`` (x_C horizontal), rolled."""
-    z = np.asarray(aim, dtype=float) - p_TC
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    R = np.column_stack((x, np.cross(z, x), z)) @ \
-        RotationMatrix.MakeZRotation(roll).matrix()
-    return RigidTransform(RotationMatrix(R), np.asarray(p_TC, dtype=float))
-
-
-def random_pose(rng) -> RigidTransform:
-    azimuth = np.deg2rad(rng.uniform(-40, 40))
-    elevation = np.deg2rad(rng.uniform(15, 60))
-    d = rng.uniform(0.5, 1.2)
-    p = np.array([d * np.cos(elevation) * np.cos(azimuth),
-                  d * np.cos(elevation) * np.sin(azimuth),
-                  0.15 + d * np.sin(elevation)])
-    return look_at(p, np.array([0, 0, 0.15]) + rng.uniform(-0.05, 0.05, 3),
-                   np.deg2rad(rng.uniform(-20, 20)))
+# The views of the rig the tests render (uam_drake.vision.target).
+look_at = CameraLookingAt
+random_pose = RandomRigView
 
 
 @pytest.fixture(scope="module")

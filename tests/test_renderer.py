@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RotationMatrix
 
 from uam_drake import cli
 from uam_drake.scenario import LoadScenario, ScenarioError
@@ -203,22 +202,9 @@ _GL_SCRIPT = textwrap.dedent("""
 def _views():
     """Six cameras 0.5–1.2 m from the rig, 15–60° above it, aimed at its
     centre (X_TC)."""
+    from uam_drake.vision.target import RandomRigView
     rng = np.random.default_rng(5)
-    views = []
-    for _ in range(6):
-        azimuth = np.deg2rad(rng.uniform(-40, 40))
-        elevation = np.deg2rad(rng.uniform(15, 60))
-        d = rng.uniform(0.5, 1.2)
-        p = np.array([d * np.cos(elevation) * np.cos(azimuth),
-                      d * np.cos(elevation) * np.sin(azimuth),
-                      0.15 + d * np.sin(elevation)])
-        z = (np.array([0.0, 0.0, 0.15]) - p)
-        z /= np.linalg.norm(z)
-        x = np.cross(z, [0.0, 0.0, 1.0])
-        x /= np.linalg.norm(x)
-        views.append(RigidTransform(
-            RotationMatrix(np.column_stack((x, np.cross(z, x), z))), p))
-    return views
+    return [RandomRigView(rng, jitter=False) for _ in range(6)]
 
 
 def test_gl_frames_detect_the_corners_vtk_frames_do():

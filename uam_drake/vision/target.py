@@ -390,3 +390,36 @@ def ReadObjVertices(path) -> np.ndarray:
     rows = [line.split()[1:4] for line in Path(path).read_text().splitlines()
             if line.startswith("v ")]
     return np.array(rows, dtype=float)
+
+
+def CameraLookingAt(p_TC, aim=(0.0, 0.0, 0.15), roll: float = 0.0):
+    """X_TC of a camera at p_TC [m] whose optical axis z_C points at
+    ``aim`` [m] (both in T), x_C horizontal, then rolled by ``roll`` [rad]
+    about z_C."""
+    from pydrake.math import RigidTransform, RotationMatrix
+    p_TC = np.asarray(p_TC, dtype=float)
+    z = np.asarray(aim, dtype=float) - p_TC
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    R = np.column_stack((x, np.cross(z, x), z)) @ \
+        RotationMatrix.MakeZRotation(roll).matrix()
+    return RigidTransform(RotationMatrix(R), p_TC)
+
+
+def RandomRigView(rng, *, jitter: bool = True):
+    """X_TC of a random view of the rig: the camera 0.5–1.2 m from it, 15–60°
+    above it, within ±40° of its front, aimed at its centre; with
+    ``jitter`` the aim moved by up to 5 cm and the camera rolled by up to
+    20° (two more draws). The detector's test and benchmark views."""
+    azimuth = np.deg2rad(rng.uniform(-40, 40))
+    elevation = np.deg2rad(rng.uniform(15, 60))
+    d = rng.uniform(0.5, 1.2)
+    p = np.array([d * np.cos(elevation) * np.cos(azimuth),
+                  d * np.cos(elevation) * np.sin(azimuth),
+                  0.15 + d * np.sin(elevation)])
+    if not jitter:
+        return CameraLookingAt(p)
+    return CameraLookingAt(
+        p, np.array([0.0, 0.0, 0.15]) + rng.uniform(-0.05, 0.05, 3),
+        np.deg2rad(rng.uniform(-20, 20)))
