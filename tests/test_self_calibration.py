@@ -113,6 +113,29 @@ def test_the_fit_projects_as_opencv_does():
     assert np.abs(residual).max() < 1e-9
 
 
+def test_a_fit_reports_each_points_residual_as_its_pixels_miss():
+    """CalibratedFrame.point_residuals: the distance from each measured
+    pixel to the fitted point projected through the fitted camera
+    (uam_drake.vision.outliers' own projection the reference)."""
+    from uam_drake.vision.outliers import reprojection_residuals
+    rng = np.random.default_rng(6)
+    p_T = RigPoints()
+    R, t = _view(rng)
+    uv = _cv2_pixels(p_T @ R.T + t, TRUE_F, TRUE_PP, TRUE_D) \
+        + rng.normal(0.0, 0.3, (len(p_T), 2))
+    uv[3] += [6.0, -4.0]                 # one corner off by pixels
+    config = LensFilterConfig()
+    prior = lens_filter_init(CENTRE, [0.0] * 5, config)
+    target = prepare_target(p_T)
+    frame = refine_with_lens(target, uv, solve_upnp(
+        target, pinhole_pixels(uv, 900.0, prior.mean), prior.mean[:2]),
+        prior, config)
+    expected = reprojection_residuals(frame.points_C, uv, frame.focal_length,
+                                      frame.lens[:2], frame.lens[2:])
+    np.testing.assert_allclose(frame.point_residuals, expected, atol=1e-9)
+    assert np.argmax(frame.point_residuals) == 3
+
+
 def test_known_intrinsics_are_recovered_from_noisy_corners():
     rng = np.random.default_rng(5)
     p_T = RigPoints()

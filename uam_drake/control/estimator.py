@@ -413,11 +413,8 @@ class UibvsEstimator(_ServoEstimatorBase):
             (control_points_C, measured, measured_variance, lens,
              lens_state, keyframe, frame) = self._lens_fit(
                  context, target, uv, all_uv, mask)
-            residuals = reprojection_residuals(
-                frame.points_C, uv, frame.focal_length, frame.lens[:2],
-                frame.lens[2:])
             return (control_points_C, measured, measured_variance, lens,
-                    lens_state, keyframe, residuals)
+                    lens_state, keyframe, frame.point_residuals)
         if target.planar:
             # Always refined: its covariance is what says how well the
             # face's tilt measures α (inf: seen face-on, α carried).

@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from uam_drake.vision import lens as lens_model
+from uam_drake.vision.outliers import reprojection_residuals
 from uam_drake.vision.self_calibration import (
     CalibratedFrame, LensState, refine_with_lens)
 from uam_drake.vision.upnp import (
@@ -256,6 +257,8 @@ def fit_planar_with_lens(target: UpnpTarget, uv, uv_pinhole,
         lens=lens.mean.copy(), lens_covariance=lens.covariance.copy(),
         points_C=fit.points_C, control_points_C=fit.control_points_C,
         reprojection_rms=rms,
+        point_residuals=reprojection_residuals(
+            fit.points_C, uv, fit.focal_length, pp, lens.mean[2:]),
         residual_variance=float(residual @ residual)
         / max(len(residual) - 6, 1),
         mahalanobis=0.0, iterations=0)

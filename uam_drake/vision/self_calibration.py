@@ -141,6 +141,8 @@ class CalibratedFrame:
         points_C: (N, 3) target points in C [m].
         control_points_C: (4, 3) the UPnP control points in C [m].
         reprojection_rms: RMS pixel residual through the lens [px].
+        point_residuals: (N,) each point's pixel residual through the lens
+            [px] (what a false detection's screening reads).
         residual_variance: the residual's variance per pixel coordinate
             [px²], for the degrees of freedom fitted.
         mahalanobis: the lens update's distance from the prior in its own
@@ -155,6 +157,7 @@ class CalibratedFrame:
     points_C: np.ndarray
     control_points_C: np.ndarray
     reprojection_rms: float
+    point_residuals: np.ndarray
     residual_variance: float
     mahalanobis: float
     iterations: int
@@ -367,6 +370,7 @@ def refine_with_lens(p_T, uv, solution: UpnpSolution, prior: LensState,
         lens=lens, lens_covariance=lens_covariance, points_C=p_C,
         control_points_C=target.control_points_T @ R.T + t,
         reprojection_rms=_rms(residual),
+        point_residuals=np.hypot(residual[:len(p_T)], residual[len(p_T):]),
         residual_variance=float(residual @ residual)
         / max(len(residual) - size, 1),
         mahalanobis=mahalanobis,
