@@ -17,7 +17,7 @@ from uam_drake.scenario import LoadScenario
 from uam_drake.sensors.camera import MakeCameraInfo
 from uam_drake.sensors.ground_truth import observe_points
 from uam_drake.sensors.lens_distortion import (
-    LensCanvas, LensDistortion, RenderCanvas)
+    LENS_SUPERSAMPLING, LensCanvas, LensDistortion, RenderCanvas)
 from uam_drake.sensors.rig_camera import AddRigCamera, RigRenderer
 from uam_drake.vision import lens
 from uam_drake.vision.config import CameraIntrinsics
@@ -174,17 +174,82 @@ def test_an_ideal_lens_renders_the_image_itself_and_its_warp_is_the_identity():
                                   .Warp(image), image)
 
 
-def test_the_distorted_canvas_covers_the_image_with_the_same_focal_length():
-    canvas = LensCanvas(DISTORTED)
-    assert canvas.distorted
+def test_the_distorted_canvas_covers_the_image_at_its_scale():
+    plain = LensCanvas(DISTORTED, supersampling=1)
+    assert plain.distorted and plain.scale == 1
     # A barrel lens shows more than the pinhole of the same size.
-    assert canvas.width > DISTORTED.width and canvas.height > DISTORTED.height
+    assert plain.width > DISTORTED.width and plain.height > DISTORTED.height
+    canvas = LensCanvas(DISTORTED)
+    assert canvas.scale == LENS_SUPERSAMPLING == 2
+    assert (canvas.width, canvas.height) == (2 * plain.width,
+                                             2 * plain.height)
+    # Pixel u of the 1× canvas spans the fine pixels 2u and 2u + 1.
+    np.testing.assert_allclose(
+        canvas.principal_point,
+        2.0 * (np.array(plain.principal_point) + 0.5) - 0.5)
     info = MakeCameraInfo(DISTORTED, canvas)
     assert (info.width(), info.height()) == (canvas.width, canvas.height)
-    assert info.focal_x() == info.focal_y() == DISTORTED.focal_length
+    assert info.focal_x() == info.focal_y() == 2.0 * DISTORTED.focal_length
     # Drake's ½-pixel convention (MakeCameraInfo).
     assert info.center_x() == canvas.principal_point[0] + 0.5
     assert info.center_y() == canvas.principal_point[1] + 0.5
+    with pytest.raises(ValueError, match="positive integer"):
+        LensCanvas(DISTORTED, supersampling=1.5)
+
+
+def test_the_fine_warp_averages_the_lens_image_over_each_pixel():
+    """The maps at scale 2 sample each image pixel at its four quarter
+    points: a canvas whose value is its own fine column index comes out
+    as the mean of the two fine columns the lens shows in each pixel."""
+    canvas = LensCanvas(DISTORTED)
+    warp = LensDistortion(DISTORTED, canvas)
+    ramp = np.tile(np.arange(canvas.width, dtype=np.float32),
+                   (canvas.height, 1))
+    image = warp.Warp(ramp)
+    assert image.shape == (DISTORTED.height, DISTORTED.width)
+    u, v = 100, 80
+    corners = np.array([[u - 0.25, v - 0.25], [u + 0.25, v - 0.25],
+                        [u - 0.25, v + 0.25], [u + 0.25, v + 0.25]])
+    xy = lens.pixels_to_normalized(corners, DISTORTED.focal_length,
+                                   PRINCIPAL_POINT, DISTORTION)
+    fine_u = 2.0 * DISTORTED.focal_length * xy[:, 0] \
+        + canvas.principal_point[0]
+    assert image[v, u] == pytest.approx(fine_u.mean(), abs=0.05)
+
+
+def test_supersampling_takes_the_warp_error_off_the_corners():
+    """Warped at the image's resolution, the point-sampled canvas gives the
+    corners a larger error than the pinhole render of the same views; the
+    finer canvas averaged over each pixel gives them a smaller one (it is
+    also free of the pinhole render's aliasing). The refinement is given
+    the true lens, so what is left is the image's."""
+    poses = [random_pose(np.random.default_rng(7 + k)) for k in range(16)]
+    detector = make_detector()
+    pinhole = CameraIntrinsics(principal_point=PRINCIPAL_POINT)
+    true_lens = (DISTORTED.focal_length, np.array(PRINCIPAL_POINT),
+                 np.array(DISTORTION))
+
+    def median_error(camera, supersampling, lens_estimate):
+        renderer = RigRenderer(camera, supersampling=supersampling)
+        errors = []
+        for X_TC in poses:
+            detection = detect_features(renderer.Render(X_TC),
+                                        detector=detector,
+                                        lens=lens_estimate)
+            errors.extend((detection.uv - _rig_reference(X_TC, camera))
+                          [detection.visible])
+        assert len(errors) > 300
+        # No shift of the whole image (a fine pixel's centre misplaced
+        # moves every corner by a quarter pixel).
+        assert np.all(np.abs(np.mean(errors, axis=0)) < 0.05)
+        return np.median(np.linalg.norm(errors, axis=1))
+
+    reference = median_error(pinhole, 1, None)
+    plain = median_error(DISTORTED, 1, true_lens)
+    fine = median_error(DISTORTED, 2, true_lens)
+    assert plain > 1.1 * reference
+    assert fine < reference
+    assert fine < 0.8 * plain
 
 
 def test_the_warp_runs_once_per_frame_however_often_the_image_is_read():

@@ -34,22 +34,23 @@ RENDERER = "uam_drake_camera"
 def MakeCameraInfo(intrinsics: CameraIntrinsics,
                    canvas: RenderCanvas = None) -> CameraInfo:
     """CameraInfo for the true intrinsics, or for the pinhole ``canvas``
-    rendered for them (its size and principal point, the same α). Drake's
+    rendered for them (its size and principal point, its scale × α). Drake's
     VTK and GL renderers draw a point at (u − ½, v − ½) of the pinhole
     pixel CameraInfo documents (tests/test_models.py pins this for VTK,
     tests/test_renderer.py compares GL with it), so the centre
     passed here is the principal point plus ½ pixel: the rendered image
     then follows u = α x/z + u0 with pixel centres at integers, as OpenCV
     assumes."""
+    focal = intrinsics.focal_length
     if canvas is None:
         width, height = intrinsics.width, intrinsics.height
         u0, v0 = intrinsics.principal_point
     else:
         width, height = canvas.width, canvas.height
         u0, v0 = canvas.principal_point
+        focal = canvas.scale * focal
     return CameraInfo(width=width, height=height,
-                      focal_x=intrinsics.focal_length,
-                      focal_y=intrinsics.focal_length,
+                      focal_x=focal, focal_y=focal,
                       center_x=u0 + 0.5, center_y=v0 + 0.5)
 
 

@@ -23,7 +23,8 @@ from pydrake.systems.sensors import ImageRgba8U, RgbdSensor
 from uam_drake.leaf_system import LeafSystem
 from uam_drake.model import ConfigureParser
 from uam_drake.sensors.camera import MakeCameraInfo
-from uam_drake.sensors.lens_distortion import LensCanvas, LensDistortion
+from uam_drake.sensors.lens_distortion import (
+    LENS_SUPERSAMPLING, LensCanvas, LensDistortion)
 from uam_drake.sensors.renderer import MakeRenderEngine
 from uam_drake.vision.config import CameraIntrinsics
 
@@ -62,10 +63,12 @@ class CameraFrameSource(LeafSystem):
 def AddRigCamera(builder, intrinsics: CameraIntrinsics, *, rate: float = None,
                  X_WT: RigidTransform = None, ground: bool = True,
                  renderer: str = "vtk",
-                 renderer_key: str = "free_camera.renderer"):
+                 renderer_key: str = "free_camera.renderer",
+                 supersampling: int = LENS_SUPERSAMPLING):
     """Adds the rig, a ground plane (grey, below the rig), a pose-driven
     camera frame and an RgbdSensor with the true ``intrinsics`` (behind a
-    distorting lens: the pinhole canvas and a :class:`LensDistortion`),
+    distorting lens: the pinhole canvas, rendered ``supersampling`` times
+    finer, and a :class:`LensDistortion`),
     rendered by ``renderer`` ("vtk", "gl" or "auto":
     :func:`uam_drake.sensors.renderer.MakeRenderEngine`, whose errors name
     ``renderer_key``).
@@ -92,7 +95,7 @@ def AddRigCamera(builder, intrinsics: CameraIntrinsics, *, rate: float = None,
     source = builder.AddSystem(CameraFrameSource(scene_graph))
     builder.Connect(source.GetOutputPort("geometry_pose"),
                     scene_graph.get_source_pose_port(source.source_id()))
-    canvas = LensCanvas(intrinsics)
+    canvas = LensCanvas(intrinsics, supersampling)
     core = RenderCameraCore(RENDERER, MakeCameraInfo(intrinsics, canvas),
                             ClippingRange(0.01, 20.0), RigidTransform())
     sensor = builder.AddSystem(RgbdSensor(
@@ -125,11 +128,13 @@ class RigRenderer:
     ``renderer`` ("vtk", "gl" or "auto", as :func:`AddRigCamera`)."""
 
     def __init__(self, intrinsics: CameraIntrinsics, ground: bool = True,
-                 renderer: str = "vtk"):
+                 renderer: str = "vtk",
+                 supersampling: int = LENS_SUPERSAMPLING):
         builder = DiagramBuilder()
         source, image = AddRigCamera(builder, intrinsics, ground=ground,
                                      renderer=renderer,
-                                     renderer_key="renderer")
+                                     renderer_key="renderer",
+                                     supersampling=supersampling)
         builder.ExportInput(source.GetInputPort("camera_pose"), "camera_pose")
         builder.ExportOutput(image, "image")
         self._diagram = builder.Build()

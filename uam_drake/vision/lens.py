@@ -220,22 +220,27 @@ def distortion_canvas(width: int, height: int, focal_length: float,
 
 
 def distortion_maps(width: int, height: int, focal_length: float,
-                    principal_point, distortion, canvas_principal_point):
-    """The ``cv2.remap`` maps that turn a pinhole render (α, principal
-    point ``canvas_principal_point`` in its own pixels) into the image of
-    the lens: for every pixel (u, v) of the width × height distorted
-    image, the pinhole pixel that the lens shows there. Returns (map_x,
-    map_y) float32 arrays of shape (height, width)."""
+                    principal_point, distortion, canvas_principal_point, *,
+                    scale: int = 1):
+    """The ``cv2.remap`` maps that turn a pinhole render (focal length
+    ``scale`` α, principal point ``canvas_principal_point`` in its own
+    pixels) into the image of the lens, sampled ``scale`` times finer: for
+    every pixel of the (scale · height, scale · width) fine image, centred
+    at (u, v) = ((U + ½)/scale − ½, (V + ½)/scale − ½) of the width ×
+    height distorted image, the canvas pixel that the lens shows there.
+    Returns (map_x, map_y) float32 arrays of shape (scale · height,
+    scale · width)."""
     pp = np.asarray(principal_point, dtype=float).reshape(2)
-    u, v = np.meshgrid(np.arange(width, dtype=float),
-                       np.arange(height, dtype=float))
+    u, v = np.meshgrid((np.arange(scale * width) + 0.5) / scale - 0.5,
+                       (np.arange(scale * height) + 0.5) / scale - 0.5)
     uv = np.stack([u.ravel(), v.ravel()], axis=1)
     xy = pixels_to_normalized(uv, focal_length, pp, distortion)
-    source = focal_length * xy + np.asarray(canvas_principal_point,
-                                            dtype=float).reshape(2)
+    source = scale * focal_length * xy + np.asarray(
+        canvas_principal_point, dtype=float).reshape(2)
     source = np.where(np.isfinite(source), source, -1.0)
-    return (source[:, 0].reshape(height, width).astype(np.float32),
-            source[:, 1].reshape(height, width).astype(np.float32))
+    shape = (scale * height, scale * width)
+    return (source[:, 0].reshape(shape).astype(np.float32),
+            source[:, 1].reshape(shape).astype(np.float32))
 
 
 def camera_pixel_error(uv, true_camera, estimated_camera) -> np.ndarray:
