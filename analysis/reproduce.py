@@ -277,7 +277,7 @@ STEPS = [
           "approach", *SWEEP_SMOKE],
          "100 seeds with a pole beside the approach, adaptive gain",
          "10 min", jobs=True, dask=True),
-    # --- obstacle and no-obstacle sweeps (README, obstacle sweeps)
+    # --- obstacle and no-obstacle sweeps (docs/results.md §2)
     Step("sweep_no_obstacle", "sweep_no_obstacle/after",
          _cli("sweep", "--runs", "100", "--first-seed", "50000"),
          ["--first-seed", "50000", *SWEEP_SMOKE],

@@ -17,7 +17,10 @@ writes into its ``--out`` folder):
    root (``docs/equations.md``, ``analysis/results/stability/report.md``;
    ``*`` is a glob that must match at least one file), unless its first
    component is ``out`` (the CLI's default output folder) or an upper-case
-   placeholder such as ``DIR``: those are outputs.
+   placeholder such as ``DIR``: those are outputs. A name that starts
+   with ``../`` or ``./`` (a link from ``docs/`` to
+   ``../analysis/results/…``) is relative to the file that holds it, and
+   must stay inside the repository.
 2. A bare name in upper case (``README.md``, ``CHANGELOG.md``, …: the
    convention for top-level project documents) is a repository file at
    the root. A bare lower-case name (``report.md``, ``table.md``) is the
@@ -154,10 +157,17 @@ def classify(name: str) -> str:
     return "repository" if ROOT_DOCUMENT.fullmatch(name) else "output"
 
 
-def exists(name: str) -> bool:
+def exists(name: str, where: str = ".") -> bool:
+    """Whether the repository path ``name`` names a file; ``where`` is the
+    repository-relative file that cites it (for ``../`` and ``./``)."""
+    base = REPO
+    if name.startswith(("../", "./")):
+        base = (REPO / where).parent
+        if not (base / name).resolve().is_relative_to(REPO):
+            return False
     if "*" in name:
-        return bool(glob.glob(str(REPO / name), recursive=True))
-    return (REPO / name).is_file()
+        return bool(glob.glob(str(base / name), recursive=True))
+    return (base / name).is_file()
 
 
 def headings(path: Path) -> set:
@@ -190,7 +200,7 @@ def problems_in(where: str, texts, markdown: bool) -> list:
     for start, text in texts:
         for match in MD_NAME.finditer(text):
             name = match.group(1)
-            if classify(name) == "repository" and not exists(name):
+            if classify(name) == "repository" and not exists(name, where):
                 line = _line_of(text, start, match.start())
                 problems.append(f"{where}:{line}: '{name}' does not exist "
                                 "in the repository")
@@ -259,6 +269,18 @@ def test_the_rule_flags_missing_files_and_sections():
     assert not _check("writes report.md and table.md to out/fig2/report.md"
                       " and DIR/report.md")
     assert not _check("https://example.com/docs/missing.md")
+
+
+def test_names_relative_to_the_citing_file():
+    """A docs page reaches the results as ``../analysis/results/…``."""
+    def check(text):
+        return problems_in("docs/README.md", [(1, text)], markdown=True)
+    assert not check("[report](../analysis/results/fig3/report.md)")
+    assert not check("see ../analysis/results/*/report.md and ./design.md")
+    assert check("[report](../analysis/results/fig3/nothing.md)")
+    assert check("../docs/nowhere.md")
+    assert check("../../outside.md")                 # leaves the repository
+    assert _check("../design.md", where="docs/README.md")   # not docs/../
 
 
 def test_python_texts_join_wrapped_citations():

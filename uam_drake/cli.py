@@ -909,8 +909,7 @@ def _no_mcap(parser):
     parser.add_argument("--no-mcap", action="store_true",
                         help="skip run.mcap, the recording for Foxglove "
                              "(camera frames, detections, transforms, "
-                             "scene, every log array; README 'Look at a "
-                             "run')")
+                             "scene, every log array; docs/recordings.md)")
 
 
 def _foxglove(parser):

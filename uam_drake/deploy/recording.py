@@ -1,6 +1,6 @@
 """``run.mcap`` of a deploy (:class:`DeployRecording`), written as it
 flies: the channels of :class:`~uam_drake.recording.run.RunRecording`
-(README "Look at a run") from what the controller half saw and the
+(docs/recordings.md §1) from what the controller half saw and the
 station measured:
 
 - ``/camera/image`` the frames the feature source read (JPEG), dropped

@@ -1,8 +1,8 @@
 """``run.mcap`` of a free-camera run (:class:`FreeCameraRecording`): the
-channels of :class:`~uam_drake.recording.run.RunRecording` (README "Look
-at a run"); the world frame is the target frame T here, so ``/tf`` holds
-world → camera (X_TC) and world → target (identity), and ``/log/NAME``
-the per-sample arrays of the run's log.npz."""
+channels of :class:`~uam_drake.recording.run.RunRecording`
+(docs/recordings.md §1); the world frame is the target frame T here, so
+``/tf`` holds world → camera (X_TC) and world → target (identity), and
+``/log/NAME`` the per-sample arrays of the run's log.npz."""
 
 from uam_drake.recording import messages as M
 from uam_drake.recording.run import (

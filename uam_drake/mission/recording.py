@@ -1,7 +1,7 @@
 """``run.mcap`` of a simulated mission (:class:`MissionRecording`), written
 as it flies (:class:`~uam_drake.recording.run.RunRecording`).
 
-Channels (log time = simulated time; README "Look at a run"):
+Channels (log time = simulated time; docs/recordings.md §1):
 
 - ``/camera/image`` CompressedImage (JPEG) of every frame the feature
   source reads, with a rendered source only;
