@@ -17,6 +17,7 @@ hold α within 0.5 %, (u0, v0) within 2 px, k1 within 0.02): writes
     python analysis/lens_study.py --cameras [--out analysis/results/lens]
         [--sources rendered ground_truth]
     python analysis/lens_study.py --estimator-step [--out ...]
+    python analysis/lens_study.py --render-accuracy [--out ...]
     python analysis/lens_study.py --sweep-targets SWEEP_DIR
 
 About 4 min of ground truth and 12 min rendered on 2 cores; the cameras
@@ -291,6 +292,72 @@ def EstimatorStep(path: Path, repeats: int = 700, rounds: int = 7) -> dict:
     return out
 
 
+def RenderAccuracy(path: Path, views: int = 40) -> dict:
+    """How well the detector finds the rig's corners in each shipped
+    camera's rendered image: the median distance [px] from every detected
+    corner to its ``cv2.projectPoints`` projection, and the mean offset,
+    over ``views`` random rig views (vision.target.RandomRigView, one
+    seed), for the pinhole of the same α and principal point, the lens
+    warped at the image's resolution, and the lens rendered
+    LENS_SUPERSAMPLING times finer and averaged over each pixel (the
+    simulator's camera); the refinement is given the true lens. Written
+    to ``path``."""
+    import cv2
+    from uam_drake.sensors.lens_distortion import LENS_SUPERSAMPLING
+    from uam_drake.sensors.rig_camera import RigRenderer
+    from uam_drake.vision.config import CameraIntrinsics
+    from uam_drake.vision.marker_detector import (
+        detect_features, make_detector)
+    from uam_drake.vision.target import RandomRigView, RigPoints
+    machine = MachineInfo()
+    start = time.perf_counter()
+    detector = make_detector()
+    rows = []
+    for name in CAMERAS:
+        camera = LoadScenario(name).camera
+        pinhole = CameraIntrinsics(
+            width=camera.width, height=camera.height,
+            focal_length=camera.focal_length,
+            principal_point=list(camera.principal_point))
+        true_lens = (camera.focal_length,
+                     np.array(camera.principal_point, dtype=float),
+                     np.array(camera.distortion, dtype=float))
+        K = np.array([[camera.focal_length, 0.0, camera.principal_point[0]],
+                      [0.0, camera.focal_length, camera.principal_point[1]],
+                      [0.0, 0.0, 1.0]])
+        rng = np.random.default_rng(20261224)
+        poses = [RandomRigView(rng) for _ in range(views)]
+        for image, intrinsics, supersampling, lens_given in (
+                ("pinhole", pinhole, 1, None),
+                ("lens, warped at 1x", camera, 1, true_lens),
+                (f"lens, {LENS_SUPERSAMPLING}x finer, averaged", camera,
+                 LENS_SUPERSAMPLING, true_lens)):
+            renderer = RigRenderer(intrinsics, supersampling=supersampling)
+            distortion = np.array(intrinsics.distortion, dtype=float)
+            errors = []
+            for X_TC in poses:
+                X_CT = X_TC.inverse()
+                reference, _ = cv2.projectPoints(
+                    RigPoints(), cv2.Rodrigues(X_CT.rotation().matrix())[0],
+                    X_CT.translation(), K, distortion)
+                detection = detect_features(renderer.Render(X_TC),
+                                            detector=detector,
+                                            lens=lens_given)
+                errors.extend((detection.uv - reference.reshape(-1, 2))
+                              [detection.visible])
+            errors = np.array(errors)
+            rows.append(dict(
+                camera=name, image=image, corners=len(errors),
+                median_error_px=float(np.median(
+                    np.linalg.norm(errors, axis=1))),
+                mean_offset_px=errors.mean(axis=0).tolist()))
+    out = dict(command="python analysis/lens_study.py --render-accuracy",
+               views=views, rows=rows, machine=Remeasure(machine),
+               wall_time_s=time.perf_counter() - start)
+    path.write_text(JsonText(out))
+    return out
+
+
 def RedrawFigure(folder: Path):
     """lens_study.png again from the folder's results.json."""
     import json
@@ -314,6 +381,9 @@ def main(argv=None):
     parser.add_argument("--estimator-step", action="store_true",
                         help="time one estimator step, estimate against "
                         "centre (estimator_step.json)")
+    parser.add_argument("--render-accuracy", action="store_true",
+                        help="the detector's corner error on each shipped "
+                        "camera's render (render_accuracy.json)")
     parser.add_argument("--sweep-targets", metavar="SWEEP_DIR",
                         help="the targets over a `uam-drake sweep --lens "
                         "random` folder (its targets.json)")
@@ -330,6 +400,10 @@ def main(argv=None):
         return
     if args.sweep_targets:
         print(JsonText(SweepTargets(Path(args.sweep_targets))))
+        return
+    if args.render_accuracy:
+        print(JsonText(RenderAccuracy(out / "render_accuracy.json",
+                                      *((3,) if args.quick else ()))))
         return
     machine = MachineInfo()
     start = time.perf_counter()

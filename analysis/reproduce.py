@@ -337,6 +337,12 @@ STEPS = [
          "200 seeds, each behind a random true lens; targets.json "
          "(lens_study.SweepTargets)", "25 min", jobs=True, dask=True,
          post="_lens_targets"),
+    Step("lens_render_accuracy", "lens",
+         _script("analysis/lens_study.py", "--render-accuracy"),
+         ["--render-accuracy", "--quick"],
+         "the detector's corner error on each shipped camera's render, "
+         "pinhole / lens at 1x / lens supersampled "
+         "(render_accuracy.json)", "1 min"),
     Step("lens_estimator_step", "lens",
          _script("analysis/lens_study.py", "--estimator-step"),
          ["--estimator-step", "--quick"],

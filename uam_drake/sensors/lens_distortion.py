@@ -8,14 +8,14 @@ one ``cv2.remap`` map, built once. An ideal lens (all-zero distortion)
 renders the image itself and needs no warp.
 
 The renderer samples each pixel at one point. Warped bilinearly at the
-image's own resolution, such a canvas gave the marker corners twice the
-error of the pinhole image (median 0.34 against 0.17 px on the TUM
-Kinect's hold views), an error no real lens has and one that looks to
-the self-calibration like a lens. So the canvas is rendered
+image's own resolution, such a canvas gives the marker corners a larger
+error than the pinhole image of the same view, an error no real lens has
+and one the self-calibration reads as lens. So the canvas is rendered
 ``LENS_SUPERSAMPLING`` times finer, warped at that resolution and
-averaged over each pixel (``cv2.INTER_AREA``), as a sensor integrates
-the light over its pixel: the corners are then as good as the
-pinhole's (median 0.17 px). It costs about three times the frame."""
+averaged over each pixel (``cv2.INTER_AREA``), as a sensor integrates the
+light over its pixel; the corners' errors for each shipped camera are in
+``analysis/results/lens/render_accuracy.json``. It costs about three
+times the frame."""
 
 from dataclasses import dataclass
 
