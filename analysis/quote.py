@@ -192,6 +192,20 @@ def _lens_cameras(read):
     return "; ".join(parts)
 
 
+def _lens_render_accuracy(read):
+    """The detector's median corner error on the shipped cameras' renders
+    (lens_study.py --render-accuracy), the range over the cameras."""
+    rows = read("lens/render_accuracy.json")["rows"]
+
+    def span(kind):
+        values = [r["median_error_px"] for r in rows
+                  if r["image"].startswith(kind)]
+        return f"{min(values):.2f}–{max(values):.2f} px"
+    return (f"{span('lens, warped')} with the lens warped at the image's "
+            f"resolution, {span('pinhole')} for the pinhole and "
+            f"{span('lens, 2x')} rendered twice as fine")
+
+
 def _lens_tum_ground_truth(read):
     """The TUM Kinect's k1 with `estimate` on ground-truth corners."""
     row = next(r for r in read("lens/cameras_ground_truth.json")["rows"]
@@ -262,6 +276,7 @@ QUOTES = {
     "lens.sweep": _lens_sweep,
     "lens.cameras": _lens_cameras,
     "lens.tum_ground_truth": _lens_tum_ground_truth,
+    "lens.render_accuracy": _lens_render_accuracy,
     "lens.grid": _lens_grid,
     "lens.ideal": _lens_ideal,
 }
