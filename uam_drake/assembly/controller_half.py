@@ -159,18 +159,19 @@ def AddControllerHalf(builder, scenario: Scenario, station) -> ControllerHalf:
         builder.Connect(estimator.GetOutputPort(port),
                         controller.GetInputPort(name))
     # The attitude that controller and supervisor fly on: the station's,
-    # with the readings the gyro cannot explain replaced (docs/faults.md).
+    # with the readings the gyro cannot explain replaced (docs/faults.md);
+    # and the body rate, the gyro less the bias the gate estimates.
     mission = scenario.mission
     gate = builder.AddSystem(AttitudeGate(
         tolerance=mission.attitude_tolerance,
         resync_frames=mission.attitude_resync_frames, period=period,
-        offset=latency + ESTIMATOR_OFFSET))
+        offset=latency + ESTIMATOR_OFFSET,
+        bias_time_constant=mission.gyro_bias_time_constant))
     for name in ("base_attitude", "base_angular_velocity"):
         builder.Connect(station.GetOutputPort(name), gate.GetInputPort(name))
-    attitude = gate.GetOutputPort("base_attitude")
-    builder.Connect(attitude, controller.GetInputPort("base_attitude"))
-    for name in ("base_angular_velocity", "arm_position",
-                 "obstacle_vectors"):
+        builder.Connect(gate.GetOutputPort(name),
+                        controller.GetInputPort(name))
+    for name in ("arm_position", "obstacle_vectors"):
         builder.Connect(station.GetOutputPort(name),
                         controller.GetInputPort(name))
     X_CdT = servo.desired_camera_pose.ToRigidTransform().inverse()

@@ -67,7 +67,8 @@ def MakeMissionDiagram(scenario: Scenario, *, meshcat=None,
         "task_velocities": half.controller.GetOutputPort("task_velocities"),
         "fault": half.controller.GetOutputPort("fault"),
         "collisions": station.GetOutputPort("ground_truth.collisions"),
-        "attitude": half.attitude_gate.GetOutputPort("base_attitude")}
+        "attitude": half.attitude_gate.GetOutputPort("base_attitude"),
+        "gyro_bias": half.attitude_gate.GetOutputPort("gyro_bias")}
     if station.HasOutputPort(WIND_PORT):
         ports["wind"] = station.GetOutputPort(WIND_PORT)
     log = SignalLog(builder, ports, period)

@@ -125,6 +125,9 @@ class MissionConfig:
     # ... unless this many consecutive readings disagree: the reading is
     # then taken again (the prediction would drift) [frames].
     attitude_resync_frames: int = 10
+    # Time constant of the gate's estimate of the gyro's constant bias,
+    # removed from the body rate the controller flies on [s] (inf: none).
+    gyro_bias_time_constant: float = 5.0
 
 
 def ValidateSuccessCriteria(s: SuccessCriteria, p: str = "success"):
@@ -147,7 +150,8 @@ def ValidateMissionConfig(m: MissionConfig, p: str = "mission"):
                  "waypoint_tolerance", "lost_timeout", "servo_timeout",
                  "landing_speed", "stow_gain", "stow_speed", "stow_tolerance",
                  "stow_timeout", "landing_tolerance", "return_timeout",
-                 "odometry_timeout", "attitude_tolerance"):
+                 "odometry_timeout", "attitude_tolerance",
+                 "gyro_bias_time_constant"):
         Require(getattr(m, name) > 0, f"{p}.{name}", "must be positive")
     Require(m.in_view_frames >= 1, f"{p}.in_view_frames", "must be ≥ 1")
     Require(m.attitude_resync_frames >= 1, f"{p}.attitude_resync_frames",

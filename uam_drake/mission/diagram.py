@@ -91,6 +91,8 @@ class MissionResult:
     # (T, 3) the roll, pitch, yaw the controller half flew on (the
     # station's reading through the attitude gate) [rad].
     attitude: np.ndarray = None
+    # (T, 3) the attitude gate's estimate of the gyro's bias [rad/s].
+    gyro_bias: np.ndarray = None
 
     def summary(self) -> dict:
         from uam_drake.control.supervisor import (
@@ -294,4 +296,5 @@ def MissionRows(logs: dict, scenario: Scenario, parts) -> dict:
         obstacle_vectors=obstacles,
         wind_velocity=logs.get("wind", np.zeros((n, 3))),
         intrinsics=logs["intrinsics"], intrinsics_std=logs["intrinsics_std"],
-        attitude=logs["attitude"])
+        attitude=logs["attitude"],
+        gyro_bias=logs.get("gyro_bias", np.zeros((n, 3))))
