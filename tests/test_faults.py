@@ -32,6 +32,7 @@ from uam_drake.sensors.faults import (
 from uam_drake.sensors.ground_truth import observe_points
 from uam_drake.vision.camera_knowledge import ControllerCamera
 from uam_drake.vision.outliers import outlier_points, reprojection_residuals
+from uam_drake.vision.self_calibration import pinhole_pixels
 from uam_drake.vision.target import RigMarkerIds, RigPoints
 
 PERIOD = 0.05
@@ -331,6 +332,73 @@ def test_a_false_detection_is_left_out_of_the_estimate(kind):
     status, unscreened = _estimate(scenario(), bad, bad_visible, 0.0)
     assert status != STATUS_OK or np.abs(
         unscreened - reference).max() > 1e-3
+
+
+def _rig_view(s, rpy_deg=(-150, 25, 40), p=(0.45, -0.05, 0.7)):
+    X_TC = RigidTransform(RollPitchYaw(np.deg2rad(rpy_deg)), list(p))
+    p_C = X_TC.inverse().multiply(RigPoints().T).T
+    uv, visible, valid = observe_points(p_C, s.camera.focal_length, s.camera,
+                                        0.3, np.random.default_rng(2))
+    assert valid and visible.sum() >= 24
+    return uv, visible
+
+
+@pytest.mark.parametrize("k1, nth, pixels, seed", [(-0.2, 0, 40.0, 3),
+                                                   (0.0, 2, 80.0, 5)])
+def test_a_phantom_that_spoils_the_lens_fit_is_left_out(k1, nth, pixels,
+                                                        seed):
+    """Through the lens model with the lens estimated, a phantom can pull
+    pose, α and distortion so far that every residual is large and none
+    stands out: that fit is refused (its median residual is over the
+    threshold), and the frame gives the estimate without the phantom."""
+    def lens_scenario():
+        s = scenario(servo={"intrinsics": "estimate"})
+        s.camera.distortion = [k1, 0.0, 0.0, 0.0, 0.0]
+        return s
+    s = lens_scenario()
+    uv, visible = _rig_view(s)
+    marker = np.unique(np.flatnonzero(visible) // 4)[nth]
+    points = np.arange(4 * marker, 4 * marker + 4)
+    fault = FaultConfig().false_detection
+    fault.kind, fault.pixels = "phantom", pixels
+    bad, bad_visible = false_detection_pixels(uv, visible, points, fault,
+                                              s.camera.width,
+                                              s.camera.height, seed=seed)
+    without = visible.copy()
+    without[points] = False
+    status, reference = _estimate(lens_scenario(), uv, without)
+    assert status == STATUS_OK
+    status, screened = _estimate(lens_scenario(), bad, bad_visible)
+    assert status == STATUS_OK
+    assert np.allclose(screened, reference, atol=1e-9)
+
+
+def test_a_detection_beyond_the_lens_fold_is_left_out():
+    """A wide lens with strong barrel distortion images nothing beyond a
+    radius (its fold); a false detection with three corners there and one
+    elsewhere is fitted without the three (they have no pinhole pixel) and
+    screened out by the fourth's residual: the estimate without it."""
+    def wide():
+        s = scenario(servo={"intrinsics": "known"})
+        s.camera.distortion = [-0.4, 0.0, 0.0, 0.0, 0.0]
+        s.camera.focal_length = 450.0
+        return s
+    s = wide()
+    uv, visible = _rig_view(s)
+    marker = np.flatnonzero(visible)[0] // 4
+    points = np.arange(4 * marker, 4 * marker + 4)
+    bad = uv.copy()
+    bad[points] = [[590.0, 440.0], [630.0, 440.0], [630.0, 475.0],
+                   [300.0, 200.0]]
+    lens = np.r_[s.camera.principal_point, s.camera.distortion]
+    assert np.isnan(pinhole_pixels(bad[points[:3]], 450.0, lens)).all()
+    without = visible.copy()
+    without[points] = False
+    status, reference = _estimate(wide(), uv, without)
+    assert status == STATUS_OK
+    status, screened = _estimate(wide(), bad, visible)
+    assert status == STATUS_OK
+    assert np.allclose(screened, reference, atol=1e-9)
 
 
 def test_blind_steps_hover_then_land_where_the_vehicle_is():

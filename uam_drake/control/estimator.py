@@ -334,8 +334,11 @@ class UibvsEstimator(_ServoEstimatorBase):
     def _lens_fit(self, context, target, uv, all_uv, mask):
         """(control points c_C, α_m, its variance, the lens (7,), the lens
         state to keep or None, whether the frame is a new keyframe, the
-        CalibratedFrame) of one frame through the lens model; raises
-        ValueError when the frame cannot be used."""
+        residual [px] of each point of ``uv``) of one frame through the
+        lens model; raises ValueError when the frame cannot be used. A
+        corner the current lens cannot undo is fitted without and its
+        residual is inf: nothing explains it, and the screening must see
+        one residual per point it was given."""
         config = self._config
         prior = LensState.from_vector(
             context.get_discrete_state(self._lens_index).value())
@@ -354,6 +357,7 @@ class UibvsEstimator(_ServoEstimatorBase):
         focal = self._carried_focal(context)
         uv_pinhole = pinhole_pixels(uv, focal, prior.mean)
         finite = np.isfinite(uv_pinhole).all(axis=1)
+        residuals = np.full(len(uv), np.inf)
         if not finite.all():
             # Corners the current lens cannot undo (beyond its fold).
             target = subset_target(target, finite, planar=True)
@@ -365,10 +369,11 @@ class UibvsEstimator(_ServoEstimatorBase):
                 context.get_discrete_state(self._lens_index).value())
             frame = fit_planar_with_lens(target, uv, uv_pinhole, focal,
                                          held, config.lens)
+            residuals[finite] = frame.point_residuals
             return (frame.control_points_C, frame.focal_length,
                     frame.focal_variance, held.mean,
                     held if self._camera.estimates_lens else None, False,
-                    frame)
+                    residuals)
         solution = solve_upnp(target, uv_pinhole, prior.mean[:2])
         frame = refine_with_lens(target, uv, solution, prior, config.lens,
                                  estimate=estimate)
@@ -392,8 +397,9 @@ class UibvsEstimator(_ServoEstimatorBase):
                                          config.lens, estimate=False)
             keyframe = taken
         lens = kept.mean if kept is not None else prior.mean
+        residuals[finite] = frame.point_residuals
         return (frame.control_points_C, frame.focal_length,
-                frame.focal_variance, lens, kept, keyframe, frame)
+                frame.focal_variance, lens, kept, keyframe, residuals)
 
     def _carried_focal(self, context) -> float:
         """α̂ [px] before this frame: the focal filter's estimate, or the
@@ -410,11 +416,7 @@ class UibvsEstimator(_ServoEstimatorBase):
         None, whether it is a keyframe, the points' residuals [px]).
         Raises ValueError when the frame cannot be used."""
         if self._through_lens:
-            (control_points_C, measured, measured_variance, lens,
-             lens_state, keyframe, frame) = self._lens_fit(
-                 context, target, uv, all_uv, mask)
-            return (control_points_C, measured, measured_variance, lens,
-                    lens_state, keyframe, frame.point_residuals)
+            return self._lens_fit(context, target, uv, all_uv, mask)
         if target.planar:
             # Always refined: its covariance is what says how well the
             # face's tilt measures α (inf: seen face-on, α carried).
@@ -433,14 +435,19 @@ class UibvsEstimator(_ServoEstimatorBase):
         """:meth:`_fit` on the points of ``mask``, again without the
         detections (point groups) holding a point the residuals condemn
         (:func:`outlier_points`), at most OUTLIER_PASSES times: (the fit,
-        the mask kept). Raises ValueError when the points cannot be used
-        or outliers persist."""
+        the mask kept). Raises ValueError when the points cannot be used,
+        outliers persist or the fit is spoiled: its median residual over
+        ``servo.outlier_threshold`` (a wrong detection that pulled the pose,
+        α and the lens so far that most points are off, so none stands
+        out from the rest)."""
         threshold = self._config.outlier_threshold
         for _ in range(OUTLIER_PASSES + 1):
             target = self._visible_target(mask)
             if target is None:
                 raise ValueError("too few points left after the outliers")
             fit = self._fit(context, target, all_uv[mask], all_uv, mask)
+            if threshold > 0.0 and np.median(fit[-1]) > threshold:
+                raise ValueError("the fit misses most of its points")
             drop = outlier_points(fit[-1], threshold)
             if not drop.any():
                 return fit, mask
