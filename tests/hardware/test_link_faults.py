@@ -2,12 +2,18 @@
 simulated autopilot streams HEARTBEAT (armed, offboard), ATTITUDE and
 LOCAL_POSITION_NED through a :class:`FaultShim` into
 :class:`AutopilotLink`, whose send loop is ticked at its set-point rate
-by the test. A 2 s blackout fails the link (the failsafe: zero set-points
-for good); a reboot of the autopilot (its time_boot_ms back) disengages
+by the test. At 20 % loss the link stays engaged for minutes; heartbeats
+that stop fail it within their limit (3 s on a clean link, 6.5–7.5 s at
+20 % loss); a 2 s blackout fails it within the attitude timeout (the
+failsafe: zero set-points for good); a reboot of the autopilot (its time_boot_ms back) disengages
 it, a single stale message does not; duplicates are dropped before the
 telemetry log, which holds every other message once."""
 
+import math
+import re
+
 import numpy as np
+import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -58,13 +64,18 @@ def _sent(transport, kind):
             for m in parser.parse_buffer(d) or [] if m.get_type() == kind]
 
 
-def fly(faults, end, boot_ms=lambda t: 1e3 * t, stale=(), tlog=None):
+def fly(faults, end, boot_ms=lambda t: 1e3 * t, stale=(), tlog=None,
+        heartbeats_until=math.inf):
     """The link (engage off: it follows the armed, offboard vehicle) fed
     through a shim of ``faults`` until ``end`` [s]: ATTITUDE every 10 ms,
-    LOCAL_POSITION_NED every 20 ms, HEARTBEAT every 1 s, stamped
-    ``boot_ms(t)``; ``stale``: times at which one extra ATTITUDE stamped
-    5 s in the past is sent. Returns (link, transport, shim, the phase at
-    every tick [(t, phase)], every datagram the vehicle sent)."""
+    LOCAL_POSITION_NED every 20 ms, HEARTBEAT every 1 s (none from
+    ``heartbeats_until`` on: the autopilot stops them, its sequence number
+    goes on with the rest), stamped ``boot_ms(t)``; ``stale``: times at
+    which one extra ATTITUDE stamped 5 s in the past is sent. Returns
+    (link, transport, shim, the phase at every tick [(t, phase)], every
+    datagram the vehicle sent); ``fly.arrived`` holds every datagram
+    delivered, ``fly.order`` their places in the sent list and
+    ``fly.heartbeats_arrived`` the times the heartbeats arrived."""
     clock = Clock()
     transport = Transport(clock)
     link = ml.AutopilotLink(link_config(engage=False), transport=transport,
@@ -78,15 +89,15 @@ def fly(faults, end, boot_ms=lambda t: 1e3 * t, stale=(), tlog=None):
     def send(message):
         data = bytes(message.pack(mav))
         mav.seq = (mav.seq + 1) % 256
-        shim.push(data)
+        shim.push((len(sent), data))
         sent.append(data)
 
-    sent, phases, arrived = [], [], []
+    sent, phases, arrived, order, beats = [], [], [], [], []
     stale = sorted(stale)
     for k in range(int(round(end * 1000)) + 1):
         clock.t = t = k * 1e-3
         boot = int(boot_ms(t))
-        if k % 1000 == 0:
+        if k % 1000 == 0 and t < heartbeats_until:
             send(mav.heartbeat_encode(2, 12, CUSTOM | ARMED, PX4_OFFBOARD,
                                       4))
         if k % 10 == 0:
@@ -98,8 +109,11 @@ def fly(faults, end, boot_ms=lambda t: 1e3 * t, stale=(), tlog=None):
             stale.pop(0)
             send(mav.attitude_encode(max(boot - 5000, 0), 0.0, 0.0, 0.0,
                                      0.0, 0.0, 0.0))
-        for data in shim.due():
+        for i, data in shim.due():
             arrived.append(data)
+            order.append(i)
+            if int.from_bytes(data[7:10], "little") == 0:    # HEARTBEAT
+                beats.append(t)
             link._receive(data, SENDER)
         if k % 50 == 0:
             # (the command stays fresh: the controller keeps commanding)
@@ -107,6 +121,8 @@ def fly(faults, end, boot_ms=lambda t: 1e3 * t, stale=(), tlog=None):
             link._tick(t)
             phases.append((t, link.latest().phase))
     fly.arrived = arrived
+    fly.heartbeats_arrived = beats
+    fly.order = order
     return link, transport, shim, phases, sent
 
 
@@ -143,6 +159,70 @@ def test_a_lossy_delayed_link_stays_engaged_and_a_2_s_blackout_fails_it():
     assert not [m for t, m in _sent(transport, "COMMAND_LONG")
                 if m.command in ml.ENGAGE_COMMANDS]
     assert shim.stats["blacked_out"] == 2 * (100 + 50) + 2
+
+
+def test_a_20_percent_lossy_link_with_fresh_attitude_stays_engaged():
+    """Five minutes at 20 % loss, 50 ± 30 ms: heartbeats go missing three
+    and more in a row (the fixed 3 s timeout would have failed the link),
+    the ATTITUDE stream stays fresh, and the link stays engaged: its
+    heartbeat limit follows the loss it measures."""
+    faults = LinkFaults(loss=0.2, delay=0.05, jitter=0.03, seed=4)
+    link, transport, _, phases, sent = fly(faults, end=300.0)
+    config = link.config
+    assert all(p == ml.ENGAGED for t, p in phases if t >= 0.2), (
+        link.latest().reason)
+    snap = link.latest()
+    assert snap.healthy and snap.engaged
+    gaps = np.diff(fly.heartbeats_arrived)
+    assert gaps.max() > config.heartbeat_timeout + 0.5, gaps.max()
+    # The loss it measured from the sequence numbers: the vehicle's
+    # datagrams that never arrived, sent after the first that did and
+    # before the newest (the shim's own record), less at most one for each
+    # sent before the first and arriving after it (taken for late ones of
+    # a gap); 20 % of all (binomial, 5 σ); and over its last 10 s.
+    order = fly.order
+    assert order != sorted(order)       # the jitter reorders some
+    first = order[0]
+    lost = max(order) - first + 1 - sum(1 for i in order if i >= first)
+    early = sum(1 for i in order if i < first)
+    assert lost - early <= snap.messages_lost <= lost, (snap.messages_lost,
+                                                        lost, early)
+    n = len(sent)
+    assert abs(snap.message_loss_total - 0.2) < 5 * math.sqrt(0.16 / n)
+    assert abs(snap.message_loss - 0.2) < 5 * math.sqrt(0.16 / 1500)
+    assert snap.heartbeat_limit == ml.heartbeat_limit(config,
+                                                      snap.message_loss)
+    assert 5.5 <= snap.heartbeat_limit <= 7.5
+    assert gaps.max() < snap.heartbeat_limit
+    setpoints = _sent(transport, "SET_POSITION_TARGET_LOCAL_NED")
+    assert setpoints and _nonzero(setpoints[-1][1])
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.2])
+def test_heartbeats_gone_fail_the_link_within_their_limit(loss):
+    """The autopilot stops its heartbeat at 20 s (the rest streams on):
+    the link fails once the last heartbeat that arrived is older than the
+    limit at the measured loss — heartbeat_timeout (3 s) on a clean link,
+    6.5–7.5 s at 20 % — at the next tick (50 ms), and stays failed."""
+    faults = LinkFaults(loss=loss, delay=0.05, jitter=0.03, seed=5)
+    link, transport, _, phases, _ = fly(faults, end=32.0,
+                                        heartbeats_until=20.0)
+    last = fly.heartbeats_arrived[-1]
+    assert 15.0 < last < 20.1
+    failed = [t for t, p in phases if p == ml.FAILED]
+    assert failed and all(p == ml.FAILED for t, p in phases
+                          if t >= failed[0])
+    assert all(p == ml.ENGAGED for t, p in phases if 0.2 <= t < failed[0])
+    reason = link.latest().reason
+    assert "heartbeat lost" in reason, reason
+    limit = float(re.search(r"> ([0-9.]+) s at", reason).group(1))
+    expected = ((link.config.heartbeat_timeout,) if loss == 0.0
+                else (6.5, 7.5))
+    assert limit in expected, reason
+    assert limit < failed[0] - last <= limit + 0.05 + 1e-6
+    after = [m for t, m in _sent(transport, "SET_POSITION_TARGET_LOCAL_NED")
+             if t >= failed[0]]
+    assert after and not any(_nonzero(m) for m in after)
 
 
 def _restart_at(t_boot):

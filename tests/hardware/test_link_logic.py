@@ -164,6 +164,58 @@ def test_health_loss_fails_the_link_for_good():
     assert state.phase == ml.FAILED and "ATTITUDE" in state.reason
 
 
+def test_heartbeat_limit_grows_with_the_measured_loss():
+    """The limit is (n + 1/2) s with n the shortest run of lost heartbeats
+    whose chance lossⁿ is at most 1e-4, between heartbeat_timeout and
+    heartbeat_timeout_max (values by hand: 0.2⁵ = 3.2e-4 > 1e-4 ≥ 0.2⁶ =
+    6.4e-5; 0.1⁴ = 1e-4 exactly; 0.05³ = 1.25e-4 > 0.05⁴; 0.03² = 9e-4 >
+    0.03³ = 2.7e-5; 0.01² = 1e-4; 0.4¹⁰ = 1.05e-4 > 1e-4)."""
+    config = link_config()                  # 3 s, at most 10 s
+    for loss, limit in ((0.0, 3.0), (float("nan"), 3.0), (0.006, 3.0),
+                        (0.01, 3.0), (0.03, 3.5), (0.05, 4.5), (0.1, 4.5),
+                        (0.15, 5.5), (0.2, 6.5), (0.3, 8.5), (0.4, 10.0),
+                        (0.9, 10.0), (1.0, 10.0)):
+        assert ml.heartbeat_limit(config, loss) == limit, loss
+    # A longer base timeout is kept; a maximum under it is the base.
+    assert ml.heartbeat_limit(link_config(heartbeat_timeout=6.0), 0.2) == 6.5
+    assert ml.heartbeat_limit(link_config(heartbeat_timeout=7.0), 0.2) == 7.0
+    assert ml.heartbeat_limit(link_config(heartbeat_timeout=12.0), 0.5) == \
+        12.0
+    # The state machine fails the link past the limit at the observed loss.
+    ok = dict(armed=True, in_mode=True, streams_ok=True, attitude_time=10.0)
+    engaged = ml.LinkState(phase=ml.ENGAGED, established=True)
+    for loss, beat, phase in ((0.0, 6.9, ml.FAILED), (0.2, 6.9, ml.ENGAGED),
+                              (0.2, 3.6, ml.ENGAGED), (0.2, 3.4, ml.FAILED)):
+        state, _ = ml.link_step(engaged, ml.LinkObservation(
+            now=10.0, heartbeat_time=beat, message_loss=loss, **ok), config)
+        assert state.phase == phase, (loss, beat, state.reason)
+    assert "6.5 s at 20 % message loss" in state.reason
+
+
+def test_sequence_loss_counts_the_gaps_of_the_sequence_number():
+    from uam_drake.hardware.mavlink_loss import SequenceLoss
+    counter = SequenceLoss(window=10.0)
+    assert counter.loss(0.0) == 0.0
+    # 250 … 255, 0 … 3 (the 8-bit number wraps): nothing lost.
+    for k, seq in enumerate(list(range(250, 256)) + list(range(4))):
+        counter.add(seq, 0.1 * k)
+    assert counter.loss(1.0) == 0.0 and counter.received == 10
+    # 4, 5 lost; 6 arrives, then 9 (7, 8 lost): 4 of 4 + 12 sent.
+    counter.add(6, 1.1)
+    counter.add(9, 1.2)
+    assert counter.lost == 4 and counter.loss(1.3) == pytest.approx(4 / 16)
+    # 8 arrives late (overtaken by 9): one of the gap found.
+    counter.add(8, 1.3)
+    assert counter.lost == 3 and counter.loss(1.4) == pytest.approx(3 / 16)
+    # 9 again (the same number: no new message) changes nothing.
+    counter.add(9, 1.4)
+    assert counter.received == 13
+    # The window forgets what is older than 10 s: 10 (at 12.5 s) alone.
+    counter.add(10, 12.5)
+    assert counter.loss(12.5) == 0.0
+    assert counter.total_loss == pytest.approx(3 / 17)
+
+
 def test_setpoint_is_velocity_and_yaw_rate_in_the_heading_frame():
     assert ml.TYPE_MASK_VELOCITY_YAW_RATE == 1479 == (
         0b111 | 0b111 << 6 | 1 << 10)

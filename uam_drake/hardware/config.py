@@ -55,8 +55,15 @@ class MavlinkConfig:
     # the zero reaches the vehicle within 0.3 s of the last update, with
     # the stream period and transport included).
     setpoint_watchdog: float = 0.25
-    # Unhealthy when the autopilot heartbeat is older than this [s].
+    # Unhealthy when the autopilot heartbeat is older than this [s] on a
+    # link that loses (almost) nothing; on a lossy one the limit grows with
+    # the autopilot's messages measured lost, so that heartbeats lost to
+    # the radio alone trip it at most once in 10 000 heartbeats (6.5 s at
+    # 20 % loss; uam_drake.hardware.mavlink_modes.heartbeat_limit).
     heartbeat_timeout: float = 3.0
+    # The longest the heartbeat limit grows to, at any loss [s] (never
+    # below heartbeat_timeout).
+    heartbeat_timeout_max: float = 10.0
     # Unhealthy when ATTITUDE is older than this [s].
     attitude_timeout: float = 0.25
     # Set-points streamed before arming and switching mode [s] (PX4 needs
@@ -140,8 +147,8 @@ def ValidateHardwareConfig(h: HardwareConfig, p: str = "hardware"):
         Require(0 <= getattr(m, name) <= 255, f"{p}.mavlink.{name}",
                 "must be in [0, 255]")
     for name in ("attitude_rate", "position_rate", "setpoint_rate",
-                 "setpoint_watchdog", "heartbeat_timeout", "attitude_timeout",
-                 "baudrate"):
+                 "setpoint_watchdog", "heartbeat_timeout",
+                 "heartbeat_timeout_max", "attitude_timeout", "baudrate"):
         Require(getattr(m, name) > 0, f"{p}.mavlink.{name}",
                 "must be positive")
     Require(m.attitude_rate >= 50, f"{p}.mavlink.attitude_rate",

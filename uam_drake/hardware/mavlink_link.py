@@ -42,8 +42,14 @@ observation; the threads only feed it):
   :data:`REBOOT_BACKSTEP_MS` on :data:`REBOOT_CONFIRM` consecutive
   messages) once the link is up disengages it (``disengaged``, above):
   whatever the autopilot now does, it is not the flight we engaged.
-- ``failed``: the autopilot heartbeat is older than ``heartbeat_timeout``
-  or ``ATTITUDE`` older than ``attitude_timeout`` after the link was up.
+- ``failed``: ``ATTITUDE`` older than ``attitude_timeout`` (the link is
+  dead), or the autopilot heartbeat older than its limit (the autopilot
+  stopped saying it runs), after the link was up. The limit is
+  ``heartbeat_timeout`` on a link that loses nothing and grows with the
+  fraction of the autopilot's messages lost, counted from their sequence
+  numbers (:class:`~uam_drake.hardware.mavlink_loss.SequenceLoss`), so
+  that a lossy radio alone does not trip it
+  (:func:`~uam_drake.hardware.mavlink_modes.heartbeat_limit`).
   Terminal (no automatic re-engage): zero set-points, ``healthy`` false.
 
 Commands (:class:`CommandTracker`): a COMMAND_LONG without a
@@ -116,7 +122,10 @@ from uam_drake.hardware.mavlink_modes import (  # noqa: F401
     ARDUPILOT_MODE_GUIDED, CONNECTING, DISENGAGED, ENGAGED, ENGAGING, FAILED,
     FRAME, LINK_PHASE_NAMES, PREFLIGHT, PX4_MAIN_MODE_OFFBOARD,
     TYPE_MASK_VELOCITY_YAW_RATE, ZERO_SETPOINT, choose_setpoint, decode_mode,
-    health_reason, in_control_mode, is_armed, set_mode_params, setpoint)
+    health_reason, heartbeat_limit, in_control_mode, is_armed,
+    set_mode_params, setpoint)
+from uam_drake.hardware.mavlink_loss import (  # noqa: F401
+    LOSS_WINDOW, SequenceLoss)
 from uam_drake.hardware.mavlink_receive import (  # noqa: F401
     DUPLICATE_WINDOW, REBOOT_BACKSTEP_MS, REBOOT_CONFIRM, LinkReceiver, log)
 from uam_drake.hardware.mavlink_clock import WallSeconds
@@ -200,6 +209,8 @@ class AutopilotLink(LinkReceiver):
         self._reboot_text = ""
         self._recent_frames = collections.deque(maxlen=DUPLICATE_WINDOW)
         self._duplicates = 0            # duplicate messages dropped
+        # The autopilot's messages lost on the way (sequence numbers).
+        self._sequence_loss = SequenceLoss()
         self._takeoff_altitude = float(takeoff_altitude)
         self._transport = transport
         self._clock = clock
@@ -328,7 +339,11 @@ class AutopilotLink(LinkReceiver):
             s = self._state
             heartbeat, attitude, position = (self._heartbeat, self._attitude,
                                              self._position)
+            loss = self._sequence_loss.loss(now)
             snap = LinkSnapshot(
+                message_loss=loss, messages_lost=self._sequence_loss.lost,
+                message_loss_total=self._sequence_loss.total_loss,
+                heartbeat_limit=heartbeat_limit(self.config, loss),
                 phase=s.phase, reason=s.reason, received=self._received,
                 rejected=self._rejected, setpoints_sent=self._sent,
                 messages_received=self._messages_received,
@@ -369,7 +384,7 @@ class AutopilotLink(LinkReceiver):
                 snap.v_WB = frames.ned_to_world_velocity(v_NED, X_WL)
         reason = health_reason(now, None if heartbeat is None else
                                heartbeat[0], None if attitude is None else
-                               attitude[0], self.config)
+                               attitude[0], self.config, loss)
         snap.healthy = bool(s.established and s.phase != FAILED
                             and not reason)
         snap.engaged = s.phase == ENGAGED
@@ -499,7 +514,8 @@ class AutopilotLink(LinkReceiver):
             pending=self._tracker.pending() | frozenset(
                 command for _, command, _ in self._denials),
             refusals=dict(self._refusals), reboots=self._reboots,
-            reboot=self._reboot_text)
+            reboot=self._reboot_text,
+            message_loss=self._sequence_loss.loss(now))
 
     def _act(self, action: str):
         config = self.config

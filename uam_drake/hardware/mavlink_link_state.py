@@ -62,6 +62,9 @@ class LinkObservation:
     # newest one in words.
     reboots: int = 0
     reboot: str = ""
+    # Fraction of the autopilot's messages lost over the last LOSS_WINDOW
+    # (uam_drake.hardware.mavlink_loss): stretches the heartbeat limit.
+    message_loss: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -111,7 +114,8 @@ def link_step(state: LinkState, obs: LinkObservation, config: MavlinkConfig,
     s = state
     if s.phase == FAILED:
         return s, actions
-    reason = health_reason(now, obs.heartbeat_time, obs.attitude_time, config)
+    reason = health_reason(now, obs.heartbeat_time, obs.attitude_time, config,
+                           obs.message_loss)
     if s.established and reason:
         return _to(s, FAILED, now, reason), actions
     if obs.reboots > s.reboots_seen:
@@ -234,11 +238,20 @@ class LinkSnapshot:
     p_WB: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     v_WB: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     heartbeat_age: float = math.inf
+    # The heartbeat age the link fails beyond, at the measured loss [s]
+    # (uam_drake.hardware.mavlink_modes.heartbeat_limit).
+    heartbeat_limit: float = math.nan
     attitude_age: float = math.inf
     position_age: float = math.inf
     attitude_rate: float = 0.0      # measured [Hz]
     position_rate: float = 0.0
     setpoint_rate: float = 0.0
+    # The autopilot's messages lost on the way, from their sequence
+    # numbers: the fraction over the last LOSS_WINDOW, and the count and
+    # fraction since the start.
+    message_loss: float = 0.0
+    messages_lost: int = 0
+    message_loss_total: float = 0.0
     received: int = 0               # messages used
     rejected: int = 0               # bad datagrams/frames, other senders
     setpoints_sent: int = 0

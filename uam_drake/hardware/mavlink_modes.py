@@ -3,6 +3,8 @@ mode decoding (PX4 main/sub, ArduPilot number), the DO_SET_MODE
 parameters, the velocity set-point in MAV_FRAME_BODY_NED and the choice of
 the set-point (or zero) per link phase. Pure functions."""
 
+import math
+
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -87,15 +89,57 @@ def choose_setpoint(phase: int, command, command_time, rpy_NED, now: float,
     return setpoint(command, rpy_NED), ""
 
 
+# The autopilot's heartbeat period [s]: MAVLink's 1 Hz, which PX4 and
+# ArduPilot keep on every link (mavlink.io, services/heartbeat).
+AUTOPILOT_HEARTBEAT_PERIOD = 1.0
+# The chance, per heartbeat, that the radio alone loses enough of them in a
+# row to trip the timeout, at the measured loss (heartbeat_limit).
+HEARTBEAT_FALSE_ALARM = 1e-4
+
+
+def heartbeat_limit(config: MavlinkConfig, loss: float) -> float:
+    """The autopilot heartbeat's age [s] past which the link fails, at the
+    fraction ``loss`` of the autopilot's messages measured lost
+    (uam_drake.hardware.mavlink_loss).
+
+    A link that loses nothing fails at ``heartbeat_timeout`` (3 s: MAVSDK's
+    HEARTBEAT_TIMEOUT_S, src/mavsdk/core/system_impl.h). On a lossy link
+    heartbeats go missing in runs: with n lost in a row the one that
+    arrives is (n + 1) periods after the last, so the limit is
+    (n + 1/2) periods — the half a margin for the delay jitter — with n
+    the shortest run whose chance ``loss``ⁿ is at most
+    HEARTBEAT_FALSE_ALARM: 6.5 s at 20 % loss, 4.5 s at 5–10 %, 3.5 s at
+    1–4.6 %, ``heartbeat_timeout`` itself at 1 % or less. Loss in independent draws is
+    the right model here: a burst long enough to take two heartbeats
+    leaves ATTITUDE older than ``attitude_timeout`` first. Never beyond
+    ``heartbeat_timeout_max`` (10 s, PX4's data-link loss default
+    COM_DL_LOSS_T, src/modules/commander/commander_params.c), never below
+    ``heartbeat_timeout``."""
+    base = config.heartbeat_timeout
+    top = max(base, config.heartbeat_timeout_max)
+    if not loss > 0.0:          # NaN too
+        return base
+    if loss >= 1.0:
+        return top
+    run = math.ceil(math.log(HEARTBEAT_FALSE_ALARM) / math.log(loss) - 1e-9)
+    return min(top, max(base, (run + 0.5) * AUTOPILOT_HEARTBEAT_PERIOD))
+
+
 def health_reason(now: float, heartbeat_time, attitude_time,
-                  config: MavlinkConfig) -> str:
-    """"" when the autopilot heartbeat and ATTITUDE are fresh, else why
-    not."""
+                  config: MavlinkConfig, loss: float = 0.0) -> str:
+    """"" when the autopilot heartbeat (within :func:`heartbeat_limit` at
+    the measured message ``loss``) and ATTITUDE (within
+    ``attitude_timeout``) are fresh, else why not. The ATTITUDE stream is
+    the link's liveness (any traffic proves a link alive, as
+    QGroundControl's VehicleLinkManager::mavlinkMessageReceived counts it;
+    a 100 Hz stream proves it within 0.25 s); the heartbeat is the
+    autopilot's own word that it runs, and the mode and arming state."""
     if heartbeat_time is None:
         return "no autopilot heartbeat"
-    if now - heartbeat_time > config.heartbeat_timeout:
+    limit = heartbeat_limit(config, loss)
+    if now - heartbeat_time > limit:
         return (f"autopilot heartbeat lost ({now - heartbeat_time:.1f} s > "
-                f"{config.heartbeat_timeout:g} s)")
+                f"{limit:g} s at {100 * loss:.0f} % message loss)")
     if attitude_time is None:
         return "no ATTITUDE"
     if now - attitude_time > config.attitude_timeout:

@@ -97,7 +97,9 @@ class LinkReceiver:
                     bad += 1
                     continue
                 transport.pin(sender)
-                self._handle(m, self._clock())
+                now = self._clock()
+                self._note_sequence(m, now)
+                self._handle(m, now)
                 self._note_boot_time(m)
                 used += 1
             except Exception:   # a malformed field
@@ -148,6 +150,18 @@ class LinkReceiver:
                 tlog.record(bytes(m.get_msgbuf()), sent=False)
         with self._lock:
             self._messages_received += len(messages)
+
+    def _note_sequence(self, m, now: float):
+        """Counts the autopilot's messages lost on the way from the gaps
+        in their sequence numbers. Not RADIO_STATUS: a telemetry radio
+        may send it in the autopilot's name with its own numbering, and it
+        says nothing of the other end (QGroundControl leaves it out of the
+        link's liveness for that reason: VehicleLinkManager.cc,
+        ``mavlinkMessageReceived``)."""
+        if m.get_type() == "RADIO_STATUS":
+            return
+        with self._lock:
+            self._sequence_loss.add(m.get_seq(), now)
 
     def _note_boot_time(self, m):
         """The autopilot's clock from a message of the autopilot's that
