@@ -62,6 +62,9 @@ MISSION_TIMEOUT = 150.0
 # margins, a quarter of their real-time size on the wall clock, broke).
 # UAM_E2E_SPEEDUP overrides it.
 SPEEDUP = float(os.environ.get("UAM_E2E_SPEEDUP", "2"))
+# The seed of the lossy-link flight's fault shim (UAM_E2E_LINK_SEED
+# overrides it, to fly other draws of the same faults).
+LINK_SEED = int(os.environ.get("UAM_E2E_LINK_SEED", "3"))
 
 
 def flight_speedup(autopilot: str) -> float:
@@ -460,18 +463,17 @@ def test_deploy_flies_the_mission_through_a_lossy_delayed_link(
     sitl = sitl_factory(port, scenario=no_hold_scenario(tmp_path),
                         extra=("--link-loss", 0.2, "--link-delay", 50,
                                "--link-jitter", 30, "--link-duplicate", 0.05,
-                               "--link-reorder", 0.05, "--link-seed", 3))
-    # The autopilot's heartbeat comes at 1 Hz: at 20 % loss the default
-    # 3 s timeout (3 in a row lost: 0.2³ · 0.8 a second) fails the link
-    # every 160 s of flight on average (it did at 17 s in one try); 6 s
-    # (0.2⁶ · 0.8) every 5 h.
-    import yaml
-    data = yaml.safe_load(sitl.hardware_file.read_text())
-    data["hardware"]["mavlink"]["heartbeat_timeout"] = 6.0
-    hardware_file = tmp_path / "lossy.yaml"
-    hardware_file.write_text(yaml.safe_dump(data))
+                               "--link-reorder", 0.05, "--link-seed", LINK_SEED))
+    # The hardware file as the SITL wrote it: the default heartbeat
+    # timeout, which the measured loss stretches (6.5 s at 20 %:
+    # uam_drake.hardware.mavlink_modes.heartbeat_limit).
+    from uam_drake.hardware.config import MavlinkConfig
+    mavlink, default = (LoadScenario(sitl.hardware_file).hardware.mavlink,
+                        MavlinkConfig())
+    assert [(m.heartbeat_timeout, m.heartbeat_timeout_max, m.attitude_timeout)
+            for m in (mavlink, default)] == [(3.0, 10.0, 0.25)] * 2
     out = tmp_path / "deploy"
-    summary = run_deploy(hardware_file, out, MISSION_DURATION,
+    summary = run_deploy(sitl.hardware_file, out, MISSION_DURATION,
                          timeout=MISSION_TIMEOUT)
     count, missing, repeated = tlog_sequence_loss(out / "flight.tlog")
     n = count + missing
@@ -479,7 +481,9 @@ def test_deploy_flies_the_mission_through_a_lossy_delayed_link(
     link = summary["link"]
     print(f"through the shim: {summary['exit_reason']}, phases "
           f"{summary['phases_visited']}, {count} vehicle messages in the "
-          f"tlog, sequence loss {loss:.3f} of {n}, {repeated} repeated, "
+          f"tlog, sequence loss {loss:.3f} of {n} (the link's own count "
+          f"{link['messages_lost']}, {link['message_loss']:.3f}), "
+          f"{repeated} repeated, "
           f"{link['duplicates']} duplicates dropped, wall "
           f"{summary['wall_time']:.1f} s, sim {summary['sim_time']:.1f} s, "
           f"retransmissions {link['retransmissions']}")
@@ -487,6 +491,10 @@ def test_deploy_flies_the_mission_through_a_lossy_delayed_link(
     assert summary["phase_reached"] == "landed"
     # The vehicle's messages reached deploy at 1 − 0.2 (binomial, 5 σ)…
     assert abs(loss - 0.2) < 5 * math.sqrt(0.2 * 0.8 / n), (loss, n)
+    # …and the link counted the same loss from the sequence numbers as
+    # the tlog shows (its first messages overtaken by later ones aside).
+    assert abs(link["messages_lost"] - missing) <= 0.01 * missing + 5, (
+        link["messages_lost"], missing)
     # …each once in the tlog, the kept ones' duplicates (5 %) dropped.
     assert repeated == 0
     assert abs(link["duplicates"] - 0.05 * count) < 5 * math.sqrt(
@@ -730,6 +738,10 @@ def test_lost_vehicle_heartbeat_is_unhealthy_within_3_5_s_and_stops_motion(
           "heartbeat")
     assert delay <= 3.5, context(delay=delay,
                                  events=summary["health_events"])
+    # The relay's dropped heartbeats are all the link loses (about 1 of
+    # the vehicle's 160 messages a second), under the 1 % at which the
+    # heartbeat limit starts to grow past heartbeat_timeout.
+    assert summary["link"]["message_loss"] < 0.01, summary["link"]
     assert summary["link"]["final_phase"] == "failed"
 
 

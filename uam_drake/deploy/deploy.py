@@ -1052,6 +1052,10 @@ class _RunDeploy:
             # the autopilot seen (each disengages the link).
             duplicates=getattr(final_link, "duplicates", 0),
             reboots=getattr(final_link, "reboots", 0),
+            # The autopilot's messages lost on the way (their sequence
+            # numbers' gaps), in all and as a fraction of those it sent.
+            messages_lost=getattr(final_link, "messages_lost", 0),
+            message_loss=getattr(final_link, "message_loss_total", 0.0),
             # MAVLink 2 signing: on or off, and what the incoming check
             # counted (signed, bad_signature, replayed, stale, streams_full,
             # unsigned_rejected, unsigned_accepted).
