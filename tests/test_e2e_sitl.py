@@ -463,7 +463,8 @@ def test_deploy_flies_the_mission_through_a_lossy_delayed_link(
     sitl = sitl_factory(port, scenario=no_hold_scenario(tmp_path),
                         extra=("--link-loss", 0.2, "--link-delay", 50,
                                "--link-jitter", 30, "--link-duplicate", 0.05,
-                               "--link-reorder", 0.05, "--link-seed", LINK_SEED))
+                               "--link-reorder", 0.05,
+                               "--link-seed", LINK_SEED))
     # The hardware file as the SITL wrote it: the default heartbeat
     # timeout, which the measured loss stretches (6.5 s at 20 %:
     # uam_drake.hardware.mavlink_modes.heartbeat_limit).

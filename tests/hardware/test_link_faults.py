@@ -1,13 +1,13 @@
 """The autopilot link behind the link fault shim, on an injected clock: a
 simulated autopilot streams HEARTBEAT (armed, offboard), ATTITUDE and
 LOCAL_POSITION_NED through a :class:`FaultShim` into
-:class:`AutopilotLink`, whose send loop is ticked at its set-point rate
-by the test. At 20 % loss the link stays engaged for minutes; heartbeats
-that stop fail it within their limit (3 s on a clean link, 6.5–7.5 s at
-20 % loss); a 2 s blackout fails it within the attitude timeout (the
-failsafe: zero set-points for good); a reboot of the autopilot (its time_boot_ms back) disengages
-it, a single stale message does not; duplicates are dropped before the
-telemetry log, which holds every other message once."""
+:class:`AutopilotLink`, whose send loop is ticked at its set-point rate by
+the test. At 20 % loss the link stays engaged for minutes; heartbeats that
+stop fail it within their limit (3 s on a clean link, 6.5–7.5 s at 20 %
+loss); a 2 s blackout fails it within the attitude timeout (the failsafe:
+zero set-points for good); a reboot of the autopilot (its time_boot_ms
+back) disengages it, a single stale message does not; duplicates are
+dropped before the telemetry log, which holds every other message once."""
 
 import math
 import re

@@ -6,7 +6,8 @@ on the way — QGroundControl measures a link's loss the same way
 (mavlink/qgroundcontrol src/Comms/MAVLinkProtocol.cc,
 ``MAVLinkProtocol::receiveBytes``: ``lastIndex`` per system and component,
 ``totalLossCounter``). The link uses the fraction to stretch the heartbeat
-timeout on a lossy radio (:func:`uam_drake.hardware.mavlink_modes.heartbeat_limit`)."""
+timeout on a lossy radio
+(:func:`uam_drake.hardware.mavlink_modes.heartbeat_limit`)."""
 
 import collections
 
@@ -16,8 +17,8 @@ import collections
 LOSS_WINDOW = 10.0
 # A step of the sequence number this far forward (mod 256) or more is a
 # message arriving late (overtaken by newer ones: it fills a gap counted
-# before), as in tests/test_e2e_sitl.py's tlog count: no link that is up
-# (ATTITUDE fresher than 0.25 s at 100 Hz) loses 128 in a row.
+# before): no link that is up (ATTITUDE fresher than 0.25 s at 100 Hz)
+# loses 128 in a row.
 LATE_STEP = 128
 
 

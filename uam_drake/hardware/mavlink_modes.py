@@ -102,18 +102,19 @@ def heartbeat_limit(config: MavlinkConfig, loss: float) -> float:
     fraction ``loss`` of the autopilot's messages measured lost
     (uam_drake.hardware.mavlink_loss).
 
-    A link that loses nothing fails at ``heartbeat_timeout`` (3 s: MAVSDK's
-    HEARTBEAT_TIMEOUT_S, src/mavsdk/core/system_impl.h). On a lossy link
-    heartbeats go missing in runs: with n lost in a row the one that
-    arrives is (n + 1) periods after the last, so the limit is
-    (n + 1/2) periods — the half a margin for the delay jitter — with n
-    the shortest run whose chance ``loss``ⁿ is at most
-    HEARTBEAT_FALSE_ALARM: 6.5 s at 20 % loss, 4.5 s at 5–10 %, 3.5 s at
-    1–4.6 %, ``heartbeat_timeout`` itself at 1 % or less. Loss in independent draws is
-    the right model here: a burst long enough to take two heartbeats
-    leaves ATTITUDE older than ``attitude_timeout`` first. Never beyond
-    ``heartbeat_timeout_max`` (10 s, PX4's data-link loss default
-    COM_DL_LOSS_T, src/modules/commander/commander_params.c), never below
+    A link that loses nothing fails at ``heartbeat_timeout`` (3 s, as
+    MAVSDK's HEARTBEAT_TIMEOUT_S: mavlink/MAVSDK
+    src/mavsdk/core/system_impl.h). On a lossy link heartbeats go missing
+    in runs: with n lost in a row the one that arrives is (n + 1) periods
+    after the last, so the limit is (n + 1/2) periods — the half a margin
+    for the delay jitter — with n the shortest run whose chance ``loss``ⁿ
+    is at most HEARTBEAT_FALSE_ALARM: 6.5 s at 20 % loss, 4.5 s at
+    5–10 %, 3.5 s at 1–4.6 %, ``heartbeat_timeout`` itself at 1 % or
+    less. Independent draws are the right model: a burst that takes two
+    heartbeats in a row lasts over a second and leaves ATTITUDE older than
+    ``attitude_timeout`` first. Never beyond ``heartbeat_timeout_max``
+    (10 s, PX4's data-link loss default COM_DL_LOSS_T: PX4/PX4-Autopilot
+    src/modules/commander/commander_params.c), never below
     ``heartbeat_timeout``."""
     base = config.heartbeat_timeout
     top = max(base, config.heartbeat_timeout_max)
