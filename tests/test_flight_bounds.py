@@ -272,7 +272,8 @@ def test_random_one_value_mutations_are_refused_naming_the_key():
     """300 mutations (a leaf of the whole default scenario, a bad value):
     refused in one line naming the key (the mutated key's section at
     least: a moved rig is refused as the start it leaves outside the
-    flight volume), never another exception; one of the accepted ones,
+    flight volume, or as the goal it takes below the flight volume's
+    floor), never another exception; one of the accepted ones,
     flown on ground truth for 15 s, keep safe (finite commands, no
     contact, B off the ground and outside r_I)."""
     from uam_drake.mission.diagram import RunMission
@@ -292,7 +293,8 @@ def test_random_one_value_mutations_are_refused_naming_the_key():
             assert "\n" not in message, (key, value, message)
             section = str(path[0])
             assert message.startswith(f"'{section}") or (
-                message.startswith("'station.initial_base_position'")
+                message.startswith(("'station.initial_base_position'",
+                                    "'servo.desired_camera_pose'"))
                 and key.startswith("station.target_pose")) or (
                 message.startswith("line ")), (key, value, message)
             refused += 1
