@@ -738,7 +738,11 @@ def test_wire_two_links_each_answer_their_own_peer(px4_vehicle):
     assert gcs.link.recv_match(type="ATTITUDE", blocking=True,
                                timeout=0.3) is None
     assert api.recv("ATTITUDE", 1.0) is not None
-    # The commander's ACKs go out on every link (PX4), STATUSTEXTs too.
+    # The commander's ACKs go out on every link (PX4), STATUSTEXTs too, to
+    # every link whose peer's heartbeat is fresh: both clients beat again
+    # (the checks above take up to about 3 s).
+    heartbeat(api)
+    heartbeat(gcs, mavlink.MAV_TYPE_GCS)
     gcs.drain()
     api.drain()
     gcs.link.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
