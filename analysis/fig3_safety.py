@@ -12,7 +12,11 @@ one-row task blocks the direction H d_o) and "per_axis" (every clamped
 axis blocked). Measures which body DoF the activation blocks, the time to
 target, the minimum distance from B and the collisions; plots Fig. 3a
 (base position errors, grey where the safety task is active) and Fig. 3b
-(the servo task's velocities). Writes results.json, report.md and PNGs.
+(the servo task's velocities) over the whole mission (fig3a_CASE.png,
+fig3b_CASE.png) and over the servo window as the paper plots them, from
+the servo's start to the target reached or the abort, in time since the
+servo started (fig3a_CASE_servo.png, fig3b_CASE_servo.png). Writes
+results.json, report.md and PNGs.
 
     python analysis/fig3_safety.py [--jobs 2] [--out analysis/results/fig3]
         [--smoke]
@@ -35,6 +39,8 @@ import numpy as np  # noqa: E402
 from uam_drake.analysis.fig3 import (  # noqa: E402
     BlockedShares, Fig3Base, Fig3Mission, Fig3Path, HeadOnObstacle,
     MiddleOfPath, PaperObstacle)
+from uam_drake.analysis.paper_figures import (  # noqa: E402
+    InWindow, ServoWindow)
 from uam_drake.logfile import JsonText  # noqa: E402
 
 READINGS = ("direction", "per_axis")
@@ -76,6 +82,7 @@ def _run(args):
     error_B = (result.state[:, 4:7] - path.near) @ R_BW.T
     servo_velocity = result.task_velocities[:, TASK_VELOCITY_SLOTS.index(
         "S")]
+    window = ServoWindow(result.time, result.phase)
     return dict(
         case=case, reading=reading, summary=summary,
         active_seconds=float(np.sum(activation > 0.0)
@@ -92,7 +99,23 @@ def _run(args):
                               if present.any() else None),
         time=result.time.tolist(), activation=activation.tolist(),
         error_B=error_B.tolist(), servo_velocity=servo_velocity.tolist(),
-        servo=servo.tolist())
+        servo=servo.tolist(), window=[window.start, window.stop])
+
+
+def Fig3Series(run: dict, servo_window: bool = False):
+    """The plotted series of one run of :func:`_run`: (time [s], safety
+    activation, base position error in B at the goal (n, 3) [m], the servo
+    task's velocities (n, 10)); with ``servo_window`` only the servo's
+    samples (paper_figures.ServoWindow: its start to the target reached or
+    the abort) and the time since the servo started, else the whole
+    mission in mission time."""
+    series = (run["activation"], run["error_B"], run["servo_velocity"])
+    if not servo_window:
+        return (np.asarray(run["time"], float),) + tuple(
+            np.asarray(v, float) for v in series)
+    window = slice(*run["window"])
+    return tuple(np.asarray(v, float) for v in InWindow(
+        run["time"], window, *series))
 
 
 def _spans(ax, t, activation):
@@ -104,49 +127,60 @@ def _spans(ax, t, activation):
                    label="safety task active" if k == 0 else None)
 
 
-def _figures(runs, case, out: Path):
+def _figures(runs, case, out: Path, servo_window: bool = False):
     mine = [r for r in runs if r["case"] == case]
     fig_a, axes_a = plt.subplots(1, len(mine), sharey=True,
                                  figsize=(6 * len(mine), 3.8), squeeze=False)
     fig_b, axes_b = plt.subplots(2, len(mine), sharex="col",
                                  figsize=(6 * len(mine), 5.6), squeeze=False)
     for col, run in enumerate(mine):
-        t = np.array(run["time"])
-        e = np.array(run["error_B"])
-        v = np.array(run["servo_velocity"])
+        t, activation, e, v = Fig3Series(run, servo_window)
+        xlabel = ("time since the servo started [s]" if servo_window
+                  else "time [s]")
         ax = axes_a[0, col]
-        _spans(ax, t, run["activation"])
+        _spans(ax, t, activation)
         for k, name in enumerate(("x_B", "y_B", "z_B")):
             ax.plot(t, e[:, k], label=f"e_{name}")
         ax.set_title(f"{run['reading']}: "
                      + ("converged" if run["summary"]["supervisor_success"]
                         else "aborted"), fontsize=10)
-        ax.set_xlabel("time [s]")
+        ax.set_xlabel(xlabel)
         ax.legend(fontsize=7)
         for row, (sl, names) in enumerate((
                 (slice(0, 4), ("ν_x", "ν_y", "ν_z", "ω_z")),
                 (slice(4, 10), tuple(f"q̇_{i}" for i in range(1, 7))))):
             ax = axes_b[row, col]
-            _spans(ax, t, run["activation"])
+            _spans(ax, t, activation)
             for k, name in zip(range(sl.start, sl.stop), names):
                 ax.plot(t, v[:, k], label=name, lw=1)
             ax.legend(fontsize=7, ncol=3)
         axes_b[0, col].set_title(run["reading"], fontsize=10)
-        axes_b[1, col].set_xlabel("time [s]")
+        axes_b[1, col].set_xlabel(xlabel)
     axes_a[0, 0].set_ylabel("base position − goal, in B at the goal [m]")
     axes_b[0, 0].set_ylabel("servo task: base [m/s, rad/s]")
     axes_b[1, 0].set_ylabel("servo task: arm [rad/s]")
     title = dict(paper="obstacle appearing 0.2 m left of the vehicle",
                  head_on="static pole 0.2 m left of the path's middle")[case]
-    fig_a.suptitle(f"Fig. 3a ({title}): position errors; grey: safety task "
-                   "active")
+    span = ("over the servo, its start to the target reached or the abort"
+            if servo_window else "over the mission")
+    fig_a.suptitle(f"Fig. 3a ({title}): position errors\n{span}; grey: "
+                   "safety task active")
     fig_b.suptitle(f"Fig. 3b ({title}): the servo task's velocities "
-                   "N_I J_S^# σ̃_S; grey: safety task active")
-    for fig, name in ((fig_a, f"fig3a_{case}.png"),
-                      (fig_b, f"fig3b_{case}.png")):
+                   f"N_I J_S^# σ̃_S\n{span}; grey: safety task active")
+    suffix = "_servo" if servo_window else ""
+    for fig, name in ((fig_a, f"fig3a_{case}{suffix}.png"),
+                      (fig_b, f"fig3b_{case}{suffix}.png")):
         fig.tight_layout()
         fig.savefig(out / name, dpi=110, bbox_inches="tight")
         plt.close(fig)
+
+
+def _window_times(run):
+    """[first, last] mission time of the run's servo window [s] (None: no
+    servo)."""
+    start, stop = run["window"]
+    return ([run["time"][start], run["time"][stop - 1]] if stop > start
+            else None)
 
 
 def _shares(values):
@@ -183,6 +217,7 @@ def main():
             runs = pool.map(_run, cases)
     for case in sorted({r["case"] for r in runs}):
         _figures(runs, case, out)
+        _figures(runs, case, out, servo_window=True)
     base_summary = baseline.summary()
     results = dict(
         baseline=dict(time_to_target=base_summary["time_to_target"],
@@ -195,8 +230,8 @@ def main():
         head_on_obstacle=dict(centre=head_on.pose.translation,
                               radius=head_on.size[0]),
         runs=[{k: v for k, v in r.items() if k not in (
-            "time", "activation", "error_B", "servo_velocity", "servo")}
-            for r in runs],
+            "time", "activation", "error_B", "servo_velocity", "servo",
+            "window")} | dict(servo_window=_window_times(r)) for r in runs],
         seconds=time.perf_counter() - start)
     (out / "results.json").write_text(JsonText(results))
 
@@ -243,8 +278,32 @@ def main():
             f"{s['collisions']}: "
             + ", ".join(f"{e['a']}–{e['b']} at {e['time']:.1f} s"
                         for e in s["collision_events"]) + " |")
-    lines += ["", "![](fig3a_paper.png)", "", "![](fig3b_paper.png)", "",
-              "![](fig3a_head_on.png)", "", "![](fig3b_head_on.png)", ""]
+    lines += [
+        "", "The paper's Fig. 3 comes from its simulation (ROS/Gazebo, "
+        "Sec. V-B), not from its real robot (Sec. VI: its Figs. 6–9); what "
+        "stands in for each of the paper's figures here: "
+        "analysis/results/paper_uam/report.md.", "",
+        "Each case twice: over the servo window as the paper plots it "
+        "(`*_servo.png`: time since the servo started, up to the target "
+        "reached or the abort; the precision hold and the landing left "
+        "out) and over the whole mission (mission time). Fig. 3a: B's "
+        "position minus its position at the goal, in B's frame at the "
+        "goal; Fig. 3b: the servo task's term N_I J_S^# σ̃_S of the command, "
+        "the quadrotor's ν_x, ν_y, ν_z, ω_z (top) and the arm's "
+        "q̇_1…q̇_6 (bottom); one column per reading of the activation; "
+        "grey where the safety task is active. Servo windows [s of "
+        "mission time]: "
+        + "; ".join(f"{r['case']} {r['reading']} "
+                    + ("—" if w is None else f"{w[0]:.2f}–{w[1]:.2f}")
+                    for r, w in ((r, _window_times(r)) for r in runs))
+        + "."]
+    for case in sorted({r["case"] for r in runs}, reverse=True):
+        lines += ["", f"### {case}: the servo window", "",
+                  f"![](fig3a_{case}_servo.png)", "",
+                  f"![](fig3b_{case}_servo.png)", "",
+                  f"### {case}: the whole mission", "",
+                  f"![](fig3a_{case}.png)", "", f"![](fig3b_{case}.png)"]
+    lines += [""]
     (out / "report.md").write_text("\n".join(lines))
     print("\n".join(lines))
 

@@ -8,7 +8,13 @@
   and a 0.5 m inflation radius (grey: task active); the minimum distance;
 - Fig. 7: the arm's gravity torque on the base, ‖m_arm g p^i_Gxy‖, with and
   without G; Fig. 8: the normalized joint-limit error σ_L with and without
-  L.
+  L;
+- Figs. 8 and 9 of the paper's real flights (Sec. VI) from the log of one
+  simulated mission of the default scenario (stack I, S, G, L): the arm's
+  joints against their limits and the joint-limit task's desired
+  configuration, one panel per joint (fig8_joints.png), and the actuator
+  velocities each task asks for over the servo (fig9_task_velocities.png),
+  both drawn from the log's arrays (uam_drake/analysis/paper_figures.py).
 
 Ground-truth features (the paper's simulations use a motion-capture-like
 source) unless --features rendered. Writes results.json, report.md and
@@ -156,8 +162,164 @@ def Fig3Cases(features, far_distance=2.2, start_x=-1.0):
     return cases, obstacle
 
 
+def PaperMissionLog(features, duration=None):
+    """The default scenario's mission (``features``, its stack I, S, G, L,
+    hierarchical): (scenario, summary, log arrays, log columns), the
+    arrays and columns of its ``log.npz`` (uam_drake.mission.outputs)."""
+    from uam_drake.mission.diagram import RunMission
+    from uam_drake.mission.outputs import MissionLog
+    scenario = _base(features)
+    result = RunMission(scenario, duration=duration)
+    arrays, columns, _ = MissionLog(result, scenario)
+    return scenario, result.summary(), arrays, columns
+
+
+def Fig8Fig9(arrays, columns, out: Path) -> dict:
+    """Writes fig8_joints.png and fig9_task_velocities.png from a mission
+    log's arrays; returns their numbers (paper_figures.Fig8Numbers,
+    Fig9Numbers) and the servo window [s of mission time]."""
+    from uam_drake.analysis.paper_figures import (
+        Fig8Figure, Fig8Numbers, Fig9Figure, Fig9Numbers, JointSeries,
+        TaskVelocitySeries)
+    from uam_drake.control.tasks import UamKinematics
+    kin = UamKinematics()
+    joints = JointSeries(arrays, columns, kin.lower, kin.upper)
+    tasks = TaskVelocitySeries(arrays)
+    for fig, name in ((Fig8Figure(joints), "fig8_joints.png"),
+                      (Fig9Figure(tasks), "fig9_task_velocities.png")):
+        fig.savefig(out / name, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+    w, t = tasks["window"], np.asarray(arrays["time"], float)
+    window = ([float(t[w.start]), float(t[w.stop - 1])]
+              if w.stop > w.start else None)
+    return dict(servo_window=window, joint_lower=joints["lower"].tolist(),
+                joint_upper=joints["upper"].tolist(),
+                joint_desired=joints["desired"].tolist(),
+                fig8=Fig8Numbers(joints), fig9=Fig9Numbers(tasks))
+
+
 def _fmt(value):
     return "n/a" if value is None else f"{value:.3f}"
+
+
+def _seconds(value):
+    return "—" if value is None or not np.isfinite(value) else \
+        f"{value:.1f} s"
+
+
+def _rms_pair(numbers, task, part):
+    n = numbers["tasks"][task]
+    return (f"{_fmt(n[part + '_rms_early'])} → "
+            f"{_fmt(n[part + '_rms_late'])}")
+
+
+def _fig8_fig9_section(m) -> list:
+    """The report's section on fig8_joints.png and fig9_task_velocities.png
+    (``m``: results.json's fig8_fig9_mission)."""
+    f9, f8 = m["fig9"], m["fig8"]
+    window = ("no servo in the log" if m["servo_window"] is None else
+              f"{m['servo_window'][0]:.2f}–{m['servo_window'][1]:.2f} s of "
+              "mission time")
+    lines = [
+        "## Figs. 8 and 9: one mission, per joint and per task", "",
+        "One mission of the default scenario (ground-truth features unless "
+        "`--features rendered`; stack I, S, G, L, hierarchical: the "
+        "paper's Sec. VI flights ran the whole hierarchy): take-off, "
+        "approach, servo, precision hold, landing. "
+        + ("It succeeded" if m["success"] else "It failed")
+        + f"; the servo window is {window} (time to target "
+        f"{_seconds(m['time_to_target'])}). Both figures are drawn from the "
+        "arrays of the mission's `log.npz` (`task_velocities`, `state`, "
+        "`time`, `phase`; uam_drake/analysis/paper_figures.py), so a "
+        "`deploy` flight's log gives the same figures.", "",
+        "**Fig. 9** (fig9_task_velocities.png), over the servo window, "
+        "time since the servo started. One row per task slot of the log: "
+        "I, the safety task (with the escape tasks under it; zero while no "
+        "obstacle is within the engagement band, as here); S, the visual "
+        "servo's term N_I J_S^# σ̃_S; G, the CoG alignment's term; L, the "
+        "joint-limit task's term; and a last row with their sum, the "
+        "command q̇ of Eq. 24 before the approach brake and the command "
+        "bounds (the weighted-sum baseline's Σ slot would get a row of its "
+        "own; it is zero in the hierarchy). Left column: the quadrotor's "
+        "ν_x, ν_y, ν_z (in B) [m/s] and ω_z [rad/s]; right column: the "
+        "arm's q̇_1…q̇_6 [rad/s] — the paper's 3 linear velocities, yaw "
+        "rate and 6 joint rates. The paper plots S, G and L; how it "
+        "arranged the panels beyond that it does not say.", "",
+        f"The paper reads off its Fig. 9 that the quadrotor's linear "
+        f"velocities carry the servo in the first {f9['split_s']:g} s and "
+        "the arm's joints the fine positioning later. Here (RMS over the "
+        f"first {f9['split_s']:g} s → after): the servo term's ‖ν‖ "
+        f"{_rms_pair(f9, 'S', 'base_linear')} m/s and ‖q̇‖ "
+        f"{_rms_pair(f9, 'S', 'arm')} rad/s; G's ‖q̇‖ "
+        f"{_rms_pair(f9, 'G', 'arm')} rad/s, L's "
+        f"{_rms_pair(f9, 'L', 'arm')} rad/s.", "",
+        "![](fig9_task_velocities.png)", "",
+        "**Fig. 8** (fig8_joints.png), one panel per joint over the whole "
+        "mission (grey: the servo window): the joint's position q_i, the "
+        "joint-limit task's desired q*_i = ½(q̲_i + q̄_i) (dashed) and the "
+        "limits q̲_i, q̄_i (dotted). The paper plots the error q_i − q*_i of "
+        "its flight with the task at the lowest priority: here it is the "
+        "gap between the line and the dashed one. Over the servo window "
+        "the largest |q_i − q*_i| per joint was "
+        + (" / ".join(f"{v:.3f}" for v in f8["max_abs_error"])
+           if f8["max_abs_error"] else "—")
+        + " rad and the smallest margin to a limit "
+        + (" / ".join(f"{v:.3f}" for v in f8["min_limit_margin"])
+           if f8["min_limit_margin"] else "—")
+        + " rad (joints 1–6). The limits are this project's choice "
+        "(models/uam.urdf says why; the paper names none).", "",
+        "![](fig8_joints.png)", ""]
+    return lines
+
+
+# The paper's figures: what each shows, where the paper's comes from, what
+# stands in for it here.
+PAPER_FIGURES = [
+    ("Fig. 1", "the robot (Kinton) and its frames", "photograph of the "
+     "real robot", "the URDF model (not a result)"),
+    ("Fig. 2", "IBVS vs UIBVS under focal-length noise, image "
+     "trajectories", "simulation (Sec. V-A)", "analysis/results/fig2/"),
+    ("Fig. 3", "the safety task: position errors, servo velocities",
+     "simulation (ROS/Gazebo, Sec. V-B)",
+     "analysis/results/fig3/ (whole mission and servo window), "
+     "fig3_safety.png here (top view)"),
+    ("Fig. 4", "camera pose RMSE, S / S+G / S+G+L", "simulation (Sec. V-B)",
+     "fig4_stacks_rmse.png here"),
+    ("Fig. 5", "time to target per realization, weighted sum vs "
+     "hierarchical", "simulation (Sec. V-B)",
+     "analysis/results/paper_table2/ (the paper's layout); "
+     "fig5_laws_rmse.png here (RMSE curves)"),
+    ("Table II", "time to target per stack and law",
+     "simulation (Sec. V-B)",
+     "analysis/results/paper_table2/ (the paper's protocol); the table "
+     "above"),
+    ("Fig. 6", "pose errors with and without the hierarchy (0.15 m / "
+     "0.2 rad, 3 min abort)", "**real robot** (Sec. VI)",
+     "nothing yet in a results folder"),
+    ("Fig. 7", "arm torque with and without CoG alignment",
+     "**real robot** (Sec. VI)",
+     "simulated torque curves, S vs S+G (fig7_fig8_cog_limits.png, left)"),
+    ("Fig. 8", "joint errors to the desired configuration with L",
+     "**real robot** (Sec. VI)",
+     "one simulated mission per joint (fig8_joints.png); σ_L with and "
+     "without L (fig7_fig8_cog_limits.png, right)"),
+    ("Fig. 9", "actuator velocities per task", "**real robot** (Sec. VI)",
+     "one simulated mission (fig9_task_velocities.png)"),
+]
+
+
+def _sources_section() -> list:
+    lines = ["## Which of the paper's figures are real flights", "",
+             "The paper's Sec. V figures are simulations; Figs. 6–9 "
+             "(Sec. VI) come from its real robot, Kinton, flying indoors. "
+             "No real robot flies here: every stand-in is a simulated "
+             "mission of this package (ground-truth features unless the "
+             "report says rendered), so where the paper shows a real "
+             "flight's noise, ours shows the model's.", "",
+             "| paper | shows | the paper's comes from | here |",
+             "|---|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in PAPER_FIGURES]
+    return lines + [""]
 
 
 def _median_where(run, active: bool):
@@ -216,6 +378,8 @@ def main():
             args.jobs, law, duration)
     fig3_cases, obstacle = Fig3Cases(args.features)
     fig3 = _batch(fig3_cases, args.jobs, "fig3", duration)
+    _, paper_summary, log, log_columns = PaperMissionLog(args.features,
+                                                         duration)
 
     results = {name: _stats(r) for name, r in rows.items()}
     results["fig3"] = dict(
@@ -226,6 +390,26 @@ def main():
         time_to_target_without=fig3[0]["time_to_target"],
         servo_sigma_min_safety_on=_median_where(fig3[1], True),
         servo_sigma_min_safety_off=_median_where(fig3[1], False))
+
+    def final(name, key):
+        """The curve's mean over 8–9 s of servo (all runs still servoing);
+        None when no run got that far (a smoke run)."""
+        window = (GRID >= 8.0) & (GRID <= 9.0)
+        values = _curve(rows[name], key)[window]
+        return (float(np.nanmean(values)) if np.isfinite(values).any()
+                else None)
+    results["fig7"] = dict(window_s=[8.0, 9.0],
+                           torque_S=final("S", "curve_torque"),
+                           torque_SG=final("S+G", "curve_torque"))
+    results["fig8"] = dict(window_s=[8.0, 9.0],
+                           sigma_l_SG=final("S+G", "curve_sigma_l"),
+                           sigma_l_SGL=final("S+G+L", "curve_sigma_l"))
+    results["fig8_fig9_mission"] = dict(
+        scenario="default.yaml", tasks=["I", "S", "G", "L"],
+        law="hierarchical", success=paper_summary["success"],
+        servo_start_time=paper_summary["servo_start_time"],
+        time_to_target=paper_summary["time_to_target"],
+        **Fig8Fig9(log, log_columns, out))
     results["seconds"] = time.perf_counter() - start
     results["features"] = args.features
     (out / "results.json").write_text(JsonText(results))
@@ -311,17 +495,21 @@ def main():
         lines.append(row(name))
     f3 = results["fig3"]
 
-    def final(name, key):
-        """The curve's mean over 8–9 s of servo (all runs still servoing)."""
-        window = (GRID >= 8.0) & (GRID <= 9.0)
-        return float(np.nanmean(_curve(rows[name], key)[window]))
     times = {n: (results[n]["time_mean"] if results[n]["time_mean"]
                  is not None else float("nan")) for n in
              ("S", "S+G", "S+G+L", "weighted_sum", "hierarchical")}
+    rates = [results[n]["success_rate"] for n in times]
+    ratios = [PAPER[n][0] / t for n, t in times.items() if t > 0]
     lines += ["", "## Findings", "",
-              f"- Every stack converged in all runs, in "
-              f"{min(times.values()):.1f}–{max(times.values()):.1f} s from "
-              "the servo's start: 3–9× faster than the paper's times at the "
+              "- Every stack converged "
+              + ("in all runs" if min(rates) == 1.0 else
+                 f"in {min(rates):.0%}–{max(rates):.0%} of the runs")
+              + (f", in {min(times.values()):.1f}–"
+                 f"{max(times.values()):.1f} s from the servo's start: "
+                 f"{min(ratios):.1f}–{max(ratios):.1f}× faster than"
+                 if all(np.isfinite(list(times.values()))) else
+                 " (times in the table):")
+              + " the paper's times at the "
               "same thresholds (our servo gain 0.3 and speed limits; a "
               "simulated vehicle without the real one's hover noise).",
               "- **The paper's orderings do not reproduce.** S, S+G and "
@@ -335,11 +523,11 @@ def main():
               "[28] may also have summed the servo, which would slow it.)",
               "- What the lower tasks do reproduce (means over 8–9 s of "
               "servo): G cuts the arm's gravity torque on the base from "
-              f"{final('S', 'curve_torque'):.3f} to "
-              f"{final('S+G', 'curve_torque'):.3f} N m (Fig. 7), and L "
+              f"{_fmt(results['fig7']['torque_S'])} to "
+              f"{_fmt(results['fig7']['torque_SG'])} N m (Fig. 7), and L "
               "lowers the normalized joint-limit error σ_L from "
-              f"{final('S+G', 'curve_sigma_l'):.3f} to "
-              f"{final('S+G+L', 'curve_sigma_l'):.3f} (Fig. 8); no run "
+              f"{_fmt(results['fig8']['sigma_l_SG'])} to "
+              f"{_fmt(results['fig8']['sigma_l_SGL'])} (Fig. 8); no run "
               "came near a joint limit.",
               "- Fig. 3 reproduces only its safety half: the inflation "
               "radius holds (the task engages at r_I + 0.15 m, so its "
@@ -375,9 +563,14 @@ def main():
               f"was "
               f"{f3['min_distance']:.3f} m; the mission "
               f"{'succeeded' if f3['success'] else 'failed'} (time to target "
-              f"{f3['time_to_target']:.1f} s vs "
-              f"{f3['time_to_target_without']:.1f} s without the obstacle).",
+              f"{_seconds(f3['time_to_target'])} vs "
+              f"{_seconds(f3['time_to_target_without'])} without the "
+              "obstacle). The same experiment over time, the paper's "
+              "Fig. 3a/3b layout, whole mission and servo window, is "
+              "analysis/results/fig3/ (its head_on case).",
               "", "![](fig3_safety.png)", ""]
+    lines += _fig8_fig9_section(results["fig8_fig9_mission"])
+    lines += _sources_section()
     (out / "report.md").write_text("\n".join(lines))
     print("\n".join(lines))
 
