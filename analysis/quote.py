@@ -75,6 +75,19 @@ def _paper_uam_all_converged(read):
         f"in {min(rates):.0%}–{max(rates):.0%} of the runs"
 
 
+def _paper_uam_fig7(read):
+    """Fig. 7: the arm's gravity torque on the base without and with the
+    CoG task (paper_uam_experiments.py, means over 8–9 s of servo)."""
+    d = read("paper_uam/results.json")["fig7"]
+    return f"{d['torque_S']:.3f} → {d['torque_SG']:.3f} N m"
+
+
+def _paper_uam_fig8(read):
+    """Fig. 8: σ_L without and with the joint-limit task."""
+    d = read("paper_uam/results.json")["fig8"]
+    return f"{d['sigma_l_SG']:.3f} → {d['sigma_l_SGL']:.3f}"
+
+
 def _approach(read):
     s = _sweep(read, "sweep_obstacle_approach")
     return (f"{_successes(s)} of {s['runs']} runs succeed, time to target "
@@ -265,6 +278,8 @@ QUOTES = {
     "stability.timing": _stability_timing,
     "paper_uam.times": _paper_uam_times,
     "paper_uam.converged": _paper_uam_all_converged,
+    "paper_uam.fig7": _paper_uam_fig7,
+    "paper_uam.fig8": _paper_uam_fig8,
     "sweep_obstacle_approach": _approach,
     "sweep_obstacle_servo": _servo,
     "sweep_no_obstacle.time": _no_obstacle_time,
