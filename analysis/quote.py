@@ -88,6 +88,51 @@ def _paper_uam_fig8(read):
     return f"{d['sigma_l_SG']:.3f} → {d['sigma_l_SGL']:.3f}"
 
 
+def _fig3_run(read, case, reading):
+    return next(r for r in read("fig3/results.json")["runs"]
+                if r["case"] == case and r["reading"] == reading)
+
+
+def _fig3_outcome(run, prefix):
+    s = run["summary"]
+    return (f"{prefix} in {s['time_to_target']:.1f} s"
+            if s["supervisor_success"] else "aborts")
+
+
+def _fig3_paper(read):
+    """Fig. 3's paper case, default reading (analysis/fig3_safety.py)."""
+    r = _fig3_run(read, "paper", "direction")
+    base = read("fig3/results.json")["baseline"]
+    return (f"{100 * r['blocked_share_first'][1]:.0f} % body y when the "
+            "task is first fully active "
+            f"({100 * r['blocked_share_mean'][1]:.0f} % on average while "
+            "fully active), B is pushed out, the task releases after "
+            f"{r['active_seconds']:.2f} s of the servo (the paper's servo is "
+            "held up for about 10 s) and the servo "
+            + _fig3_outcome(r, "completes")
+            + f" against {base['time_to_target']:.1f} s without the "
+            "obstacle")
+
+
+def _fig3_per_axis(read):
+    return _fig3_outcome(_fig3_run(read, "paper", "per_axis"), "completes")
+
+
+def _fig3_head_on(read):
+    r = _fig3_run(read, "head_on", "direction")
+    return (_fig3_outcome(r, "converges") + " with the default reading, B "
+            f"never closer than {r['min_distance_present']:.2f} m")
+
+
+def _paper_uam_fig3(read):
+    """paper_uam_experiments.py's head-on Fig. 3 run."""
+    d = read("paper_uam/results.json")["fig3"]
+    outcome = (f"converges in {d['time_to_target']:.1f} s"
+               if d["success"] else "fails")
+    return (f"{outcome} ({d['time_to_target_without']:.1f} s without the "
+            f"pole), B never closer than {d['min_distance']:.2f} m to it")
+
+
 def _approach(read):
     s = _sweep(read, "sweep_obstacle_approach")
     return (f"{_successes(s)} of {s['runs']} runs succeed, time to target "
@@ -280,6 +325,10 @@ QUOTES = {
     "paper_uam.converged": _paper_uam_all_converged,
     "paper_uam.fig7": _paper_uam_fig7,
     "paper_uam.fig8": _paper_uam_fig8,
+    "paper_uam.fig3": _paper_uam_fig3,
+    "fig3.paper": _fig3_paper,
+    "fig3.per_axis": _fig3_per_axis,
+    "fig3.head_on": _fig3_head_on,
     "sweep_obstacle_approach": _approach,
     "sweep_obstacle_servo": _servo,
     "sweep_no_obstacle.time": _no_obstacle_time,
