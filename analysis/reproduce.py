@@ -392,7 +392,8 @@ def Commit() -> dict:
         return subprocess.run(["git", *args], cwd=ROOT, capture_output=True,
                               text=True).stdout.strip()
     return dict(commit=git("rev-parse", "HEAD"),
-                dirty=bool(git("status", "--porcelain", "--untracked-files=no")))
+                dirty=bool(git("status", "--porcelain", "--untracked-files=no",
+                               "--", ".", ":(exclude)analysis/results")))
 
 
 def ManifestPath(results: Path, step: Step) -> Path:
