@@ -89,6 +89,29 @@ KEYS = ("success", "time_to_target", "final_position_error",
         "wind_speed_mean", "mission_time")
 
 
+def Table(results: dict) -> list:
+    """The report's table (Markdown lines) of results.json's rows."""
+    lines = ["| case | success | time to target [s] | settling [s] | "
+             "hold RMS pos. [mm] | hold max pos. [mm] | hold RMS orient. "
+             "[mrad] | depth / lateral RMS [mm] | 1st / 2nd half RMS [mm] "
+             "| depth from α̂ error RMS [mm] | estimate − true RMS [mm] | "
+             "base speed RMS [mm/s] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, r in results.items():
+        mm = lambda k: f"{1000 * r[k]:.1f}" if k in r else "—"  # noqa: E731
+        lines.append(
+            f"| {name} | {r['success']} | {r['time_to_target']:.2f} | "
+            f"{r['hold_settle_time']:.2f} | {mm('hold_rms_position_error')}"
+            f" | {mm('hold_max_position_error')} | "
+            f"{1000 * r['hold_rms_orientation_error']:.2f} | "
+            f"{mm('rms_depth_error')} / {mm('rms_lateral_error')} | "
+            f"{mm('rms_position_error_first_half')} / "
+            f"{mm('rms_position_error_second_half')} | "
+            f"{mm('rms_depth_error_from_focal')} | "
+            f"{mm('rms_estimate_minus_true')} | {mm('rms_base_speed')} |")
+    return lines
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/precision_hold")
@@ -131,24 +154,7 @@ def main():
                   f"{1000 * row['hold_rms_orientation_error']:.2f} mrad; "
                   f"time to target {row['time_to_target']:.2f} s")
     (out / "results.json").write_text(JsonText(results))
-    lines = ["| case | success | time to target [s] | settling [s] | "
-             "hold RMS pos. [mm] | hold max pos. [mm] | hold RMS orient. "
-             "[mrad] | depth / lateral RMS [mm] | 1st / 2nd half RMS [mm] "
-             "| depth from α̂ error RMS [mm] | estimate − true RMS [mm] | "
-             "base speed RMS [mm/s] |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for name, r in results.items():
-        mm = lambda k: f"{1000 * r[k]:.1f}" if k in r else "—"  # noqa: E731
-        lines.append(
-            f"| {name} | {r['success']} | {r['time_to_target']:.2f} | "
-            f"{r['hold_settle_time']:.2f} | {mm('hold_rms_position_error')}"
-            f" | {mm('hold_max_position_error')} | "
-            f"{1000 * r['hold_rms_orientation_error']:.2f} | "
-            f"{mm('rms_depth_error')} / {mm('rms_lateral_error')} | "
-            f"{mm('rms_position_error_first_half')} / "
-            f"{mm('rms_position_error_second_half')} | "
-            f"{mm('rms_depth_error_from_focal')} | "
-            f"{mm('rms_estimate_minus_true')} | {mm('rms_base_speed')} |")
+    lines = Table(results)
     notes = [args.scenario or ""]
     if args.pixel_std is not None:
         notes.append(f"pixel_std {args.pixel_std:g}")

@@ -179,6 +179,37 @@ def _hold(read):
             f"{_pm(c['time_to_target'])} s{tail}")
 
 
+def _hold_table(read):
+    """precision_hold.py's table of the default rendered mission's hold."""
+    import sys
+    sys.path.insert(0, str(ROOT / "analysis"))
+    from precision_hold import Table
+    return "\n" + "\n".join(Table(read("precision_hold/results.json"))) \
+        + "\n"
+
+
+def _hold_default(read):
+    """The default rendered mission's hold, constant and adaptive gain."""
+    rows = read("precision_hold/results.json")
+    c, a = rows["rendered, constant gain"], rows["rendered, adaptive gain"]
+    return (f"holds at {1000 * c['hold_rms_position_error']:.1f} mm / "
+            f"{1000 * c['hold_rms_orientation_error']:.2f} mrad RMS "
+            f"(adaptive: {1000 * a['hold_rms_position_error']:.1f} mm / "
+            f"{1000 * a['hold_rms_orientation_error']:.2f} mrad)")
+
+
+def _hold_landing(read):
+    """The default rendered mission's time to target, settling and
+    landing (precision_hold.py)."""
+    c = read("precision_hold/results.json")["rendered, constant gain"]
+    return (f"({c['time_to_target']:.2f} s) with the same final errors "
+            f"({1000 * c['final_position_error']:.1f} mm, "
+            f"{1000 * c['final_orientation_error']:.1f} mrad), "
+            f"but it lands at {c['mission_time']:.1f} s "
+            f"({c['hold_settle_time']:.2f} s settling and the "
+            f"{c['hold_duration']:.0f} s hold")
+
+
 def _realistic_sweep(read):
     s = _sweep(read, "sweep_realistic")
     return (f"succeeds in {_successes(s)} of {s['runs']} runs")
@@ -341,6 +372,9 @@ QUOTES = {
     "lens.cameras": _lens_cameras,
     "lens.tum_ground_truth": _lens_tum_ground_truth,
     "lens.render_accuracy": _lens_render_accuracy,
+    "precision_hold.table": _hold_table,
+    "precision_hold.default": _hold_default,
+    "precision_hold.landing": _hold_landing,
     "lens.grid": _lens_grid,
     "lens.ideal": _lens_ideal,
 }
