@@ -364,11 +364,19 @@ def test_a_phantom_that_spoils_the_lens_fit_is_left_out(k1, nth, pixels,
     bad, bad_visible = false_detection_pixels(uv, visible, points, fault,
                                               s.camera.width,
                                               s.camera.height, seed=seed)
+    _assert_screened_as_without(lens_scenario, uv, visible, bad,
+                                bad_visible, points)
+
+
+def _assert_screened_as_without(make_scenario, uv, visible, bad,
+                                bad_visible, points):
+    """The estimate from the false detection ``bad`` equals the estimate
+    from the true view without the detection's ``points``."""
     without = visible.copy()
     without[points] = False
-    status, reference = _estimate(lens_scenario(), uv, without)
+    status, reference = _estimate(make_scenario(), uv, without)
     assert status == STATUS_OK
-    status, screened = _estimate(lens_scenario(), bad, bad_visible)
+    status, screened = _estimate(make_scenario(), bad, bad_visible)
     assert status == STATUS_OK
     assert np.allclose(screened, reference, atol=1e-9)
 
@@ -392,13 +400,7 @@ def test_a_detection_beyond_the_lens_fold_is_left_out():
                    [300.0, 200.0]]
     lens = np.r_[s.camera.principal_point, s.camera.distortion]
     assert np.isnan(pinhole_pixels(bad[points[:3]], 450.0, lens)).all()
-    without = visible.copy()
-    without[points] = False
-    status, reference = _estimate(wide(), uv, without)
-    assert status == STATUS_OK
-    status, screened = _estimate(wide(), bad, visible)
-    assert status == STATUS_OK
-    assert np.allclose(screened, reference, atol=1e-9)
+    _assert_screened_as_without(wide, uv, visible, bad, visible, points)
 
 
 def test_blind_steps_hover_then_land_where_the_vehicle_is():
