@@ -31,7 +31,8 @@ from uam_drake.sensors.faults import (
     AttitudeSpikes, FeatureFaults, false_detection_pixels)
 from uam_drake.sensors.ground_truth import observe_points
 from uam_drake.vision.camera_knowledge import ControllerCamera
-from uam_drake.vision.outliers import outlier_points, reprojection_residuals
+from uam_drake.vision.outliers import (
+    OUTLIER_FLOOR, outlier_points, reprojection_residuals, screening_threshold)
 from uam_drake.vision.self_calibration import pinhole_pixels
 from uam_drake.vision.target import RigMarkerIds, RigPoints
 
@@ -379,6 +380,53 @@ def _assert_screened_as_without(make_scenario, uv, visible, bad,
     status, screened = _estimate(make_scenario(), bad, bad_visible)
     assert status == STATUS_OK
     assert np.allclose(screened, reference, atol=1e-9)
+
+
+@pytest.mark.parametrize("intrinsics", ["estimate", "known"])
+def test_a_quad_off_by_pixels_is_screened_against_the_measured_noise(
+        intrinsics):
+    """One corner of a marker 5 px off on corners steady to 0.3 px: under
+    the fixed 10 px bound, but 17 times the noise the lens filter measures.
+    With the lens estimated the detection is left out (the estimate of the
+    view without it); without a measured noise (known intrinsics, or the
+    noise factor 0) the fixed bound lets it through and it moves the
+    estimate."""
+    def make(noise_factor=None):
+        s = scenario(servo={"intrinsics": intrinsics})
+        s.camera.distortion = [-0.2, 0.05, 0.0, 0.0, 0.0]
+        s.servo.lens.initial_pixel_std = 0.3
+        if noise_factor is not None:
+            s.servo.outlier_noise_factor = noise_factor
+        return s
+    s = make()
+    uv, visible = _rig_view(s)
+    marker = np.unique(np.flatnonzero(visible) // 4)[1]
+    points = np.arange(4 * marker, 4 * marker + 4)
+    assert visible[points].all()
+    bad = uv.copy()
+    bad[points[2]] += [3.0, -4.0]
+    without = visible.copy()
+    without[points] = False
+    status, reference = _estimate(make(), uv, without)
+    assert status == STATUS_OK
+    status, estimate = _estimate(make(), bad, visible)
+    assert status == STATUS_OK
+    status, fixed = _estimate(make(0.0), bad, visible)
+    assert status == STATUS_OK
+    assert np.abs(fixed - reference).max() > 1e-4
+    if intrinsics == "estimate":
+        assert np.allclose(estimate, reference, atol=1e-9)
+    else:
+        assert np.allclose(estimate, fixed, atol=1e-12)
+
+
+def test_screening_threshold_follows_the_measured_noise():
+    assert screening_threshold(10.0, None, 10.0) == 10.0
+    assert screening_threshold(10.0, 0.3, 10.0) == pytest.approx(3.0)
+    assert screening_threshold(10.0, 0.05, 10.0) == OUTLIER_FLOOR
+    assert screening_threshold(10.0, 2.0, 10.0) == 10.0
+    assert screening_threshold(10.0, 0.3, 0.0) == 10.0
+    assert screening_threshold(0.0, 0.3, 10.0) == 0.0
 
 
 def test_a_detection_beyond_the_lens_fold_is_left_out():

@@ -107,6 +107,12 @@ class ServoConfig:
     # and half the largest) is left out and the frame fitted again without
     # it (a false detection); 0 switches the screening off [px].
     outlier_threshold: float = 10.0
+    # With the lens estimated, the screening's bound is also at most this
+    # many times the corner noise the lens filter has measured (and at
+    # least OUTLIER_FLOOR px): a quad off by a few pixels on a detector
+    # steady to a tenth of one is a false detection too; 0 keeps the fixed
+    # threshold alone [-].
+    outlier_noise_factor: float = 10.0
 
 
 def ValidateServoConfig(v: ServoConfig, p: str = "servo"):
@@ -140,6 +146,10 @@ def ValidateServoConfig(v: ServoConfig, p: str = "servo"):
     Require(0 <= v.outlier_threshold < math.inf, f"{p}.outlier_threshold",
             f"must be finite and ≥ 0 [px] (0: no screening), got "
             f"{v.outlier_threshold}")
+    Require(0 <= v.outlier_noise_factor < math.inf,
+            f"{p}.outlier_noise_factor",
+            f"must be finite and ≥ 0 (0: the fixed threshold alone), got "
+            f"{v.outlier_noise_factor}")
 
 
 def ValidateAdaptiveGainConfig(a: AdaptiveGainConfig,

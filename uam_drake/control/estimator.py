@@ -25,7 +25,8 @@ from uam_drake.vision.self_calibration import (
     INTRINSIC_SIZE, LENS_SIZE, LensState, is_new_view, lens_filter_init,
     lens_filter_predict, lens_filter_update, pinhole_pixels, prior_std,
     refine_with_lens)
-from uam_drake.vision.outliers import outlier_points, reprojection_residuals
+from uam_drake.vision.outliers import (
+    outlier_points, reprojection_residuals, screening_threshold)
 from uam_drake.vision.planar_pose import fit_planar, fit_planar_with_lens
 from uam_drake.vision.upnp import (
     FocalFilterState, UpnpTarget, focal_filter_init, focal_filter_update,
@@ -434,13 +435,17 @@ class UibvsEstimator(_ServoEstimatorBase):
     def _clean_fit(self, context, all_uv, mask):
         """:meth:`_fit` on the points of ``mask``, again without the
         detections (point groups) holding a point the residuals condemn
-        (:func:`outlier_points`), at most OUTLIER_PASSES times: (the fit,
+        (:func:`outlier_points` under :func:`screening_threshold`'s bound:
+        the fixed threshold, lowered toward the corner noise the lens
+        filter measures), at most OUTLIER_PASSES times: (the fit,
         the mask kept). Raises ValueError when the points cannot be used,
         outliers persist or the fit is spoiled: its median residual over
         ``servo.outlier_threshold`` (a wrong detection that pulled the pose,
         α and the lens so far that most points are off, so none stands
         out from the rest)."""
         threshold = self._config.outlier_threshold
+        bound = screening_threshold(threshold, self._corner_noise(context),
+                                    self._config.outlier_noise_factor)
         for _ in range(OUTLIER_PASSES + 1):
             target = self._visible_target(mask)
             if target is None:
@@ -448,12 +453,20 @@ class UibvsEstimator(_ServoEstimatorBase):
             fit = self._fit(context, target, all_uv[mask], all_uv, mask)
             if threshold > 0.0 and np.median(fit[-1]) > threshold:
                 raise ValueError("the fit misses most of its points")
-            drop = outlier_points(fit[-1], threshold)
+            drop = outlier_points(fit[-1], bound)
             if not drop.any():
                 return fit, mask
             bad = self._groups[np.flatnonzero(mask)[drop]]
             mask = mask & ~np.isin(self._groups, bad)
         raise ValueError("outliers persist")
+
+    def _corner_noise(self, context):
+        """The corner noise [px] the lens filter has measured, or None
+        when the lens is not estimated (nothing measures it)."""
+        if not self._camera.estimates_lens:
+            return None
+        return math.sqrt(LensState.from_vector(context.get_discrete_state(
+            self._lens_index).value()).pixel_variance)
 
     def _screened_fit(self, context, all_uv, mask):
         """The frame's fit without its false detections: :meth:`_clean_fit`

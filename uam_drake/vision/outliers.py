@@ -13,6 +13,25 @@ MEDIAN_FACTOR = 5.0
 # ... and at least this fraction of the largest: the worst group goes
 # first, since an outlier drags the fit and inflates the others'.
 WORST_FRACTION = 0.5
+# Lowest bound a measured corner noise can set [px]: a detector's corners
+# on a sharp marker wander by a few tenths of a pixel at grazing views.
+OUTLIER_FLOOR = 1.5
+
+
+def screening_threshold(threshold: float, pixel_std: float | None,
+                        noise_factor: float) -> float:
+    """The residual bound [px] of :func:`outlier_points`: ``threshold``,
+    lowered to ``noise_factor`` times the measured corner noise
+    ``pixel_std`` [px] (not below OUTLIER_FLOOR) when there is one. A
+    fixed bound must allow for the worst noise a scenario may have; the
+    measured one catches a quad off by pixels on a steady detector.
+    0 for either switches that part off."""
+    if threshold <= 0.0:
+        return 0.0
+    if pixel_std is None or noise_factor <= 0.0 or not np.isfinite(pixel_std):
+        return float(threshold)
+    return float(min(threshold, max(OUTLIER_FLOOR,
+                                    noise_factor * float(pixel_std))))
 
 
 def reprojection_residuals(points_C, uv, focal_length: float,
