@@ -50,3 +50,45 @@ def test_smoothness_hand_computed():
     # Increments: (3,4,0) then 0 → RMS of |Δt| = sqrt((25 + 0)/2).
     assert s["rms_linear_increment"] == pytest.approx(np.sqrt(12.5))
     assert s["rms_angular_increment"] == pytest.approx(np.sqrt(0.5))
+
+
+def test_the_principal_point_method_holds_the_distortion_and_rows_report_it():
+    """"uibvs_principal_point" estimates α and (u0, v0) with the distortion
+    held at zero (its stated std 0), the full estimate moves the
+    distortion; each row's principal-point error is the distance of the
+    last estimate from the true centre, and "centre" reports 0 for both."""
+    rows = {}
+    for method in ("uibvs_principal_point", "uibvs_refined_filtered",
+                   "uibvs_raw"):
+        scenario = study.WithMethod(study.RandomScenario(
+            study.PaperScenario(), 1), method, focal_error=0.2,
+            pixel_std=1.0)
+        scenario.free_camera.duration = 3.0
+        result = study.RunFreeCamera(scenario)
+        rows[method] = result
+    held = rows["uibvs_principal_point"]
+    assert not held.intrinsics[:, 3:].any()
+    assert not held.intrinsics_std[:, 3:].any()
+    assert held.intrinsics_std[-1, 1:3].min() > 0.0
+    assert np.abs(rows["uibvs_refined_filtered"].intrinsics[-1, 3:]).max() \
+        > 0.0
+    assert study.METHODS["uibvs_refined_filtered"].get(
+        "lens.distortion_std") is None
+    # The row's numbers from _run_case, against the result's own series.
+    row = study._run_case(study.Case(1, "uibvs_raw", 0.2, 1.0))
+    assert row["principal_point_error_px"] == 0.0
+    assert row["principal_point_std_px"] == 0.0
+    row = study._run_case(study.Case(1, "uibvs_principal_point", 0.2, 1.0))
+    full = study.RunFreeCamera(study.WithMethod(study.RandomScenario(
+        study.PaperScenario(), 1), "uibvs_principal_point", focal_error=0.2,
+        pixel_std=1.0))
+    pp = np.array(study.PaperScenario().camera.principal_point)
+    assert row["principal_point_error_px"] == pytest.approx(
+        np.linalg.norm(full.intrinsics[-1, 1:3] - pp), abs=1e-12)
+    assert row["principal_point_error_px"] > 0.0
+    assert row["principal_point_std_px"] == pytest.approx(
+        np.linalg.norm(full.intrinsics_std[-1, 1:3]), abs=1e-12)
+    assert study.WithMethod(study.PaperScenario(), "uibvs_principal_point"
+                            ).servo.lens.distortion_std == [0.0] * 5
+    # The method table is not shared between scenarios.
+    assert study.PaperScenario().servo.lens.distortion_std != [0.0] * 5

@@ -9,8 +9,9 @@ Parts, each written to the output folder:
 3. Focal-length accuracy of raw UPnP, refined UPnP and refined + filtered
    UPnP at 1 px noise with 20 points (static camera).
 4. Monte Carlo over seeded random scenarios: focal errors −50 % … +100 %,
-   pixel noise 0–3 px, five methods (classical IBVS, UIBVS raw, UIBVS with
-   refinement and filter, and the teach-by-showing variants of classical
+   pixel noise 0–3 px, six methods (classical IBVS, UIBVS raw, UIBVS with
+   refinement and filter and the lens estimated, the same with the
+   distortion held at zero, and the teach-by-showing variants of classical
    IBVS and UIBVS). Success is 5 cm and 0.026 rad at the end of the run.
 
 The paper's settings: 50 s, dt = 0.1 s, Λ = 0.125 I.
@@ -51,6 +52,12 @@ METHODS = {
     "uibvs_refined_filtered": dict(method="uibvs", refine=True,
                                    focal_filter=True,
                                    desired_features="reproject"),
+    # The same with the distortion held at zero: α and the principal point
+    # estimated (what the lens estimate costs on a small target).
+    "uibvs_principal_point": dict(method="uibvs", refine=True,
+                                  focal_filter=True,
+                                  desired_features="reproject",
+                                  **{"lens.distortion_std": [0.0] * 5}),
     "classical_teach": dict(method="classical", desired_features="teach"),
     "uibvs_teach": dict(method="uibvs", refine=True, focal_filter=True,
                         desired_features="teach"),
@@ -74,7 +81,11 @@ def WithMethod(scenario: Scenario, name: str, *, focal_error: float = None,
                pixel_std: float = None) -> Scenario:
     scenario = copy.deepcopy(scenario)
     for key, value in METHODS[name].items():
-        setattr(scenario.servo, key, value)
+        *path, leaf = key.split(".")
+        section = scenario.servo
+        for part in path:
+            section = getattr(section, part)
+        setattr(section, leaf, copy.deepcopy(value))
     if focal_error is not None:
         scenario.servo.assumed_focal_length = (
             scenario.camera.focal_length * (1.0 + focal_error))
@@ -290,6 +301,7 @@ def _run_case(case: Case) -> dict:
                               pixel_std=case.pixel_std)
         result = RunFreeCamera(scenario)
         late = result.time >= result.time[-1] - 10.0
+        pp_true = np.asarray(scenario.camera.principal_point, dtype=float)
         row.update(
             status="ok", success=bool(result.success),
             time_to_target=result.time_to_target,
@@ -298,6 +310,12 @@ def _run_case(case: Case) -> dict:
             focal_error_late=float(np.mean(np.abs(
                 result.focal_length[late] / result.focal_length_true[late]
                 - 1.0))),
+            # The principal point the servo ended on, and how well the
+            # estimator said it knew it (0: not estimated).
+            principal_point_error_px=float(np.hypot(
+                *(result.intrinsics[-1, 1:3] - pp_true))),
+            principal_point_std_px=float(np.hypot(
+                *result.intrinsics_std[-1, 1:3])),
             **smoothness(result))
     except Exception as e:  # a crashed run is recorded, never dropped
         row.update(status=f"crashed: {type(e).__name__}: {e}", success=False)
@@ -374,10 +392,27 @@ def SummarizeMonteCarlo(rows: list[dict]) -> dict:
                                  if r["method"] == m and r["pixel_std"] == px
                                  and r.get("status") == "ok"]))
             for px in noises} for m in methods}
+    def median(rows, key):
+        values = [r[key] for r in rows if r.get("status") == "ok"
+                  and key in r]
+        return float(np.median(values)) if values else None
+    # How far the principal point ended from the truth against how well
+    # the estimator said it knew it, where it estimated one.
+    principal_point_by_noise = {
+        m: {px: dict(
+            error_median=median(cell, "principal_point_error_px"),
+            std_median=median(cell, "principal_point_std_px"))
+            for px in noises
+            for cell in [[r for r in rows if r["method"] == m
+                          and r["pixel_std"] == px]]}
+        for m in methods
+        if any(r.get("principal_point_std_px", 0.0) > 0.0 for r in rows
+               if r["method"] == m)}
     return dict(overall=overall, success_by_focal_error=by_focal,
                 final_position_error_by_pixel_noise=position_by_noise,
                 success_by_pixel_noise=by_noise,
-                focal_error_by_pixel_noise=focal_accuracy_by_noise)
+                focal_error_by_pixel_noise=focal_accuracy_by_noise,
+                principal_point_by_pixel_noise=principal_point_by_noise)
 
 
 # -- Report --------------------------------------------------------------------
@@ -434,6 +469,26 @@ def _findings(summary, noise_rows) -> list[str]:
             "the slow servo (Λ = 0.125) already averages the per-frame "
             "jitter of α, and the remaining error comes from the pixel "
             "noise on s itself.")
+    pp = summary.get("principal_point_by_pixel_noise", {})
+    if "uibvs_refined_filtered" in pp and "uibvs_principal_point" in pp:
+        full, centre = pp["uibvs_refined_filtered"][top], \
+            pp["uibvs_principal_point"][top]
+        by_noise = summary["success_by_pixel_noise"]
+        lines.append(
+            "- With the whole lens estimated (`servo.intrinsics: estimate`) "
+            f"UIBVS converges in {by_noise['uibvs_refined_filtered'][top]:.0%}"
+            f" of the runs at {float(top):g} px; with the distortion held "
+            "at zero and only α and the principal point estimated, in "
+            f"{by_noise['uibvs_principal_point'][top]:.0%}. A target 0.2 m "
+            "across at 0.5 m reaches about half the image's radius, where "
+            "distortion and principal point trade against the pose and one "
+            "another: the principal point ends "
+            f"{_fmt(full['error_median'], '.1f')} px off (median) while the "
+            f"filter states {_fmt(full['std_median'], '.1f')} px — it is "
+            "overconfident there — against "
+            f"{_fmt(centre['error_median'], '.1f')} px (stated "
+            f"{_fmt(centre['std_median'], '.1f')}) without the distortion; "
+            "each pixel of it tilts the goal by 1/α rad.")
     if "uibvs_teach" in pos:
         lines.append(
             "- Teach-by-showing is the most accurate at high noise "
@@ -541,6 +596,14 @@ def WriteReport(folder: Path, results: dict, num_runs: int) -> Path:
     lines += table("Median α̂ error over the last 10 s by pixel noise:",
                    summary["focal_error_by_pixel_noise"],
                    lambda k: f"{k:g} px", lambda v: f"{v:.2%}")
+    if summary.get("principal_point_by_pixel_noise"):
+        lines += table(
+            "Principal point at the end, median error / median stated "
+            "std [px] by pixel noise (the true camera is centred):",
+            summary["principal_point_by_pixel_noise"],
+            lambda k: f"{k:g} px",
+            lambda v: f"{_fmt(v['error_median'], '.1f')} / "
+                      f"{_fmt(v['std_median'], '.1f')}")
     lines.append("")
     path = folder / "report.md"
     path.write_text("\n".join(lines))

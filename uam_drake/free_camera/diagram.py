@@ -43,6 +43,9 @@ class FreeCameraResult:
         desired_control_point_pixels: (4, 2) the true image of the control
             points at the desired pose (nominal α).
         p_T: (N, 3) the target points.
+        intrinsics: (T, 8) the estimator's α̂, (u0, v0) [px] and
+            distortion [k1, k2, p1, p2, k3].
+        intrinsics_std: (T, 8) their stated standard deviations.
         detection_error: (T,) median pixel error of the features against
             the true projection, over the points seen (0 for the
             ground-truth source without noise; NaN when none is seen).
@@ -63,6 +66,8 @@ class FreeCameraResult:
     desired_pose: RigidTransform
     desired_control_point_pixels: np.ndarray
     p_T: np.ndarray
+    intrinsics: np.ndarray
+    intrinsics_std: np.ndarray
     detection_error: np.ndarray
     success: bool
     time_to_target: float
@@ -170,4 +175,5 @@ def FreeCameraRows(logs: dict, scenario: Scenario, p_T) -> dict:
         twist=logs["twist"], focal_length=logs["focal_length"][:, 0],
         focal_length_true=alpha_true, status=logs["status"][:, 0],
         control_point_pixels=pixels, pose=logs["pose"],
+        intrinsics=logs["intrinsics"], intrinsics_std=logs["intrinsics_std"],
         detection_error=detection_error)
