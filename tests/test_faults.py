@@ -16,7 +16,7 @@ from uam_drake.control import supervisor as sv
 from uam_drake.control.attitude_gate import (
     angle_difference, gate_attitude, predicted_attitude)
 from uam_drake.control.estimator import (
-    STATUS_OK, STATUS_REPEATED_FRAME, UibvsEstimator)
+    FREEZE_ECHO_FRAMES, STATUS_OK, STATUS_REPEATED_FRAME, UibvsEstimator)
 from uam_drake.control.supervisor import (
     HOLD, LAND, LANDED, SERVO, TAKEOFF, MissionState)
 from uam_drake.control.supervisor_config import (
@@ -289,16 +289,45 @@ def _estimate(s, uv, visible, threshold=None):
     context.SetDiscreteState(values)
     status = system.GetOutputPort("status").Eval(context)[0]
     c_C = system.GetOutputPort("control_points_C").Eval(context)
-    # The same frame again: no new measurement.
-    values = system.AllocateDiscreteVariables()
-    system.CalcForcedDiscreteVariableUpdate(context, values)
-    again = values.get_vector(0).value()
-    context.SetDiscreteState(values)
-    assert system.GetOutputPort("status").Eval(context)[0] == \
-        STATUS_REPEATED_FRAME
-    assert not system.GetOutputPort("camera_twist").Eval(context).any()
-    del again
     return status, c_C
+
+
+def test_an_unchanged_frame_is_frozen_after_motion_and_an_echo_after_a_hold():
+    """The same frame again, bit for bit: used as it is for the first
+    FREEZE_ECHO_FRAMES - 1 updates after a zero twist (a camera told to
+    stop shows the same image), then frozen: a zero twist and
+    STATUS_REPEATED_FRAME, latched while the frame stays the same though
+    the held twist is zero; a new frame ends it."""
+    s = scenario()
+    system = UibvsEstimator(RigPoints(), ControllerCamera(
+        s.camera, s.servo.intrinsics), s.servo, period=PERIOD,
+        point_groups=np.arange(36) // 4)
+    context = system.CreateDefaultContext()
+    uv, visible = _rig_view(s)
+
+    def step(frame):
+        system.get_features_input_port().FixValue(context, frame.reshape(-1))
+        system.get_visibility_input_port().FixValue(
+            context, visible.astype(float))
+        system.get_features_valid_input_port().FixValue(context, [1.0])
+        values = system.AllocateDiscreteVariables()
+        system.CalcForcedDiscreteVariableUpdate(context, values)
+        context.SetDiscreteState(values)
+        return (system.GetOutputPort("status").Eval(context)[0],
+                system.GetOutputPort("camera_twist").Eval(context).copy())
+
+    statuses = []
+    for _ in range(FREEZE_ECHO_FRAMES + 3):
+        status, twist = step(uv)
+        statuses.append(status)
+        assert twist.any() == (status == STATUS_OK)
+    assert statuses == [STATUS_OK] * FREEZE_ECHO_FRAMES \
+        + [STATUS_REPEATED_FRAME] * 3
+    moved = uv + 0.5
+    assert step(moved)[0] == STATUS_OK
+    # Unchanged again right after motion resumed: one commanding update
+    # only, so an echo, used.
+    assert step(moved)[0] == STATUS_OK
 
 
 @pytest.mark.parametrize("kind", ["shift", "phantom"])
@@ -515,8 +544,18 @@ def test_dropped_frames_cost_time_but_the_servo_goes_on():
     assert summary["success"], summary
     drops = window(result, 5.0, 8.0) & np.isin(result.phase, (SERVO, HOLD))
     repeated = result.status == STATUS_REPEATED_FRAME
-    # Each repeated frame is one frame of hold, and there were many.
-    assert repeated[drops].mean() == pytest.approx(0.3, abs=0.12)
+    ok = result.status == STATUS_OK
+    # A dropped frame after FREEZE_ECHO_FRAMES updates that commanded
+    # motion is found (a frame of hold each, and there were many); one
+    # sooner after a hold is used, or continues a drop already found.
+    after_motion = np.zeros_like(ok)
+    after_motion[FREEZE_ECHO_FRAMES:] = np.all(
+        [ok[FREEZE_ECHO_FRAMES - j - 1:len(ok) - j - 1]
+         for j in range(FREEZE_ECHO_FRAMES)], axis=0)
+    continued = np.r_[False, repeated[:-1]]
+    assert not (repeated & ~after_motion & ~continued).any()
+    assert repeated[drops & after_motion].mean() == pytest.approx(
+        0.3, abs=0.12)
     assert not (repeated & ~window(result, 5.0, 8.1)).any()
     assert (result.phase[drops & repeated] == HOLD).all()
 

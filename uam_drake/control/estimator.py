@@ -40,6 +40,11 @@ STATUS_SINGULAR = -2.0
 # The frame is the previous one again (every pixel and flag the same):
 # no new measurement, so nothing to act on.
 STATUS_REPEATED_FRAME = -3.0
+# Updates in a row that must have commanded motion before an unchanged
+# frame counts as frozen: the camera's move, its render and its detection
+# each take up to a period, so a hold's zero twist can come back as an
+# unchanged image up to three frames later.
+FREEZE_ECHO_FRAMES = 3
 # Fits after leaving out the points of a false detection.
 OUTLIER_PASSES = 2
 
@@ -138,6 +143,9 @@ class _ServoEstimatorBase(LeafSystem):
         # The previous frame's inputs: pixels (2N), visibility (N), valid.
         self._previous_frame = self.DeclareDiscreteState(
             np.full(3 * self._n + 1, np.nan))
+        # The freeze latch, and how many updates in a row (up to
+        # FREEZE_ECHO_FRAMES) have commanded motion.
+        self._freeze_index = self.DeclareDiscreteState(np.zeros(2))
         for name, size in sizes.items():
             self.DeclareVectorOutputPort(
                 name, size, self._make_output_calc(self._slices[name]),
@@ -164,8 +172,15 @@ class _ServoEstimatorBase(LeafSystem):
     # -- helpers ------------------------------------------------------------
 
     def _repeated_frame(self, context, state) -> bool:
-        """Whether this frame's inputs are the previous frame's, bit for
-        bit (it remembers them for the next frame)."""
+        """Whether this frame is a frozen one (it remembers the frame for
+        the next): its inputs are the previous frame's, bit for bit, after
+        FREEZE_ECHO_FRAMES updates in a row that commanded motion, or
+        while a freeze found so (latched) lasts. An unchanged frame sooner
+        after a zero twist (a hold, before the first estimate) may be that
+        hold's echo: a camera that was told to stop and did, seen through
+        the latency of its move, its render and its detection, shows the
+        same image; holding for it would make the next echo, and a
+        noise-free camera would step once every few frames."""
         frame = np.concatenate((self._features.Eval(context),
                                 self._visibility.Eval(context)
                                 if self._visibility.HasValue(context)
@@ -173,7 +188,17 @@ class _ServoEstimatorBase(LeafSystem):
                                 self._valid.Eval(context)))
         previous = context.get_discrete_state(self._previous_frame).value()
         state.get_mutable_vector(self._previous_frame).SetFromVector(frame)
-        return bool(np.array_equal(frame, previous))
+        latched, moving = context.get_discrete_state(
+            self._freeze_index).value()
+        twist = context.get_discrete_state(self._outputs_index).value()[
+            self._slices["camera_twist"]]
+        moving = min(moving + 1.0, FREEZE_ECHO_FRAMES) if twist.any() \
+            else 0.0
+        frozen = bool(np.array_equal(frame, previous)) and (
+            latched > 0.5 or moving >= FREEZE_ECHO_FRAMES)
+        state.get_mutable_vector(self._freeze_index).SetFromVector(
+            [float(frozen), moving])
+        return frozen
 
     def _read_inputs(self, context):
         """Returns (uv (N,2), mask (N,)) or None when the features are
