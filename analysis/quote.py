@@ -350,6 +350,303 @@ def _lens_ideal(read):
             f"({100 * (e['time_to_target'] / c['time_to_target'] - 1):+.1f} %)")
 
 
+def _span(values, digits=1, unit=""):
+    """'a–b' over ``values`` at ``digits`` decimals, one figure when both
+    ends read the same."""
+    low, high = (f"{v:.{digits}f}" for v in (min(values), max(values)))
+    return (low if low == high else f"{low}–{high}") + unit
+
+
+def _now_before(read, name):
+    """A benchmark JSON of the last run and of the code before issue 17."""
+    return read(name), read(f"throughput/before/{name}")
+
+
+def _seconds(read, name, features):
+    return read(name)[features]["simulated_seconds"]
+
+
+def _before_factor(read, name, features):
+    return (read(f"throughput/before/{name}")[features]
+            ["real_time_factor"])
+
+
+def _speed_default_seconds(read):
+    seconds = _seconds(read, "benchmark_mission.json", "ground_truth")
+    return f"{seconds:.1f} s simulated"
+
+
+def _speed_before_default(read):
+    factor = _before_factor(read, "benchmark_mission.json", "ground_truth")
+    return f"{factor:.1f}×"
+
+
+def _speed_rendered_seconds(read):
+    return f"{_seconds(read, 'benchmark_mission.json', 'rendered'):.1f} s"
+
+
+def _speed_before_rendered(read):
+    factor = _before_factor(read, "benchmark_mission.json", "rendered")
+    return f"{factor:.1f}×"
+
+
+def _speed_realistic_seconds(read):
+    seconds = _seconds(read, "benchmark_mission_realistic.json",
+                       "ground_truth")
+    return f"{seconds:.1f} s"
+
+
+def _speed_before_realistic(read):
+    return " / ".join(
+        f"{_before_factor(read, 'benchmark_mission_realistic.json', f):.1f}×"
+        for f in ("ground_truth", "rendered"))
+
+
+def _speed_sweep(read):
+    now, before = _now_before(read, "benchmark_mission.json")
+    return (f"(about {now['sweep']['real_time_factor']:.0f}× real time) | "
+            f"{before['sweep']['missions_per_minute']:.0f}")
+
+
+def _speed_detector(read):
+    def cell(d):
+        return (f"{d['640x480']['edges']['median_ms']:.2f} ms "
+                f"({d['1280x960']['edges']['median_ms']:.2f} ms)")
+    return " | ".join(map(cell, _now_before(read, "benchmark_detector.json")))
+
+
+def _speed_estimator(read):
+    def cell(d):
+        s = d["results"]["20"]
+        return (f"{s['estimator_step_raw']['median_us']:.0f} µs / "
+                f"{s['estimator_step_refined_filtered']['median_us']:.0f} µs")
+    return " | ".join(map(cell, _now_before(read, "benchmark_vision.json")))
+
+
+def _speed_controller(read):
+    def cell(d):
+        c = d["cases"]
+        return " / ".join(
+            f"{c[f'hierarchical_ISGL_safety_{k}']['median_us']:.0f} µs"
+            for k in ("inactive", "engaged"))
+    return " | ".join(map(cell,
+                          _now_before(read, "benchmark_controller.json")))
+
+
+def _speed_pipeline(read):
+    return " | ".join(f"{d['pixels_to_command_median_us'] / 1000:.1f} ms"
+                      for d in _now_before(read, "benchmark_pipeline.json"))
+
+
+def _speed_station(read):
+    return " | ".join(f"{d['without_rendering']['real_time_factor']:.0f}× / "
+                      f"{d['with_rendering']['real_time_factor']:.1f}×"
+                      for d in _now_before(read, "benchmark_station.json"))
+
+
+def _profile_plant_step(read):
+    """The airborne MultibodyPlant step alone (profile_mission.py)."""
+    step = read("profile/profile.json")["plant_step"]["airborne"]
+    return f"{step['us_per_step']:.0f} µs"
+
+
+def _slow_day(read):
+    """2026-12-22's runs of unchanged code (throughput/2026-12-22/)."""
+    day = "throughput/2026-12-22"
+    raw = [read(f"{day}/{run}/benchmark_vision.json")["results"]["20"]
+           ["estimator_step_raw"]["median_us"]
+           for run in ("base_686ecff_1", "base_686ecff_2")]
+    now = read("benchmark_vision.json")["results"]["20"]
+    realistic = [r["realistic"] for r in
+                 read(f"{day}/missions_interleaved.json")["/work/base"]]
+    return (f"the estimator step in {_span(raw, 0)} µs instead of "
+            f"{now['estimator_step_raw']['median_us']:.0f}, the realistic "
+            f"ground-truth mission at {_span(realistic)}×")
+
+
+def _slow_day_detector(read):
+    d = read("throughput/2026-12-22/new_1/benchmark_detector.json")
+    return f"{d['640x480']['edges']['median_ms']:.2f} ms"
+
+
+def _slow_day_rendered_realistic(read):
+    d = read("throughput/2026-12-22/new_1/benchmark_mission_realistic.json")
+    return f"{d['rendered']['real_time_factor']:.2f}×"
+
+
+def _machine_reference_spread(read):
+    """The Python loop of the machine reference over with_reference/."""
+    times = []
+    for name in ("controller", "detector", "mission", "mission_realistic",
+                 "pipeline", "station", "vision"):
+        m = read(f"throughput/2026-12-22/with_reference/benchmark_{name}"
+                 ".json")["machine"]
+        times += [m[k]["python_floats"]
+                  for k in ("reference_us", "reference_us_after")]
+    return _span(times, 0, " µs")
+
+
+def _render_ceiling(profile):
+    """1 / (camera rate × colour render time)."""
+    return 1 / (20.0 * profile["render"]["ms_per_frame"] / 1000)
+
+
+def _floors(read):
+    """The floors of profile_mission.py on 2026-12-22 against 2026-12-15."""
+    f = read("throughput/2026-12-22/floors/profile.json")
+    p = read("profile/profile.json")
+    gt = p["missions"][0]
+    remainder = gt["profile"]["Drake C++ (plant, contact, geometry, "
+                              "rendering, loggers)"]["seconds"]
+    return (f"one 640×480 colour render took {f['render']['color_ms']:.0f} "
+            f"ms ({p['render']['ms_per_frame']:.1f} ms on 2026-12-15). So 20 "
+            "frames a simulated second cap a rendered mission at "
+            f"{f['floors']['rendered_ceiling']:.1f}×, against the 3× aimed "
+            "at. The C++ remainder of a ground-truth mission capped it at "
+            f"{f['floors']['ground_truth_cpp_remainder_ceiling']:.1f}× "
+            f"({gt['simulated_seconds'] / remainder:.1f}× on 2026-12-15)")
+
+
+def _half_plant_factor(read):
+    """Twice the plant's time per step, against the plant's."""
+    step = read("profile/profile.json")["plant_step"]["airborne"][
+        "us_per_step"]
+    return f"about {2 * step:.0f} µs against the plant's {step:.0f} µs"
+
+
+def _symbolic_loop(read):
+    d = read("throughput/plant_rate/plant_rate.json")["compare"]
+    return f"{d['attitude_loop_cost_ratio_other_over_this']:.1f} times slower"
+
+
+def _rendered_against_ceiling(read):
+    p = read("profile/profile.json")
+    return (f"a real-time factor of {p['missions'][1]['real_time_factor']:.1f}"
+            f" against a {_render_ceiling(p):.1f} ceiling")
+
+
+def _renderer_load(read):
+    """The 1-minute load average before and after the benchmark."""
+    m = read("renderer/benchmark_renderer.json")["machine"]
+    return _span([m["load_average"][0], m["load_average_after"][0]], 0)
+
+
+def _renderer_frame_row(read, key):
+    """A frame-time row of benchmark_renderer.py: vtk | gl | gl / vtk."""
+    d = read("renderer/benchmark_renderer.json")[key]
+    vtk, gl = d["vtk"]["median"], d["gl"]["median"]
+    return f"{vtk:.1f} ms | {gl:.1f} ms | {gl / vtk:.2f}"
+
+
+def _renderer_rig_frames(read):
+    return _renderer_frame_row(read, "frame_ms")
+
+
+def _renderer_station_frames(read):
+    return _renderer_frame_row(read, "station_frame_ms")
+
+
+def _renderer_accuracy(read):
+    a = read("renderer/benchmark_renderer.json")["accuracy"]
+    v, g, b = a["vtk"], a["gl"], a["between_engines"]
+    return (f"on those {v['frames']} views the corners' error against the "
+            "true projection has a median of "
+            f"{v['corner_error_median_px']:.3f} px on vtk's frames and "
+            f"{g['corner_error_median_px']:.3f} px on gl's (90th percentile "
+            f"{v['corner_error_p90_px']:.2f} / "
+            f"{g['corner_error_p90_px']:.2f} px), the same corner found on "
+            f"both lies a median {b['corner_gap_median_px']:.2f} px apart, "
+            f"and {b['detected_by_one_only']} of about "
+            f"{round(b['corners'], -1)} corners were found on one engine's "
+            "frame only")
+
+
+def _renderer_mission(read):
+    m = read("renderer/benchmark_renderer.json")["mission"]
+    first = {e: m[e]["runs"][0]["summary"] for e in ("vtk", "gl")}
+    failed = [e for e in m if not all(r["summary"]["success"]
+                                      for r in m[e]["runs"])]
+    verdict = ("succeeds with both" if not failed else
+               "fails with " + " and ".join(failed))
+    return (f"{verdict} and reaches the target at "
+            f"{first['vtk']['time_to_target']:.3f} s (vtk) and "
+            f"{first['gl']['time_to_target']:.3f} s (gl), its "
+            f"final_position_error "
+            f"{1000 * first['vtk']['final_position_error']:.1f} mm and "
+            f"{1000 * first['gl']['final_position_error']:.1f} mm; its CPU "
+            f"time was {m['vtk']['median_cpu_seconds']:.1f} s (vtk) and "
+            f"{m['gl']['median_cpu_seconds']:.1f} s (gl), medians of two, "
+            "while its wall time on the loaded machine "
+            f"({m['vtk']['median_wall_seconds']:.1f} s and "
+            f"{m['gl']['median_wall_seconds']:.1f} s)")
+
+
+def _recording_cost(read):
+    """analysis/benchmark_recording.py: run.mcap's cost to a mission."""
+    d = read("recording/benchmark.json")
+    g, r = d["ground_truth"], d["rendered"]
+
+    def cpu(x, digits):
+        off, on = (x[f"cpu_ms_per_period_mcap_{k}"] for k in ("off", "on"))
+        return (f"{off:.{digits}f} → {on:.{digits}f} ms",
+                f"{100 * (on / off - 1):+.0f} %")
+    (g_cpu, g_rel), (r_cpu, r_rel) = cpu(g, 2), cpu(r, 1)
+    return (f"with the ground-truth features {g_cpu} of CPU per control "
+            f"period ({g_rel}), {g['file_mb_per_minute']:.1f} MB a minute of "
+            f"flight; with the rendered camera {r_cpu} of CPU ({r_rel}, "
+            "mostly the JPEG encoding, which runs beside the simulation: the "
+            "wall time per period grows by "
+            f"{100 * r['wall_overhead_fraction']:.0f} %), "
+            f"{r['file_mb_per_minute']:.0f} MB a minute")
+
+
+def _live_view(read):
+    """analysis/benchmark_live_view.py: the live server's cost."""
+    d = read("recording/live_view.json")
+    runs = [d[k] for k in ("mcap", "mcap_server_no_client",
+                           "mcap_server_client")]
+    got = d["mcap_server_client"]["client_received"]
+    counts = [f"{r['messages']:,}".replace(",", " ") for r in got]
+    received = (f"{counts[0]} messages in each of its {len(got)} runs"
+                if len(set(counts)) == 1 else
+                f"{min(counts)} to {max(counts)} messages")
+    load = [d["machine"][k][0] for k in ("load_average", "load_average_after")]
+
+    def three(key, digits, unit):
+        a, b, c = (f"{r[key]:.{digits}f}" for r in runs)
+        return f"{a}, {b} and {c} {unit}"
+    w = [f"{r['wall_ms_per_period_p50']:.2f} ms" for r in runs]
+    return (f"a 2-core machine at a load of {_span(load, 0)}"
+            f"): per control period, the median wall time {w[0]} with "
+            f"run.mcap alone, {w[1]} with the server and no client, {w[2]} "
+            f"with a client subscribed to all {got[0]['channels']} channels "
+            f"(it got {received}); the simulating "
+            f"process's CPU {three('cpu_ms_per_period_best', 2, 'ms')}; the "
+            f"95th percentile {three('wall_ms_per_period_p95', 1, 'ms')}")
+
+
+def _default_mission_wall(read):
+    """The default rendered mission's length and wall time on the runs
+    of 2026-12-15 and on the slower 2026-12-22."""
+    now = read("benchmark_mission.json")["rendered"]
+    profiled = read("profile/profile.json")["missions"][1]
+    slow = [read(f"throughput/2026-12-22/{run}/benchmark_mission.json")
+            ["rendered"]["wall_seconds"]
+            for run in ("new_1", "with_reference")]
+    return (f"{now['simulated_seconds']:.1f} s of mission, "
+            f"{_span([now['wall_seconds'], profiled['wall_seconds']], 0)} s "
+            "at the real-time factors in "
+            "`analysis/results/benchmark_mission.json` and "
+            f"`analysis/results/profile/`, {_span(slow, 0)} s on the slower "
+            "day of docs/speed.md")
+
+
+def _hold_mission_time(read):
+    """When the default rendered mission lands, precision hold included."""
+    c = read("precision_hold/results.json")["rendered, constant gain"]
+    return f"{c['mission_time']:.1f} s"
+
+
 QUOTES = {
     "stability.timing": _stability_timing,
     "paper_uam.times": _paper_uam_times,
@@ -377,6 +674,36 @@ QUOTES = {
     "precision_hold.landing": _hold_landing,
     "lens.grid": _lens_grid,
     "lens.ideal": _lens_ideal,
+    "speed.default_seconds": _speed_default_seconds,
+    "speed.before.default": _speed_before_default,
+    "speed.rendered_seconds": _speed_rendered_seconds,
+    "speed.before.rendered": _speed_before_rendered,
+    "speed.realistic_seconds": _speed_realistic_seconds,
+    "speed.before.realistic": _speed_before_realistic,
+    "speed.sweep": _speed_sweep,
+    "speed.detector": _speed_detector,
+    "speed.estimator": _speed_estimator,
+    "speed.controller": _speed_controller,
+    "speed.pipeline": _speed_pipeline,
+    "speed.station": _speed_station,
+    "profile.plant_step": _profile_plant_step,
+    "profile.half_plant_factor": _half_plant_factor,
+    "profile.rendered_ceiling": _rendered_against_ceiling,
+    "throughput.slow_day": _slow_day,
+    "throughput.slow_day_detector": _slow_day_detector,
+    "throughput.slow_day_rendered_realistic": _slow_day_rendered_realistic,
+    "throughput.machine_reference": _machine_reference_spread,
+    "throughput.floors": _floors,
+    "throughput.symbolic_loop": _symbolic_loop,
+    "renderer.load": _renderer_load,
+    "renderer.rig_frames": _renderer_rig_frames,
+    "renderer.station_frames": _renderer_station_frames,
+    "renderer.accuracy": _renderer_accuracy,
+    "renderer.mission": _renderer_mission,
+    "recording.cost": _recording_cost,
+    "recording.live_view": _live_view,
+    "outputs.default_mission": _default_mission_wall,
+    "outputs.hold_landing": _hold_mission_time,
 }
 
 
