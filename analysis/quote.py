@@ -647,6 +647,33 @@ def _hold_mission_time(read):
     return f"{c['mission_time']:.1f} s"
 
 
+def _fig2_lens(read):
+    """The free-camera Monte Carlo with the lens estimated, against the
+    same with the distortion held at zero (free_camera_study.py)."""
+    mc = read("fig2/results.json")["monte_carlo"]
+    noise = mc["success_by_pixel_noise"]
+    full, held = noise["uibvs_refined_filtered"], \
+        noise["uibvs_principal_point"]
+    keys = sorted(full, key=float)
+    top = keys[-1]
+    pp = mc["principal_point_by_pixel_noise"]
+    f, h = pp["uibvs_refined_filtered"][top], pp["uibvs_principal_point"][top]
+    rates = ", ".join(f"{100 * full[k]:.0f} %" for k in keys)
+    held_rates = ", ".join(f"{100 * held[k]:.0f} %" for k in keys)
+    return (
+        "converges in "
+        f"{100 * mc['overall']['uibvs_refined_filtered']['success_rate']:.0f}"
+        f" % of the Monte Carlo ({rates} at "
+        + ", ".join(f"{float(k):g}" for k in keys) + " px of pixel noise); "
+        "with the distortion held at zero and only α and the principal "
+        "point estimated, in "
+        f"{100 * mc['overall']['uibvs_principal_point']['success_rate']:.0f}"
+        f" % ({held_rates}). At {float(top):g} px the principal point ends "
+        f"{f['error_median']:.1f} px from the truth (median) while the filter "
+        f"states {f['std_median']:.1f} px, against {h['error_median']:.1f} px "
+        f"(stated {h['std_median']:.1f}) with the distortion held")
+
+
 QUOTES = {
     "stability.timing": _stability_timing,
     "paper_uam.times": _paper_uam_times,
@@ -704,6 +731,7 @@ QUOTES = {
     "recording.live_view": _live_view,
     "outputs.default_mission": _default_mission_wall,
     "outputs.hold_landing": _hold_mission_time,
+    "fig2.lens": _fig2_lens,
 }
 
 
