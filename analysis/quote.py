@@ -674,6 +674,57 @@ def _fig2_lens(read):
         f"(stated {h['std_median']:.1f}) with the distortion held")
 
 
+def _lens_grid_summary(read):
+    """The lens grid in one sentence: centre against estimate, worst
+    cases (lens_study.py)."""
+    rows = read("lens/results.json")["rows"]
+
+    def pick(source, mode):
+        return [r for r in rows if r["source"] == source
+                and r["mode"] == mode]
+    centre = pick("ground_truth", "centre")
+    estimate = pick("ground_truth", "estimate") + pick("rendered",
+                                                       "estimate")
+    rendered = pick("rendered", "estimate")
+    worst = lambda rs, k: max(abs(r[k]) for r in rs)  # noqa: E731
+    return (
+        f"{sum(r['success'] for r in centre)} of {len(centre)} "
+        "ground-truth grid points succeed, up to "
+        f"{1000 * worst(centre, 'hold_rms_position_error'):.0f} mm / "
+        f"{1000 * worst(centre, 'hold_rms_orientation_error'):.0f} mrad "
+        "over the hold); estimating α, the principal point and the "
+        "distortion in the loop (`estimate`, the default) succeeds in "
+        f"{sum(r['success'] for r in estimate) - len(rendered)} of "
+        f"{len(estimate) - len(rendered)} and in "
+        f"{sum(r['success'] for r in rendered)} of {len(rendered)} rendered "
+        "ones, at most "
+        f"{1000 * worst(estimate, 'hold_rms_position_error'):.1f} mm / "
+        f"{1000 * worst(estimate, 'hold_rms_orientation_error'):.2f} mrad, "
+        "the principal point within "
+        f"{worst(estimate, 'principal_point_error_px'):.2f} px and k1 within "
+        f"{worst(estimate, 'k1_error'):.3f} at the end of the hold")
+
+
+def _free_camera_rendered(read):
+    """The free camera on rendered pixels (free_camera_rendered.py)."""
+    d = read("free_camera_rendered/results.json")
+    r = d["rendered (UIBVS, refined + filtered)"]
+    zoom = d["rendered, zoom step ×1.25 at 25 s"]
+    planar = d["planar marker + virtual features (the paper's mode)"]
+    alpha = r["focal_length_final"] / r["focal_length_true_final"] - 1.0
+    return (
+        f"reaches the goal in {r['time_to_target']:.1f} s and ends "
+        f"{1000 * r['final_position_error']:.1f} mm off with α̂ "
+        f"{100 * alpha:+.2f} % off at the end "
+        f"({100 * r['focal_error_late']:.2f} % over the last 5 s); the "
+        f"detector's corners are {r['detection_error_median_px']:.2f} px "
+        "(median) from the true projection. It follows an unaccounted "
+        f"×1.25 zoom step (α̂ {100 * zoom['focal_error_late']:.2f} % off "
+        "over the last 5 s). The paper's planar-marker mode with the same "
+        f"20 % error keeps α̂ at the guess and misses the goal by "
+        f"{100 * planar['final_position_error']:.0f} cm")
+
+
 QUOTES = {
     "stability.timing": _stability_timing,
     "paper_uam.times": _paper_uam_times,
@@ -732,6 +783,8 @@ QUOTES = {
     "outputs.default_mission": _default_mission_wall,
     "outputs.hold_landing": _hold_mission_time,
     "fig2.lens": _fig2_lens,
+    "lens.grid_summary": _lens_grid_summary,
+    "free_camera_rendered.summary": _free_camera_rendered,
 }
 
 
