@@ -725,6 +725,66 @@ def _free_camera_rendered(read):
         f"{100 * planar['final_position_error']:.0f} cm")
 
 
+def _hold_realistic_table(read):
+    """precision_hold.py's table of the hold in realistic.yaml's wind."""
+    import sys
+    sys.path.insert(0, str(ROOT / "analysis"))
+    from precision_hold import Table
+    return "\n" + "\n".join(Table(read(
+        "precision_hold/realistic/results.json"))) + "\n"
+
+
+def _hold_realistic(read):
+    """The hold in realistic.yaml's wind, read from its table's rows."""
+    rows = read("precision_hold/realistic/results.json")
+    mm = lambda r, k: 1000 * r[k]  # noqa: E731
+    adaptive = [rows[f"{f}, adaptive gain"] for f in ("rendered",
+                                                      "ground_truth")]
+    constant = [rows[f"{f}, constant gain"] for f in ("rendered",
+                                                      "ground_truth")]
+    loose = [rows[f"{f}, adaptive gain, no settling"]
+             for f in ("rendered", "ground_truth")]
+    every = [r for r in rows.values() if isinstance(r, dict)
+             and "rms_estimate_minus_true" in r]
+
+    def span(values, digits=1):
+        lo, hi = min(values), max(values)
+        return (f"{lo:.{digits}f}" if f"{lo:.{digits}f}" == f"{hi:.{digits}f}"
+                else f"{lo:.{digits}f}–{hi:.{digits}f}")
+    return (
+        "holds "
+        f"{span([mm(r, 'hold_rms_position_error') for r in adaptive])} mm "
+        "RMS (under the 2 cm target of issue 16) and "
+        f"{span([mm(r, 'hold_rms_orientation_error') for r in adaptive], 2)}"
+        " mrad, on rendered pixels and ground truth alike; the constant "
+        "gain 0.3 holds "
+        f"{span([mm(r, 'hold_rms_position_error') for r in constant])} mm "
+        "RMS with a largest error of "
+        f"{max(mm(r, 'hold_max_position_error') for r in constant):.1f} mm"
+        ", inside the 5 cm box. Settling hardly matters in the gusts ("
+        f"{span([mm(r, 'hold_rms_position_error') for r in loose])} mm "
+        "without it)" + (
+            "" if not every else
+            ". The pixels are not the limit here either (estimate − true "
+            f"{span([mm(r, 'rms_estimate_minus_true') for r in every])} mm RMS)"))
+
+
+def _realistic_seed0(read):
+    """realistic.yaml from seed 0 against calm air and the default loop
+    (realistic_flight.py)."""
+    d = read("realistic/results.json")
+    gt, rd = d["ground_truth"], d["rendered"]
+    calm = [gt["calm"]["hold_rms_position_error"],
+            rd["calm"]["hold_rms_position_error"]]
+    return (
+        "holds at "
+        f"{1000 * gt['shipped']['hold_rms_position_error']:.1f} mm RMS on "
+        "ground truth and "
+        f"{1000 * rd['shipped']['hold_rms_position_error']:.1f} mm on "
+        f"rendered pixels, against {1000 * min(calm):.1f}–"
+        f"{1000 * max(calm):.1f} mm in calm air")
+
+
 QUOTES = {
     "stability.timing": _stability_timing,
     "paper_uam.times": _paper_uam_times,
@@ -783,6 +843,9 @@ QUOTES = {
     "outputs.default_mission": _default_mission_wall,
     "outputs.hold_landing": _hold_mission_time,
     "fig2.lens": _fig2_lens,
+    "precision_hold.realistic_table": _hold_realistic_table,
+    "precision_hold.realistic": _hold_realistic,
+    "realistic.seed0": _realistic_seed0,
     "lens.grid_summary": _lens_grid_summary,
     "free_camera_rendered.summary": _free_camera_rendered,
 }
