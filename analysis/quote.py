@@ -785,8 +785,16 @@ def _realistic_seed0(read):
         f"{1000 * max(calm):.1f} mm in calm air")
 
 
+def _stability_max_re(read):
+    """The largest real part of the closed-loop task-error matrix's
+    eigenvalues along the servo (corrected Eq. 29)."""
+    d = read("stability/stability.json")
+    return f"max Re λ {d['max_real_eigenvalue']:.3f}".replace("-", "−")
+
+
 QUOTES = {
     "stability.timing": _stability_timing,
+    "stability.max_re": _stability_max_re,
     "paper_uam.times": _paper_uam_times,
     "paper_uam.converged": _paper_uam_all_converged,
     "paper_uam.fig7": _paper_uam_fig7,
