@@ -179,13 +179,17 @@ def _hold(read):
             f"{_pm(c['time_to_target'])} s{tail}")
 
 
-def _hold_table(read):
-    """precision_hold.py's table of the default rendered mission's hold."""
+def _hold_table_of(read, relative):
+    """precision_hold.py's table of the hold results in ``relative``."""
     import sys
     sys.path.insert(0, str(ROOT / "analysis"))
     from precision_hold import Table
-    return "\n" + "\n".join(Table(read("precision_hold/results.json"))) \
-        + "\n"
+    return "\n" + "\n".join(Table(read(relative))) + "\n"
+
+
+def _hold_table(read):
+    """precision_hold.py's table of the default rendered mission's hold."""
+    return _hold_table_of(read, "precision_hold/results.json")
 
 
 def _hold_default(read):
@@ -727,11 +731,7 @@ def _free_camera_rendered(read):
 
 def _hold_realistic_table(read):
     """precision_hold.py's table of the hold in realistic.yaml's wind."""
-    import sys
-    sys.path.insert(0, str(ROOT / "analysis"))
-    from precision_hold import Table
-    return "\n" + "\n".join(Table(read(
-        "precision_hold/realistic/results.json"))) + "\n"
+    return _hold_table_of(read, "precision_hold/realistic/results.json")
 
 
 def _hold_realistic(read):
@@ -746,27 +746,22 @@ def _hold_realistic(read):
              for f in ("rendered", "ground_truth")]
     every = [r for r in rows.values() if isinstance(r, dict)
              and "rms_estimate_minus_true" in r]
-
-    def span(values, digits=1):
-        lo, hi = min(values), max(values)
-        return (f"{lo:.{digits}f}" if f"{lo:.{digits}f}" == f"{hi:.{digits}f}"
-                else f"{lo:.{digits}f}–{hi:.{digits}f}")
     return (
         "holds "
-        f"{span([mm(r, 'hold_rms_position_error') for r in adaptive])} mm "
+        f"{_span([mm(r, 'hold_rms_position_error') for r in adaptive])} mm "
         "RMS (under the 2 cm target of issue 16) and "
-        f"{span([mm(r, 'hold_rms_orientation_error') for r in adaptive], 2)}"
+        f"{_span([mm(r, 'hold_rms_orientation_error') for r in adaptive], 2)}"
         " mrad, on rendered pixels and ground truth alike; the constant "
         "gain 0.3 holds "
-        f"{span([mm(r, 'hold_rms_position_error') for r in constant])} mm "
+        f"{_span([mm(r, 'hold_rms_position_error') for r in constant])} mm "
         "RMS with a largest error of "
         f"{max(mm(r, 'hold_max_position_error') for r in constant):.1f} mm"
         ", inside the 5 cm box. Settling hardly matters in the gusts ("
-        f"{span([mm(r, 'hold_rms_position_error') for r in loose])} mm "
+        f"{_span([mm(r, 'hold_rms_position_error') for r in loose])} mm "
         "without it)" + (
             "" if not every else
             ". The pixels are not the limit here either (estimate − true "
-            f"{span([mm(r, 'rms_estimate_minus_true') for r in every])} mm RMS)"))
+            f"{_span([mm(r, 'rms_estimate_minus_true') for r in every])} mm RMS)"))
 
 
 def _realistic_seed0(read):
@@ -781,8 +776,8 @@ def _realistic_seed0(read):
         f"{1000 * gt['shipped']['hold_rms_position_error']:.1f} mm RMS on "
         "ground truth and "
         f"{1000 * rd['shipped']['hold_rms_position_error']:.1f} mm on "
-        f"rendered pixels, against {1000 * min(calm):.1f}–"
-        f"{1000 * max(calm):.1f} mm in calm air")
+        f"rendered pixels, against {_span([1000 * c for c in calm])} mm "
+        "in calm air")
 
 
 def _stability_max_re(read):

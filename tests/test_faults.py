@@ -271,15 +271,17 @@ def test_outlier_points_condemn_the_worst_group_only():
     assert residuals[0] == pytest.approx(0.0) and residuals[1] == np.inf
 
 
-def _estimate(s, uv, visible, threshold=None):
-    servo = s.servo
-    if threshold is not None:
-        servo.outlier_threshold = threshold
-    p_T = RigPoints()
-    system = UibvsEstimator(p_T, ControllerCamera(s.camera, servo.intrinsics),
-                            servo, period=PERIOD,
-                            point_groups=np.arange(36) // 4)
-    context = system.CreateDefaultContext()
+def _rig_estimator(s):
+    """The scenario's UibvsEstimator on the rig (markers as point groups)
+    and a context of it."""
+    system = UibvsEstimator(RigPoints(), ControllerCamera(
+        s.camera, s.servo.intrinsics), s.servo, period=PERIOD,
+        point_groups=np.arange(36) // 4)
+    return system, system.CreateDefaultContext()
+
+
+def _step(system, context, uv, visible):
+    """One estimator update on the frame (uv, visible); its status."""
     system.get_features_input_port().FixValue(context, uv.reshape(-1))
     system.get_visibility_input_port().FixValue(context,
                                                 visible.astype(float))
@@ -287,7 +289,14 @@ def _estimate(s, uv, visible, threshold=None):
     values = system.AllocateDiscreteVariables()
     system.CalcForcedDiscreteVariableUpdate(context, values)
     context.SetDiscreteState(values)
-    status = system.GetOutputPort("status").Eval(context)[0]
+    return system.GetOutputPort("status").Eval(context)[0]
+
+
+def _estimate(s, uv, visible, threshold=None):
+    if threshold is not None:
+        s.servo.outlier_threshold = threshold
+    system, context = _rig_estimator(s)
+    status = _step(system, context, uv, visible)
     c_C = system.GetOutputPort("control_points_C").Eval(context)
     return status, c_C
 
@@ -299,21 +308,11 @@ def test_an_unchanged_frame_is_frozen_after_motion_and_an_echo_after_a_hold():
     STATUS_REPEATED_FRAME, latched while the frame stays the same though
     the held twist is zero; a new frame ends it."""
     s = scenario()
-    system = UibvsEstimator(RigPoints(), ControllerCamera(
-        s.camera, s.servo.intrinsics), s.servo, period=PERIOD,
-        point_groups=np.arange(36) // 4)
-    context = system.CreateDefaultContext()
+    system, context = _rig_estimator(s)
     uv, visible = _rig_view(s)
 
     def step(frame):
-        system.get_features_input_port().FixValue(context, frame.reshape(-1))
-        system.get_visibility_input_port().FixValue(
-            context, visible.astype(float))
-        system.get_features_valid_input_port().FixValue(context, [1.0])
-        values = system.AllocateDiscreteVariables()
-        system.CalcForcedDiscreteVariableUpdate(context, values)
-        context.SetDiscreteState(values)
-        return (system.GetOutputPort("status").Eval(context)[0],
+        return (_step(system, context, frame, visible),
                 system.GetOutputPort("camera_twist").Eval(context).copy())
 
     statuses = []
@@ -438,14 +437,14 @@ def test_a_quad_off_by_pixels_is_screened_against_the_measured_noise(
     without[points] = False
     status, reference = _estimate(make(), uv, without)
     assert status == STATUS_OK
-    status, estimate = _estimate(make(), bad, visible)
-    assert status == STATUS_OK
     status, fixed = _estimate(make(0.0), bad, visible)
     assert status == STATUS_OK
     assert np.abs(fixed - reference).max() > 1e-4
     if intrinsics == "estimate":
-        assert np.allclose(estimate, reference, atol=1e-9)
+        _assert_screened_as_without(make, uv, visible, bad, visible, points)
     else:
+        status, estimate = _estimate(make(), bad, visible)
+        assert status == STATUS_OK
         assert np.allclose(estimate, fixed, atol=1e-12)
 
 

@@ -392,19 +392,16 @@ def SummarizeMonteCarlo(rows: list[dict]) -> dict:
                                  if r["method"] == m and r["pixel_std"] == px
                                  and r.get("status") == "ok"]))
             for px in noises} for m in methods}
-    def median(rows, key):
-        values = [r[key] for r in rows if r.get("status") == "ok"
-                  and key in r]
-        return float(np.median(values)) if values else None
+    def principal_point(m, px):
+        ok = [r for r in rows if r["method"] == m and r["pixel_std"] == px
+              and r.get("status") == "ok"]
+        return {f"{name}_median": float(np.median(
+            [r[f"principal_point_{name}_px"] for r in ok])) if ok else None
+            for name in ("error", "std")}
     # How far the principal point ended from the truth against how well
     # the estimator said it knew it, where it estimated one.
     principal_point_by_noise = {
-        m: {px: dict(
-            error_median=median(cell, "principal_point_error_px"),
-            std_median=median(cell, "principal_point_std_px"))
-            for px in noises
-            for cell in [[r for r in rows if r["method"] == m
-                          and r["pixel_std"] == px]]}
+        m: {px: principal_point(m, px) for px in noises}
         for m in methods
         if any(r.get("principal_point_std_px", 0.0) > 0.0 for r in rows
                if r["method"] == m)}
